@@ -1,0 +1,45 @@
+cmake_minimum_required(VERSION 3.25)
+project(g3ar VERSION 0.1.0 DESCRIPTION "Graph-guided neural visual geometry for aerial registration"
+        LANGUAGES CXX)
+
+if(PROJECT_IS_TOP_LEVEL AND NOT SKBUILD)
+  set(_g3ar_default_tests ON)
+else()
+  set(_g3ar_default_tests OFF)
+endif()
+option(G3AR_BUILD_TESTS "Build the Catch2 tests, benchmarks and the install/consumer test"
+       ${_g3ar_default_tests})
+option(G3AR_BUILD_PYTHON "Build the pybind11 module g3ar._core" OFF)
+option(G3AR_BUILD_EXAMPLES "Build the example programs" ${PROJECT_IS_TOP_LEVEL})
+option(G3AR_WITH_TORCH "Build the TorchScript backbone against libtorch" OFF)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+if(G3AR_WITH_TORCH)
+  message(FATAL_ERROR "G3AR_WITH_TORCH=ON: the TorchScript backbone is not part of this version "
+                      "yet (it arrives with the neural backbone work); configure with it OFF.")
+endif()
+
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(fmt REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(Threads REQUIRED)
+
+add_subdirectory(libg3ar)
+
+if(G3AR_BUILD_PYTHON)
+  add_subdirectory(bindings)
+endif()
+if(G3AR_BUILD_EXAMPLES)
+  add_subdirectory(examples)
+endif()
+if(G3AR_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

@@ -1,0 +1,8 @@
+# A separate project that uses an installed g3ar, as another SfM tool would.
+cmake_minimum_required(VERSION 3.25)
+project(g3ar_consumer LANGUAGES CXX)
+
+find_package(g3ar 0.1 REQUIRED)
+
+add_executable(g3ar_consumer main.cc)
+target_link_libraries(g3ar_consumer PRIVATE g3ar::g3ar)

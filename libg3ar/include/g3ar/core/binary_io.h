@@ -1,0 +1,99 @@
+// The container every g3ar binary file uses: an 8-byte magic naming the content, a format
+// version, the payload size and a CRC-32 of the payload, then the payload (little-endian).
+// Readers check all four before parsing and every size while parsing, so a truncated or
+// corrupted file gives an error that names the file and the field, never garbage.
+// Files are written to a temporary name and renamed, so a crash never leaves half a file.
+#pragma once
+
+#include <cstdint>
+#include <cstring>
+#include <filesystem>
+#include <string>
+#include <type_traits>
+#include <vector>
+
+#include "g3ar/core/error.h"
+
+namespace g3ar {
+
+uint32_t Crc32(const void* data, size_t size);
+
+class BinaryWriter {
+ public:
+  template <typename T>
+  void Write(const T& value) {
+    static_assert(std::is_trivially_copyable_v<T>);
+    Append(&value, sizeof(T));
+  }
+  template <typename T>
+  void WriteArray(const T* values, size_t count) {
+    static_assert(std::is_trivially_copyable_v<T>);
+    Write<uint64_t>(count);
+    Append(values, count * sizeof(T));
+  }
+  template <typename T>
+  void WriteVector(const std::vector<T>& values) {
+    WriteArray(values.data(), values.size());
+  }
+  void WriteString(const std::string& text) { WriteArray(text.data(), text.size()); }
+  const std::string& buffer() const { return buffer_; }
+
+ private:
+  void Append(const void* data, size_t size) {
+    buffer_.append(static_cast<const char*>(data), size);
+  }
+  std::string buffer_;
+};
+
+class BinaryReader {
+ public:
+  BinaryReader(const std::string& payload, std::string source)
+      : data_(payload.data()), size_(payload.size()), source_(std::move(source)) {}
+
+  template <typename T>
+  T Read(const char* field) {
+    static_assert(std::is_trivially_copyable_v<T>);
+    T value;
+    Take(&value, sizeof(T), field);
+    return value;
+  }
+  // Reads an element count and checks that that many elements of `element_size` bytes remain.
+  uint64_t ReadCount(const char* field, size_t element_size);
+  template <typename T>
+  void ReadArrayInto(T* values, size_t expected_count, const char* field) {
+    const uint64_t count = ReadCount(field, sizeof(T));
+    G3AR_CHECK_ARG(count == expected_count, "{}: field '{}' holds {} elements, expected {}",
+                   source_, field, count, expected_count);
+    Take(values, count * sizeof(T), field);
+  }
+  template <typename T>
+  std::vector<T> ReadVector(const char* field) {
+    const uint64_t count = ReadCount(field, sizeof(T));
+    std::vector<T> values(count);
+    Take(values.data(), count * sizeof(T), field);
+    return values;
+  }
+  std::string ReadString(const char* field);
+  size_t remaining() const { return size_ - offset_; }
+  // Throws unless every byte was consumed (trailing bytes mean a format mismatch).
+  void ExpectEnd() const;
+  const std::string& source() const { return source_; }
+
+ private:
+  void Take(void* out, size_t size, const char* field);
+
+  const char* data_;
+  size_t size_;
+  size_t offset_ = 0;
+  std::string source_;
+};
+
+// `magic` must be exactly 8 characters.
+void WriteBinaryFile(const std::filesystem::path& path, const char* magic, uint32_t version,
+                     const std::string& payload);
+// Returns the payload; `version` receives the file's version, which must be in
+// [1, max_version].
+std::string ReadBinaryFile(const std::filesystem::path& path, const char* magic,
+                           uint32_t max_version, uint32_t* version);
+
+}  // namespace g3ar

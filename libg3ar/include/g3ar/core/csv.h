@@ -1,0 +1,24 @@
+// Minimal RFC 4180 CSV reading and writing (quoted fields, "" escapes, CRLF, UTF-8 BOM), used for
+// manifests and tabular outputs. Errors name the file and line.
+#pragma once
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+namespace g3ar {
+
+struct CsvTable {
+  std::vector<std::string> header;
+  std::vector<std::vector<std::string>> rows;  // each row has header.size() cells
+  std::vector<size_t> row_lines;               // 1-based line where each row starts
+};
+
+// Reads a CSV with a header row. Rows with a different number of cells are an error; blank
+// lines are skipped; cells are trimmed of surrounding spaces unless quoted.
+CsvTable ReadCsv(const std::filesystem::path& path);
+CsvTable ParseCsv(const std::string& text, const std::string& source_name);
+void WriteCsv(const std::filesystem::path& path, const std::vector<std::string>& header,
+              const std::vector<std::vector<std::string>>& rows);
+
+}  // namespace g3ar

@@ -1,0 +1,16 @@
+// A parallel loop over independent tasks on std::threads. An exception thrown by a task stops
+// the remaining ones and is rethrown in the caller.
+#pragma once
+
+#include <cstddef>
+#include <functional>
+
+namespace g3ar {
+
+// Number of threads to use for a request: <= 0 means all hardware threads.
+int ResolveNumThreads(int requested);
+
+// Calls body(i) for i in [0, count) on up to num_threads threads (dynamic scheduling).
+void ParallelFor(size_t count, int num_threads, const std::function<void(size_t)>& body);
+
+}  // namespace g3ar

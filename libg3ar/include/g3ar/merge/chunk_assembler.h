@@ -1,0 +1,121 @@
+// Puts every chunk in one frame (DESIGN.md, "The method"): for each edge of an alignment forest,
+// a robust Sim(3) from the images both chunks predicted (same image, same pixel for dense
+// rasters; same keypoint for sparse samples); composing them from each tree's reference chunk
+// gives world_from_chunk; each image's camera comes from the chunk where it is a core member.
+// An edge that cannot be aligned (missing prediction, too few shared points, solver failure,
+// high residual) is reported and cuts its subtree off as a separate component: nothing is
+// dropped silently.
+#pragma once
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "g3ar/backbone/chunk_prediction.h"
+#include "g3ar/chunking/chunk.h"
+#include "g3ar/core/reconstruction.h"
+#include "g3ar/core/sim3.h"
+#include "g3ar/merge/chunk_graph.h"
+#include "g3ar/merge/sim3_solver.h"
+
+namespace g3ar {
+
+struct ChunkAssemblerOptions {
+  Sim3SolverOptions sim3;
+  // Dense rasters: correspondences are taken every `pixel_stride` pixels in x and y.
+  int pixel_stride = 4;
+  // An edge with fewer usable correspondences is not aligned.
+  size_t min_correspondences = 30;
+  // An edge whose median residual exceeds this fraction of the target points' RMS spread
+  // (distance to their centroid) is rejected as a bad alignment. The median, not the RMS, so
+  // that the outliers the robust kernel discounts do not reject a good alignment.
+  double max_relative_residual = 0.1;
+  // Points merged into the cloud: every `point_stride`-th pixel of each image's core chunk with
+  // normalised confidence >= min_point_confidence. merge_points = false skips the cloud.
+  bool merge_points = true;
+  int point_stride = 2;
+  double min_point_confidence = 0.0;
+  // Threads for the per-edge Sim(3) solves (<= 0: all cores).
+  int num_threads = -1;
+  void Check() const;
+};
+
+enum class AlignmentStatus {
+  kAligned,
+  kMissingPrediction,   // one of the two chunks has no prediction
+  kTooFewPoints,        // fewer than min_correspondences shared points
+  kSolverFailed,        // degenerate correspondences (collinear, ...)
+  kHighResidual,        // median residual above max_relative_residual
+};
+const char* AlignmentStatusName(AlignmentStatus status);
+
+struct EdgeAlignment {
+  chunk_t parent_chunk = kInvalidChunkId;
+  chunk_t child_chunk = kInvalidChunkId;
+  int graph_edge = -1;  // ChunkGraph edge index
+  size_t shared_images = 0;
+  size_t correspondences = 0;
+  Sim3d parent_from_child;
+  Sim3SolverStats stats;
+  double relative_residual = 0;  // median residual / RMS spread of the parent points
+  AlignmentStatus status = AlignmentStatus::kAligned;
+  std::string message;  // why it failed, empty when aligned
+
+  bool ok() const { return status == AlignmentStatus::kAligned; }
+};
+
+struct AssemblyResult {
+  Reconstruction reconstruction;
+  std::vector<EdgeAlignment> alignments;  // one per forest edge, in composition order
+  // Per chunk (index as in the ChunkGraph): its frame in its component's world, when placed.
+  std::vector<std::optional<Sim3d>> world_from_chunk;
+  std::vector<int> chunk_component;        // component index per chunk, -1 if not placed
+  std::vector<chunk_t> missing_chunks;     // chunks without a prediction
+  std::vector<image_t> unplaced_images;    // member images no available chunk registered
+  size_t images_from_fallback_chunk = 0;   // placed by a chunk other than their core chunk
+
+  size_t NumFailedAlignments() const;
+};
+
+// Correspondences of two chunks' shared images: row i of `child_points` (child frame) and of
+// `parent_points` (parent frame) are the same surface point; confidences are normalised.
+struct ChunkCorrespondences {
+  Points3d child_points;
+  Points3d parent_points;
+  Eigen::VectorXd child_confidence;
+  Eigen::VectorXd parent_confidence;
+};
+
+class ChunkAssembler {
+ public:
+  explicit ChunkAssembler(const ChunkAssemblerOptions& options = {});
+  const ChunkAssemblerOptions& options() const { return options_; }
+
+  // The whole merge: align every forest edge, compose, assemble cameras and points.
+  // `predictions` may be in any order and may lack chunks (they are reported as missing).
+  AssemblyResult Assemble(const std::vector<Chunk>& chunks, const ChunkGraph& graph,
+                          const AlignmentForest& forest,
+                          const std::vector<ChunkPrediction>& predictions) const;
+
+  // Step 1: the Sim(3) of each forest edge (parallel over edges).
+  std::vector<EdgeAlignment> AlignEdges(const ChunkGraph& graph, const AlignmentForest& forest,
+                                        const std::vector<ChunkPrediction>& predictions) const;
+  // Steps 2-3 on given alignments (one per forest edge, as AlignEdges returns them).
+  AssemblyResult Compose(const std::vector<Chunk>& chunks, const ChunkGraph& graph,
+                         const AlignmentForest& forest,
+                         const std::vector<ChunkPrediction>& predictions,
+                         std::vector<EdgeAlignment> alignments) const;
+
+  // Shared-image correspondences between two predictions (empty when none are usable).
+  ChunkCorrespondences FindCorrespondences(const ChunkPrediction& child,
+                                           const ChunkPrediction& parent,
+                                           const std::vector<image_t>& shared_images) const;
+  // One edge: correspondences, robust Sim(3), quality checks.
+  EdgeAlignment AlignPair(const ChunkPrediction& child, const ChunkPrediction& parent,
+                          const std::vector<image_t>& shared_images) const;
+
+ private:
+  ChunkAssemblerOptions options_;
+};
+
+}  // namespace g3ar

@@ -1,0 +1,3 @@
+target_sources(g3ar PRIVATE
+  backbone.cc
+  chunk_prediction.cc)

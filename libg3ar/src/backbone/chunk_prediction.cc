@@ -1,0 +1,261 @@
+#include "g3ar/backbone/chunk_prediction.h"
+
+#include <cmath>
+#include <unordered_set>
+
+#include "g3ar/core/binary_io.h"
+#include "g3ar/core/error.h"
+
+namespace g3ar {
+namespace {
+
+constexpr char kPredictionMagic[] = "G3ARPRED";
+constexpr uint32_t kPredictionVersion = 1;
+
+// Rasters larger than this (pixels) are rejected as corrupt sizes before allocating.
+constexpr int64_t kMaxRasterPixels = int64_t{1} << 28;
+
+template <typename Matrix>
+void WriteMatrix(BinaryWriter& writer, const Matrix& matrix) {
+  writer.Write<uint64_t>(static_cast<uint64_t>(matrix.rows()));
+  writer.Write<uint64_t>(static_cast<uint64_t>(matrix.cols()));
+  writer.WriteArray(matrix.data(), static_cast<size_t>(matrix.size()));
+}
+
+template <typename Matrix>
+void ReadMatrix(BinaryReader& reader, Matrix* matrix, const char* field) {
+  const uint64_t rows = reader.Read<uint64_t>(field);
+  const uint64_t cols = reader.Read<uint64_t>(field);
+  G3AR_CHECK_ARG(rows * cols <= static_cast<uint64_t>(kMaxRasterPixels) * 3 &&
+                     (Matrix::ColsAtCompileTime == Eigen::Dynamic ||
+                      cols == static_cast<uint64_t>(Matrix::ColsAtCompileTime)),
+                 "{}: field '{}' has an impossible size {}x{} (corrupt file)", reader.source(),
+                 field, rows, cols);
+  matrix->resize(static_cast<Eigen::Index>(rows), static_cast<Eigen::Index>(cols));
+  reader.ReadArrayInto(matrix->data(), static_cast<size_t>(rows * cols), field);
+}
+
+template <typename Enum>
+Enum ReadEnum(BinaryReader& reader, const char* field, int max_value) {
+  const int32_t value = reader.Read<int32_t>(field);
+  G3AR_CHECK_ARG(value >= 0 && value <= max_value, "{}: field '{}' has invalid value {}",
+                 reader.source(), field, value);
+  return static_cast<Enum>(value);
+}
+
+template <typename Raster>
+void CheckRasterSize(const Raster& raster, const ChunkPrediction& prediction, image_t image_id,
+                     const char* field, bool required) {
+  if (!required && raster.size() == 0) return;
+  G3AR_CHECK_ARG(raster.rows() == prediction.height && raster.cols() == prediction.width,
+                 "chunk {} image {}: '{}' is {}x{}, expected the model resolution {}x{}",
+                 prediction.chunk_id, image_id, field, raster.rows(), raster.cols(),
+                 prediction.height, prediction.width);
+}
+
+}  // namespace
+
+const char* ScaleKindName(ScaleKind kind) {
+  return kind == ScaleKind::kMetric ? "metric" : "relative";
+}
+
+ScaleKind ScaleKindFromName(const std::string& name) {
+  if (name == "relative") return ScaleKind::kRelative;
+  if (name == "metric") return ScaleKind::kMetric;
+  G3AR_CHECK_ARG(false, "unknown scale kind '{}' (relative | metric)", name);
+  return ScaleKind::kRelative;
+}
+
+const char* ConfidenceKindName(ConfidenceKind kind) {
+  switch (kind) {
+    case ConfidenceKind::kExpPlusOne:
+      return "exp_plus_one";
+    case ConfidenceKind::kSigmoid:
+      return "sigmoid";
+    case ConfidenceKind::kClassical:
+      return "classical";
+    case ConfidenceKind::kOther:
+      return "other";
+  }
+  return "other";
+}
+
+ConfidenceKind ConfidenceKindFromName(const std::string& name) {
+  for (ConfidenceKind kind : {ConfidenceKind::kExpPlusOne, ConfidenceKind::kSigmoid,
+                              ConfidenceKind::kClassical, ConfidenceKind::kOther}) {
+    if (name == ConfidenceKindName(kind)) return kind;
+  }
+  G3AR_CHECK_ARG(false, "unknown confidence kind '{}' (exp_plus_one | sigmoid | classical | other)",
+                 name);
+  return ConfidenceKind::kOther;
+}
+
+bool ModelToOriginal::operator==(const ModelToOriginal& other) const {
+  return scale_x == other.scale_x && scale_y == other.scale_y && offset_x == other.offset_x &&
+         offset_y == other.offset_y && original_width == other.original_width &&
+         original_height == other.original_height;
+}
+
+Eigen::Vector3d ImagePrediction::PointInChunk(double u, double v, double depth_value) const {
+  const Eigen::Vector3d ray((u - K(0, 2)) / K(0, 0), (v - K(1, 2)) / K(1, 1), 1.0);
+  return cam_from_chunk.Inverse() * (depth_value * ray);
+}
+
+void ChunkPrediction::Check() const {
+  G3AR_CHECK_ARG(height > 0 && width > 0, "chunk {}: model resolution must be positive, got {}x{}",
+                 chunk_id, height, width);
+  std::unordered_set<image_t> seen;
+  for (const ImagePrediction& image : images) {
+    const image_t id = image.image_id;
+    G3AR_CHECK_ARG(seen.insert(id).second, "chunk {}: image {} is predicted twice", chunk_id, id);
+    G3AR_CHECK_ARG(image.cam_from_chunk.translation.allFinite() &&
+                       image.cam_from_chunk.rotation.coeffs().allFinite() &&
+                       std::abs(image.cam_from_chunk.rotation.norm() - 1.0) < 1e-6,
+                   "chunk {} image {}: cam_from_chunk is not a finite rigid pose", chunk_id, id);
+    G3AR_CHECK_ARG(image.K.allFinite() && image.K(0, 0) > 0 && image.K(1, 1) > 0,
+                   "chunk {} image {}: K must be finite with positive focal lengths", chunk_id, id);
+    const ModelToOriginal& map = image.to_original;
+    G3AR_CHECK_ARG(std::isfinite(map.scale_x) && map.scale_x > 0 && std::isfinite(map.scale_y) &&
+                       map.scale_y > 0 && std::isfinite(map.offset_x) &&
+                       std::isfinite(map.offset_y),
+                   "chunk {} image {}: model-to-original mapping must be finite with positive "
+                   "scales",
+                   chunk_id, id);
+    if (image.IsDense()) {
+      CheckRasterSize(image.depth, *this, id, "depth", true);
+      CheckRasterSize(image.confidence, *this, id, "confidence", true);
+      CheckRasterSize(image.confidence_normalized, *this, id, "confidence_normalized", true);
+      CheckRasterSize(image.valid, *this, id, "valid", true);
+      const int64_t pixels = static_cast<int64_t>(height) * width;
+      G3AR_CHECK_ARG(image.points.size() == 0 || image.points.rows() == pixels,
+                     "chunk {} image {}: 'points' has {} rows, expected H*W = {}", chunk_id, id,
+                     image.points.rows(), pixels);
+      G3AR_CHECK_ARG(image.colors.size() == 0 || image.colors.rows() == pixels,
+                     "chunk {} image {}: 'colors' has {} rows, expected H*W = {}", chunk_id, id,
+                     image.colors.rows(), pixels);
+      for (Eigen::Index k = 0; k < image.depth.size(); ++k) {
+        if (!image.valid.data()[k]) continue;
+        const float z = image.depth.data()[k];
+        const float c = image.confidence_normalized.data()[k];
+        G3AR_CHECK_ARG(std::isfinite(z) && z > 0,
+                       "chunk {} image {}: depth at pixel {} is {} but marked valid", chunk_id,
+                       id, k, z);
+        G3AR_CHECK_ARG(c >= 0 && c <= 1,
+                       "chunk {} image {}: confidence_normalized at pixel {} is {}, not in [0,1]",
+                       chunk_id, id, k, c);
+      }
+    } else {
+      G3AR_CHECK_ARG(image.confidence.size() == 0 && image.valid.size() == 0 &&
+                         image.points.size() == 0,
+                     "chunk {} image {}: rasters given without depth", chunk_id, id);
+    }
+    for (const KeypointSample& sample : image.keypoints) {
+      G3AR_CHECK_ARG(std::isfinite(sample.u) && std::isfinite(sample.v) &&
+                         std::isfinite(sample.depth) && sample.depth > 0 &&
+                         sample.confidence >= 0 && sample.confidence <= 1,
+                     "chunk {} image {}: keypoint {} has non-finite position, depth <= 0 or "
+                     "confidence outside [0,1]",
+                     chunk_id, id, sample.keypoint_id);
+    }
+  }
+}
+
+const ImagePrediction* ChunkPrediction::FindImage(image_t image_id) const {
+  for (const ImagePrediction& image : images) {
+    if (image.image_id == image_id) return &image;
+  }
+  return nullptr;
+}
+
+size_t ChunkPrediction::NumRegistered() const {
+  size_t count = 0;
+  for (const ImagePrediction& image : images) count += image.registered ? 1 : 0;
+  return count;
+}
+
+void ChunkPrediction::Save(const std::filesystem::path& path) const {
+  Check();
+  BinaryWriter writer;
+  writer.Write<uint32_t>(chunk_id);
+  writer.WriteString(backbone);
+  writer.Write<int32_t>(height);
+  writer.Write<int32_t>(width);
+  writer.Write<int32_t>(static_cast<int32_t>(scale_kind));
+  writer.Write<int32_t>(static_cast<int32_t>(confidence_kind));
+  writer.Write<int32_t>(static_cast<int32_t>(pixel_convention));
+  writer.Write<uint64_t>(images.size());
+  for (const ImagePrediction& image : images) {
+    writer.Write<uint32_t>(image.image_id);
+    writer.Write<uint8_t>(image.registered ? 1 : 0);
+    const Eigen::Vector4d q = QuaternionToWxyz(image.cam_from_chunk.rotation);
+    writer.WriteArray(q.data(), 4);
+    writer.WriteArray(image.cam_from_chunk.translation.data(), 3);
+    writer.WriteArray(image.K.data(), 9);
+    const ModelToOriginal& map = image.to_original;
+    for (double value : {map.scale_x, map.scale_y, map.offset_x, map.offset_y}) {
+      writer.Write<double>(value);
+    }
+    writer.Write<int32_t>(map.original_width);
+    writer.Write<int32_t>(map.original_height);
+    WriteMatrix(writer, image.depth);
+    WriteMatrix(writer, image.confidence);
+    WriteMatrix(writer, image.confidence_normalized);
+    WriteMatrix(writer, image.valid);
+    WriteMatrix(writer, image.points);
+    WriteMatrix(writer, image.colors);
+    writer.WriteVector(image.keypoints);
+  }
+  WriteBinaryFile(path, kPredictionMagic, kPredictionVersion, writer.buffer());
+}
+
+ChunkPrediction ChunkPrediction::Load(const std::filesystem::path& path) {
+  uint32_t version = 0;
+  const std::string payload = ReadBinaryFile(path, kPredictionMagic, kPredictionVersion, &version);
+  BinaryReader reader(payload, path.string());
+  ChunkPrediction prediction;
+  prediction.chunk_id = reader.Read<uint32_t>("chunk_id");
+  prediction.backbone = reader.ReadString("backbone");
+  prediction.height = reader.Read<int32_t>("height");
+  prediction.width = reader.Read<int32_t>("width");
+  prediction.scale_kind = ReadEnum<ScaleKind>(reader, "scale_kind", 1);
+  prediction.confidence_kind = ReadEnum<ConfidenceKind>(reader, "confidence_kind", 3);
+  prediction.pixel_convention = ReadEnum<PixelConvention>(reader, "pixel_convention", 1);
+  // Each image takes at least its fixed-size fields (~250 bytes).
+  const uint64_t num_images = reader.ReadCount("images", 200);
+  prediction.images.resize(num_images);
+  for (ImagePrediction& image : prediction.images) {
+    image.image_id = reader.Read<uint32_t>("image_id");
+    image.registered = reader.Read<uint8_t>("registered") != 0;
+    Eigen::Vector4d q;
+    reader.ReadArrayInto(q.data(), 4, "cam_from_chunk.rotation");
+    G3AR_CHECK_ARG(q.allFinite() && q.norm() > 0.5, "{}: image {} has a corrupt rotation",
+                   path.string(), image.image_id);
+    image.cam_from_chunk.rotation = QuaternionFromWxyz(q);
+    reader.ReadArrayInto(image.cam_from_chunk.translation.data(), 3, "cam_from_chunk.translation");
+    reader.ReadArrayInto(image.K.data(), 9, "K");
+    ModelToOriginal& map = image.to_original;
+    map.scale_x = reader.Read<double>("to_original.scale_x");
+    map.scale_y = reader.Read<double>("to_original.scale_y");
+    map.offset_x = reader.Read<double>("to_original.offset_x");
+    map.offset_y = reader.Read<double>("to_original.offset_y");
+    map.original_width = reader.Read<int32_t>("to_original.original_width");
+    map.original_height = reader.Read<int32_t>("to_original.original_height");
+    ReadMatrix(reader, &image.depth, "depth");
+    ReadMatrix(reader, &image.confidence, "confidence");
+    ReadMatrix(reader, &image.confidence_normalized, "confidence_normalized");
+    ReadMatrix(reader, &image.valid, "valid");
+    ReadMatrix(reader, &image.points, "points");
+    ReadMatrix(reader, &image.colors, "colors");
+    image.keypoints = reader.ReadVector<KeypointSample>("keypoints");
+  }
+  reader.ExpectEnd();
+  try {
+    prediction.Check();
+  } catch (const std::invalid_argument& error) {
+    G3AR_CHECK_ARG(false, "{}: file parses but violates the prediction contract: {}",
+                   path.string(), error.what());
+  }
+  return prediction;
+}
+
+}  // namespace g3ar

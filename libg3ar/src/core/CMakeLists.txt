@@ -1,0 +1,11 @@
+target_sources(g3ar PRIVATE
+  binary_io.cc
+  camera.cc
+  csv.cc
+  image_collection.cc
+  logging.cc
+  progress.cc
+  reconstruction.cc
+  rigid3.cc
+  sim3.cc
+  threading.cc)

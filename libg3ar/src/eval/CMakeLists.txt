@@ -1,0 +1,3 @@
+target_sources(g3ar PRIVATE
+  kd_tree.cc
+  metrics.cc)

@@ -1,0 +1,4 @@
+target_sources(g3ar PRIVATE
+  chunk_assembler.cc
+  chunk_graph.cc
+  sim3_solver.cc)

@@ -1,0 +1,439 @@
+#include "g3ar/merge/chunk_assembler.h"
+
+#include <algorithm>
+#include <cmath>
+#include <unordered_map>
+
+#include "g3ar/core/error.h"
+#include "g3ar/core/logging.h"
+#include "g3ar/core/threading.h"
+
+namespace g3ar {
+namespace {
+
+// What unprojecting a pixel of one image needs, computed once per image.
+struct Unprojector {
+  explicit Unprojector(const ImagePrediction& image)
+      : chunk_from_cam(image.cam_from_chunk.Inverse()),
+        rotation(chunk_from_cam.rotation.toRotationMatrix()),
+        fx(image.K(0, 0)), fy(image.K(1, 1)), cx(image.K(0, 2)), cy(image.K(1, 2)) {}
+
+  Eigen::Vector3d operator()(double u, double v, double depth) const {
+    const Eigen::Vector3d in_cam(depth * (u - cx) / fx, depth * (v - cy) / fy, depth);
+    return rotation * in_cam + chunk_from_cam.translation;
+  }
+
+  Rigid3d chunk_from_cam;
+  Eigen::Matrix3d rotation;
+  double fx, fy, cx, cy;
+};
+
+// Nearest pixel of `target` (raster of `target_chunk`) for a model pixel of `source`, via the
+// original image; false when it falls outside or is invalid.
+bool CorrespondingPixel(const ImagePrediction& source, const ImagePrediction& target,
+                        const ChunkPrediction& target_chunk, double u, double v, int* target_u,
+                        int* target_v) {
+  const Eigen::Vector2d in_target =
+      target.to_original.Invert(source.to_original.Apply(Eigen::Vector2d(u, v)));
+  const long tu = std::lround(in_target.x()), tv = std::lround(in_target.y());
+  if (tu < 0 || tv < 0 || tu >= target_chunk.width || tv >= target_chunk.height) return false;
+  if (!target.valid(tv, tu)) return false;
+  *target_u = static_cast<int>(tu);
+  *target_v = static_cast<int>(tv);
+  return true;
+}
+
+class CorrespondenceBuffer {
+ public:
+  void Add(const Eigen::Vector3d& child_point, const Eigen::Vector3d& parent_point,
+           double child_confidence, double parent_confidence) {
+    child_.insert(child_.end(), child_point.data(), child_point.data() + 3);
+    parent_.insert(parent_.end(), parent_point.data(), parent_point.data() + 3);
+    child_confidence_.push_back(child_confidence);
+    parent_confidence_.push_back(parent_confidence);
+  }
+  ChunkCorrespondences Finish() const {
+    ChunkCorrespondences out;
+    const Eigen::Index n = static_cast<Eigen::Index>(child_confidence_.size());
+    out.child_points = Eigen::Map<const Points3d>(child_.data(), n, 3);
+    out.parent_points = Eigen::Map<const Points3d>(parent_.data(), n, 3);
+    out.child_confidence = Eigen::Map<const Eigen::VectorXd>(child_confidence_.data(), n);
+    out.parent_confidence = Eigen::Map<const Eigen::VectorXd>(parent_confidence_.data(), n);
+    return out;
+  }
+
+ private:
+  std::vector<double> child_, parent_, child_confidence_, parent_confidence_;
+};
+
+double RmsSpread(const Points3d& points) {
+  const Eigen::RowVector3d mean = points.colwise().mean();
+  return std::sqrt((points.rowwise() - mean).rowwise().squaredNorm().mean());
+}
+
+}  // namespace
+
+const char* AlignmentStatusName(AlignmentStatus status) {
+  switch (status) {
+    case AlignmentStatus::kAligned:
+      return "aligned";
+    case AlignmentStatus::kMissingPrediction:
+      return "missing_prediction";
+    case AlignmentStatus::kTooFewPoints:
+      return "too_few_points";
+    case AlignmentStatus::kSolverFailed:
+      return "solver_failed";
+    case AlignmentStatus::kHighResidual:
+      return "high_residual";
+  }
+  return "unknown";
+}
+
+void ChunkAssemblerOptions::Check() const {
+  sim3.Check();
+  G3AR_CHECK_ARG(pixel_stride >= 1, "ChunkAssemblerOptions.pixel_stride must be >= 1, got {}",
+                 pixel_stride);
+  G3AR_CHECK_ARG(min_correspondences >= 3,
+                 "ChunkAssemblerOptions.min_correspondences must be >= 3, got {}",
+                 min_correspondences);
+  G3AR_CHECK_ARG(std::isfinite(max_relative_residual) && max_relative_residual > 0,
+                 "ChunkAssemblerOptions.max_relative_residual must be > 0, got {}",
+                 max_relative_residual);
+  G3AR_CHECK_ARG(point_stride >= 1, "ChunkAssemblerOptions.point_stride must be >= 1, got {}",
+                 point_stride);
+  G3AR_CHECK_ARG(min_point_confidence >= 0 && min_point_confidence <= 1,
+                 "ChunkAssemblerOptions.min_point_confidence must be in [0, 1], got {}",
+                 min_point_confidence);
+}
+
+size_t AssemblyResult::NumFailedAlignments() const {
+  return static_cast<size_t>(std::count_if(alignments.begin(), alignments.end(),
+                                           [](const EdgeAlignment& a) { return !a.ok(); }));
+}
+
+ChunkAssembler::ChunkAssembler(const ChunkAssemblerOptions& options) : options_(options) {
+  options_.Check();
+}
+
+ChunkCorrespondences ChunkAssembler::FindCorrespondences(
+    const ChunkPrediction& child, const ChunkPrediction& parent,
+    const std::vector<image_t>& shared_images) const {
+  CorrespondenceBuffer buffer;
+  const int stride = options_.pixel_stride;
+  for (image_t image_id : shared_images) {
+    const ImagePrediction* c = child.FindImage(image_id);
+    const ImagePrediction* p = parent.FindImage(image_id);
+    if (c == nullptr || p == nullptr || !c->registered || !p->registered) continue;
+    const Unprojector unproject_child(*c), unproject_parent(*p);
+    if (c->IsDense() && p->IsDense()) {
+      for (int v = 0; v < child.height; v += stride) {
+        for (int u = 0; u < child.width; u += stride) {
+          if (!c->valid(v, u)) continue;
+          int pu = 0, pv = 0;
+          if (!CorrespondingPixel(*c, *p, parent, u, v, &pu, &pv)) continue;
+          buffer.Add(unproject_child(u, v, c->depth(v, u)),
+                     unproject_parent(pu, pv, p->depth(pv, pu)),
+                     c->confidence_normalized(v, u), p->confidence_normalized(pv, pu));
+        }
+      }
+    } else if (!c->IsDense() && !p->IsDense()) {
+      std::unordered_map<uint32_t, const KeypointSample*> parent_samples;
+      for (const KeypointSample& sample : p->keypoints) parent_samples[sample.keypoint_id] = &sample;
+      for (const KeypointSample& sample : c->keypoints) {
+        const auto it = parent_samples.find(sample.keypoint_id);
+        if (it == parent_samples.end()) continue;
+        const KeypointSample& other = *it->second;
+        buffer.Add(unproject_child(sample.u, sample.v, sample.depth),
+                   unproject_parent(other.u, other.v, other.depth), sample.confidence,
+                   other.confidence);
+      }
+    } else if (!c->IsDense()) {  // sparse child, dense parent
+      for (const KeypointSample& sample : c->keypoints) {
+        int pu = 0, pv = 0;
+        if (!CorrespondingPixel(*c, *p, parent, sample.u, sample.v, &pu, &pv)) continue;
+        buffer.Add(unproject_child(sample.u, sample.v, sample.depth),
+                   unproject_parent(pu, pv, p->depth(pv, pu)), sample.confidence,
+                   p->confidence_normalized(pv, pu));
+      }
+    } else {  // dense child, sparse parent
+      for (const KeypointSample& sample : p->keypoints) {
+        int cu = 0, cv = 0;
+        if (!CorrespondingPixel(*p, *c, child, sample.u, sample.v, &cu, &cv)) continue;
+        buffer.Add(unproject_child(cu, cv, c->depth(cv, cu)),
+                   unproject_parent(sample.u, sample.v, sample.depth),
+                   c->confidence_normalized(cv, cu), sample.confidence);
+      }
+    }
+  }
+  return buffer.Finish();
+}
+
+EdgeAlignment ChunkAssembler::AlignPair(const ChunkPrediction& child,
+                                        const ChunkPrediction& parent,
+                                        const std::vector<image_t>& shared_images) const {
+  EdgeAlignment alignment;
+  alignment.parent_chunk = parent.chunk_id;
+  alignment.child_chunk = child.chunk_id;
+  alignment.shared_images = shared_images.size();
+  const ChunkCorrespondences correspondences =
+      FindCorrespondences(child, parent, shared_images);
+  alignment.correspondences = static_cast<size_t>(correspondences.child_points.rows());
+  if (alignment.correspondences < options_.min_correspondences) {
+    alignment.status = AlignmentStatus::kTooFewPoints;
+    alignment.message = fmt::format("{} correspondences from {} shared images (need {})",
+                                    alignment.correspondences, shared_images.size(),
+                                    options_.min_correspondences);
+    return alignment;
+  }
+  try {
+    const Sim3Result result = Sim3Solver(options_.sim3).SolveWithConfidences(
+        correspondences.child_points, correspondences.parent_points,
+        correspondences.child_confidence, correspondences.parent_confidence);
+    alignment.parent_from_child = result.target_from_source;
+    alignment.stats = result.stats;
+  } catch (const std::invalid_argument& error) {
+    alignment.status = AlignmentStatus::kSolverFailed;
+    alignment.message = error.what();
+    return alignment;
+  }
+  const double spread = RmsSpread(correspondences.parent_points);
+  alignment.relative_residual =
+      spread > 0 ? alignment.stats.median_residual / spread : INFINITY;
+  if (!(alignment.relative_residual <= options_.max_relative_residual)) {
+    alignment.status = AlignmentStatus::kHighResidual;
+    alignment.message =
+        fmt::format("median residual {:.3g} is {:.3g} of the point spread (max {:.3g})",
+                    alignment.stats.median_residual, alignment.relative_residual,
+                    options_.max_relative_residual);
+  }
+  return alignment;
+}
+
+std::vector<EdgeAlignment> ChunkAssembler::AlignEdges(
+    const ChunkGraph& graph, const AlignmentForest& forest,
+    const std::vector<ChunkPrediction>& predictions) const {
+  std::unordered_map<chunk_t, const ChunkPrediction*> by_id;
+  for (const ChunkPrediction& prediction : predictions) by_id[prediction.chunk_id] = &prediction;
+  const auto find = [&](uint32_t chunk_index) -> const ChunkPrediction* {
+    const auto it = by_id.find(graph.chunk_ids()[chunk_index]);
+    return it == by_id.end() ? nullptr : it->second;
+  };
+
+  std::vector<uint32_t> children;
+  for (uint32_t chunk : forest.order) {
+    if (forest.parent[chunk] >= 0) children.push_back(chunk);
+  }
+  std::vector<EdgeAlignment> alignments(children.size());
+  ParallelFor(children.size(), options_.num_threads, [&](size_t k) {
+    const uint32_t child_index = children[k];
+    const uint32_t parent_index = static_cast<uint32_t>(forest.parent[child_index]);
+    const ChunkGraphEdge& edge = graph.edges()[forest.parent_edge[child_index]];
+    const ChunkPrediction* child = find(child_index);
+    const ChunkPrediction* parent = find(parent_index);
+    EdgeAlignment& alignment = alignments[k];
+    if (child != nullptr && parent != nullptr) {
+      alignment = AlignPair(*child, *parent, edge.shared_images);
+    } else {
+      alignment.parent_chunk = graph.chunk_ids()[parent_index];
+      alignment.child_chunk = graph.chunk_ids()[child_index];
+      alignment.shared_images = edge.shared_images.size();
+      alignment.status = AlignmentStatus::kMissingPrediction;
+      alignment.message = fmt::format("no prediction for chunk {}",
+                                      child == nullptr ? alignment.child_chunk
+                                                       : alignment.parent_chunk);
+    }
+    alignment.graph_edge = forest.parent_edge[child_index];
+  });
+  return alignments;
+}
+
+AssemblyResult ChunkAssembler::Compose(const std::vector<Chunk>& chunks, const ChunkGraph& graph,
+                                       const AlignmentForest& forest,
+                                       const std::vector<ChunkPrediction>& predictions,
+                                       std::vector<EdgeAlignment> alignments) const {
+  const size_t num_chunks = graph.NumChunks();
+  G3AR_CHECK_ARG(chunks.size() == num_chunks && forest.parent.size() == num_chunks,
+                 "assembler: {} chunks, a chunk graph of {} and a forest of {} do not match",
+                 chunks.size(), num_chunks, forest.parent.size());
+  std::unordered_map<chunk_t, const ChunkPrediction*> by_id;
+  for (const ChunkPrediction& prediction : predictions) {
+    G3AR_CHECK_ARG(by_id.emplace(prediction.chunk_id, &prediction).second,
+                   "assembler: two predictions for chunk {}", prediction.chunk_id);
+  }
+  std::vector<const ChunkPrediction*> prediction_of(num_chunks, nullptr);
+  AssemblyResult result;
+  for (uint32_t k = 0; k < num_chunks; ++k) {
+    G3AR_CHECK_ARG(chunks[k].chunk_id == graph.chunk_ids()[k],
+                   "assembler: chunk {} is at position {} but the chunk graph has chunk {} there",
+                   chunks[k].chunk_id, k, graph.chunk_ids()[k]);
+    const auto it = by_id.find(chunks[k].chunk_id);
+    if (it != by_id.end()) {
+      prediction_of[k] = it->second;
+    } else {
+      result.missing_chunks.push_back(chunks[k].chunk_id);
+    }
+  }
+  std::vector<const EdgeAlignment*> alignment_of(num_chunks, nullptr);
+  for (const EdgeAlignment& alignment : alignments) {
+    G3AR_CHECK_ARG(alignment.graph_edge >= 0 &&
+                       static_cast<size_t>(alignment.graph_edge) < graph.edges().size(),
+                   "assembler: alignment of chunks {} -> {} names no chunk-graph edge",
+                   alignment.child_chunk, alignment.parent_chunk);
+    const ChunkGraphEdge& edge = graph.edges()[alignment.graph_edge];
+    for (uint32_t end : {edge.chunk_index1, edge.chunk_index2}) {
+      if (forest.parent_edge[end] == alignment.graph_edge) alignment_of[end] = &alignment;
+    }
+  }
+
+  // Compose along the trees; a chunk whose edge failed starts a component of its own.
+  result.world_from_chunk.assign(num_chunks, std::nullopt);
+  result.chunk_component.assign(num_chunks, -1);
+  Reconstruction& reconstruction = result.reconstruction;
+  for (uint32_t chunk : forest.order) {
+    if (prediction_of[chunk] == nullptr) continue;
+    const int parent = forest.parent[chunk];
+    const EdgeAlignment* alignment = alignment_of[chunk];
+    if (parent >= 0) {
+      G3AR_CHECK_ARG(alignment != nullptr, "assembler: no alignment given for chunk {} -> {}",
+                     chunks[chunk].chunk_id, chunks[parent].chunk_id);
+    }
+    if (parent >= 0 && alignment->ok() && result.world_from_chunk[parent].has_value()) {
+      result.world_from_chunk[chunk] = *result.world_from_chunk[parent] * alignment->parent_from_child;
+      result.chunk_component[chunk] = result.chunk_component[parent];
+    } else {
+      if (parent >= 0) {
+        LogWarning("chunk {} not aligned to chunk {} ({}: {}); it starts a separate component",
+                   chunks[chunk].chunk_id, chunks[parent].chunk_id,
+                   AlignmentStatusName(alignment->status), alignment->message);
+      }
+      result.world_from_chunk[chunk] = Sim3d();
+      result.chunk_component[chunk] = static_cast<int>(reconstruction.components.size());
+      ReconstructionComponent component;
+      component.reference_chunk = chunks[chunk].chunk_id;
+      reconstruction.components.push_back(component);
+    }
+    reconstruction.components[result.chunk_component[chunk]].chunks.push_back(
+        chunks[chunk].chunk_id);
+  }
+
+  // Cameras: from the core chunk, else from another chunk that placed the image.
+  std::unordered_map<image_t, std::vector<uint32_t>> candidates;
+  for (uint32_t k = 0; k < num_chunks; ++k) {
+    for (image_t image : chunks[k].core_images) candidates[image].push_back(k);
+  }
+  for (uint32_t k = 0; k < num_chunks; ++k) {
+    for (image_t image : chunks[k].members) {
+      auto& list = candidates[image];
+      if (list.empty() || list.front() != k) list.push_back(k);
+    }
+  }
+  std::vector<image_t> image_ids;
+  image_ids.reserve(candidates.size());
+  for (const auto& entry : candidates) image_ids.push_back(entry.first);
+  std::sort(image_ids.begin(), image_ids.end());
+
+  std::vector<std::pair<uint32_t, const ImagePrediction*>> image_sources;
+  reconstruction.images.reserve(image_ids.size());
+  for (image_t image_id : image_ids) {
+    const std::vector<uint32_t>& list = candidates[image_id];
+    bool placed = false;
+    for (size_t rank = 0; rank < list.size() && !placed; ++rank) {
+      const uint32_t k = list[rank];
+      if (!result.world_from_chunk[k].has_value()) continue;
+      const ImagePrediction* prediction = prediction_of[k]->FindImage(image_id);
+      if (prediction == nullptr || !prediction->registered) continue;
+      const ChunkPrediction& chunk_prediction = *prediction_of[k];
+      RegisteredImage image;
+      image.image_id = image_id;
+      image.source_chunk = chunks[k].chunk_id;
+      image.component = static_cast<uint32_t>(result.chunk_component[k]);
+      image.cam_from_world =
+          result.world_from_chunk[k]->TransformCameraPose(prediction->cam_from_chunk);
+      const ModelToOriginal& map = prediction->to_original;
+      image.camera.camera_id = image_id;
+      image.camera.convention = chunk_prediction.pixel_convention;
+      image.camera.width = map.original_width > 0
+                               ? map.original_width
+                               : static_cast<int>(std::lround(chunk_prediction.width * map.scale_x));
+      image.camera.height =
+          map.original_height > 0 ? map.original_height
+                                  : static_cast<int>(std::lround(chunk_prediction.height * map.scale_y));
+      image.camera.fx = prediction->K(0, 0) * map.scale_x;
+      image.camera.fy = prediction->K(1, 1) * map.scale_y;
+      image.camera.cx = prediction->K(0, 2) * map.scale_x + map.offset_x;
+      image.camera.cy = prediction->K(1, 2) * map.scale_y + map.offset_y;
+      reconstruction.images.push_back(image);
+      reconstruction.components[image.component].num_images += 1;
+      image_sources.emplace_back(k, prediction);
+      if (rank > 0) ++result.images_from_fallback_chunk;
+      placed = true;
+    }
+    if (!placed) result.unplaced_images.push_back(image_id);
+  }
+  if (!result.unplaced_images.empty()) {
+    LogWarning("{} images could not be placed (no registered prediction in any aligned chunk)",
+               result.unplaced_images.size());
+  }
+
+  if (options_.merge_points) {
+    const int stride = options_.point_stride;
+    const float min_confidence = static_cast<float>(options_.min_point_confidence);
+    std::vector<float> xyz, confidence;
+    std::vector<uint8_t> rgb;
+    for (size_t i = 0; i < image_sources.size(); ++i) {
+      const auto [k, prediction] = image_sources[i];
+      const RegisteredImage& image = reconstruction.images[i];
+      const ChunkPrediction& chunk_prediction = *prediction_of[k];
+      const Sim3d& world_from_chunk = *result.world_from_chunk[k];
+      const Unprojector unproject(*prediction);
+      const auto emit = [&](const Eigen::Vector3d& in_chunk, float c, const uint8_t* color) {
+        const Eigen::Vector3d world = world_from_chunk * in_chunk;
+        xyz.insert(xyz.end(), {static_cast<float>(world.x()), static_cast<float>(world.y()),
+                               static_cast<float>(world.z())});
+        confidence.push_back(c);
+        if (color != nullptr) {
+          rgb.insert(rgb.end(), color, color + 3);
+        } else {
+          rgb.insert(rgb.end(), {0, 0, 0});
+        }
+        reconstruction.point_image.push_back(image.image_id);
+        reconstruction.point_component.push_back(image.component);
+      };
+      if (prediction->IsDense()) {
+        const bool has_color = prediction->colors.rows() > 0;
+        for (int v = 0; v < chunk_prediction.height; v += stride) {
+          for (int u = 0; u < chunk_prediction.width; u += stride) {
+            if (!prediction->valid(v, u)) continue;
+            const float c = prediction->confidence_normalized(v, u);
+            if (c < min_confidence) continue;
+            const Eigen::Index pixel = static_cast<Eigen::Index>(v) * chunk_prediction.width + u;
+            emit(unproject(u, v, prediction->depth(v, u)), c,
+                 has_color ? prediction->colors.row(pixel).data() : nullptr);
+          }
+        }
+      } else {
+        for (const KeypointSample& sample : prediction->keypoints) {
+          if (sample.confidence < min_confidence) continue;
+          emit(unproject(sample.u, sample.v, sample.depth), sample.confidence, nullptr);
+        }
+      }
+    }
+    const Eigen::Index n = static_cast<Eigen::Index>(confidence.size());
+    reconstruction.points =
+        Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, 3, Eigen::RowMajor>>(xyz.data(), n, 3);
+    reconstruction.colors =
+        Eigen::Map<const Eigen::Matrix<uint8_t, Eigen::Dynamic, 3, Eigen::RowMajor>>(rgb.data(), n,
+                                                                                     3);
+    reconstruction.point_confidence = Eigen::Map<const Eigen::VectorXf>(confidence.data(), n);
+  }
+  result.alignments = std::move(alignments);
+  return result;
+}
+
+AssemblyResult ChunkAssembler::Assemble(const std::vector<Chunk>& chunks, const ChunkGraph& graph,
+                                        const AlignmentForest& forest,
+                                        const std::vector<ChunkPrediction>& predictions) const {
+  return Compose(chunks, graph, forest, predictions, AlignEdges(graph, forest, predictions));
+}
+
+}  // namespace g3ar

@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# Installs everything g3ar needs on a fresh Debian 12 machine: the C++ libraries from Debian's
+# packages and a virtual environment (.venv) with the Python packages from PyPI.
+# Idempotent: when everything is present it only checks and returns in a second or two.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+venv="${G3AR_VENV:-$root/.venv}"
+
+debian_packages=(
+  cmake ninja-build g++ pkg-config
+  libeigen3-dev libfmt-dev catch2 nlohmann-json3-dev
+  python3-dev python3-venv
+)
+python_packages=(
+  "numpy>=1.24" "pytest>=7" "scikit-build-core>=0.10" "pybind11>=2.11"
+)
+
+missing=()
+for p in "${debian_packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if ((${#missing[@]})); then
+  echo "setup: installing Debian packages: ${missing[*]}"
+  sudo_cmd=""
+  [[ $(id -u) -ne 0 ]] && sudo_cmd="sudo"
+  $sudo_cmd apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get install -y -qq --no-install-recommends \
+    -o DPkg::Lock::Timeout=600 "${missing[@]}"
+fi
+
+# The interpreter on PATH (pyenv here) reaches PyPI; Debian's /usr/bin/python3 is the fallback.
+python="${G3AR_PYTHON:-$(command -v python3)}"
+if [[ ! -x "$venv/bin/python" ]]; then
+  echo "setup: creating virtual environment $venv from $python"
+  "$python" -m venv "$venv"
+fi
+stamp="$venv/.g3ar-requirements"
+wanted="$(printf '%s\n' "${python_packages[@]}")"
+if [[ ! -f "$stamp" || "$(cat "$stamp")" != "$wanted" ]]; then
+  echo "setup: installing Python packages into $venv"
+  "$venv/bin/python" -m pip install -q --upgrade pip
+  "$venv/bin/python" -m pip install -q "${python_packages[@]}"
+  printf '%s' "$wanted" > "$stamp"
+fi
+echo "setup: ready (venv: $venv)"

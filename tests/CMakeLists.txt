@@ -1,0 +1,28 @@
+find_package(Catch2 2 REQUIRED)
+include(Catch)
+
+# One test executable per stage folder, so a failure names its stage.
+function(g3ar_add_test_suite stage)
+  file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/${stage}/*.cc)
+  add_executable(g3ar_test_${stage} ${sources})
+  target_link_libraries(g3ar_test_${stage} PRIVATE g3ar::g3ar Catch2::Catch2WithMain)
+  target_include_directories(g3ar_test_${stage} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/cpp)
+  catch_discover_tests(g3ar_test_${stage} TEST_PREFIX "${stage}: "
+                       PROPERTIES ENVIRONMENT "G3AR_TEST_TMP=${CMAKE_CURRENT_BINARY_DIR}/tmp")
+endfunction()
+
+foreach(stage core backbone graph merge eval)
+  g3ar_add_test_suite(${stage})
+endforeach()
+
+# examples/cpp_consumer: install this build into a prefix, then configure, build and run an
+# outside project that only knows find_package(g3ar).
+add_test(NAME "install: cpp_consumer builds against the installed package"
+  COMMAND ${CMAKE_COMMAND}
+    -DG3AR_BUILD_DIR=${PROJECT_BINARY_DIR}
+    -DCONSUMER_SOURCE_DIR=${PROJECT_SOURCE_DIR}/examples/cpp_consumer
+    -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer
+    -DGENERATOR=${CMAKE_GENERATOR}
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/cmake/consumer_test.cmake)
+
+add_subdirectory(benchmarks)

@@ -1,0 +1,26 @@
+# Installs the g3ar build at G3AR_BUILD_DIR into a fresh prefix, then builds and runs
+# examples/cpp_consumer against it with nothing but CMAKE_PREFIX_PATH.
+file(REMOVE_RECURSE ${WORK_DIR})
+set(prefix ${WORK_DIR}/prefix)
+
+function(run_step)
+  execute_process(COMMAND ${ARGN} RESULT_VARIABLE result OUTPUT_VARIABLE out ERROR_VARIABLE err)
+  if(NOT result EQUAL 0)
+    message(FATAL_ERROR "step failed (${result}): ${ARGN}\n${out}\n${err}")
+  endif()
+  set(step_output "${out}" PARENT_SCOPE)
+endfunction()
+
+run_step(${CMAKE_COMMAND} --install ${G3AR_BUILD_DIR} --prefix ${prefix} --component devel)
+if(NOT EXISTS ${prefix}/lib/cmake/g3ar/g3arConfig.cmake AND
+   NOT EXISTS ${prefix}/lib64/cmake/g3ar/g3arConfig.cmake)
+  message(FATAL_ERROR "install did not produce g3arConfig.cmake under ${prefix}")
+endif()
+run_step(${CMAKE_COMMAND} -S ${CONSUMER_SOURCE_DIR} -B ${WORK_DIR}/build -G ${GENERATOR}
+         -DCMAKE_PREFIX_PATH=${prefix} -DCMAKE_BUILD_TYPE=Release)
+run_step(${CMAKE_COMMAND} --build ${WORK_DIR}/build)
+run_step(${WORK_DIR}/build/g3ar_consumer)
+message(STATUS "${step_output}")
+if(NOT step_output MATCHES "consumer: ok")
+  message(FATAL_ERROR "g3ar_consumer did not report success:\n${step_output}")
+endif()

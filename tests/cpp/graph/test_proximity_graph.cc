@@ -1,0 +1,71 @@
+#include <catch2/catch.hpp>
+
+#include "g3ar/graph/proximity_graph.h"
+#include "test_utils.h"
+
+using namespace g3ar;
+using Catch::Matchers::Contains;
+
+namespace {
+
+ProximityEdge Edge(image_t a, image_t b, EdgeKind kind, uint32_t inliers, double coverage) {
+  return {a, b, kind, inliers, coverage, inliers * coverage};
+}
+
+}  // namespace
+
+TEST_CASE("proximity graph edges, weights, kinds and components") {
+  ProximityGraph graph(7);
+  graph.AddEdge(Edge(1, 0, EdgeKind::kTemporal, 400, 0.5));
+  graph.AddEdge(Edge(1, 2, EdgeKind::kRetrieval, 300, 0.9));
+  graph.AddEdge(Edge(4, 5, EdgeKind::kPropagation, 250, 0.8));
+  REQUIRE(graph.NumEdges() == 3);
+  REQUIRE(graph.edges()[0].image_id1 == 0);  // stored with the smaller id first
+  REQUIRE(graph.Weight(0, 1) == 200.0);
+  REQUIRE(graph.Weight(2, 1) == 270.0);
+  REQUIRE(graph.Weight(0, 2) == 0.0);
+  REQUIRE(graph.IncidentEdges(1).size() == 2);
+  REQUIRE(graph.CountByKind() == std::vector<size_t>{1, 1, 1, 0});
+  const auto components = graph.Components();
+  REQUIRE(components.size() == 4);
+  REQUIRE(components[0] == std::vector<image_t>{0, 1, 2});
+  REQUIRE(components[1] == std::vector<image_t>{4, 5});
+  REQUIRE(components[2] == std::vector<image_t>{3});
+  const auto labels = graph.ComponentLabels();
+  REQUIRE(labels[5] == 1);
+  REQUIRE(labels[6] == 3);
+}
+
+TEST_CASE("proximity graph rejects bad edges") {
+  ProximityGraph graph(3);
+  graph.AddEdge(Edge(0, 1, EdgeKind::kTemporal, 300, 1.0));
+  REQUIRE_THROWS_WITH(graph.AddEdge(Edge(1, 0, EdgeKind::kRetrieval, 300, 1.0)), Contains("added twice"));
+  REQUIRE_THROWS_WITH(graph.AddEdge(Edge(2, 2, EdgeKind::kTemporal, 300, 1.0)), Contains("to itself"));
+  REQUIRE_THROWS_WITH(graph.AddEdge(Edge(0, 3, EdgeKind::kTemporal, 300, 1.0)), Contains("outside the graph"));
+  ProximityEdge nan_edge = Edge(0, 2, EdgeKind::kTemporal, 300, 1.0);
+  nan_edge.weight = NAN;
+  REQUIRE_THROWS_WITH(graph.AddEdge(nan_edge), Contains("finite and >= 0"));
+  REQUIRE_THROWS_WITH(EdgeKindFromName("spatial"), Contains("unknown edge kind"));
+}
+
+TEST_CASE("proximity graph save/load round-trips every edge field") {
+  const auto dir = testing::FreshTempDir("graph");
+  ProximityGraph graph(5);
+  graph.AddEdge(Edge(0, 1, EdgeKind::kTemporal, 400, 0.5));
+  graph.AddEdge(Edge(3, 1, EdgeKind::kReconnection, 123, 0.25));
+  graph.Save(dir / "graph.bin");
+  const ProximityGraph loaded = ProximityGraph::Load(dir / "graph.bin");
+  REQUIRE(loaded.NumImages() == 5);
+  REQUIRE(loaded.NumEdges() == 2);
+  for (size_t e = 0; e < 2; ++e) {
+    const ProximityEdge& a = graph.edges()[e];
+    const ProximityEdge& b = loaded.edges()[e];
+    REQUIRE(a.image_id1 == b.image_id1);
+    REQUIRE(a.image_id2 == b.image_id2);
+    REQUIRE(a.kind == b.kind);
+    REQUIRE(a.num_inliers == b.num_inliers);
+    REQUIRE(a.coverage == b.coverage);
+    REQUIRE(a.weight == b.weight);
+  }
+  REQUIRE(loaded.FindEdge(1, 3).value() == 1);
+}

@@ -1,0 +1,44 @@
+// Helpers shared by the C++ tests.
+#pragma once
+
+#include <cstdlib>
+#include <filesystem>
+#include <random>
+#include <string>
+
+#include <unistd.h>
+
+#include <Eigen/Geometry>
+
+#include "g3ar/core/sim3.h"
+
+namespace g3ar::testing {
+
+// A fresh, empty folder for one test (under $G3AR_TEST_TMP when ctest sets it).
+inline std::filesystem::path FreshTempDir(const std::string& name) {
+  const char* base = std::getenv("G3AR_TEST_TMP");
+  const std::filesystem::path root =
+      base != nullptr ? std::filesystem::path(base) : std::filesystem::temp_directory_path() / "g3ar_tests";
+  const std::filesystem::path dir = root / (name + "-" + std::to_string(::getpid()));
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  return dir;
+}
+
+inline Eigen::Quaterniond RandomRotation(std::mt19937_64& rng) {
+  std::normal_distribution<double> normal(0.0, 1.0);
+  return Eigen::Quaterniond(normal(rng), normal(rng), normal(rng), normal(rng)).normalized();
+}
+
+inline Sim3d RandomSim3(std::mt19937_64& rng, double max_log_scale = 1.5, double translation = 10.0) {
+  std::uniform_real_distribution<double> uniform(-1.0, 1.0);
+  std::normal_distribution<double> normal(0.0, translation);
+  return Sim3d(std::exp(max_log_scale * uniform(rng)), RandomRotation(rng),
+               Eigen::Vector3d(normal(rng), normal(rng), normal(rng)));
+}
+
+inline double RotationErrorDeg(const Eigen::Quaterniond& a, const Eigen::Quaterniond& b) {
+  return a.angularDistance(b) * 180.0 / M_PI;
+}
+
+}  // namespace g3ar::testing
