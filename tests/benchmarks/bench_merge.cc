@@ -53,7 +53,7 @@ void BenchSolver(int repeats) {
   Sim3SolverOptions worst_case;
   worst_case.tolerance = 0;
   for (const auto& [label, options] : {std::make_pair("defaults", Sim3SolverOptions()),
-                                       std::make_pair("all 20 iterations", worst_case)}) {
+                                       std::make_pair("tolerance 0: until the cost stops changing", worst_case)}) {
     const Sim3Solver solver(options);
     std::vector<double> times;
     Sim3Result result;

@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <random>
-#include <unordered_set>
+#include <map>
 
 #include "g3ar/core/error.h"
 
@@ -113,29 +113,47 @@ SyntheticChunks MakeSyntheticChunks(const SyntheticChunksOptions& options) {
     }
   }
 
-  // Chunks: consecutive cores, grown by the outside images most strongly linked to the core.
-  for (size_t start = 0; start < num_images; start += options.chunk_core_size) {
+  // Chunks: consecutive cores, grown by the outside images most strongly linked to the core,
+  // taken round-robin over the neighbouring chunks they belong to, so that a chunk overlaps all
+  // of its neighbours and not only the strongest one.
+  const size_t core_size = static_cast<size_t>(options.chunk_core_size);
+  for (size_t start = 0; start < num_images; start += core_size) {
     Chunk chunk;
     chunk.chunk_id = static_cast<chunk_t>(scene.chunks.size());
-    const size_t end = std::min(num_images, start + options.chunk_core_size);
+    const size_t end = std::min(num_images, start + core_size);
     for (size_t i = start; i < end; ++i) chunk.core_images.push_back(static_cast<image_t>(i));
-    std::unordered_set<image_t> core(chunk.core_images.begin(), chunk.core_images.end());
-    std::vector<std::pair<double, image_t>> outside;
-    std::unordered_set<image_t> seen;
+    // Best link of each outside image to the core, grouped by the chunk owning the image.
+    std::map<size_t, std::map<image_t, double>> by_owner;
     for (image_t i : chunk.core_images) {
       for (uint32_t e : scene.graph.IncidentEdges(i)) {
         const ProximityEdge& edge = scene.graph.edges()[e];
         const image_t other = edge.image_id1 == i ? edge.image_id2 : edge.image_id1;
-        if (core.count(other) == 0) outside.emplace_back(edge.weight, other);
+        if (other >= start && other < end) continue;
+        double& best = by_owner[other / core_size][other];
+        best = std::max(best, edge.weight);
       }
     }
-    std::sort(outside.begin(), outside.end(), [](const auto& a, const auto& b) {
-      return a.first != b.first ? a.first > b.first : a.second < b.second;
-    });
+    std::vector<std::vector<std::pair<double, image_t>>> queues;
+    for (const auto& [owner, candidates] : by_owner) {
+      std::vector<std::pair<double, image_t>> queue;
+      for (const auto& [image, weight] : candidates) queue.emplace_back(weight, image);
+      std::sort(queue.begin(), queue.end(), [](const auto& a, const auto& b) {
+        return a.first != b.first ? a.first > b.first : a.second < b.second;
+      });
+      queues.push_back(std::move(queue));
+    }
+    std::sort(queues.begin(), queues.end(),
+              [](const auto& a, const auto& b) { return a.front().first > b.front().first; });
     chunk.members = chunk.core_images;
-    for (const auto& [weight, image] : outside) {
-      if (chunk.members.size() >= static_cast<size_t>(options.chunk_max_size)) break;
-      if (seen.insert(image).second) chunk.members.push_back(image);
+    for (size_t round = 0; chunk.members.size() < static_cast<size_t>(options.chunk_max_size); ++round) {
+      bool added = false;
+      for (const auto& queue : queues) {
+        if (round >= queue.size()) continue;
+        if (chunk.members.size() >= static_cast<size_t>(options.chunk_max_size)) break;
+        chunk.members.push_back(queue[round].second);
+        added = true;
+      }
+      if (!added) break;
     }
     scene.chunks.push_back(std::move(chunk));
   }

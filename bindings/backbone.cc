@@ -1,0 +1,125 @@
+#include <pybind11/stl_bind.h>
+
+#include "g3ar/backbone/backbone.h"
+#include "g3ar/backbone/chunk_prediction.h"
+#include "helpers.h"
+
+PYBIND11_MAKE_OPAQUE(std::vector<g3ar::ImagePrediction>)
+
+namespace g3ar::bindings {
+
+void BindBackbone(py::module_& m) {
+  py::enum_<ScaleKind> scale_kind(m, "ScaleKind");
+  scale_kind.value("relative", ScaleKind::kRelative).value("metric", ScaleKind::kMetric);
+  AcceptStringNames(scale_kind, &ScaleKindFromName, &ScaleKindName);
+  py::enum_<ConfidenceKind> confidence_kind(m, "ConfidenceKind");
+  confidence_kind.value("exp_plus_one", ConfidenceKind::kExpPlusOne)
+      .value("sigmoid", ConfidenceKind::kSigmoid)
+      .value("classical", ConfidenceKind::kClassical)
+      .value("other", ConfidenceKind::kOther);
+  AcceptStringNames(confidence_kind, &ConfidenceKindFromName, &ConfidenceKindName);
+
+  py::class_<ModelToOriginal> mapping(
+      m, "ModelToOriginal", "x_orig = scale_x * x_model + offset_x (and likewise for y).");
+  mapping.def(py::init<>())
+      .def_readwrite("scale_x", &ModelToOriginal::scale_x)
+      .def_readwrite("scale_y", &ModelToOriginal::scale_y)
+      .def_readwrite("offset_x", &ModelToOriginal::offset_x)
+      .def_readwrite("offset_y", &ModelToOriginal::offset_y)
+      .def_readwrite("original_width", &ModelToOriginal::original_width)
+      .def_readwrite("original_height", &ModelToOriginal::original_height)
+      .def("apply", &ModelToOriginal::Apply, py::arg("model_pixel"))
+      .def("invert", &ModelToOriginal::Invert, py::arg("original_pixel"));
+  MakeDataclass(mapping);
+
+  py::class_<ImagePrediction> image(
+      m, "ImagePrediction",
+      "One image of a chunk prediction. Rasters are numpy views (H, W); assign new arrays to "
+      "change them. Sparse samples are set with set_keypoints().");
+  image.def(py::init<>())
+      .def_readwrite("image_id", &ImagePrediction::image_id)
+      .def_readwrite("registered", &ImagePrediction::registered)
+      .def_readwrite("cam_from_chunk", &ImagePrediction::cam_from_chunk)
+      .def_readwrite("K", &ImagePrediction::K)
+      .def_readwrite("to_original", &ImagePrediction::to_original)
+      .def_readwrite("depth", &ImagePrediction::depth)
+      .def_readwrite("confidence", &ImagePrediction::confidence)
+      .def_readwrite("confidence_normalized", &ImagePrediction::confidence_normalized)
+      .def_readwrite("valid", &ImagePrediction::valid)
+      .def_readwrite("points", &ImagePrediction::points)
+      .def_readwrite("colors", &ImagePrediction::colors)
+      .def_property_readonly("is_dense", &ImagePrediction::IsDense)
+      .def_property_readonly("num_keypoints", [](const ImagePrediction& p) { return p.keypoints.size(); })
+      .def_property_readonly("keypoint_ids",
+                             [](const ImagePrediction& p) {
+                               Eigen::Matrix<uint32_t, Eigen::Dynamic, 1> ids(p.keypoints.size());
+                               for (size_t k = 0; k < p.keypoints.size(); ++k) ids[k] = p.keypoints[k].keypoint_id;
+                               return ids;
+                             })
+      .def_property_readonly("keypoint_uv",
+                             [](const ImagePrediction& p) {
+                               Eigen::Matrix<double, Eigen::Dynamic, 2, Eigen::RowMajor> uv(p.keypoints.size(), 2);
+                               for (size_t k = 0; k < p.keypoints.size(); ++k) uv.row(k) << p.keypoints[k].u, p.keypoints[k].v;
+                               return uv;
+                             })
+      .def_property_readonly("keypoint_depth",
+                             [](const ImagePrediction& p) {
+                               Eigen::VectorXd depth(p.keypoints.size());
+                               for (size_t k = 0; k < p.keypoints.size(); ++k) depth[k] = p.keypoints[k].depth;
+                               return depth;
+                             })
+      .def_property_readonly("keypoint_confidence",
+                             [](const ImagePrediction& p) {
+                               Eigen::VectorXf confidence(p.keypoints.size());
+                               for (size_t k = 0; k < p.keypoints.size(); ++k) confidence[k] = p.keypoints[k].confidence;
+                               return confidence;
+                             })
+      .def("set_keypoints",
+           [](ImagePrediction& p, const Eigen::Matrix<uint32_t, Eigen::Dynamic, 1>& ids,
+              const Eigen::Matrix<double, Eigen::Dynamic, 2, Eigen::RowMajor>& uv, const Eigen::VectorXd& depth,
+              const Eigen::VectorXf& confidence) {
+             const Eigen::Index n = ids.size();
+             G3AR_CHECK_ARG(uv.rows() == n && depth.size() == n && confidence.size() == n,
+                            "set_keypoints: {} ids but {} uv rows, {} depths, {} confidences", n, uv.rows(),
+                            depth.size(), confidence.size());
+             p.keypoints.resize(n);
+             for (Eigen::Index k = 0; k < n; ++k) {
+               p.keypoints[k] = {ids[k], confidence[k], uv(k, 0), uv(k, 1), depth[k]};
+             }
+           },
+           py::arg("ids"), py::arg("uv"), py::arg("depth"), py::arg("confidence"))
+      .def("point_in_chunk", &ImagePrediction::PointInChunk, py::arg("u"), py::arg("v"), py::arg("depth"),
+           "X_chunk = chunk_from_cam (depth K^-1 [u, v, 1])")
+      .def("__repr__", [](const ImagePrediction& p) {
+        return "ImagePrediction(image_id=" + std::to_string(p.image_id) +
+               ", registered=" + (p.registered ? "True" : "False") +
+               (p.IsDense() ? ", dense " + std::to_string(p.depth.rows()) + "x" + std::to_string(p.depth.cols())
+                            : ", " + std::to_string(p.keypoints.size()) + " keypoints") + ")";
+      });
+
+  py::bind_vector<std::vector<ImagePrediction>>(m, "ImagePredictionList");
+
+  py::class_<ChunkPrediction>(m, "ChunkPrediction", "A backbone's prediction of one chunk.")
+      .def(py::init<>())
+      .def_readwrite("chunk_id", &ChunkPrediction::chunk_id)
+      .def_readwrite("backbone", &ChunkPrediction::backbone)
+      .def_readwrite("height", &ChunkPrediction::height)
+      .def_readwrite("width", &ChunkPrediction::width)
+      .def_readwrite("scale_kind", &ChunkPrediction::scale_kind)
+      .def_readwrite("confidence_kind", &ChunkPrediction::confidence_kind)
+      .def_readwrite("pixel_convention", &ChunkPrediction::pixel_convention)
+      .def_readwrite("images", &ChunkPrediction::images)
+      .def("check", &ChunkPrediction::Check)
+      .def("find_image", &ChunkPrediction::FindImage, py::arg("image_id"),
+           py::return_value_policy::reference_internal)
+      .def_property_readonly("num_registered", &ChunkPrediction::NumRegistered)
+      .def("save", &ChunkPrediction::Save, py::arg("path"))
+      .def_static("load", &ChunkPrediction::Load, py::arg("path"))
+      .def("__repr__", [](const ChunkPrediction& p) {
+        return "ChunkPrediction(chunk_id=" + std::to_string(p.chunk_id) + ", backbone='" + p.backbone +
+               "', images=" + std::to_string(p.images.size()) + ", resolution=" + std::to_string(p.height) +
+               "x" + std::to_string(p.width) + ")";
+      });
+}
+
+}  // namespace g3ar::bindings

@@ -1,0 +1,25 @@
+// g3ar._core: the C++ library for Python. The bindings mirror the library's stages.
+#include <pybind11/pybind11.h>
+
+namespace py = pybind11;
+
+namespace g3ar::bindings {
+void BindCore(py::module_& m);
+void BindBackbone(py::module_& m);
+void BindGraph(py::module_& m);
+void BindChunking(py::module_& m);
+void BindMerge(py::module_& m);
+void BindEval(py::module_& m);
+void BindSynth(py::module_& m);
+}  // namespace g3ar::bindings
+
+PYBIND11_MODULE(_core, m) {
+  m.doc() = "g3ar: graph-guided neural visual geometry for aerial registration (C++ core)";
+  g3ar::bindings::BindCore(m);
+  g3ar::bindings::BindBackbone(m);
+  g3ar::bindings::BindGraph(m);
+  g3ar::bindings::BindChunking(m);
+  g3ar::bindings::BindMerge(m);
+  g3ar::bindings::BindEval(m);
+  g3ar::bindings::BindSynth(m);
+}

@@ -1,0 +1,29 @@
+"""g3ar: graph-guided neural visual geometry for scalable multi-flight aerial registration.
+
+The C++ library through pybind11: geometry (Rigid3d, Sim3d, Camera), the image collection, the
+proximity graph, chunks, chunk predictions, the merge stage (Sim3Solver, ChunkGraph,
+ChunkAssembler) and the evaluation metrics. Arrays are numpy, options are keyword-constructible:
+
+    import g3ar
+    scene = g3ar.make_synthetic_chunks(g3ar.SyntheticChunksOptions(seed=1))
+    graph = g3ar.ChunkGraph(scene.chunks, scene.graph)
+    forest = g3ar.build_alignment_forest(graph, "mst")
+    result = g3ar.ChunkAssembler().assemble(scene.chunks, graph, forest, scene.predictions)
+    print(g3ar.evaluate_poses(result.reconstruction, scene.ground_truth))
+
+C++ log messages go to Python's logging module, logger "g3ar".
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+from . import _core
+from ._core import *  # noqa: F401,F403
+
+_core._route_logs_to_python()
+
+try:
+    __version__ = version("g3ar")
+except PackageNotFoundError:  # running from a source tree
+    __version__ = "0.0.0+unknown"
+
+__all__ = [name for name in dir(_core) if not name.startswith("_")]
