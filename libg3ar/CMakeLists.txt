@@ -1,4 +1,7 @@
 # One library, g3ar::g3ar; each stage (one folder under include/g3ar/ and src/) adds its sources.
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+
 add_library(g3ar)
 add_library(g3ar::g3ar ALIAS g3ar)
 
@@ -20,8 +23,6 @@ endif()
 set_target_properties(g3ar PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR})
 
 # Installation: headers, library, and a relocatable g3arConfig.cmake for find_package(g3ar).
-include(GNUInstallDirs)
-include(CMakePackageConfigHelpers)
 install(DIRECTORY include/g3ar DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} COMPONENT devel)
 install(TARGETS g3ar EXPORT g3arTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT devel
