@@ -4,6 +4,7 @@
 #include <unordered_set>
 
 #include "g3ar/core/binary_io.h"
+#include "g3ar/core/enum_names.h"
 #include "g3ar/core/error.h"
 
 namespace g3ar {
@@ -60,10 +61,8 @@ const char* ScaleKindName(ScaleKind kind) {
 }
 
 ScaleKind ScaleKindFromName(const std::string& name) {
-  if (name == "relative") return ScaleKind::kRelative;
-  if (name == "metric") return ScaleKind::kMetric;
-  G3AR_CHECK_ARG(false, "unknown scale kind '{}' (relative | metric)", name);
-  return ScaleKind::kRelative;
+  return EnumFromName(name, std::array{ScaleKind::kRelative, ScaleKind::kMetric}, &ScaleKindName,
+                      "scale kind");
 }
 
 const char* ConfidenceKindName(ConfidenceKind kind) {
@@ -81,13 +80,10 @@ const char* ConfidenceKindName(ConfidenceKind kind) {
 }
 
 ConfidenceKind ConfidenceKindFromName(const std::string& name) {
-  for (ConfidenceKind kind : {ConfidenceKind::kExpPlusOne, ConfidenceKind::kSigmoid,
-                              ConfidenceKind::kClassical, ConfidenceKind::kOther}) {
-    if (name == ConfidenceKindName(kind)) return kind;
-  }
-  G3AR_CHECK_ARG(false, "unknown confidence kind '{}' (exp_plus_one | sigmoid | classical | other)",
-                 name);
-  return ConfidenceKind::kOther;
+  return EnumFromName(name,
+                      std::array{ConfidenceKind::kExpPlusOne, ConfidenceKind::kSigmoid,
+                                 ConfidenceKind::kClassical, ConfidenceKind::kOther},
+                      &ConfidenceKindName, "confidence kind");
 }
 
 bool ModelToOriginal::operator==(const ModelToOriginal& other) const {

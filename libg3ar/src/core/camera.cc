@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "g3ar/core/enum_names.h"
 #include "g3ar/core/error.h"
 
 namespace g3ar {
@@ -17,10 +18,9 @@ const char* PixelConventionName(PixelConvention convention) {
 }
 
 PixelConvention PixelConventionFromName(const std::string& name) {
-  if (name == "integer_centers") return PixelConvention::kIntegerCenters;
-  if (name == "half_centers") return PixelConvention::kHalfCenters;
-  G3AR_CHECK_ARG(false, "unknown pixel convention '{}' (integer_centers | half_centers)", name);
-  return PixelConvention::kIntegerCenters;
+  return EnumFromName(name,
+                      std::array{PixelConvention::kIntegerCenters, PixelConvention::kHalfCenters},
+                      &PixelConventionName, "pixel convention");
 }
 
 Camera Camera::FromFieldOfView(int width, int height, double horizontal_fov_deg,

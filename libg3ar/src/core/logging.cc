@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <mutex>
 
+#include "g3ar/core/enum_names.h"
 #include "g3ar/core/error.h"
 
 namespace g3ar {
@@ -32,12 +33,10 @@ const char* LogLevelName(LogLevel level) {
 }
 
 LogLevel LogLevelFromName(const std::string& name) {
-  for (LogLevel level : {LogLevel::kDebug, LogLevel::kInfo, LogLevel::kWarning, LogLevel::kError,
-                         LogLevel::kOff}) {
-    if (name == LogLevelName(level)) return level;
-  }
-  G3AR_CHECK_ARG(false, "unknown log level '{}' (debug | info | warning | error | off)", name);
-  return LogLevel::kInfo;
+  return EnumFromName(name,
+                      std::array{LogLevel::kDebug, LogLevel::kInfo, LogLevel::kWarning,
+                                 LogLevel::kError, LogLevel::kOff},
+                      &LogLevelName, "log level");
 }
 
 void SetLogLevel(LogLevel level) { g_level.store(level); }

@@ -5,6 +5,7 @@
 #include <numeric>
 
 #include "g3ar/core/binary_io.h"
+#include "g3ar/core/enum_names.h"
 #include "g3ar/core/error.h"
 
 namespace g3ar {
@@ -30,12 +31,10 @@ const char* EdgeKindName(EdgeKind kind) {
 }
 
 EdgeKind EdgeKindFromName(const std::string& name) {
-  for (int k = 0; k < kNumEdgeKinds; ++k) {
-    if (name == EdgeKindName(static_cast<EdgeKind>(k))) return static_cast<EdgeKind>(k);
-  }
-  G3AR_CHECK_ARG(false, "unknown edge kind '{}' (temporal | retrieval | propagation | reconnection)",
-                 name);
-  return EdgeKind::kTemporal;
+  return EnumFromName(name,
+                      std::array{EdgeKind::kTemporal, EdgeKind::kRetrieval, EdgeKind::kPropagation,
+                                 EdgeKind::kReconnection},
+                      &EdgeKindName, "edge kind");
 }
 
 void ProximityGraph::AddEdge(const ProximityEdge& edge) {

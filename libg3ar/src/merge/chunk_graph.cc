@@ -4,6 +4,7 @@
 #include <numeric>
 #include <unordered_map>
 
+#include "g3ar/core/enum_names.h"
 #include "g3ar/core/error.h"
 
 namespace g3ar {
@@ -242,14 +243,11 @@ const char* AlignmentTopologyName(AlignmentTopology topology) {
 }
 
 AlignmentTopology AlignmentTopologyFromName(const std::string& name) {
-  for (AlignmentTopology topology :
-       {AlignmentTopology::kMaximumSpanningTree, AlignmentTopology::kTemporalChain,
-        AlignmentTopology::kSimilarityPath}) {
-    if (name == AlignmentTopologyName(topology)) return topology;
-  }
-  G3AR_CHECK_ARG(false, "unknown alignment topology '{}' (mst | temporal_chain | similarity_path)",
-                 name);
-  return AlignmentTopology::kMaximumSpanningTree;
+  return EnumFromName(name,
+                      std::array{AlignmentTopology::kMaximumSpanningTree,
+                                 AlignmentTopology::kTemporalChain,
+                                 AlignmentTopology::kSimilarityPath},
+                      &AlignmentTopologyName, "alignment topology");
 }
 
 int AlignmentForest::MaxDepth() const {

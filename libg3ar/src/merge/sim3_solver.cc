@@ -7,6 +7,7 @@
 #include <Eigen/Eigenvalues>
 #include <Eigen/SVD>
 
+#include "g3ar/core/enum_names.h"
 #include "g3ar/core/error.h"
 
 namespace g3ar {
@@ -200,11 +201,8 @@ const char* RobustKernelName(RobustKernel kernel) {
 }
 
 RobustKernel RobustKernelFromName(const std::string& name) {
-  for (RobustKernel kernel : {RobustKernel::kNone, RobustKernel::kHuber, RobustKernel::kCauchy}) {
-    if (name == RobustKernelName(kernel)) return kernel;
-  }
-  G3AR_CHECK_ARG(false, "unknown robust kernel '{}' (none | huber | cauchy)", name);
-  return RobustKernel::kHuber;
+  return EnumFromName(name, std::array{RobustKernel::kNone, RobustKernel::kHuber, RobustKernel::kCauchy},
+                      &RobustKernelName, "robust kernel");
 }
 
 void Sim3SolverOptions::Check() const {
