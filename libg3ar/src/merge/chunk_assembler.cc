@@ -6,6 +6,7 @@
 
 #include "g3ar/core/error.h"
 #include "g3ar/core/logging.h"
+#include "g3ar/core/progress.h"
 #include "g3ar/core/threading.h"
 
 namespace g3ar {
@@ -224,6 +225,7 @@ std::vector<EdgeAlignment> ChunkAssembler::AlignEdges(
     if (forest.parent[chunk] >= 0) children.push_back(chunk);
   }
   std::vector<EdgeAlignment> alignments(children.size());
+  ProgressReporter progress("align chunks", children.size());
   ParallelFor(children.size(), options_.num_threads, [&](size_t k) {
     const uint32_t child_index = children[k];
     const uint32_t parent_index = static_cast<uint32_t>(forest.parent[child_index]);
@@ -243,7 +245,9 @@ std::vector<EdgeAlignment> ChunkAssembler::AlignEdges(
                                                        : alignment.parent_chunk);
     }
     alignment.graph_edge = forest.parent_edge[child_index];
+    progress.Advance();
   });
+  progress.Finish();
   return alignments;
 }
 

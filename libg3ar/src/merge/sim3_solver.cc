@@ -147,28 +147,27 @@ class CenteredCorrespondences {
  public:
   CenteredCorrespondences(const Eigen::Ref<const Points3d>& source,
                           const Eigen::Ref<const Points3d>& target, const Eigen::VectorXd& weights)
-      : source_(source), target_(target), weights_(weights) {
+      : weights_(weights), data_(6 * static_cast<size_t>(source.rows())) {
     const double total = weights.sum();
     source_center_ = (source.transpose() * weights) / total;
     target_center_ = (target.transpose() * weights) / total;
-  }
-
-  Eigen::Index size() const { return source_.rows(); }
-  double weight(Eigen::Index i) const { return weights_[i]; }
-  void Get(Eigen::Index i, double s[3], double t[3]) const {
-    for (int k = 0; k < 3; ++k) {
-      s[k] = source_(i, k) - source_center_[k];
-      t[k] = target_(i, k) - target_center_[k];
+    // Interleaved (s, t) per point: one sequential stream for every pass.
+    double* out = data_.data();
+    for (Eigen::Index i = 0; i < source.rows(); ++i, out += 6) {
+      for (int k = 0; k < 3; ++k) {
+        out[k] = source(i, k) - source_center_[k];
+        out[3 + k] = target(i, k) - target_center_[k];
+      }
     }
   }
+
+  Eigen::Index size() const { return weights_.size(); }
+  const double* source(Eigen::Index i) const { return data_.data() + 6 * i; }
+  const double* target(Eigen::Index i) const { return data_.data() + 6 * i + 3; }
   // Moments with the given per-point weights, spread checked; the closed-form fit.
   Sim3d InitialFit(bool estimate_scale) const {
     Moments moments;
-    double s[3], t[3];
-    for (Eigen::Index i = 0; i < size(); ++i) {
-      Get(i, s, t);
-      moments.Add<true>(weights_[i], s, t);
-    }
+    for (Eigen::Index i = 0; i < size(); ++i) moments.Add<true>(weights_[i], source(i), target(i));
     CheckSpread(moments.source_source, moments.source, moments.weight, "source");
     CheckSpread(moments.target_target, moments.target, moments.weight, "target");
     return UmeyamaFromMoments(moments, estimate_scale);
@@ -180,11 +179,62 @@ class CenteredCorrespondences {
   }
 
  private:
-  const Eigen::Ref<const Points3d>& source_;
-  const Eigen::Ref<const Points3d>& target_;
   const Eigen::VectorXd& weights_;
+  std::vector<double> data_;
   Eigen::Vector3d source_center_, target_center_;
 };
+
+struct FinalStats {
+  double weighted_squares = 0, weight_sum = 0;
+  Eigen::Index inliers = 0;
+  std::vector<double> residuals;
+};
+
+// One pass under transform `t`: the robust cost, and either the reweighted moments for the next
+// fit (`next`) or the final statistics (`final_stats`). Templated on the kernel so the per-point
+// loop has no branch on it.
+template <RobustKernel kKernel>
+double EvaluatePass(const CenteredCorrespondences& points, const Eigen::VectorXd& weights,
+                    double delta, const Sim3d& t, Moments* next, FinalStats* final_stats) {
+  const Eigen::Matrix3d sr = t.scale * t.rotation.toRotationMatrix();
+  const Eigen::Vector3d tr = t.translation;
+  double cost = 0;
+  Moments local;  // accumulated in registers, not through the pointer
+  const Eigen::Index n = points.size();
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const double* s = points.source(i);
+    const double* d = points.target(i);
+    const double e0 = d[0] - (sr(0, 0) * s[0] + sr(0, 1) * s[1] + sr(0, 2) * s[2] + tr[0]);
+    const double e1 = d[1] - (sr(1, 0) * s[0] + sr(1, 1) * s[1] + sr(1, 2) * s[2] + tr[1]);
+    const double e2 = d[2] - (sr(2, 0) * s[0] + sr(2, 1) * s[1] + sr(2, 2) * s[2] + tr[2]);
+    const double residual = std::sqrt(e0 * e0 + e1 * e1 + e2 * e2);
+    cost += weights[i] * KernelCost(kKernel, delta, residual);
+    const double w = weights[i] * KernelWeight(kKernel, delta, residual);
+    if (next != nullptr) local.Add<false>(w, s, d);
+    if (final_stats != nullptr) {
+      final_stats->weighted_squares += w * residual * residual;
+      final_stats->weight_sum += w;
+      final_stats->inliers += residual <= delta ? 1 : 0;
+      final_stats->residuals[i] = residual;
+    }
+  }
+  if (next != nullptr) *next = local;
+  return cost;
+}
+
+double Evaluate(RobustKernel kernel, const CenteredCorrespondences& points,
+                const Eigen::VectorXd& weights, double delta, const Sim3d& t, Moments* next,
+                FinalStats* final_stats) {
+  switch (kernel) {
+    case RobustKernel::kNone:
+      return EvaluatePass<RobustKernel::kNone>(points, weights, delta, t, next, final_stats);
+    case RobustKernel::kHuber:
+      return EvaluatePass<RobustKernel::kHuber>(points, weights, delta, t, next, final_stats);
+    case RobustKernel::kCauchy:
+      return EvaluatePass<RobustKernel::kCauchy>(points, weights, delta, t, next, final_stats);
+  }
+  return 0.0;
+}
 
 }  // namespace
 
@@ -308,46 +358,15 @@ Sim3Result Sim3Solver::SolveFiltered(const Eigen::Ref<const Points3d>& source,
   const RobustKernel kernel = options_.kernel;
   const double delta = options_.delta;
 
-  // One pass: residuals under `t`, the robust cost, and the reweighted moments for the next fit
-  // (or, with `residuals`, the final statistics).
-  struct FinalStats {
-    double weighted_squares = 0, weight_sum = 0;
-    Eigen::Index inliers = 0;
-    std::vector<double> residuals;
-  };
-  const auto evaluate = [&](const Sim3d& t, Moments* next, FinalStats* final_stats) {
-    const Eigen::Matrix3d sr = t.scale * t.rotation.toRotationMatrix();
-    const Eigen::Vector3d tr = t.translation;
-    double cost = 0;
-    double s[3], d[3];
-    for (Eigen::Index i = 0; i < n; ++i) {
-      points.Get(i, s, d);
-      const double e0 = d[0] - (sr(0, 0) * s[0] + sr(0, 1) * s[1] + sr(0, 2) * s[2] + tr[0]);
-      const double e1 = d[1] - (sr(1, 0) * s[0] + sr(1, 1) * s[1] + sr(1, 2) * s[2] + tr[1]);
-      const double e2 = d[2] - (sr(2, 0) * s[0] + sr(2, 1) * s[1] + sr(2, 2) * s[2] + tr[2]);
-      const double residual = std::sqrt(e0 * e0 + e1 * e1 + e2 * e2);
-      cost += weights[i] * KernelCost(kernel, delta, residual);
-      const double w = weights[i] * KernelWeight(kernel, delta, residual);
-      if (next != nullptr) next->Add<false>(w, s, d);
-      if (final_stats != nullptr) {
-        final_stats->weighted_squares += w * residual * residual;
-        final_stats->weight_sum += w;
-        final_stats->inliers += residual <= delta ? 1 : 0;
-        final_stats->residuals[i] = residual;
-      }
-    }
-    return cost;
-  };
-
   if (kernel == RobustKernel::kNone) {
     result.stats.converged = true;
   } else {
     Moments moments;
-    double cost = evaluate(transform, &moments, nullptr);
+    double cost = Evaluate(kernel, points, weights, delta, transform, &moments, nullptr);
     for (int iteration = 0; iteration < options_.max_iterations; ++iteration) {
       transform = UmeyamaFromMoments(moments, options_.estimate_scale);
       moments = Moments();
-      const double new_cost = evaluate(transform, &moments, nullptr);
+      const double new_cost = Evaluate(kernel, points, weights, delta, transform, &moments, nullptr);
       result.stats.iterations = iteration + 1;
       const bool converged = std::abs(cost - new_cost) <= options_.tolerance * new_cost;
       cost = new_cost;
@@ -360,7 +379,7 @@ Sim3Result Sim3Solver::SolveFiltered(const Eigen::Ref<const Points3d>& source,
 
   FinalStats final_stats;
   final_stats.residuals.resize(n);
-  result.stats.final_cost = evaluate(transform, nullptr, &final_stats);
+  result.stats.final_cost = Evaluate(kernel, points, weights, delta, transform, nullptr, &final_stats);
   result.stats.inlier_fraction = static_cast<double>(final_stats.inliers) / static_cast<double>(n);
   result.stats.rms_residual = final_stats.weight_sum > 0
                                   ? std::sqrt(final_stats.weighted_squares / final_stats.weight_sum)
