@@ -10,3 +10,23 @@ pybind11_add_module(_core
   module.cc core.cc backbone.cc graph.cc chunking.cc merge.cc eval.cc synth.cc)
 target_link_libraries(_core PRIVATE g3ar::g3ar)
 install(TARGETS _core LIBRARY DESTINATION g3ar COMPONENT python)
+
+# Type stubs (_core.pyi) generated from the built module with pybind11-stubgen, shipped with
+# py.typed so editors and type checkers see the API.
+execute_process(COMMAND ${Python3_EXECUTABLE} -c "import pybind11_stubgen"
+                RESULT_VARIABLE stubgen_missing OUTPUT_QUIET ERROR_QUIET)
+if(stubgen_missing)
+  message(WARNING "pybind11-stubgen not found for ${Python3_EXECUTABLE}: no type stubs")
+else()
+  set(stub_dir ${CMAKE_CURRENT_BINARY_DIR}/stubs)
+  add_custom_command(TARGET _core POST_BUILD
+    COMMAND ${CMAKE_COMMAND} -E rm -rf ${stub_dir}
+    COMMAND ${CMAKE_COMMAND} -E make_directory ${stub_dir}/import/g3ar
+    COMMAND ${CMAKE_COMMAND} -E copy $<TARGET_FILE:_core> ${stub_dir}/import/g3ar/
+    COMMAND ${CMAKE_COMMAND} -E touch ${stub_dir}/import/g3ar/__init__.py
+    COMMAND ${CMAKE_COMMAND} -E env PYTHONPATH=${stub_dir}/import
+            ${Python3_EXECUTABLE} -m pybind11_stubgen g3ar._core -o ${stub_dir}/out --exit-code
+    COMMENT "Generating type stubs for g3ar._core"
+    VERBATIM)
+  install(FILES ${stub_dir}/out/g3ar/_core.pyi DESTINATION g3ar COMPONENT python)
+endif()

@@ -151,9 +151,10 @@ void BindCamera(py::module_& m) {
       .def_readwrite("k2", &Camera::k2)
       .def_readwrite("convention", &Camera::convention)
       .def_static("from_field_of_view", &Camera::FromFieldOfView, py::arg("width"), py::arg("height"),
-                  py::arg("horizontal_fov_deg"), py::arg("convention") = PixelConvention::kIntegerCenters)
+                  py::arg("horizontal_fov_deg"),
+                  py::arg_v("convention", PixelConvention::kIntegerCenters, "PixelConvention.integer_centers"))
       .def_static("from_K", &Camera::FromK, py::arg("K"), py::arg("width"), py::arg("height"),
-                  py::arg("convention") = PixelConvention::kIntegerCenters)
+                  py::arg_v("convention", PixelConvention::kIntegerCenters, "PixelConvention.integer_centers"))
       .def("K", &Camera::K)
       .def("check", &Camera::Check)
       .def("img_from_cam", &Camera::ImgFromCam, py::arg("point_in_cam"))
@@ -203,11 +204,11 @@ void BindImageCollection(py::module_& m) {
                               "The survey's images: one id space, flights, frame order, priors.")
       .def(py::init<>())
       .def_static("from_folders", &ImageCollection::FromFolders, py::arg("images_root"),
-                  py::arg("options") = ImageCollectionOptions())
+                  py::arg_v("options", ImageCollectionOptions(), "ImageCollectionOptions()"))
       .def_static("from_manifest", &ImageCollection::FromManifest, py::arg("manifest_csv"),
-                  py::arg("images_root"), py::arg("options") = ImageCollectionOptions())
+                  py::arg("images_root"), py::arg_v("options", ImageCollectionOptions(), "ImageCollectionOptions()"))
       .def_static("from_dataset", &ImageCollection::FromDataset, py::arg("dataset_root"),
-                  py::arg("options") = ImageCollectionOptions())
+                  py::arg_v("options", ImageCollectionOptions(), "ImageCollectionOptions()"))
       .def_static("from_images", &ImageCollection::FromImages, py::arg("images"),
                   py::arg("sequence_names"), py::arg("images_root") = std::filesystem::path())
       .def_property_readonly("num_images", &ImageCollection::NumImages)

@@ -30,7 +30,7 @@ void BindGraph(py::module_& m) {
            [](ProximityGraph& g, image_t i, image_t j, double weight, EdgeKind kind, uint32_t inliers,
               double coverage) { g.AddEdge({i, j, kind, inliers, coverage, weight}); },
            py::arg("image_id1"), py::arg("image_id2"), py::arg("weight"),
-           py::arg("kind") = EdgeKind::kRetrieval, py::arg("num_inliers") = 0, py::arg("coverage") = 1.0)
+           py::arg_v("kind", EdgeKind::kRetrieval, "EdgeKind.retrieval"), py::arg("num_inliers") = 0, py::arg("coverage") = 1.0)
       .def_static("from_arrays",
                   [](size_t num_images, const EdgeArray& pairs, const Eigen::VectorXd& weights,
                      const std::optional<std::vector<EdgeKind>>& kinds,

@@ -46,7 +46,7 @@ void BindSolver(py::module_& m) {
       });
 
   py::class_<Sim3Solver>(m, "Sim3Solver", "Confidence-weighted Umeyama + IRLS with a robust kernel.")
-      .def(py::init<const Sim3SolverOptions&>(), py::arg("options") = Sim3SolverOptions())
+      .def(py::init<const Sim3SolverOptions&>(), py::arg_v("options", Sim3SolverOptions(), "Sim3SolverOptions()"))
       .def_property_readonly("options", &Sim3Solver::options)
       .def("solve",
            [](const Sim3Solver& solver, const Eigen::Ref<const Points3d>& source,
@@ -113,7 +113,7 @@ void BindChunkGraph(py::module_& m) {
       .def_property_readonly("max_depth", &AlignmentForest::MaxDepth)
       .def("tree_edges", &AlignmentForest::TreeEdges);
   m.def("build_alignment_forest", &BuildAlignmentForest, py::arg("graph"),
-        py::arg("topology") = AlignmentTopology::kMaximumSpanningTree);
+        py::arg_v("topology", AlignmentTopology::kMaximumSpanningTree, "AlignmentTopology.mst"));
   m.def("root_forest_at_centers", &RootForestAtCenters, py::arg("graph"), py::arg("edges"));
 }
 
@@ -177,7 +177,7 @@ void BindAssembler(py::module_& m) {
 
   py::class_<ChunkAssembler>(m, "ChunkAssembler",
                              "Aligns chunks along a forest and assembles one Reconstruction.")
-      .def(py::init<const ChunkAssemblerOptions&>(), py::arg("options") = ChunkAssemblerOptions())
+      .def(py::init<const ChunkAssemblerOptions&>(), py::arg_v("options", ChunkAssemblerOptions(), "ChunkAssemblerOptions()"))
       .def_property_readonly("options", &ChunkAssembler::options)
       .def("assemble", &ChunkAssembler::Assemble, py::arg("chunks"), py::arg("graph"), py::arg("forest"),
            py::arg("predictions"), py::call_guard<py::gil_scoped_release>())

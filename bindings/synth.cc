@@ -41,7 +41,7 @@ void BindSynth(py::module_& m) {
       .def_readonly("predictions", &SyntheticChunks::predictions)
       .def_readonly("chunk_from_world", &SyntheticChunks::chunk_from_world)
       .def_readonly("landmarks", &SyntheticChunks::landmarks);
-  m.def("make_synthetic_chunks", &MakeSyntheticChunks, py::arg("options") = SyntheticChunksOptions(),
+  m.def("make_synthetic_chunks", &MakeSyntheticChunks, py::arg_v("options", SyntheticChunksOptions(), "SyntheticChunksOptions()"),
         py::call_guard<py::gil_scoped_release>());
   m.def("synthetic_terrain_height", &SyntheticTerrainHeight, py::arg("x"), py::arg("y"), py::arg("amplitude"));
 }

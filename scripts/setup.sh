@@ -12,7 +12,7 @@ debian_packages=(
   python3-dev python3-venv
 )
 python_packages=(
-  "numpy>=1.24" "pytest>=7" "scikit-build-core>=0.10" "pybind11>=2.11"
+  "numpy>=1.24" "pytest>=7" "scikit-build-core>=0.10" "pybind11>=2.11" "pybind11-stubgen>=2.5"
 )
 
 missing=()

@@ -87,3 +87,12 @@ def test_cpp_logs_reach_python_logging(caplog):
     g3ar.ChunkAssembler().assemble(scene.chunks, graph, forest, scene.predictions[1:])
     assert any("could not be placed" in r.getMessage() or "separate component" in r.getMessage()
                for r in caplog.records)
+
+
+def test_package_ships_type_stubs():
+    from pathlib import Path
+    package = Path(g3ar.__file__).parent
+    assert (package / "py.typed").exists()
+    stub = (package / "_core.pyi").read_text()
+    for name in ["class Sim3Solver", "class ChunkAssembler", "def evaluate_poses", "class ChunkPrediction"]:
+        assert name in stub
