@@ -159,6 +159,7 @@ void BindAssembler(py::module_& m) {
       .def_readonly("world_from_chunk", &AssemblyResult::world_from_chunk)
       .def_readonly("chunk_component", &AssemblyResult::chunk_component)
       .def_readonly("missing_chunks", &AssemblyResult::missing_chunks)
+      .def_readonly("rejected_predictions", &AssemblyResult::rejected_predictions)
       .def_readonly("unplaced_images", &AssemblyResult::unplaced_images)
       .def_readonly("images_from_fallback_chunk", &AssemblyResult::images_from_fallback_chunk)
       .def_property_readonly("num_failed_alignments", &AssemblyResult::NumFailedAlignments)

@@ -93,3 +93,15 @@ def test_assembler_reports_missing_chunks_and_loses_nothing():
     assert all(a.status == g3ar.AlignmentStatus.missing_prediction for a in result.alignments if not a.ok)
     placed = {image.image_id for image in result.reconstruction.images}
     assert len(placed) + len(result.unplaced_images) == len(scene.ground_truth)
+
+
+def test_assembler_sets_aside_a_prediction_with_nan():
+    scene = g3ar.make_synthetic_chunks(g3ar.SyntheticChunksOptions(seed=7))
+    graph = g3ar.ChunkGraph(scene.chunks, scene.graph)
+    predictions = list(scene.predictions)
+    predictions[2].images[0].cam_from_chunk = g3ar.Rigid3d(np.eye(3), [np.nan, 0.0, 0.0])
+    result = g3ar.ChunkAssembler().assemble(scene.chunks, graph, g3ar.build_alignment_forest(graph),
+                                            predictions)
+    assert [chunk for chunk, _ in result.rejected_predictions] == [predictions[2].chunk_id]
+    assert "finite rigid pose" in result.rejected_predictions[0][1]
+    assert np.isfinite(result.reconstruction.projection_centers()).all()

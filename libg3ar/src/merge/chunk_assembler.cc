@@ -266,6 +266,15 @@ AssemblyResult ChunkAssembler::Compose(const std::vector<Chunk>& chunks, const C
   }
   std::vector<const ChunkPrediction*> prediction_of(num_chunks, nullptr);
   AssemblyResult result;
+  {
+    std::unordered_map<chunk_t, uint32_t> known;
+    for (uint32_t k = 0; k < num_chunks; ++k) known.emplace(chunks[k].chunk_id, k);
+    for (const ChunkPrediction& prediction : predictions) {
+      if (known.count(prediction.chunk_id) == 0) {
+        LogWarning("prediction for chunk {} ignored: no such chunk in the plan", prediction.chunk_id);
+      }
+    }
+  }
   for (uint32_t k = 0; k < num_chunks; ++k) {
     G3AR_CHECK_ARG(chunks[k].chunk_id == graph.chunk_ids()[k],
                    "assembler: chunk {} is at position {} but the chunk graph has chunk {} there",
@@ -437,7 +446,27 @@ AssemblyResult ChunkAssembler::Compose(const std::vector<Chunk>& chunks, const C
 AssemblyResult ChunkAssembler::Assemble(const std::vector<Chunk>& chunks, const ChunkGraph& graph,
                                         const AlignmentForest& forest,
                                         const std::vector<ChunkPrediction>& predictions) const {
-  return Compose(chunks, graph, forest, predictions, AlignEdges(graph, forest, predictions));
+  std::vector<std::pair<chunk_t, std::string>> rejected;
+  std::vector<uint8_t> usable(predictions.size(), 1);
+  for (size_t k = 0; k < predictions.size(); ++k) {
+    try {
+      predictions[k].Check();
+    } catch (const std::invalid_argument& error) {
+      usable[k] = 0;
+      rejected.emplace_back(predictions[k].chunk_id, error.what());
+      LogWarning("prediction of chunk {} set aside: {}", predictions[k].chunk_id, error.what());
+    }
+  }
+  if (rejected.empty()) {
+    return Compose(chunks, graph, forest, predictions, AlignEdges(graph, forest, predictions));
+  }
+  std::vector<ChunkPrediction> valid;
+  for (size_t k = 0; k < predictions.size(); ++k) {
+    if (usable[k]) valid.push_back(predictions[k]);
+  }
+  AssemblyResult result = Compose(chunks, graph, forest, valid, AlignEdges(graph, forest, valid));
+  result.rejected_predictions = std::move(rejected);
+  return result;
 }
 
 }  // namespace g3ar

@@ -229,3 +229,19 @@ TEST_CASE("dense noisy chunks of a synthetic survey merge into one consistent fr
   REQUIRE(height_errors[height_errors.size() / 2] < 0.5);
   REQUIRE(result.reconstruction.colors.rows() == static_cast<Eigen::Index>(result.reconstruction.NumPoints()));
 }
+
+TEST_CASE("a prediction that breaks the contract is set aside and reported, not merged") {
+  RandomTree tree = MakeRandomTree(5, 10);
+  const ChunkGraph graph(tree.chunks, tree.graph);
+  const AlignmentForest forest = BuildAlignmentForest(graph, AlignmentTopology::kMaximumSpanningTree);
+  tree.predictions[2].images[1].cam_from_chunk.translation.x() = NAN;
+  const AssemblyResult result = ChunkAssembler().Assemble(tree.chunks, graph, forest, tree.predictions);
+  REQUIRE(result.rejected_predictions.size() == 1);
+  REQUIRE(result.rejected_predictions[0].first == tree.chunks[2].chunk_id);
+  REQUIRE(result.rejected_predictions[0].second.find("not a finite rigid pose") != std::string::npos);
+  REQUIRE(result.missing_chunks == std::vector<chunk_t>{tree.chunks[2].chunk_id});
+  for (const RegisteredImage& image : result.reconstruction.images) {
+    REQUIRE(image.cam_from_world.translation.allFinite());
+    REQUIRE(image.source_chunk != tree.chunks[2].chunk_id);
+  }
+}

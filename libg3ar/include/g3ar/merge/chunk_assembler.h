@@ -70,7 +70,10 @@ struct AssemblyResult {
   // Per chunk (index as in the ChunkGraph): its frame in its component's world, when placed.
   std::vector<std::optional<Sim3d>> world_from_chunk;
   std::vector<int> chunk_component;        // component index per chunk, -1 if not placed
-  std::vector<chunk_t> missing_chunks;     // chunks without a prediction
+  std::vector<chunk_t> missing_chunks;     // chunks without a (valid) prediction
+  // Predictions Assemble() set aside because they break the contract, with the reason; their
+  // chunks are also in missing_chunks.
+  std::vector<std::pair<chunk_t, std::string>> rejected_predictions;
   std::vector<image_t> unplaced_images;    // member images no available chunk registered
   size_t images_from_fallback_chunk = 0;   // placed by a chunk other than their core chunk
 
@@ -92,7 +95,9 @@ class ChunkAssembler {
   const ChunkAssemblerOptions& options() const { return options_; }
 
   // The whole merge: align every forest edge, compose, assemble cameras and points.
-  // `predictions` may be in any order and may lack chunks (they are reported as missing).
+  // `predictions` may be in any order and may lack chunks (they are reported as missing); each is
+  // checked against the contract first, and one that fails (NaN poses, bad raster sizes, ...) is
+  // set aside and reported rather than merged. AlignEdges and Compose expect checked predictions.
   AssemblyResult Assemble(const std::vector<Chunk>& chunks, const ChunkGraph& graph,
                           const AlignmentForest& forest,
                           const std::vector<ChunkPrediction>& predictions) const;
