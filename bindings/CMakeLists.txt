@@ -13,8 +13,13 @@ install(TARGETS _core LIBRARY DESTINATION g3ar COMPONENT python)
 
 # Type stubs (_core.pyi) generated from the built module with pybind11-stubgen, shipped with
 # py.typed so editors and type checkers see the API.
-execute_process(COMMAND ${Python3_EXECUTABLE} -c "import pybind11_stubgen"
-                RESULT_VARIABLE stubgen_missing OUTPUT_QUIET ERROR_QUIET)
+# The folder holding pybind11_stubgen is passed on explicitly: pip's isolated build environment
+# is on PYTHONPATH only while CMake configures.
+execute_process(
+  COMMAND ${Python3_EXECUTABLE} -c
+          "import os, pybind11_stubgen; print(os.path.dirname(os.path.dirname(pybind11_stubgen.__file__)))"
+  RESULT_VARIABLE stubgen_missing OUTPUT_VARIABLE stubgen_path OUTPUT_STRIP_TRAILING_WHITESPACE
+  ERROR_QUIET)
 if(stubgen_missing)
   message(WARNING "pybind11-stubgen not found for ${Python3_EXECUTABLE}: no type stubs")
 else()
@@ -24,7 +29,7 @@ else()
     COMMAND ${CMAKE_COMMAND} -E make_directory ${stub_dir}/import/g3ar
     COMMAND ${CMAKE_COMMAND} -E copy $<TARGET_FILE:_core> ${stub_dir}/import/g3ar/
     COMMAND ${CMAKE_COMMAND} -E touch ${stub_dir}/import/g3ar/__init__.py
-    COMMAND ${CMAKE_COMMAND} -E env PYTHONPATH=${stub_dir}/import
+    COMMAND ${CMAKE_COMMAND} -E env "PYTHONPATH=${stub_dir}/import:${stubgen_path}"
             ${Python3_EXECUTABLE} -m pybind11_stubgen g3ar._core -o ${stub_dir}/out --exit-code
     COMMENT "Generating type stubs for g3ar._core"
     VERBATIM)
