@@ -27,7 +27,8 @@ template <typename Matrix>
 void ReadMatrix(BinaryReader& reader, Matrix* matrix, const char* field) {
   const uint64_t rows = reader.Read<uint64_t>(field);
   const uint64_t cols = reader.Read<uint64_t>(field);
-  G3AR_CHECK_ARG(rows * cols <= static_cast<uint64_t>(kMaxRasterPixels) * 3 &&
+  const uint64_t max_elements = static_cast<uint64_t>(kMaxRasterPixels) * 3;
+  G3AR_CHECK_ARG(rows <= max_elements && cols <= max_elements && rows * cols <= max_elements &&
                      (Matrix::ColsAtCompileTime == Eigen::Dynamic ||
                       cols == static_cast<uint64_t>(Matrix::ColsAtCompileTime)),
                  "{}: field '{}' has an impossible size {}x{} (corrupt file)", reader.source(),

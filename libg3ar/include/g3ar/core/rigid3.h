@@ -39,9 +39,8 @@ struct Rigid3d {
   // Accepts 3x4 or 4x4 (last row must be 0 0 0 1); R must be a rotation.
   static Rigid3d FromMatrix(const Eigen::MatrixXd& matrix);
 
+  // a_from_b. For a pose cam_from_world, Inverse().translation is the camera centre in world.
   Rigid3d Inverse() const;
-  // Camera centre (or frame origin) of a in b's frame is translation; the origin of b in a
-  // is Inverse().translation.
 
   Eigen::Vector3d operator*(const Eigen::Vector3d& x) const { return rotation * x + translation; }
   Rigid3d operator*(const Rigid3d& b_from_a) const {
