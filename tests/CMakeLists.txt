@@ -26,3 +26,16 @@ add_test(NAME "install: cpp_consumer builds against the installed package"
     -P ${CMAKE_CURRENT_SOURCE_DIR}/cmake/consumer_test.cmake)
 
 add_subdirectory(benchmarks)
+
+# Every public header compiles on its own: one translation unit per header, built with the tests.
+file(GLOB_RECURSE public_headers RELATIVE ${PROJECT_SOURCE_DIR}/libg3ar/include
+     CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/libg3ar/include/g3ar/*.h)
+set(header_check_sources)
+foreach(header IN LISTS public_headers)
+  string(REPLACE "/" "_" stem ${header})
+  set(source ${CMAKE_CURRENT_BINARY_DIR}/header_check/${stem}.cc)
+  file(CONFIGURE OUTPUT ${source} CONTENT "#include <${header}>\n")
+  list(APPEND header_check_sources ${source})
+endforeach()
+add_library(g3ar_header_check OBJECT ${header_check_sources})
+target_link_libraries(g3ar_header_check PRIVATE g3ar::g3ar)

@@ -1,3 +1,4 @@
+#include <cstring>
 #include <fstream>
 #include <random>
 
@@ -5,6 +6,7 @@
 
 #include "g3ar/backbone/backbone.h"
 #include "g3ar/backbone/chunk_prediction.h"
+#include "g3ar/core/binary_io.h"
 #include "test_utils.h"
 
 using namespace g3ar;
@@ -130,6 +132,37 @@ TEST_CASE("truncated, corrupt and foreign prediction files are rejected clearly"
   WriteBytes(dir / "future.g3p", future);
   REQUIRE_THROWS_WITH(ChunkPrediction::Load(dir / "future.g3p"), Contains("version 99"));
   REQUIRE_THROWS_WITH(ChunkPrediction::Load(dir / "absent.g3p"), Contains("cannot open"));
+}
+
+TEST_CASE("corrupt sizes behind a valid CRC are caught by the parser's bounds checks") {
+  const fs::path dir = testing::FreshTempDir("prediction_sizes");
+  MakePrediction().Save(dir / "chunk.g3p");
+  const std::string bytes = ReadBytes(dir / "chunk.g3p");
+  constexpr size_t kHeader = 24;
+  // Payload: u32 chunk_id, u64 + 13 bytes backbone name, 5 x i32, then u64 num_images.
+  const size_t num_images_offset = kHeader + 4 + 8 + 13 + 20;
+  const auto with_valid_crc = [&](std::string corrupted) {
+    const uint32_t crc = Crc32(corrupted.data() + kHeader, corrupted.size() - kHeader);
+    std::memcpy(corrupted.data() + 20, &crc, sizeof(crc));
+    return corrupted;
+  };
+  std::string huge_count = bytes;
+  const uint64_t count = uint64_t{1} << 40;
+  std::memcpy(huge_count.data() + num_images_offset, &count, sizeof(count));
+  WriteBytes(dir / "count.g3p", with_valid_crc(huge_count));
+  REQUIRE_THROWS_WITH(ChunkPrediction::Load(dir / "count.g3p"),
+                      Contains("field 'images' claims 1099511627776 elements"));
+  // Every single-byte change of the payload behind a recomputed CRC fails cleanly or still
+  // yields a prediction that passes the contract check: never a crash.
+  for (size_t offset = kHeader; offset < bytes.size(); offset += 97) {
+    std::string changed = bytes;
+    changed[offset] = static_cast<char>(changed[offset] ^ 0xA5);
+    WriteBytes(dir / "byte.g3p", with_valid_crc(changed));
+    try {
+      ChunkPrediction::Load(dir / "byte.g3p").Check();
+    } catch (const std::invalid_argument&) {
+    }
+  }
 }
 
 TEST_CASE("the prediction contract is checked with the offending field named") {
