@@ -30,6 +30,7 @@ find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(fmt REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(Threads REQUIRED)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgcodecs imgproc features2d calib3d)
 
 add_subdirectory(libg3ar)
 

@@ -5,7 +5,7 @@ include(CMakePackageConfigHelpers)
 add_library(g3ar)
 add_library(g3ar::g3ar ALIAS g3ar)
 
-set(G3AR_STAGES core backbone graph chunking merge eval synth)
+set(G3AR_STAGES core backbone graph chunking merge io eval synth)
 foreach(stage IN LISTS G3AR_STAGES)
   add_subdirectory(src/${stage})
 endforeach()
@@ -15,7 +15,7 @@ target_include_directories(g3ar PUBLIC
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(g3ar
   PUBLIC Eigen3::Eigen fmt::fmt Threads::Threads
-  PRIVATE nlohmann_json::nlohmann_json)
+  PRIVATE nlohmann_json::nlohmann_json opencv_core opencv_imgcodecs opencv_imgproc)
 target_compile_features(g3ar PUBLIC cxx_std_17)
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
   target_compile_options(g3ar PRIVATE -Wall -Wextra -Wpedantic)
@@ -37,3 +37,9 @@ write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/g3arConfigVersion.c
 install(FILES ${CMAKE_CURRENT_BINARY_DIR}/g3arConfig.cmake
               ${CMAKE_CURRENT_BINARY_DIR}/g3arConfigVersion.cmake
         DESTINATION ${G3AR_CMAKE_DIR} COMPONENT devel)
+
+# The g3ar command.
+add_executable(g3ar_cli src/exe/g3ar.cc)
+target_link_libraries(g3ar_cli PRIVATE g3ar::g3ar)
+set_target_properties(g3ar_cli PROPERTIES OUTPUT_NAME g3ar RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bin)
+install(TARGETS g3ar_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT devel)

@@ -2,6 +2,7 @@ target_sources(g3ar PRIVATE
   binary_io.cc
   camera.cc
   csv.cc
+  geodesy.cc
   image_collection.cc
   logging.cc
   progress.cc

@@ -224,6 +224,7 @@ ImageCollection ImageCollection::FromManifest(const fs::path& manifest_csv,
       image.frame = static_cast<int>(frame);
     } else {
       image.frame = next_frame[image.sequence_id];
+      image.has_frame = false;
     }
     next_frame[image.sequence_id] = std::max(next_frame[image.sequence_id], image.frame + 1);
 
@@ -349,7 +350,7 @@ void ImageCollection::WriteManifest(const fs::path& manifest_csv) const {
   std::vector<std::vector<std::string>> rows;
   for (const ImageInfo& image : images_) {
     std::vector<std::string> row = {image.name, sequence_names_[image.sequence_id],
-                                    std::to_string(image.frame)};
+                                    image.has_frame ? std::to_string(image.frame) : ""};
     row.push_back(image.timestamp ? FormatDateTime(*image.timestamp) : "");
     for (const auto& value :
          {image.gps ? std::optional<double>(image.gps->latitude) : std::nullopt,

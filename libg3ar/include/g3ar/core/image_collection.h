@@ -42,6 +42,9 @@ struct ImageInfo {
   std::string name;  // path relative to the images folder, '/' separated
   sequence_t sequence_id = kInvalidSequenceId;
   int frame = 0;  // order within the sequence
+  // False when the source gave no frame order (manifest without `frame`): `frame` is then only
+  // the row order, and stages must not treat neighbours in it as temporal neighbours.
+  bool has_frame = true;
   std::optional<double> timestamp;  // seconds since 1970-01-01 UTC
   std::optional<GpsPosition> gps;
   IntrinsicsPrior intrinsics;

@@ -1,0 +1,3 @@
+target_sources(g3ar PRIVATE
+  colmap_text.cc
+  ply.cc)

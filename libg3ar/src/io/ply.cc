@@ -1,0 +1,86 @@
+#include "g3ar/io/ply.h"
+
+#include <cstring>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+#include "g3ar/core/error.h"
+
+namespace g3ar {
+
+void WritePly(const std::filesystem::path& path, const PointCloud& cloud) {
+  G3AR_CHECK_ARG(cloud.colors.size() == cloud.points.size(),
+                 "PLY: {} points but {} colours", cloud.points.size(), cloud.colors.size());
+  G3AR_CHECK_ARG(cloud.confidence.empty() || cloud.confidence.size() == cloud.points.size(),
+                 "PLY: {} points but {} confidences", cloud.points.size(), cloud.confidence.size());
+  if (path.has_parent_path()) std::filesystem::create_directories(path.parent_path());
+  std::ofstream out(path, std::ios::binary);
+  if (!out) G3AR_THROW_RUNTIME("cannot write {}", path.string());
+  const bool with_confidence = !cloud.confidence.empty();
+  out << "ply\nformat binary_little_endian 1.0\nelement vertex " << cloud.points.size()
+      << "\nproperty float x\nproperty float y\nproperty float z\n"
+         "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+      << (with_confidence ? "property float confidence\n" : "") << "end_header\n";
+  std::vector<char> record(15 + (with_confidence ? 4 : 0));
+  for (size_t i = 0; i < cloud.points.size(); ++i) {
+    std::memcpy(record.data(), cloud.points[i].data(), 12);
+    std::memcpy(record.data() + 12, cloud.colors[i].data(), 3);
+    if (with_confidence) std::memcpy(record.data() + 15, &cloud.confidence[i], 4);
+    out.write(record.data(), static_cast<std::streamsize>(record.size()));
+  }
+  if (!out) G3AR_THROW_RUNTIME("writing {} failed", path.string());
+}
+
+PointCloud ReadPly(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  G3AR_CHECK_ARG(in.good(), "cannot open {}", path.string());
+  std::string line;
+  size_t count = 0;
+  bool binary = false, with_confidence = false, header_done = false;
+  std::vector<std::string> properties;
+  while (std::getline(in, line)) {
+    if (line == "end_header") {
+      header_done = true;
+      break;
+    }
+    std::istringstream words(line);
+    std::string keyword;
+    words >> keyword;
+    if (keyword == "format") {
+      std::string format;
+      words >> format;
+      binary = format == "binary_little_endian";
+    } else if (keyword == "element") {
+      std::string element;
+      words >> element >> count;
+      G3AR_CHECK_ARG(element == "vertex", "{}: only vertex elements are supported", path.string());
+    } else if (keyword == "property") {
+      std::string type, name;
+      words >> type >> name;
+      properties.push_back(type + " " + name);
+    }
+  }
+  G3AR_CHECK_ARG(header_done && binary, "{}: not a binary little-endian PLY", path.string());
+  const std::vector<std::string> expected = {"float x", "float y", "float z", "uchar red",
+                                             "uchar green", "uchar blue"};
+  with_confidence = properties.size() == 7 && properties[6] == "float confidence";
+  G3AR_CHECK_ARG(std::equal(expected.begin(), expected.end(), properties.begin()) &&
+                     (properties.size() == 6 || with_confidence),
+                 "{}: unsupported vertex properties", path.string());
+  PointCloud cloud;
+  cloud.points.resize(count);
+  cloud.colors.resize(count);
+  if (with_confidence) cloud.confidence.resize(count);
+  std::vector<char> record(15 + (with_confidence ? 4 : 0));
+  for (size_t i = 0; i < count; ++i) {
+    in.read(record.data(), static_cast<std::streamsize>(record.size()));
+    G3AR_CHECK_ARG(in.good(), "{}: truncated at vertex {} of {}", path.string(), i, count);
+    std::memcpy(cloud.points[i].data(), record.data(), 12);
+    std::memcpy(cloud.colors[i].data(), record.data() + 12, 3);
+    if (with_confidence) std::memcpy(&cloud.confidence[i], record.data() + 15, 4);
+  }
+  return cloud;
+}
+
+}  // namespace g3ar

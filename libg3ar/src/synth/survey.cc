@@ -1,0 +1,335 @@
+#include "g3ar/synth/survey.h"
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <numeric>
+#include <unordered_map>
+
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "g3ar/core/error.h"
+#include "g3ar/core/logging.h"
+#include "g3ar/core/progress.h"
+#include "g3ar/core/threading.h"
+#include "g3ar/io/colmap_text.h"
+#include "g3ar/io/ply.h"
+#include "g3ar/synth/random.h"
+
+namespace g3ar {
+namespace fs = std::filesystem;
+
+namespace {
+
+FlightSpec Lawnmower(const std::string& name, double heading, double altitude, double half_x,
+                     double half_y, double front, double side) {
+  FlightSpec spec;
+  spec.name = name;
+  spec.pattern = FlightPattern::kLawnmower;
+  spec.strip_heading_deg = heading;
+  spec.altitude = altitude;
+  spec.half_extent = {half_x, half_y};
+  spec.front_overlap = front;
+  spec.side_overlap = side;
+  return spec;
+}
+
+FlightSpec Oblique(const std::string& name, double pitch, int headings, double altitude,
+                   double half_x, double half_y, double overlap) {
+  FlightSpec spec;
+  spec.name = name;
+  spec.pattern = FlightPattern::kOblique;
+  spec.pitch_deg = pitch;
+  spec.num_headings = headings;
+  spec.altitude = altitude;
+  spec.half_extent = {half_x, half_y};
+  spec.front_overlap = spec.side_overlap = overlap;
+  return spec;
+}
+
+FlightSpec Orbit(const std::string& name, double radius, double altitude, double pitch, int images) {
+  FlightSpec spec;
+  spec.name = name;
+  spec.pattern = FlightPattern::kOrbit;
+  spec.orbit_radius = radius;
+  spec.altitude = altitude;
+  spec.pitch_deg = pitch;
+  spec.orbit_images = images;
+  return spec;
+}
+
+// Writes a float32 (H, W) array as a NumPy .npy file.
+void WriteNpy(const fs::path& path, const FloatRaster& raster) {
+  std::string header = fmt::format("{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, {}), }}",
+                                   raster.rows(), raster.cols());
+  const size_t total = 10 + header.size() + 1;
+  header += std::string((64 - total % 64) % 64, ' ') + "\n";
+  std::ofstream out(path, std::ios::binary);
+  if (!out) G3AR_THROW_RUNTIME("cannot write {}", path.string());
+  out.write("\x93NUMPY\x01\x00", 8);
+  const uint16_t length = static_cast<uint16_t>(header.size());
+  out.write(reinterpret_cast<const char*>(&length), 2);
+  out << header;
+  out.write(reinterpret_cast<const char*>(raster.data()), static_cast<std::streamsize>(raster.size() * 4));
+  if (!out) G3AR_THROW_RUNTIME("writing {} failed", path.string());
+}
+
+}  // namespace
+
+std::vector<std::string> SurveyOptions::PresetNames() { return {"tiny", "small", "city", "large"}; }
+
+SurveyOptions SurveyOptions::Preset(const std::string& name, uint64_t seed) {
+  SurveyOptions options;
+  options.preset = name;
+  options.seed = seed;
+  options.scene.seed = seed;
+  if (name == "tiny") {
+    options.scene.size_x = 240;
+    options.scene.size_y = 200;
+    options.scene.margin = 150;
+    options.image_width = 640;
+    options.image_height = 480;
+    options.flights = {Lawnmower("nadir", 0, 60, 60, 50, 0.7, 0.6),
+                       Oblique("oblique", 35, 2, 60, 60, 50, 0.6)};
+  } else if (name == "small") {
+    options.scene.size_x = options.scene.size_y = 400;
+    options.flights = {Lawnmower("nadir_ns", 0, 80, 170, 170, 0.7, 0.65),
+                       Lawnmower("nadir_ew", 90, 90, 170, 170, 0.7, 0.65),
+                       Oblique("oblique", 40, 4, 80, 170, 170, 0.45)};
+  } else if (name == "city") {
+    options.scene.size_x = options.scene.size_y = 800;
+    options.scene.margin = 300;
+    options.flights = {Lawnmower("nadir_ns", 0, 100, 370, 370, 0.7, 0.65),
+                       Lawnmower("nadir_ew", 90, 110, 370, 370, 0.7, 0.65),
+                       Oblique("oblique_40", 40, 4, 100, 370, 370, 0.5),
+                       Lawnmower("revisit_high", 0, 170, 300, 300, 0.7, 0.6),
+                       Orbit("orbit", 260, 130, 45, 160)};
+  } else if (name == "large") {
+    options.scene.size_x = options.scene.size_y = 1400;
+    options.scene.margin = 350;
+    options.scene.terrain_resolution = 7;
+    options.flights = {Lawnmower("nadir_ns", 0, 110, 670, 670, 0.7, 0.65),
+                       Lawnmower("nadir_ew", 90, 120, 670, 670, 0.7, 0.65),
+                       Oblique("oblique_40", 40, 4, 110, 670, 670, 0.5),
+                       Oblique("oblique_30", 30, 4, 140, 600, 600, 0.5),
+                       Lawnmower("revisit_high", 45, 180, 600, 600, 0.7, 0.6),
+                       Orbit("orbit", 420, 150, 45, 200)};
+  } else {
+    G3AR_CHECK_ARG(false, "unknown survey preset '{}' (tiny | small | city | large)", name);
+  }
+  SynthRandom rng(seed);
+  double start = 1.7e9 + std::floor(rng.Uniform(0, 3e7));
+  for (FlightSpec& flight : options.flights) {
+    flight.start_time = start;
+    start += 3600.0 + std::floor(rng.Uniform(0, 7200));  // flights hours apart
+  }
+  return options;
+}
+
+void SurveyOptions::Check() const {
+  scene.Check();
+  render.Check();
+  G3AR_CHECK_ARG(image_width >= 16 && image_height >= 16, "image size {}x{} too small", image_width,
+                 image_height);
+  G3AR_CHECK_ARG(!flights.empty(), "a survey needs at least one flight");
+  std::vector<std::string> names;
+  for (const FlightSpec& flight : flights) {
+    flight.Check();
+    G3AR_CHECK_ARG(flight.name.find_first_of("/\\ ") == std::string::npos,
+                   "flight name '{}' must not contain slashes or spaces", flight.name);
+    G3AR_CHECK_ARG(std::find(names.begin(), names.end(), flight.name) == names.end(),
+                   "flight name '{}' is used twice", flight.name);
+    names.push_back(flight.name);
+  }
+}
+
+void DatasetWriteOptions::Check() const {
+  G3AR_CHECK_ARG(jpeg_quality >= 1 && jpeg_quality <= 100, "jpeg_quality must be 1..100");
+  G3AR_CHECK_ARG(point_spacing > 0.05, "point_spacing must exceed 0.05 m, got {}", point_spacing);
+}
+
+SyntheticSurvey SyntheticSurvey::Make(const SurveyOptions& options) {
+  options.Check();
+  SyntheticSurvey survey;
+  survey.options_ = options;
+  survey.scene_ = Scene::Generate(options.scene);
+  survey.camera_ = Camera::FromFieldOfView(options.image_width, options.image_height,
+                                           options.horizontal_fov_deg);
+  survey.camera_.camera_id = 0;
+  survey.enu_ = EnuFrame(options.enu_origin);
+  SynthRandom rng(options.seed * 1000003 + 17);
+  for (uint32_t f = 0; f < options.flights.size(); ++f) {
+    const FlightSpec& spec = options.flights[f];
+    const std::vector<PlannedView> views = PlanFlight(spec, survey.camera_);
+    std::vector<size_t> label(views.size());
+    std::iota(label.begin(), label.end(), 0);
+    if (spec.frame_order != FrameOrder::kKept) {
+      for (size_t k = label.size(); k > 1; --k) std::swap(label[k - 1], label[rng.Index(k)]);
+    }
+    for (size_t k = 0; k < views.size(); ++k) {
+      SurveyImage image;
+      image.flight = f;
+      image.plan_index = static_cast<int>(k);
+      image.cam_from_world = views[k].cam_from_world;
+      switch (spec.frame_order) {
+        case FrameOrder::kKept:
+          image.name = fmt::format("{}/{:05d}.jpg", spec.name, k);
+          image.frame = static_cast<int>(k);
+          image.timestamp = views[k].timestamp;
+          break;
+        case FrameOrder::kShuffled:
+          image.name = fmt::format("{}/{:05d}.jpg", spec.name, label[k]);
+          image.frame = static_cast<int>(label[k]);
+          break;
+        case FrameOrder::kDropped:
+          image.name = fmt::format("{}/img_{:016x}.jpg", spec.name, rng.Next());
+          break;
+      }
+      const Eigen::Vector3d center = image.cam_from_world.Inverse().translation;
+      const Eigen::Vector3d noisy =
+          center + Eigen::Vector3d(spec.gps_noise_horizontal * rng.Normal(),
+                                   spec.gps_noise_horizontal * rng.Normal(),
+                                   spec.gps_noise_vertical * rng.Normal());
+      const Eigen::Vector3d geodetic = survey.enu_.GeodeticFromEnu(noisy);
+      image.gps = {geodetic[0], geodetic[1], geodetic[2]};
+      survey.images_.push_back(std::move(image));
+    }
+  }
+  return survey;
+}
+
+std::optional<size_t> SyntheticSurvey::FindImage(const std::string& name) const {
+  for (size_t k = 0; k < images_.size(); ++k) {
+    if (images_[k].name == name) return k;
+  }
+  return std::nullopt;
+}
+
+RenderedView SyntheticSurvey::Render(size_t index, const RenderOptions& options) const {
+  G3AR_CHECK_ARG(index < images_.size(), "survey image {} out of range ({})", index, images_.size());
+  return RenderView(scene_, camera_, images_[index].cam_from_world, options);
+}
+
+ImageCollection SyntheticSurvey::Collection(const fs::path& images_root) const {
+  std::vector<ImageInfo> infos;
+  const Camera colmap = camera_.WithConvention(PixelConvention::kHalfCenters);
+  for (const SurveyImage& image : images_) {
+    ImageInfo info;
+    info.name = image.name;
+    info.sequence_id = image.flight;
+    info.has_frame = image.frame.has_value();
+    info.frame = image.frame.value_or(image.plan_index);
+    info.timestamp = image.timestamp;
+    info.gps = image.gps;
+    info.intrinsics.fx = colmap.fx;
+    info.intrinsics.fy = colmap.fy;
+    info.intrinsics.cx = colmap.cx;
+    info.intrinsics.cy = colmap.cy;
+    infos.push_back(std::move(info));
+  }
+  std::vector<std::string> names;
+  for (const FlightSpec& flight : options_.flights) names.push_back(flight.name);
+  return ImageCollection::FromImages(std::move(infos), std::move(names), images_root);
+}
+
+std::vector<RegisteredImage> SyntheticSurvey::GroundTruth(const ImageCollection& collection) const {
+  std::unordered_map<std::string, size_t> by_name;
+  for (size_t k = 0; k < images_.size(); ++k) by_name.emplace(images_[k].name, k);
+  std::vector<RegisteredImage> truth;
+  for (const ImageInfo& info : collection.images()) {
+    const auto it = by_name.find(info.name);
+    G3AR_CHECK_ARG(it != by_name.end(), "image '{}' is not part of this survey", info.name);
+    RegisteredImage image;
+    image.image_id = info.image_id;
+    image.camera = camera_;
+    image.cam_from_world = images_[it->second].cam_from_world;
+    truth.push_back(image);
+  }
+  return truth;
+}
+
+size_t SyntheticSurvey::WriteDataset(const fs::path& root, const DatasetWriteOptions& options) const {
+  options.Check();
+  const fs::path images_root = root / "images";
+  const fs::path gt = root / "gt";
+  fs::create_directories(images_root);
+  fs::create_directories(gt);
+  for (const FlightSpec& flight : options_.flights) {
+    fs::create_directories(images_root / flight.name);
+    if (options.depth_maps) fs::create_directories(gt / "depth" / flight.name);
+  }
+  const ImageCollection collection = Collection(images_root);
+  collection.WriteManifest(root / "metadata.csv");
+
+  // Ground truth: COLMAP text model (ids follow the manifest's image ids), points, description.
+  std::vector<ColmapImage> colmap_images;
+  for (const ImageInfo& info : collection.images()) {
+    colmap_images.push_back({info.image_id, 0, info.name, images_[*FindImage(info.name)].cam_from_world});
+  }
+  WriteColmapTextModel(gt, {camera_}, colmap_images);
+  {
+    std::vector<Eigen::Vector3d> points;
+    std::vector<Eigen::Vector3f> colors;
+    scene_.SamplePoints(options.point_spacing, &points, &colors);
+    PointCloud cloud;
+    cloud.points.reserve(points.size());
+    for (size_t k = 0; k < points.size(); ++k) {
+      cloud.points.push_back(points[k].cast<float>());
+      cloud.colors.push_back((colors[k] * 255.0f).array().round().cast<uint8_t>());
+    }
+    WritePly(gt / "points.ply", cloud);
+  }
+  {
+    nlohmann::ordered_json json;
+    json["generator"] = "g3ar synth";
+    json["preset"] = options_.preset;
+    json["seed"] = options_.seed;
+    json["enu_origin"] = {{"lat", options_.enu_origin[0]}, {"lon", options_.enu_origin[1]},
+                          {"alt", options_.enu_origin[2]}};
+    json["frame"] = "local ENU metres (x east, y north, z up) at enu_origin";
+    json["camera"] = {{"width", camera_.width}, {"height", camera_.height},
+                      {"horizontal_fov_deg", options_.horizontal_fov_deg}};
+    json["scene"] = {{"size_x", options_.scene.size_x}, {"size_y", options_.scene.size_y},
+                     {"triangles", scene_.triangles().size()}};
+    nlohmann::ordered_json flights = nlohmann::ordered_json::array();
+    for (uint32_t f = 0; f < options_.flights.size(); ++f) {
+      const FlightSpec& spec = options_.flights[f];
+      const size_t count = std::count_if(images_.begin(), images_.end(),
+                                         [&](const SurveyImage& i) { return i.flight == f; });
+      flights.push_back({{"name", spec.name}, {"pattern", FlightPatternName(spec.pattern)},
+                         {"altitude", spec.altitude}, {"pitch_deg", spec.pitch_deg},
+                         {"frame_order", FrameOrderName(spec.frame_order)},
+                         {"gps_noise_horizontal", spec.gps_noise_horizontal},
+                         {"gps_noise_vertical", spec.gps_noise_vertical}, {"images", count}});
+    }
+    json["flights"] = flights;
+    std::ofstream(gt / "survey.json") << json.dump(2) << "\n";
+  }
+
+  ProgressReporter progress("render", images_.size());
+  ParallelFor(images_.size(), options.num_threads, [&](size_t k) {
+    const RenderedView view = Render(k);
+    cv::Mat rgb(view.height, view.width, CV_8UC3, const_cast<uint8_t*>(view.rgb.data()));
+    cv::Mat bgr;
+    cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+    const fs::path path = images_root / images_[k].name;
+    if (!cv::imwrite(path.string(), bgr, {cv::IMWRITE_JPEG_QUALITY, options.jpeg_quality})) {
+      G3AR_THROW_RUNTIME("cannot write {}", path.string());
+    }
+    if (options.depth_maps) {
+      fs::path depth_path = gt / "depth" / images_[k].name;
+      depth_path.replace_extension(".npy");
+      WriteNpy(depth_path, view.depth);
+    }
+    progress.Advance();
+  });
+  progress.Finish();
+  LogInfo("wrote {} images of {} flights to {}", images_.size(), options_.flights.size(), root.string());
+  return images_.size();
+}
+
+}  // namespace g3ar
