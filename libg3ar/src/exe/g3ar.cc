@@ -84,7 +84,9 @@ int main(int argc, char** argv) {
       std::printf("g3ar 0.1.0\nsynthetic presets:");
       for (const std::string& name : g3ar::SurveyOptions::PresetNames()) {
         const g3ar::SurveyOptions options = g3ar::SurveyOptions::Preset(name);
-        std::printf(" %s (%zu flights)", name.c_str(), options.flights.size());
+        const g3ar::SyntheticSurvey survey = g3ar::SyntheticSurvey::Make(options);
+        std::printf("\n  %-6s %5zu images, %zu flights, %zu triangles", name.c_str(),
+                    survey.images().size(), options.flights.size(), survey.scene().triangles().size());
       }
       std::printf("\n");
       return 0;

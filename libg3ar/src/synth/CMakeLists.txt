@@ -2,5 +2,6 @@ target_sources(g3ar PRIVATE
   flight_plan.cc
   renderer.cc
   scene.cc
+  simulated_backbone.cc
   survey.cc
   synthetic_chunks.cc)

@@ -166,23 +166,38 @@ RenderedView RenderView(const Scene& scene, const Camera& camera, const Rigid3d&
   const double sample_weight = 1.0 / (ss * ss);
   for (int v = 0; v < height; ++v) {
     for (int u = 0; u < width; ++u) {
-      Eigen::Vector3f sum = Eigen::Vector3f::Zero();
-      for (int j = 0; j < ss; ++j) {
-        for (int i = 0; i < ss; ++i) {
-          const int sx = u * ss + i, sy = v * ss + j;
-          const size_t index = static_cast<size_t>(sy) * sw + sx;
-          if (ids[index] < 0) {
-            sum += sky;
-            continue;
-          }
-          const double z = zbuffer[index];
-          const Eigen::Vector3d in_cam(z * (sx - cx) / fx, z * (sy - cy) / fy, z);
-          const Eigen::Vector3d world = world_rotation * in_cam + world_from_cam.translation;
-          // The footprint of one output pixel, so textures are filtered at output resolution.
-          sum += scene.Color(world, ids[index], z / integer.fx);
+      // Interior pixels (every sample on the centre's triangle) are shaded once at the centre:
+      // textures are already band-limited to the pixel footprint, so supersampling is needed
+      // only where geometry edges cross the pixel.
+      const int32_t centre = view.triangle(v, u);
+      bool interior = centre >= 0;
+      for (int j = 0; j < ss && interior; ++j) {
+        for (int i = 0; i < ss && interior; ++i) {
+          interior = ids[static_cast<size_t>(v * ss + j) * sw + u * ss + i] == centre;
         }
       }
-      sum *= static_cast<float>(sample_weight);
+      Eigen::Vector3f sum = Eigen::Vector3f::Zero();
+      if (interior) {
+        const double z = view.depth(v, u);
+        const Eigen::Vector3d in_cam(z * (u - integer.cx) / integer.fx, z * (v - integer.cy) / integer.fy, z);
+        sum = scene.Color(world_rotation * in_cam + world_from_cam.translation, centre, z / integer.fx);
+      } else {
+        for (int j = 0; j < ss; ++j) {
+          for (int i = 0; i < ss; ++i) {
+            const int sx = u * ss + i, sy = v * ss + j;
+            const size_t index = static_cast<size_t>(sy) * sw + sx;
+            if (ids[index] < 0) {
+              sum += sky;
+              continue;
+            }
+            const double z = zbuffer[index];
+            const Eigen::Vector3d in_cam(z * (sx - cx) / fx, z * (sy - cy) / fy, z);
+            const Eigen::Vector3d world = world_rotation * in_cam + world_from_cam.translation;
+            sum += scene.Color(world, ids[index], z / integer.fx);
+          }
+        }
+        sum *= static_cast<float>(sample_weight);
+      }
       uint8_t* out = &view.rgb[(static_cast<size_t>(v) * width + u) * 3];
       for (int k = 0; k < 3; ++k) out[k] = static_cast<uint8_t>(std::lround(255.0f * std::clamp(sum[k], 0.0f, 1.0f)));
     }

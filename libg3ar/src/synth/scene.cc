@@ -41,14 +41,17 @@ double ValueNoise(double x, double y, uint64_t salt) {
 double Fbm(double x, double y, double largest, double smallest, double footprint, uint64_t salt) {
   double sum = 0, norm = 0, amplitude = 1.0;
   int octave = 0;
+  bool visible = true;
   for (double wavelength = largest; wavelength >= smallest; wavelength *= 0.5, ++octave) {
-    const double fade = std::clamp(wavelength / (4.0 * footprint) - 1.0, 0.0, 1.0);
     norm += amplitude;
+    const double fade = visible ? std::clamp(wavelength / (4.0 * footprint) - 1.0, 0.0, 1.0) : 0.0;
     if (fade > 0) {
       sum += amplitude * fade *
              (2.0 * ValueNoise(x / wavelength + 17.3 * octave, y / wavelength - 9.1 * octave,
                                salt + octave) -
               1.0);
+    } else {
+      visible = false;  // every finer octave is filtered out too
     }
     amplitude *= 0.62;
   }
@@ -65,6 +68,31 @@ double FilteredPulse(double x, double period, double duty, double width) {
   };
   if (width <= 1e-9) return (x - std::floor(x / period) * period) < on ? 1.0 : 0.0;
   return (antiderivative(x + 0.5 * width) - antiderivative(x - 0.5 * width)) / width;
+}
+
+// Random discs on a grid of `cell`-metre cells (one chance per cell, disc inside its cell), with
+// box-filtered edges: the coverage in [0, 1] and, through `shade`, a random value per disc.
+double Spots(double x, double y, double cell, double probability, double footprint, uint64_t salt,
+             double* shade) {
+  const double cx = std::floor(x / cell), cy = std::floor(y / cell);
+  const uint64_t h = Hash(static_cast<int64_t>(cx), static_cast<int64_t>(cy), salt);
+  *shade = static_cast<double>((h >> 40) & 0xFFFF) / 65535.0;
+  if (static_cast<double>(h & 0xFFFF) / 65535.0 > probability) return 0.0;
+  const double radius = cell * (0.18 + 0.22 * static_cast<double>((h >> 16) & 0xFF) / 255.0);
+  const double px = (cx + 0.5) * cell + (cell * 0.5 - radius) * (static_cast<double>((h >> 24) & 0xFF) / 127.5 - 1.0);
+  const double py = (cy + 0.5) * cell + (cell * 0.5 - radius) * (static_cast<double>((h >> 32) & 0xFF) / 127.5 - 1.0);
+  const double distance = std::hypot(x - px, y - py);
+  const double coverage = std::clamp((radius - distance) / footprint + 0.5, 0.0, 1.0);
+  // Discs far below the footprint fade to their mean contribution.
+  return coverage * std::clamp(radius / footprint, 0.0, 1.0);
+}
+
+// Two layers of light and dark spots: the non-repeating detail SIFT needs.
+double Clutter(double x, double y, double footprint, uint64_t salt) {
+  double shade_a = 0, shade_b = 0;
+  const double a = Spots(x, y, 3.1, 0.55, footprint, salt, &shade_a);
+  const double b = Spots(x + 0.37, y - 0.71, 1.3, 0.45, footprint, salt + 1, &shade_b);
+  return a * (2.0 * shade_a - 1.0) + 0.7 * b * (2.0 * shade_b - 1.0);
 }
 
 Eigen::Vector3f Mix(const Eigen::Vector3f& a, const Eigen::Vector3f& b, double t) {
@@ -279,36 +307,57 @@ Eigen::Vector3f Scene::Color(const Eigen::Vector3d& p, size_t triangle, double f
       const int64_t cell_x = static_cast<int64_t>(std::floor(p.x() / (0.5 * block)));
       const int64_t cell_y = static_cast<int64_t>(std::floor(p.y() / (0.5 * block)));
       const uint64_t lot = Hash(cell_x, cell_y, seed + 11);
-      const double grain = Fbm(p.x(), p.y(), 24.0, 0.15, w, seed + 1);
-      Eigen::Vector3f ground;
-      switch (lot % 4) {
-        case 0: {  // crop field with rows
-          const double angle = (lot >> 8) % 2 ? 0.0 : M_PI / 2;
-          const double along = p.x() * std::cos(angle) + p.y() * std::sin(angle);
-          const double rows = FilteredPulse(along, 2.5, 0.45, w);
-          const Eigen::Vector3f base = Palette(lot >> 16, {{0.55f, 0.62f, 0.25f}, {0.72f, 0.64f, 0.33f},
-                                                           {0.45f, 0.38f, 0.25f}});
-          ground = Mix(base, 0.7f * base, rows);
-          break;
-        }
-        case 1:  // parking / plaza with a marking grid
-          ground = Mix(Eigen::Vector3f(0.42f, 0.42f, 0.44f), Eigen::Vector3f(0.85f, 0.85f, 0.82f),
-                       FilteredPulse(p.x(), 5.0, 0.06, w) * (1.0 - FilteredPulse(p.y(), 12.0, 0.15, w)));
-          break;
-        default:  // grass with patches
-          ground = Mix(Eigen::Vector3f(0.30f, 0.48f, 0.20f), Eigen::Vector3f(0.48f, 0.52f, 0.28f),
-                       0.5 + Fbm(p.x(), p.y(), 40.0, 2.0, w, seed + 5));
-          break;
-      }
-      ground *= static_cast<float>(1.0 + 0.35 * grain);
-      // Roads: asphalt with kerbs and a dashed centre line.
+      // Roads: asphalt with kerbs and a dashed centre line; only what is seen is evaluated.
       const double road_edge = std::clamp((half_road - road_distance) / w + 0.5, 0.0, 1.0);
-      Eigen::Vector3f asphalt = Eigen::Vector3f::Constant(0.33f) *
-                                static_cast<float>(1.0 + 0.25 * Fbm(p.x(), p.y(), 8.0, 0.1, w, seed + 3));
-      const double along_road = std::abs(rx) < std::abs(ry) ? p.y() : p.x();
-      const double line = std::clamp((0.12 - road_distance) / w + 0.5, 0.0, 1.0) *
-                          FilteredPulse(along_road, 6.0, 0.5, w);
-      asphalt = Mix(asphalt, Eigen::Vector3f(0.92f, 0.92f, 0.88f), line);
+      Eigen::Vector3f ground = Eigen::Vector3f::Zero(), asphalt = Eigen::Vector3f::Zero();
+      if (road_edge < 1.0) {
+        switch (lot % 4) {
+          case 0: {  // crop field with rows
+            const double angle = (lot >> 8) % 2 ? 0.0 : M_PI / 2;
+            const double along = p.x() * std::cos(angle) + p.y() * std::sin(angle);
+            const double rows = FilteredPulse(along, 2.5, 0.45, w);
+            const Eigen::Vector3f base = Palette(lot >> 16, {{0.55f, 0.62f, 0.25f}, {0.72f, 0.64f, 0.33f},
+                                                             {0.45f, 0.38f, 0.25f}});
+            ground = Mix(base, 0.7f * base, rows);
+            break;
+          }
+          case 1:  // parking / plaza with a marking grid
+            ground = Mix(Eigen::Vector3f(0.42f, 0.42f, 0.44f), Eigen::Vector3f(0.85f, 0.85f, 0.82f),
+                         FilteredPulse(p.x(), 5.0, 0.06, w) * (1.0 - FilteredPulse(p.y(), 12.0, 0.15, w)));
+            break;
+          default:  // grass with patches
+            ground = Mix(Eigen::Vector3f(0.30f, 0.48f, 0.20f), Eigen::Vector3f(0.48f, 0.52f, 0.28f),
+                         0.5 + Fbm(p.x(), p.y(), 40.0, 2.0, w, seed + 5));
+            break;
+        }
+        ground *= static_cast<float>(1.0 + 0.45 * Fbm(p.x(), p.y(), 24.0, 0.15, w, seed + 1) +
+                                     0.45 * Clutter(p.x(), p.y(), w, seed + 2));
+      }
+      if (road_edge > 0.0) {
+        asphalt = Eigen::Vector3f::Constant(0.33f) *
+                  static_cast<float>(1.0 + 0.25 * Fbm(p.x(), p.y(), 8.0, 0.1, w, seed + 3));
+        const double along_road = std::abs(rx) < std::abs(ry) ? p.y() : p.x();
+        const double line = std::clamp((0.12 - road_distance) / w + 0.5, 0.0, 1.0) *
+                            FilteredPulse(along_road, 6.0, 0.5, w);
+        asphalt = Mix(asphalt, Eigen::Vector3f(0.92f, 0.92f, 0.88f), line);
+        // Parked and moving cars: random colours in 6 m slots along the lanes.
+        const double across_road = std::abs(rx) < std::abs(ry) ? rx : ry;
+        const double slot = std::floor(along_road / 6.0);
+        const int lane = across_road > 0 ? 1 : 0;
+        const uint64_t car = Hash(static_cast<int64_t>(slot), lane * 7919 + static_cast<int64_t>(std::floor(
+                                      (std::abs(rx) < std::abs(ry) ? p.x() : p.y()) / block)), seed + 51);
+        if ((car & 0xFF) < 90) {
+          const double car_along = along_road - (slot + 0.5) * 6.0;
+          const double car_across = std::abs(across_road) - 0.25 * options_.road_width;
+          const double inside = std::clamp((2.2 - std::abs(car_along)) / w + 0.5, 0.0, 1.0) *
+                                std::clamp((0.9 - std::abs(car_across)) / w + 0.5, 0.0, 1.0);
+          const Eigen::Vector3f paint = Palette(car >> 8, {{0.75f, 0.1f, 0.1f}, {0.1f, 0.2f, 0.6f},
+                                                           {0.9f, 0.9f, 0.9f}, {0.08f, 0.08f, 0.08f},
+                                                           {0.6f, 0.6f, 0.62f}, {0.85f, 0.7f, 0.1f}});
+          asphalt = Mix(asphalt, paint, inside);
+        }
+        asphalt *= static_cast<float>(1.0 + 0.25 * Clutter(p.x(), p.y(), w, seed + 4));
+      }
       albedo = Mix(ground, asphalt, road_edge);
       break;
     }
@@ -324,6 +373,7 @@ Eigen::Vector3f Scene::Color(const Eigen::Vector3d& p, size_t triangle, double f
       // Rooftop units and skylights.
       const double units = FilteredPulse(p.x(), 7.3, 0.22, w) * FilteredPulse(p.y(), 5.1, 0.3, w);
       albedo = Mix(albedo, Eigen::Vector3f(0.85f, 0.85f, 0.8f), units * ((h >> 12) % 2));
+      albedo *= static_cast<float>(1.0 + 0.4 * Clutter(p.x(), p.y(), w, seed + 25 + t.object));
       break;
     }
     case SurfaceMaterial::kFacade: {
@@ -333,8 +383,12 @@ Eigen::Vector3f Scene::Color(const Eigen::Vector3d& p, size_t triangle, double f
       const double along = std::abs(n.x()) > std::abs(n.y()) ? p.y() : p.x();
       const double window = FilteredPulse(along + 0.7, 3.2, 0.55, w) *
                             FilteredPulse(p.z() + 0.4, 3.3, 0.5, w);
-      albedo = Mix(base, Eigen::Vector3f(0.18f, 0.22f, 0.28f), window) *
-               static_cast<float>(1.0 + 0.2 * Fbm(along, p.z(), 4.0, 0.2, w, seed + 33 + t.object));
+      const uint64_t pane = Hash(static_cast<int64_t>(std::floor((along + 0.7) / 3.2)),
+                                 static_cast<int64_t>(std::floor((p.z() + 0.4) / 3.3)), seed + 35 + t.object);
+      const float lit = 0.12f + 0.55f * static_cast<float>(pane & 0xFF) / 255.0f;
+      albedo = Mix(base, Eigen::Vector3f(lit, lit * 1.05f, lit * 1.2f), window) *
+               static_cast<float>(1.0 + 0.2 * Fbm(along, p.z(), 4.0, 0.2, w, seed + 33 + t.object) +
+                                  0.3 * Clutter(along, p.z(), w, seed + 37 + t.object));
       break;
     }
     case SurfaceMaterial::kTree: {

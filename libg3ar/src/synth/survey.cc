@@ -103,21 +103,21 @@ SurveyOptions SurveyOptions::Preset(const std::string& name, uint64_t seed) {
   } else if (name == "city") {
     options.scene.size_x = options.scene.size_y = 800;
     options.scene.margin = 300;
-    options.flights = {Lawnmower("nadir_ns", 0, 100, 370, 370, 0.7, 0.65),
-                       Lawnmower("nadir_ew", 90, 110, 370, 370, 0.7, 0.65),
-                       Oblique("oblique_40", 40, 4, 100, 370, 370, 0.5),
-                       Lawnmower("revisit_high", 0, 170, 300, 300, 0.7, 0.6),
-                       Orbit("orbit", 260, 130, 45, 160)};
+    options.flights = {Lawnmower("nadir_ns", 0, 100, 370, 370, 0.75, 0.7),
+                       Lawnmower("nadir_ew", 90, 110, 370, 370, 0.75, 0.7),
+                       Oblique("oblique_40", 40, 4, 100, 370, 370, 0.6),
+                       Lawnmower("revisit_high", 0, 170, 300, 300, 0.75, 0.65),
+                       Orbit("orbit", 260, 130, 45, 200)};
   } else if (name == "large") {
     options.scene.size_x = options.scene.size_y = 1400;
     options.scene.margin = 350;
     options.scene.terrain_resolution = 7;
-    options.flights = {Lawnmower("nadir_ns", 0, 110, 670, 670, 0.7, 0.65),
-                       Lawnmower("nadir_ew", 90, 120, 670, 670, 0.7, 0.65),
-                       Oblique("oblique_40", 40, 4, 110, 670, 670, 0.5),
-                       Oblique("oblique_30", 30, 4, 140, 600, 600, 0.5),
-                       Lawnmower("revisit_high", 45, 180, 600, 600, 0.7, 0.6),
-                       Orbit("orbit", 420, 150, 45, 200)};
+    options.flights = {Lawnmower("nadir_ns", 0, 110, 670, 670, 0.72, 0.67),
+                       Lawnmower("nadir_ew", 90, 120, 670, 670, 0.72, 0.67),
+                       Oblique("oblique_40", 40, 4, 110, 670, 670, 0.6),
+                       Oblique("oblique_30", 30, 4, 140, 600, 600, 0.6),
+                       Lawnmower("revisit_high", 45, 180, 600, 600, 0.72, 0.62),
+                       Orbit("orbit", 420, 150, 45, 500)};
   } else {
     G3AR_CHECK_ARG(false, "unknown survey preset '{}' (tiny | small | city | large)", name);
   }

@@ -1,0 +1,138 @@
+#include <fstream>
+#include <numeric>
+
+#include <catch2/catch.hpp>
+
+#include "g3ar/core/geodesy.h"
+#include "g3ar/io/ply.h"
+#include "g3ar/synth/survey.h"
+#include "test_utils.h"
+
+using namespace g3ar;
+using Catch::Matchers::Contains;
+namespace fs = std::filesystem;
+
+TEST_CASE("geodesy: ENU round trip and metric distances") {
+  const EnuFrame enu(Eigen::Vector3d(47.3769, 8.5417, 408.0));
+  const Eigen::Vector3d point(1234.5, -987.25, 55.0);
+  REQUIRE((enu.EnuFromGeodetic(enu.GeodeticFromEnu(point)) - point).norm() < 1e-6);
+  // 1 arc-second of latitude is about 30.9 m.
+  const Eigen::Vector3d north = enu.EnuFromGeodetic(Eigen::Vector3d(47.3769 + 1.0 / 3600, 8.5417, 408.0));
+  REQUIRE(north.y() == Approx(30.88).margin(0.05));
+  REQUIRE(std::abs(north.x()) < 1e-6);
+}
+
+TEST_CASE("flight plans: nadir cameras look down, obliques are pitched, orbits look inwards") {
+  const Camera camera = Camera::FromFieldOfView(640, 480, 70.0);
+  FlightSpec nadir;
+  nadir.half_extent = {60, 50};
+  const auto views = PlanFlight(nadir, camera);
+  REQUIRE(views.size() > 10);
+  for (const PlannedView& view : views) {
+    const Eigen::Vector3d optical_axis = view.cam_from_world.rotation.conjugate() * Eigen::Vector3d::UnitZ();
+    REQUIRE((optical_axis - Eigen::Vector3d(0, 0, -1)).norm() < 1e-9);
+    REQUIRE(view.cam_from_world.Inverse().translation.z() == Approx(nadir.altitude));
+  }
+  REQUIRE(views.back().timestamp > views.front().timestamp);
+  FlightSpec oblique = nadir;
+  oblique.pattern = FlightPattern::kOblique;
+  oblique.pitch_deg = 40;
+  for (const PlannedView& view : PlanFlight(oblique, camera)) {
+    const Eigen::Vector3d axis = view.cam_from_world.rotation.conjugate() * Eigen::Vector3d::UnitZ();
+    REQUIRE(std::acos(-axis.z()) * 180 / M_PI == Approx(40.0).margin(1e-6));
+  }
+  FlightSpec orbit = nadir;
+  orbit.pattern = FlightPattern::kOrbit;
+  orbit.pitch_deg = 45;
+  for (const PlannedView& view : PlanFlight(orbit, camera)) {
+    const Eigen::Vector3d center = view.cam_from_world.Inverse().translation;
+    const Eigen::Vector3d axis = view.cam_from_world.rotation.conjugate() * Eigen::Vector3d::UnitZ();
+    REQUIRE(axis.head<2>().dot(-center.head<2>()) > 0);  // towards the orbit centre
+  }
+  FlightSpec bad = nadir;
+  bad.altitude = 1;
+  REQUIRE_THROWS_WITH(PlanFlight(bad, camera), Contains("altitude must exceed 5 m"));
+}
+
+TEST_CASE("surveys are deterministic by seed, with GPS noise as configured") {
+  const SyntheticSurvey a = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 3));
+  const SyntheticSurvey b = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 3));
+  const SyntheticSurvey c = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 4));
+  REQUIRE(a.images().size() == b.images().size());
+  REQUIRE(a.images().size() >= 50);
+  REQUIRE(a.images().size() <= 80);
+  bool gps_differs = false;
+  std::vector<double> errors;
+  for (size_t k = 0; k < a.images().size(); ++k) {
+    REQUIRE(a.images()[k].gps.latitude == b.images()[k].gps.latitude);
+    REQUIRE(a.images()[k].name == b.images()[k].name);
+    gps_differs |= a.images()[k].gps.latitude != c.images()[k].gps.latitude;
+    const Eigen::Vector3d enu = a.enu().EnuFromGeodetic(
+        Eigen::Vector3d(a.images()[k].gps.latitude, a.images()[k].gps.longitude, a.images()[k].gps.altitude));
+    errors.push_back((enu - a.images()[k].cam_from_world.Inverse().translation).head<2>().squaredNorm());
+  }
+  REQUIRE(gps_differs);
+  const double horizontal_rms = std::sqrt(std::accumulate(errors.begin(), errors.end(), 0.0) / errors.size());
+  REQUIRE(horizontal_rms == Approx(1.5 * std::sqrt(2.0)).epsilon(0.35));  // sigma 1.5 m per axis
+  REQUIRE(a.scene().triangles().size() == b.scene().triangles().size());
+  REQUIRE(a.scene().vertices()[1234] == b.scene().vertices()[1234]);
+}
+
+TEST_CASE("shuffled and dropped frame orders reach the manifest") {
+  SurveyOptions options = SurveyOptions::Preset("tiny", 5);
+  options.flights[0].frame_order = FrameOrder::kShuffled;
+  options.flights[1].frame_order = FrameOrder::kDropped;
+  const SyntheticSurvey survey = SyntheticSurvey::Make(options);
+  const ImageCollection collection = survey.Collection();
+  size_t out_of_order = 0;
+  for (const SurveyImage& image : survey.images()) {
+    if (image.flight == 0) {
+      REQUIRE(image.frame.has_value());
+      REQUIRE_FALSE(image.timestamp.has_value());
+      out_of_order += *image.frame != image.plan_index;
+    } else {
+      REQUIRE_FALSE(image.frame.has_value());
+      REQUIRE(image.name.find("img_") != std::string::npos);
+    }
+  }
+  REQUIRE(out_of_order > 10);
+  for (const ImageInfo& info : collection.images()) {
+    REQUIRE(info.has_frame == (info.sequence_id == 0));
+  }
+}
+
+TEST_CASE("a written dataset reads back: manifest, COLMAP ground truth, points, depth") {
+  const fs::path root = testing::FreshTempDir("dataset");
+  SurveyOptions options = SurveyOptions::Preset("tiny", 6);
+  options.flights.resize(1);
+  options.flights[0].half_extent = {20, 20};  // a handful of images
+  options.image_width = 160;
+  options.image_height = 120;
+  const SyntheticSurvey survey = SyntheticSurvey::Make(options);
+  DatasetWriteOptions write;
+  write.depth_maps = true;
+  write.point_spacing = 4.0;
+  const size_t written = survey.WriteDataset(root, write);
+  REQUIRE(written == survey.images().size());
+  const ImageCollection collection = ImageCollection::FromDataset(root);
+  REQUIRE(collection.NumImages() == written);
+  REQUIRE(collection.Image(0).gps.has_value());
+  REQUIRE(collection.Image(0).intrinsics.fx.value() == Approx(survey.camera().fx));
+  REQUIRE(collection.Image(1).timestamp.value() > collection.Image(0).timestamp.value());
+  std::ifstream images_txt(root / "gt" / "images.txt");
+  std::string line;
+  size_t pose_lines = 0;
+  while (std::getline(images_txt, line)) pose_lines += !line.empty() && line[0] != '#';
+  REQUIRE(pose_lines == written);
+  const PointCloud cloud = ReadPly(root / "gt" / "points.ply");
+  REQUIRE(cloud.points.size() > 1000);
+  fs::path depth = root / "gt" / "depth" / collection.Image(0).name;
+  depth.replace_extension(".npy");
+  REQUIRE(fs::file_size(depth) == 128 + 160 * 120 * 4);
+  // Ground truth matched by name carries the true poses under the collection's ids.
+  const auto truth = survey.GroundTruth(collection);
+  REQUIRE(truth.size() == written);
+  REQUIRE((truth[0].cam_from_world.translation -
+           survey.images()[*survey.FindImage(collection.Image(0).name)].cam_from_world.translation)
+              .norm() == 0.0);
+}
