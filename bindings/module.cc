@@ -9,6 +9,7 @@ void BindBackbone(py::module_& m);
 void BindGraph(py::module_& m);
 void BindChunking(py::module_& m);
 void BindMerge(py::module_& m);
+void BindIo(py::module_& m);
 void BindEval(py::module_& m);
 void BindSynth(py::module_& m);
 }  // namespace g3ar::bindings
@@ -20,6 +21,7 @@ PYBIND11_MODULE(_core, m) {
   g3ar::bindings::BindGraph(m);
   g3ar::bindings::BindChunking(m);
   g3ar::bindings::BindMerge(m);
+  g3ar::bindings::BindIo(m);
   g3ar::bindings::BindEval(m);
   g3ar::bindings::BindSynth(m);
 }
