@@ -188,6 +188,7 @@ void BindImageCollection(py::module_& m) {
       .def_readwrite("name", &ImageInfo::name)
       .def_readwrite("sequence_id", &ImageInfo::sequence_id)
       .def_readwrite("frame", &ImageInfo::frame)
+      .def_readwrite("has_frame", &ImageInfo::has_frame)
       .def_readwrite("timestamp", &ImageInfo::timestamp)
       .def_readwrite("gps", &ImageInfo::gps)
       .def_readwrite("intrinsics", &ImageInfo::intrinsics)

@@ -40,3 +40,16 @@ foreach(header IN LISTS public_headers)
 endforeach()
 add_library(g3ar_header_check OBJECT ${header_check_sources})
 target_link_libraries(g3ar_header_check PRIVATE g3ar::g3ar)
+
+# The g3ar command.
+add_test(NAME "cli: g3ar info lists the presets" COMMAND g3ar_cli info)
+set_tests_properties("cli: g3ar info lists the presets" PROPERTIES
+                     PASS_REGULAR_EXPRESSION "tiny +67 images.*small +411 images.*city +1967 images.*large +5560 images")
+add_test(NAME "cli: g3ar synth writes the tiny dataset"
+         COMMAND g3ar_cli synth --preset tiny --seed 2 --out ${CMAKE_CURRENT_BINARY_DIR}/cli_tiny --point-spacing 2)
+set_tests_properties("cli: g3ar synth writes the tiny dataset" PROPERTIES
+                     PASS_REGULAR_EXPRESSION "synth: 67 images, 2 flights")
+add_test(NAME "cli: g3ar synth rejects an unknown preset"
+         COMMAND g3ar_cli synth --preset huge --out ${CMAKE_CURRENT_BINARY_DIR}/cli_none)
+set_tests_properties("cli: g3ar synth rejects an unknown preset" PROPERTIES
+                     PASS_REGULAR_EXPRESSION "error: unknown survey preset 'huge'")

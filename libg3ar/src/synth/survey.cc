@@ -300,11 +300,14 @@ size_t SyntheticSurvey::WriteDataset(const fs::path& root, const DatasetWriteOpt
       const FlightSpec& spec = options_.flights[f];
       const size_t count = std::count_if(images_.begin(), images_.end(),
                                          [&](const SurveyImage& i) { return i.flight == f; });
-      flights.push_back({{"name", spec.name}, {"pattern", FlightPatternName(spec.pattern)},
-                         {"altitude", spec.altitude}, {"pitch_deg", spec.pitch_deg},
-                         {"frame_order", FrameOrderName(spec.frame_order)},
-                         {"gps_noise_horizontal", spec.gps_noise_horizontal},
-                         {"gps_noise_vertical", spec.gps_noise_vertical}, {"images", count}});
+      nlohmann::ordered_json entry = {{"name", spec.name}, {"pattern", FlightPatternName(spec.pattern)},
+                                      {"altitude", spec.altitude}};
+      if (spec.pattern != FlightPattern::kLawnmower) entry["pitch_deg"] = spec.pitch_deg;
+      entry["frame_order"] = FrameOrderName(spec.frame_order);
+      entry["gps_noise_horizontal"] = spec.gps_noise_horizontal;
+      entry["gps_noise_vertical"] = spec.gps_noise_vertical;
+      entry["images"] = count;
+      flights.push_back(entry);
     }
     json["flights"] = flights;
     std::ofstream(gt / "survey.json") << json.dump(2) << "\n";
