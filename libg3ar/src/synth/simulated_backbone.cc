@@ -7,19 +7,6 @@
 #include "g3ar/synth/random.h"
 
 namespace g3ar {
-namespace {
-
-Eigen::Quaterniond RandomRotation(SynthRandom& rng) {
-  return Eigen::Quaterniond(rng.Normal(), rng.Normal(), rng.Normal(), rng.Normal()).normalized();
-}
-
-Eigen::Quaterniond SmallRotation(SynthRandom& rng, double sigma_deg) {
-  const Eigen::Vector3d axis = Eigen::Vector3d(rng.Normal(), rng.Normal(), rng.Normal()).normalized();
-  return Eigen::Quaterniond(Eigen::AngleAxisd(sigma_deg * M_PI / 180.0 * rng.Normal(), axis));
-}
-
-}  // namespace
-
 SimulatedBackboneOptions SimulatedBackboneOptions::Preset(const std::string& name) {
   SimulatedBackboneOptions options;
   options.name = "simulated-" + name;

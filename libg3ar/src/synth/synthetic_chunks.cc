@@ -2,25 +2,13 @@
 
 #include <algorithm>
 #include <cmath>
-#include <random>
 #include <map>
 
 #include "g3ar/core/error.h"
+#include "g3ar/synth/random.h"
 
 namespace g3ar {
 namespace {
-
-Eigen::Quaterniond RandomRotation(std::mt19937_64& rng) {
-  std::normal_distribution<double> normal(0.0, 1.0);
-  return Eigen::Quaterniond(normal(rng), normal(rng), normal(rng), normal(rng)).normalized();
-}
-
-Eigen::Quaterniond SmallRotation(std::mt19937_64& rng, double sigma_deg) {
-  std::normal_distribution<double> normal(0.0, 1.0);
-  const Eigen::Vector3d axis = Eigen::Vector3d(normal(rng), normal(rng), normal(rng)).normalized();
-  const double angle = sigma_deg * M_PI / 180.0 * normal(rng);
-  return Eigen::Quaterniond(Eigen::AngleAxisd(angle, axis));
-}
 
 // Nadir camera at `center` with the image x axis along `heading` (radians from world x).
 Rigid3d NadirCamFromWorld(const Eigen::Vector3d& center, double heading) {
@@ -66,9 +54,7 @@ void SyntheticChunksOptions::Check() const {
 
 SyntheticChunks MakeSyntheticChunks(const SyntheticChunksOptions& options) {
   options.Check();
-  std::mt19937_64 rng(options.seed);
-  std::uniform_real_distribution<double> uniform(0.0, 1.0);
-  std::normal_distribution<double> normal(0.0, 1.0);
+  SynthRandom rng(options.seed);
   SyntheticChunks scene;
 
   // Cameras: flights shifted by half a strip so their footprints interleave and overlap.
@@ -167,8 +153,8 @@ SyntheticChunks MakeSyntheticChunks(const SyntheticChunksOptions& options) {
   const double margin = options.altitude;
   scene.landmarks.resize(options.dense ? 0 : options.num_landmarks, 3);
   for (Eigen::Index k = 0; k < scene.landmarks.rows(); ++k) {
-    const double x = -margin + uniform(rng) * (max_x + 2 * margin);
-    const double y = -margin + uniform(rng) * (max_y + 2 * margin);
+    const double x = -margin + rng.Uniform() * (max_x + 2 * margin);
+    const double y = -margin + rng.Uniform() * (max_y + 2 * margin);
     scene.landmarks.row(k) << x, y, SyntheticTerrainHeight(x, y, options.terrain_amplitude);
   }
 
@@ -178,9 +164,9 @@ SyntheticChunks MakeSyntheticChunks(const SyntheticChunksOptions& options) {
   const Camera model_camera =
       camera.Rescaled(1.0 / scale_x, 1.0 / scale_y, options.model_width, options.model_height);
   for (const Chunk& chunk : scene.chunks) {
-    const double log_scale = std::log(options.max_chunk_scale) * (2.0 * uniform(rng) - 1.0);
+    const double log_scale = std::log(options.max_chunk_scale) * (2.0 * rng.Uniform() - 1.0);
     const Sim3d chunk_from_world(std::exp(log_scale), RandomRotation(rng),
-                                 Eigen::Vector3d(normal(rng), normal(rng), normal(rng)) * 50.0);
+                                 Eigen::Vector3d(rng.Normal(), rng.Normal(), rng.Normal()) * 50.0);
     scene.chunk_from_world.push_back(chunk_from_world);
     ChunkPrediction prediction;
     prediction.chunk_id = chunk.chunk_id;
@@ -197,7 +183,7 @@ SyntheticChunks MakeSyntheticChunks(const SyntheticChunksOptions& options) {
         const Rigid3d world_from_cam = cam_from_world.Inverse();
         const Eigen::Vector3d noisy_center =
             world_from_cam.translation +
-            options.translation_noise * Eigen::Vector3d(normal(rng), normal(rng), normal(rng));
+            options.translation_noise * Eigen::Vector3d(rng.Normal(), rng.Normal(), rng.Normal());
         cam_from_world = Rigid3d(SmallRotation(rng, options.rotation_noise_deg) *
                                      world_from_cam.rotation,
                                  noisy_center)
@@ -212,10 +198,10 @@ SyntheticChunks MakeSyntheticChunks(const SyntheticChunksOptions& options) {
       image.to_original.original_width = options.image_width;
       image.to_original.original_height = options.image_height;
       const auto noisy_depth = [&](double depth) {
-        if (options.depth_outlier_fraction > 0 && uniform(rng) < options.depth_outlier_fraction) {
-          return depth * (0.3 + 1.4 * uniform(rng));
+        if (options.depth_outlier_fraction > 0 && rng.Uniform() < options.depth_outlier_fraction) {
+          return depth * (0.3 + 1.4 * rng.Uniform());
         }
-        return depth * (1.0 + options.depth_noise * normal(rng));
+        return depth * (1.0 + options.depth_noise * rng.Normal());
       };
       if (options.dense) {
         const int w = options.model_width, h = options.model_height;

@@ -6,6 +6,8 @@
 #include <cmath>
 #include <cstdint>
 
+#include <Eigen/Geometry>
+
 namespace g3ar {
 
 class SynthRandom {
@@ -46,5 +48,18 @@ class SynthRandom {
   double spare_ = 0;
   bool has_spare_ = false;
 };
+
+// A rotation drawn uniformly from SO(3).
+inline Eigen::Quaterniond RandomRotation(SynthRandom& rng) {
+  const double w = rng.Normal(), x = rng.Normal(), y = rng.Normal(), z = rng.Normal();
+  return Eigen::Quaterniond(w, x, y, z).normalized();
+}
+
+// A small rotation: random axis, angle ~ N(0, sigma_deg).
+inline Eigen::Quaterniond SmallRotation(SynthRandom& rng, double sigma_deg) {
+  const double x = rng.Normal(), y = rng.Normal(), z = rng.Normal();
+  const double angle = sigma_deg * M_PI / 180.0 * rng.Normal();
+  return Eigen::Quaterniond(Eigen::AngleAxisd(angle, Eigen::Vector3d(x, y, z).normalized()));
+}
 
 }  // namespace g3ar
