@@ -31,6 +31,9 @@ find_package(fmt REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(Threads REQUIRED)
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgcodecs imgproc features2d calib3d)
+# METIS ships no CMake config (and Ceres' FindMETIS misbehaves): find it under our own names.
+find_path(G3AR_METIS_INCLUDE_DIR metis.h REQUIRED)
+find_library(G3AR_METIS_LIBRARY metis REQUIRED)
 
 add_subdirectory(libg3ar)
 

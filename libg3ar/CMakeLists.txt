@@ -15,7 +15,9 @@ target_include_directories(g3ar PUBLIC
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(g3ar
   PUBLIC Eigen3::Eigen fmt::fmt Threads::Threads
-  PRIVATE nlohmann_json::nlohmann_json opencv_core opencv_imgcodecs opencv_imgproc)
+  PRIVATE nlohmann_json::nlohmann_json opencv_core opencv_imgcodecs opencv_imgproc
+          ${G3AR_METIS_LIBRARY})
+target_include_directories(g3ar SYSTEM PRIVATE ${G3AR_METIS_INCLUDE_DIR})
 target_compile_features(g3ar PUBLIC cxx_std_17)
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
   target_compile_options(g3ar PRIVATE -Wall -Wextra -Wpedantic)

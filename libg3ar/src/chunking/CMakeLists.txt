@@ -1,2 +1,3 @@
 target_sources(g3ar PRIVATE
-  chunk.cc)
+  chunk.cc
+  chunker.cc)

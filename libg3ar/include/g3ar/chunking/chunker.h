@@ -1,0 +1,74 @@
+// Chunking (DESIGN.md, "Chunking"): each connected component of the proximity graph is cut by
+// weighted METIS (low-weight cuts) into partitions P_k of at most b_p images; components within
+// budget stay whole; components without usable adjacency (all weights zero, or METIS failing) are
+// split sequentially in image order. Each partition then grows by its highest-proximity outside
+// neighbours (max w_ij to the partition) into the chunk C_k of at most b_c images.
+// A sequential chunker (fixed size and overlap along image order, as VGGT-Long chunks a
+// sequence) is provided for comparison.
+#pragma once
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "g3ar/chunking/chunk.h"
+#include "g3ar/graph/proximity_graph.h"
+
+namespace g3ar {
+
+struct ChunkerOptions {
+  int partition_budget = 75;  // b_p: most core images per chunk
+  int chunk_budget = 95;      // b_c: most members per chunk after expansion
+  int metis_seed = 0;         // METIS's random seed (deterministic partitions)
+  void Check() const;
+};
+
+// How a chunk's core was formed.
+enum class PartitionMethod : uint8_t {
+  kWholeComponent = 0,  // the component fits the budget
+  kMetis = 1,
+  kSequential = 2,      // no usable adjacency
+};
+const char* PartitionMethodName(PartitionMethod method);
+
+struct ChunkStats {
+  uint32_t component = 0;       // proximity-graph component (index into Components())
+  PartitionMethod method = PartitionMethod::kWholeComponent;
+  double internal_weight = 0;   // sum of w_ij inside the core
+  double cut_weight = 0;        // sum of w_ij from the core to other cores
+  size_t expanded = 0;          // members added by expansion
+};
+
+struct ChunkPlan {
+  std::vector<Chunk> chunks;      // ids 0..n-1 in this order
+  std::vector<ChunkStats> stats;  // one per chunk
+  size_t num_images = 0;
+
+  // Throws std::invalid_argument unless every image is a core image of exactly one chunk.
+  void Check() const;
+  void Save(const std::filesystem::path& path) const;
+  static ChunkPlan Load(const std::filesystem::path& path);
+};
+
+class Chunker {
+ public:
+  explicit Chunker(const ChunkerOptions& options = {});
+  const ChunkerOptions& options() const { return options_; }
+  ChunkPlan Plan(const ProximityGraph& graph) const;
+
+ private:
+  ChunkerOptions options_;
+};
+
+struct SequentialChunkerOptions {
+  int chunk_size = 95;  // members per chunk
+  int overlap = 35;     // members shared by consecutive chunks
+  void Check() const;
+};
+
+// Chunks over image-id order (flights one after another, frames in order): chunk k's members
+// are [k s, k s + chunk_size) with s = chunk_size - overlap, its core [k s, (k + 1) s) (the last
+// chunk's core runs to the end).
+ChunkPlan SequentialChunks(size_t num_images, const SequentialChunkerOptions& options = {});
+
+}  // namespace g3ar

@@ -1,0 +1,274 @@
+#include "g3ar/chunking/chunker.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <unordered_map>
+
+#include <metis.h>
+
+#include "g3ar/core/binary_io.h"
+#include "g3ar/core/error.h"
+#include "g3ar/core/logging.h"
+
+namespace g3ar {
+namespace {
+
+constexpr char kPlanMagic[] = "G3ARPLAN";
+constexpr uint32_t kPlanVersion = 1;
+
+struct Partition {
+  std::vector<image_t> images;
+  PartitionMethod method;
+};
+
+std::vector<Partition> SequentialSplit(const std::vector<image_t>& images, int budget) {
+  std::vector<Partition> parts;
+  const size_t count = (images.size() + budget - 1) / budget;
+  // Equal sizes rather than full chunks and a remainder.
+  for (size_t k = 0; k < count; ++k) {
+    const size_t begin = k * images.size() / count, end = (k + 1) * images.size() / count;
+    parts.push_back({std::vector<image_t>(images.begin() + begin, images.begin() + end),
+                     PartitionMethod::kSequential});
+  }
+  return parts;
+}
+
+// METIS k-way on the subgraph induced by `images`; parts above the budget are split again.
+std::vector<Partition> MetisSplit(const ProximityGraph& graph, const std::vector<image_t>& images,
+                                  int budget, int seed, int depth = 0) {
+  if (static_cast<int>(images.size()) <= budget) return {{images, PartitionMethod::kMetis}};
+  std::unordered_map<image_t, idx_t> local;
+  for (size_t k = 0; k < images.size(); ++k) local.emplace(images[k], static_cast<idx_t>(k));
+  std::vector<idx_t> xadj(1, 0), adjncy, adjwgt;
+  bool any_weight = false;
+  for (image_t image : images) {
+    for (uint32_t e : graph.IncidentEdges(image)) {
+      const ProximityEdge& edge = graph.edges()[e];
+      const image_t other = edge.image_id1 == image ? edge.image_id2 : edge.image_id1;
+      const auto it = local.find(other);
+      if (it == local.end()) continue;
+      adjncy.push_back(it->second);
+      const idx_t weight = static_cast<idx_t>(std::clamp(std::lround(edge.weight), 0L, 1L << 24));
+      any_weight |= weight > 0;
+      adjwgt.push_back(std::max<idx_t>(weight, 1));
+    }
+    xadj.push_back(static_cast<idx_t>(adjncy.size()));
+  }
+  if (!any_weight || depth > 8) return SequentialSplit(images, budget);
+  idx_t vertices = static_cast<idx_t>(images.size()), constraints = 1;
+  idx_t parts = static_cast<idx_t>((images.size() + budget - 1) / budget);
+  idx_t options[METIS_NOPTIONS];
+  METIS_SetDefaultOptions(options);
+  options[METIS_OPTION_SEED] = seed;
+  options[METIS_OPTION_NUMBERING] = 0;
+  idx_t objective = 0;
+  std::vector<idx_t> part(images.size(), 0);
+  const int status = METIS_PartGraphKway(&vertices, &constraints, xadj.data(), adjncy.data(), nullptr,
+                                         nullptr, adjwgt.data(), &parts, nullptr, nullptr, options,
+                                         &objective, part.data());
+  if (status != METIS_OK) {
+    LogWarning("METIS failed ({}) on a component of {} images; splitting it sequentially", status,
+               images.size());
+    return SequentialSplit(images, budget);
+  }
+  std::vector<std::vector<image_t>> groups(parts);
+  for (size_t k = 0; k < images.size(); ++k) groups[part[k]].push_back(images[k]);
+  std::vector<Partition> out;
+  for (std::vector<image_t>& group : groups) {
+    if (group.empty()) continue;
+    for (Partition& p : MetisSplit(graph, group, budget, seed, depth + 1)) out.push_back(std::move(p));
+  }
+  return out;
+}
+
+}  // namespace
+
+const char* PartitionMethodName(PartitionMethod method) {
+  switch (method) {
+    case PartitionMethod::kWholeComponent:
+      return "whole_component";
+    case PartitionMethod::kMetis:
+      return "metis";
+    case PartitionMethod::kSequential:
+      return "sequential";
+  }
+  return "unknown";
+}
+
+void ChunkerOptions::Check() const {
+  G3AR_CHECK_ARG(partition_budget >= 1, "ChunkerOptions.partition_budget must be >= 1, got {}",
+                 partition_budget);
+  G3AR_CHECK_ARG(chunk_budget >= partition_budget,
+                 "ChunkerOptions.chunk_budget ({}) must be >= partition_budget ({})", chunk_budget,
+                 partition_budget);
+}
+
+void SequentialChunkerOptions::Check() const {
+  G3AR_CHECK_ARG(chunk_size >= 2 && overlap >= 0 && overlap < chunk_size,
+                 "sequential chunks need chunk_size >= 2 and 0 <= overlap < chunk_size, got {} / {}",
+                 chunk_size, overlap);
+}
+
+void ChunkPlan::Check() const {
+  G3AR_CHECK_ARG(stats.size() == chunks.size(), "chunk plan: {} chunks but {} stats", chunks.size(),
+                 stats.size());
+  CheckChunks(chunks);
+  std::vector<uint8_t> covered(num_images, 0);
+  for (size_t k = 0; k < chunks.size(); ++k) {
+    G3AR_CHECK_ARG(chunks[k].chunk_id == k, "chunk plan: chunk at position {} has id {}", k,
+                   chunks[k].chunk_id);
+    for (image_t image : chunks[k].members) {
+      G3AR_CHECK_ARG(image < num_images, "chunk plan: chunk {} holds image {} of {}", k, image,
+                     num_images);
+    }
+    for (image_t image : chunks[k].core_images) covered[image] = 1;
+  }
+  const size_t missing = std::count(covered.begin(), covered.end(), 0);
+  G3AR_CHECK_ARG(missing == 0, "chunk plan: {} of {} images are in no chunk's core", missing,
+                 num_images);
+}
+
+void ChunkPlan::Save(const std::filesystem::path& path) const {
+  Check();
+  BinaryWriter writer;
+  writer.Write<uint64_t>(num_images);
+  writer.Write<uint64_t>(chunks.size());
+  for (size_t k = 0; k < chunks.size(); ++k) {
+    writer.WriteVector(chunks[k].core_images);
+    writer.WriteVector(chunks[k].members);
+    const ChunkStats& s = stats[k];
+    writer.Write<uint32_t>(s.component);
+    writer.Write<uint8_t>(static_cast<uint8_t>(s.method));
+    writer.Write<double>(s.internal_weight);
+    writer.Write<double>(s.cut_weight);
+    writer.Write<uint64_t>(s.expanded);
+  }
+  WriteBinaryFile(path, kPlanMagic, kPlanVersion, writer.buffer());
+}
+
+ChunkPlan ChunkPlan::Load(const std::filesystem::path& path) {
+  uint32_t version = 0;
+  const std::string payload = ReadBinaryFile(path, kPlanMagic, kPlanVersion, &version);
+  BinaryReader reader(payload, path.string());
+  ChunkPlan plan;
+  plan.num_images = reader.Read<uint64_t>("num_images");
+  const uint64_t count = reader.ReadCount("chunks", 16);
+  for (uint64_t k = 0; k < count; ++k) {
+    Chunk chunk;
+    chunk.chunk_id = static_cast<chunk_t>(k);
+    chunk.core_images = reader.ReadVector<image_t>("core_images");
+    chunk.members = reader.ReadVector<image_t>("members");
+    ChunkStats s;
+    s.component = reader.Read<uint32_t>("component");
+    const uint8_t method = reader.Read<uint8_t>("method");
+    G3AR_CHECK_ARG(method <= 2, "{}: chunk {} has invalid partition method {}", path.string(), k, method);
+    s.method = static_cast<PartitionMethod>(method);
+    s.internal_weight = reader.Read<double>("internal_weight");
+    s.cut_weight = reader.Read<double>("cut_weight");
+    s.expanded = reader.Read<uint64_t>("expanded");
+    plan.chunks.push_back(std::move(chunk));
+    plan.stats.push_back(s);
+  }
+  reader.ExpectEnd();
+  try {
+    plan.Check();
+  } catch (const std::invalid_argument& error) {
+    G3AR_CHECK_ARG(false, "{}: file parses but is not a valid plan: {}", path.string(), error.what());
+  }
+  return plan;
+}
+
+Chunker::Chunker(const ChunkerOptions& options) : options_(options) { options_.Check(); }
+
+ChunkPlan Chunker::Plan(const ProximityGraph& graph) const {
+  ChunkPlan plan;
+  plan.num_images = graph.NumImages();
+  const std::vector<std::vector<image_t>> components = graph.Components();
+  std::vector<int> chunk_of(graph.NumImages(), -1);
+  for (uint32_t c = 0; c < components.size(); ++c) {
+    const std::vector<image_t>& images = components[c];
+    std::vector<Partition> parts;
+    if (static_cast<int>(images.size()) <= options_.partition_budget) {
+      parts.push_back({images, PartitionMethod::kWholeComponent});
+    } else {
+      parts = MetisSplit(graph, images, options_.partition_budget, options_.metis_seed);
+    }
+    for (Partition& part : parts) {
+      Chunk chunk;
+      chunk.chunk_id = static_cast<chunk_t>(plan.chunks.size());
+      std::sort(part.images.begin(), part.images.end());
+      chunk.core_images = std::move(part.images);
+      for (image_t image : chunk.core_images) chunk_of[image] = static_cast<int>(chunk.chunk_id);
+      ChunkStats stats;
+      stats.component = c;
+      stats.method = part.method;
+      plan.chunks.push_back(std::move(chunk));
+      plan.stats.push_back(stats);
+    }
+  }
+  // Weights inside and across cores.
+  for (const ProximityEdge& edge : graph.edges()) {
+    const int a = chunk_of[edge.image_id1], b = chunk_of[edge.image_id2];
+    if (a == b) {
+      plan.stats[a].internal_weight += edge.weight;
+    } else {
+      plan.stats[a].cut_weight += edge.weight;
+      plan.stats[b].cut_weight += edge.weight;
+    }
+  }
+  // Expansion by the highest-proximity outside neighbours.
+  for (size_t k = 0; k < plan.chunks.size(); ++k) {
+    Chunk& chunk = plan.chunks[k];
+    std::unordered_map<image_t, double> best;
+    for (image_t image : chunk.core_images) {
+      for (uint32_t e : graph.IncidentEdges(image)) {
+        const ProximityEdge& edge = graph.edges()[e];
+        const image_t other = edge.image_id1 == image ? edge.image_id2 : edge.image_id1;
+        if (chunk_of[other] == static_cast<int>(k)) continue;
+        double& score = best[other];
+        score = std::max(score, edge.weight);
+      }
+    }
+    std::vector<std::pair<double, image_t>> candidates;
+    for (const auto& [image, score] : best) candidates.emplace_back(score, image);
+    std::sort(candidates.begin(), candidates.end(), [](const auto& a, const auto& b) {
+      return a.first != b.first ? a.first > b.first : a.second < b.second;
+    });
+    chunk.members = chunk.core_images;
+    for (const auto& [score, image] : candidates) {
+      if (chunk.members.size() >= static_cast<size_t>(options_.chunk_budget)) break;
+      chunk.members.push_back(image);
+      ++plan.stats[k].expanded;
+    }
+  }
+  plan.Check();
+  return plan;
+}
+
+ChunkPlan SequentialChunks(size_t num_images, const SequentialChunkerOptions& options) {
+  options.Check();
+  G3AR_CHECK_ARG(num_images > 0, "sequential chunks of an empty collection");
+  ChunkPlan plan;
+  plan.num_images = num_images;
+  const size_t step = static_cast<size_t>(options.chunk_size - options.overlap);
+  for (size_t start = 0; start < num_images; start += step) {
+    Chunk chunk;
+    chunk.chunk_id = static_cast<chunk_t>(plan.chunks.size());
+    const bool last = start + options.chunk_size >= num_images;
+    const size_t core_end = last ? num_images : start + step;
+    const size_t member_end = std::min(num_images, start + options.chunk_size);
+    for (size_t i = start; i < core_end; ++i) chunk.core_images.push_back(static_cast<image_t>(i));
+    for (size_t i = start; i < member_end; ++i) chunk.members.push_back(static_cast<image_t>(i));
+    ChunkStats stats;
+    stats.method = PartitionMethod::kSequential;
+    stats.expanded = chunk.members.size() - chunk.core_images.size();
+    plan.chunks.push_back(std::move(chunk));
+    plan.stats.push_back(stats);
+    if (last) break;
+  }
+  plan.Check();
+  return plan;
+}
+
+}  // namespace g3ar
