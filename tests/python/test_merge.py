@@ -105,3 +105,18 @@ def test_assembler_sets_aside_a_prediction_with_nan():
     assert [chunk for chunk, _ in result.rejected_predictions] == [predictions[2].chunk_id]
     assert "finite rigid pose" in result.rejected_predictions[0][1]
     assert np.isfinite(result.reconstruction.projection_centers()).all()
+
+
+def test_chunker_plans_a_synthetic_survey_graph(tmp_path):
+    scene = g3ar.make_synthetic_chunks(g3ar.SyntheticChunksOptions(seed=11, dense=False))
+    plan = g3ar.Chunker(g3ar.ChunkerOptions(partition_budget=20, chunk_budget=26)).plan(scene.graph)
+    cores = sorted(i for chunk in plan.chunks for i in chunk.core_images)
+    assert cores == list(range(len(scene.ground_truth)))
+    assert all(len(c.core_images) <= 20 and len(c.members) <= 26 for c in plan.chunks)
+    plan.save(tmp_path / "plan.bin")
+    loaded = g3ar.ChunkPlan.load(tmp_path / "plan.bin")
+    assert [c.members for c in loaded.chunks] == [c.members for c in plan.chunks]
+    sequential = g3ar.sequential_chunks(100, g3ar.SequentialChunkerOptions(chunk_size=40, overlap=10))
+    # step 30: members [0, 40), [30, 70), [60, 100); the last core runs to the end
+    assert [len(c.members) for c in sequential.chunks] == [40, 40, 40]
+    assert sequential.chunks[2].core_images == list(range(60, 100))
