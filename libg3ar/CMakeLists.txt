@@ -5,7 +5,7 @@ include(CMakePackageConfigHelpers)
 add_library(g3ar)
 add_library(g3ar::g3ar ALIAS g3ar)
 
-set(G3AR_STAGES core backbone graph chunking merge io eval synth)
+set(G3AR_STAGES core features backbone graph chunking merge io eval synth)
 foreach(stage IN LISTS G3AR_STAGES)
   add_subdirectory(src/${stage})
 endforeach()
@@ -16,6 +16,7 @@ target_include_directories(g3ar PUBLIC
 target_link_libraries(g3ar
   PUBLIC Eigen3::Eigen fmt::fmt Threads::Threads
   PRIVATE nlohmann_json::nlohmann_json opencv_core opencv_imgcodecs opencv_imgproc
+          opencv_features2d opencv_calib3d
           ${G3AR_METIS_LIBRARY})
 target_include_directories(g3ar SYSTEM PRIVATE ${G3AR_METIS_INCLUDE_DIR})
 target_compile_features(g3ar PUBLIC cxx_std_17)

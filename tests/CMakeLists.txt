@@ -11,10 +11,11 @@ function(g3ar_add_test_suite stage)
                        PROPERTIES ENVIRONMENT "G3AR_TEST_TMP=${CMAKE_CURRENT_BINARY_DIR}/tmp")
 endfunction()
 
-foreach(stage core backbone graph chunking merge eval synth)
+foreach(stage core features backbone graph chunking merge eval synth)
   g3ar_add_test_suite(${stage})
 endforeach()
 target_link_libraries(g3ar_test_synth PRIVATE opencv_features2d opencv_calib3d opencv_imgproc)
+target_link_libraries(g3ar_test_features PRIVATE opencv_imgcodecs opencv_imgproc)
 
 # examples/cpp_consumer: install this build into a prefix, then configure, build and run an
 # outside project that only knows find_package(g3ar).

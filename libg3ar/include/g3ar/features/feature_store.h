@@ -1,0 +1,39 @@
+// Features on disk, keyed by image and matcher settings: ROOT/<matcher key>/<image name>.g3f.
+// A stored file is reused while the image's size and modification time are unchanged, so no
+// image is extracted twice and a rerun reuses everything; a damaged file is re-extracted.
+#pragma once
+
+#include <atomic>
+#include <filesystem>
+#include <string>
+
+#include "g3ar/core/image_collection.h"
+#include "g3ar/features/matcher.h"
+
+namespace g3ar {
+
+class FeatureStore {
+ public:
+  FeatureStore(std::filesystem::path root, const Matcher& matcher);
+
+  // Features of an image of the collection: from disk when valid, else extracted and stored.
+  ImageFeatures Get(const ImageCollection& images, image_t image_id) const;
+  // Extracts every image not yet stored, on num_threads threads, with progress.
+  void ExtractAll(const ImageCollection& images, int num_threads = -1) const;
+
+  std::filesystem::path PathFor(const std::string& image_name) const;
+  size_t extractions() const { return extractions_.load(); }  // extractions by this store
+
+  static void Save(const std::filesystem::path& path, const ImageFeatures& features,
+                   uint64_t image_size, int64_t image_mtime);
+  // Throws std::invalid_argument on a damaged file.
+  static ImageFeatures Load(const std::filesystem::path& path, uint64_t* image_size,
+                            int64_t* image_mtime);
+
+ private:
+  std::filesystem::path root_;
+  const Matcher& matcher_;
+  mutable std::atomic<size_t> extractions_{0};
+};
+
+}  // namespace g3ar

@@ -1,0 +1,101 @@
+#include "g3ar/features/feature_store.h"
+
+#include "g3ar/core/binary_io.h"
+#include "g3ar/core/error.h"
+#include "g3ar/core/logging.h"
+#include "g3ar/core/progress.h"
+#include "g3ar/core/threading.h"
+
+namespace g3ar {
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr char kFeatureMagic[] = "G3ARFEAT";
+constexpr uint32_t kFeatureVersion = 1;
+
+void ImageStamp(const fs::path& path, uint64_t* size, int64_t* mtime) {
+  std::error_code error;
+  *size = fs::file_size(path, error);
+  if (error) G3AR_THROW_RUNTIME("cannot read image {}: {}", path.string(), error.message());
+  *mtime = static_cast<int64_t>(fs::last_write_time(path).time_since_epoch().count());
+}
+
+}  // namespace
+
+FeatureStore::FeatureStore(fs::path root, const Matcher& matcher)
+    : root_(std::move(root)), matcher_(matcher) {}
+
+fs::path FeatureStore::PathFor(const std::string& image_name) const {
+  return root_ / matcher_.Key() / (image_name + ".g3f");
+}
+
+void FeatureStore::Save(const fs::path& path, const ImageFeatures& features, uint64_t image_size,
+                        int64_t image_mtime) {
+  BinaryWriter writer;
+  writer.Write<uint64_t>(image_size);
+  writer.Write<int64_t>(image_mtime);
+  writer.Write<int32_t>(features.width);
+  writer.Write<int32_t>(features.height);
+  writer.Write<uint64_t>(static_cast<uint64_t>(features.descriptors.cols()));
+  writer.WriteArray(features.keypoints.data(), static_cast<size_t>(features.keypoints.size()));
+  writer.WriteArray(features.scales.data(), static_cast<size_t>(features.scales.size()));
+  writer.WriteArray(features.descriptors.data(), static_cast<size_t>(features.descriptors.size()));
+  WriteBinaryFile(path, kFeatureMagic, kFeatureVersion, writer.buffer());
+}
+
+ImageFeatures FeatureStore::Load(const fs::path& path, uint64_t* image_size, int64_t* image_mtime) {
+  uint32_t version = 0;
+  const std::string payload = ReadBinaryFile(path, kFeatureMagic, kFeatureVersion, &version);
+  BinaryReader reader(payload, path.string());
+  ImageFeatures features;
+  *image_size = reader.Read<uint64_t>("image_size");
+  *image_mtime = reader.Read<int64_t>("image_mtime");
+  features.width = reader.Read<int32_t>("width");
+  features.height = reader.Read<int32_t>("height");
+  const uint64_t dim = reader.Read<uint64_t>("descriptor_size");
+  G3AR_CHECK_ARG(dim > 0 && dim <= 4096, "{}: impossible descriptor size {}", path.string(), dim);
+  const std::vector<float> keypoints = reader.ReadVector<float>("keypoints");
+  G3AR_CHECK_ARG(keypoints.size() % 2 == 0, "{}: odd keypoint array", path.string());
+  const Eigen::Index n = static_cast<Eigen::Index>(keypoints.size() / 2);
+  features.keypoints.resize(n, 2);
+  std::copy(keypoints.begin(), keypoints.end(), features.keypoints.data());
+  features.scales.resize(n);
+  reader.ReadArrayInto(features.scales.data(), static_cast<size_t>(n), "scales");
+  features.descriptors.resize(n, static_cast<Eigen::Index>(dim));
+  reader.ReadArrayInto(features.descriptors.data(), static_cast<size_t>(n * dim), "descriptors");
+  reader.ExpectEnd();
+  return features;
+}
+
+ImageFeatures FeatureStore::Get(const ImageCollection& images, image_t image_id) const {
+  const fs::path image_path = images.ImagePath(image_id);
+  uint64_t size = 0;
+  int64_t mtime = 0;
+  ImageStamp(image_path, &size, &mtime);
+  const fs::path path = PathFor(images.Image(image_id).name);
+  if (fs::exists(path)) {
+    try {
+      uint64_t stored_size = 0;
+      int64_t stored_mtime = 0;
+      ImageFeatures features = Load(path, &stored_size, &stored_mtime);
+      if (stored_size == size && stored_mtime == mtime) return features;
+    } catch (const std::invalid_argument& error) {
+      LogWarning("re-extracting {}: stored features unusable ({})", images.Image(image_id).name, error.what());
+    }
+  }
+  ImageFeatures features = matcher_.Extract(image_path);
+  ++extractions_;
+  Save(path, features, size, mtime);
+  return features;
+}
+
+void FeatureStore::ExtractAll(const ImageCollection& images, int num_threads) const {
+  ProgressReporter progress("features", images.NumImages());
+  ParallelFor(images.NumImages(), num_threads, [&](size_t k) {
+    Get(images, static_cast<image_t>(k));
+    progress.Advance();
+  });
+}
+
+}  // namespace g3ar

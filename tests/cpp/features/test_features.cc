@@ -1,0 +1,158 @@
+#include <fstream>
+#include <numeric>
+#include <random>
+
+#include <catch2/catch.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "g3ar/features/feature_store.h"
+#include "g3ar/features/matcher.h"
+#include "g3ar/synth/survey.h"
+#include "test_utils.h"
+
+using namespace g3ar;
+using Catch::Matchers::Contains;
+namespace fs = std::filesystem;
+
+namespace {
+
+using Descriptors = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+Descriptors RandomUnitRows(int n, int dim, std::mt19937_64& rng) {
+  std::normal_distribution<float> normal(0, 1);
+  Descriptors d(n, dim);
+  for (int i = 0; i < n; ++i) {
+    for (int k = 0; k < dim; ++k) d(i, k) = normal(rng);
+    d.row(i).normalize();
+  }
+  return d;
+}
+
+void WriteJpeg(const RenderedView& view, const fs::path& path) {
+  cv::Mat rgb(view.height, view.width, CV_8UC3, const_cast<uint8_t*>(view.rgb.data()));
+  cv::Mat bgr;
+  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+  REQUIRE(cv::imwrite(path.string(), bgr));
+}
+
+// Counts extractions, delegating to SIFT.
+class CountingMatcher : public Matcher {
+ public:
+  std::string Key() const override { return "counting-" + sift_.Key(); }
+  ImageFeatures Extract(const fs::path& path) const override {
+    ++calls;
+    return sift_.Extract(path);
+  }
+  std::vector<FeatureMatch> Match(const ImageFeatures& a, const ImageFeatures& b) const override {
+    return sift_.Match(a, b);
+  }
+  mutable int calls = 0;
+
+ private:
+  SiftMatcher sift_;
+};
+
+}  // namespace
+
+TEST_CASE("descriptor matching recovers a permutation; ratio and mutual tests reject ambiguity") {
+  std::mt19937_64 rng(3);
+  const Descriptors first = RandomUnitRows(60, 128, rng);
+  std::vector<int> permutation(60);
+  std::iota(permutation.begin(), permutation.end(), 0);
+  std::shuffle(permutation.begin(), permutation.end(), rng);
+  Descriptors second = RandomUnitRows(80, 128, rng);  // 20 distractors at the end
+  std::normal_distribution<float> noise(0, 0.01f);
+  for (int i = 0; i < 60; ++i) {
+    for (int k = 0; k < 128; ++k) second(permutation[i], k) = first(i, k) + noise(rng);
+    second.row(permutation[i]).normalize();
+  }
+  // An ambiguous twin of first[0] among the distractors.
+  second.row(70) = second.row(permutation[0]);
+  const std::vector<FeatureMatch> matches = MatchDescriptors(first, second, 0.8, true);
+  REQUIRE(matches.size() == 59);
+  for (const FeatureMatch& m : matches) {
+    REQUIRE(m.index1 != 0);
+    REQUIRE(static_cast<int>(m.index2) == permutation[m.index1]);
+    REQUIRE(m.distance < 0.2f);
+  }
+  REQUIRE(MatchDescriptors(first.topRows(1), second, 0.8, true).empty());  // fewer than 2 rows
+}
+
+TEST_CASE("SIFT features of two rendered views match consistently with the true geometry") {
+  const fs::path dir = testing::FreshTempDir("sift");
+  const SyntheticSurvey survey = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1));
+  const RenderedView a = survey.Render(10), b = survey.Render(11);
+  WriteJpeg(a, dir / "a.jpg");
+  WriteJpeg(b, dir / "b.jpg");
+  SiftMatcherOptions options;
+  options.max_image_size = 480;  // exercises the resize and its mapping back
+  const SiftMatcher matcher(options);
+  const ImageFeatures fa = matcher.Extract(dir / "a.jpg"), fb = matcher.Extract(dir / "b.jpg");
+  REQUIRE(fa.width == 640);
+  REQUIRE(fa.size() > 500);
+  REQUIRE((fa.descriptors.rowwise().norm().array() - 1.0f).abs().maxCoeff() < 1e-4f);
+  REQUIRE(fa.keypoints.col(0).maxCoeff() < 640);
+  const std::vector<FeatureMatch> matches = matcher.Match(fa, fb);
+  const Camera& camera = survey.camera();
+  const Rigid3d world_from_a = survey.images()[10].cam_from_world.Inverse();
+  const Rigid3d& b_from_world = survey.images()[11].cam_from_world;
+  int consistent = 0, checked = 0;
+  for (const FeatureMatch& m : matches) {
+    const int u = static_cast<int>(std::lround(fa.keypoints(m.index1, 0)));
+    const int v = static_cast<int>(std::lround(fa.keypoints(m.index1, 1)));
+    const float z = a.depth(v, u);
+    if (z <= 0) continue;
+    const Eigen::Vector3d world = world_from_a * Eigen::Vector3d(z * (fa.keypoints(m.index1, 0) - camera.cx) / camera.fx,
+                                                                 z * (fa.keypoints(m.index1, 1) - camera.cy) / camera.fy, z);
+    const Eigen::Vector2d predicted = camera.ImgFromCam(b_from_world * world);
+    const Eigen::Vector2d observed(fb.keypoints(m.index2, 0), fb.keypoints(m.index2, 1));
+    ++checked;
+    consistent += (predicted - observed).norm() < 4.0;
+  }
+  CAPTURE(matches.size(), checked, consistent);
+  REQUIRE(checked > 200);
+  REQUIRE(consistent > 0.9 * checked);
+}
+
+TEST_CASE("unreadable images give a clear error naming the file") {
+  const fs::path dir = testing::FreshTempDir("sift_bad");
+  std::ofstream(dir / "broken.jpg") << "not a jpeg";
+  const SiftMatcher matcher;
+  REQUIRE_THROWS_WITH(matcher.Extract(dir / "broken.jpg"), Contains("broken.jpg"));
+  REQUIRE_THROWS_WITH(matcher.Extract(dir / "absent.jpg"), Contains("cannot read image"));
+  SiftMatcherOptions bad;
+  bad.ratio = 1.5;
+  REQUIRE_THROWS_WITH(SiftMatcher(bad), Contains("ratio must be in (0, 1]"));
+}
+
+TEST_CASE("the feature store extracts each image once and re-extracts changed or damaged files") {
+  const fs::path dir = testing::FreshTempDir("store");
+  const SyntheticSurvey survey = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1));
+  fs::create_directories(dir / "images" / "f");
+  WriteJpeg(survey.Render(10), dir / "images" / "f" / "a.jpg");
+  WriteJpeg(survey.Render(11), dir / "images" / "f" / "b.jpg");
+  const ImageCollection images = ImageCollection::FromFolders(dir / "images");
+  CountingMatcher matcher;
+  const FeatureStore store(dir / "features", matcher);
+  store.ExtractAll(images, 2);
+  REQUIRE(matcher.calls == 2);
+  const ImageFeatures first = store.Get(images, 0);
+  REQUIRE(matcher.calls == 2);  // reused from disk
+  const FeatureStore rerun(dir / "features", matcher);
+  const ImageFeatures again = rerun.Get(images, 0);
+  REQUIRE(matcher.calls == 2);  // a rerun reuses it too
+  REQUIRE(again.keypoints == first.keypoints);
+  REQUIRE(again.scales == first.scales);
+  REQUIRE(again.descriptors == first.descriptors);
+  REQUIRE(again.width == first.width);
+  // A damaged store file is re-extracted.
+  std::ofstream(store.PathFor(images.Image(1).name), std::ios::binary | std::ios::trunc) << "junk";
+  store.Get(images, 1);
+  REQUIRE(matcher.calls == 3);
+  // A changed image is re-extracted.
+  WriteJpeg(survey.Render(12), dir / "images" / "f" / "a.jpg");
+  fs::last_write_time(dir / "images" / "f" / "a.jpg", fs::last_write_time(dir / "images" / "f" / "a.jpg") + std::chrono::seconds(5));
+  store.Get(images, 0);
+  REQUIRE(matcher.calls == 4);
+}
