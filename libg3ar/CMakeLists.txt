@@ -5,7 +5,7 @@ include(CMakePackageConfigHelpers)
 add_library(g3ar)
 add_library(g3ar::g3ar ALIAS g3ar)
 
-set(G3AR_STAGES core features backbone graph chunking merge io eval synth)
+set(G3AR_STAGES core features retrieval backbone graph chunking merge io eval synth)
 foreach(stage IN LISTS G3AR_STAGES)
   add_subdirectory(src/${stage})
 endforeach()

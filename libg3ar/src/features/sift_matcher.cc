@@ -18,14 +18,16 @@ void SiftMatcherOptions::Check() const {
                  max_image_size);
   G3AR_CHECK_ARG(max_features >= 8, "SiftMatcherOptions.max_features must be >= 8, got {}",
                  max_features);
+  G3AR_CHECK_ARG(contrast_threshold > 0, "SiftMatcherOptions.contrast_threshold must be > 0, got {}",
+                 contrast_threshold);
   G3AR_CHECK_ARG(ratio > 0 && ratio <= 1, "SiftMatcherOptions.ratio must be in (0, 1], got {}", ratio);
 }
 
 SiftMatcher::SiftMatcher(const SiftMatcherOptions& options) : options_(options) { options_.Check(); }
 
 std::string SiftMatcher::Key() const {
-  return fmt::format("sift-{}px-{}f-{}", options_.max_image_size, options_.max_features,
-                     options_.root_sift ? "root" : "l2");
+  return fmt::format("sift-{}px-{}f-c{}-{}", options_.max_image_size, options_.max_features,
+                     options_.contrast_threshold, options_.root_sift ? "root" : "l2");
 }
 
 ImageFeatures SiftMatcher::Extract(const std::filesystem::path& image_path) const {
@@ -45,7 +47,7 @@ ImageFeatures SiftMatcher::Extract(const std::filesystem::path& image_path) cons
   if (scale < 1.0) cv::resize(gray, resized, cv::Size(), scale, scale, cv::INTER_AREA);
   std::vector<cv::KeyPoint> keypoints;
   cv::Mat descriptors;
-  cv::SIFT::create(options_.max_features)->detectAndCompute(resized, cv::noArray(), keypoints, descriptors);
+  cv::SIFT::create(options_.max_features, 3, options_.contrast_threshold)->detectAndCompute(resized, cv::noArray(), keypoints, descriptors);
   const Eigen::Index n = static_cast<Eigen::Index>(keypoints.size());
   features.keypoints.resize(n, 2);
   features.scales.resize(n);

@@ -1,2 +1,4 @@
 target_sources(g3ar PRIVATE
-  proximity_graph.cc)
+  graph_builder.cc
+  proximity_graph.cc
+  verification.cc)

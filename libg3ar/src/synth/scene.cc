@@ -6,7 +6,7 @@
 #include <Eigen/Geometry>
 
 #include "g3ar/core/error.h"
-#include "g3ar/synth/random.h"
+#include "g3ar/core/random.h"
 
 namespace g3ar {
 namespace {
@@ -124,7 +124,7 @@ Scene Scene::Generate(const SceneOptions& options) {
   options.Check();
   Scene scene;
   scene.options_ = options;
-  SynthRandom rng(options.seed);
+  SeededRandom rng(options.seed);
   for (int k = 0; k < 12; ++k) scene.terrain_phases_.push_back(rng.Uniform(0.0, 2.0 * M_PI));
   scene.AddTerrain();
   scene.AddBuildings();
@@ -187,7 +187,7 @@ void Scene::AddTerrain() {
 }
 
 void Scene::AddBuildings() {
-  SynthRandom rng(options_.seed * 31 + 7);
+  SeededRandom rng(options_.seed * 31 + 7);
   const double block = options_.block_size, road = options_.road_width;
   const double half_x = 0.5 * options_.size_x + options_.margin - 40.0;
   const double half_y = 0.5 * options_.size_y + options_.margin - 40.0;
@@ -251,7 +251,7 @@ void Scene::AddBuildings() {
 }
 
 void Scene::AddTrees() {
-  SynthRandom rng(options_.seed * 131 + 3);
+  SeededRandom rng(options_.seed * 131 + 3);
   const double half_x = 0.5 * options_.size_x + options_.margin - 20.0;
   const double half_y = 0.5 * options_.size_y + options_.margin - 20.0;
   const double area_ha = 4 * half_x * half_y / 1e4;
@@ -431,7 +431,7 @@ void Scene::SamplePoints(double spacing, std::vector<Eigen::Vector3d>* points,
   G3AR_CHECK_ARG(spacing > 0, "point spacing must be positive, got {}", spacing);
   points->clear();
   colors->clear();
-  SynthRandom rng(options_.seed * 7 + 5);
+  SeededRandom rng(options_.seed * 7 + 5);
   const double half_x = 0.5 * options_.size_x, half_y = 0.5 * options_.size_y;
   for (size_t k = 0; k < triangles_.size(); ++k) {
     const SceneTriangle& t = triangles_[k];

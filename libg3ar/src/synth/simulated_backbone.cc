@@ -4,7 +4,7 @@
 #include <cmath>
 
 #include "g3ar/core/error.h"
-#include "g3ar/synth/random.h"
+#include "g3ar/core/random.h"
 
 namespace g3ar {
 SimulatedBackboneOptions SimulatedBackboneOptions::Preset(const std::string& name) {
@@ -70,7 +70,7 @@ std::map<chunk_t, Sim3d> SimulatedBackbone::ChunkFrames() const {
 
 ChunkPrediction SimulatedBackbone::Predict(const ImageCollection& images, const Chunk& chunk) {
   chunk.Check();
-  SynthRandom rng(options_.seed * 0x9E3779B97F4A7C15ull + chunk.chunk_id * 7919 + 1);
+  SeededRandom rng(options_.seed * 0x9E3779B97F4A7C15ull + chunk.chunk_id * 7919 + 1);
   std::vector<size_t> survey_index;
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
   for (image_t image_id : chunk.members) {

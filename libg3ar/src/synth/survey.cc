@@ -18,7 +18,7 @@
 #include "g3ar/core/threading.h"
 #include "g3ar/io/colmap_text.h"
 #include "g3ar/io/ply.h"
-#include "g3ar/synth/random.h"
+#include "g3ar/core/random.h"
 
 namespace g3ar {
 namespace fs = std::filesystem;
@@ -121,7 +121,7 @@ SurveyOptions SurveyOptions::Preset(const std::string& name, uint64_t seed) {
   } else {
     G3AR_CHECK_ARG(false, "unknown survey preset '{}' (tiny | small | city | large)", name);
   }
-  SynthRandom rng(seed);
+  SeededRandom rng(seed);
   double start = 1.7e9 + std::floor(rng.Uniform(0, 3e7));
   for (FlightSpec& flight : options.flights) {
     flight.start_time = start;
@@ -161,7 +161,7 @@ SyntheticSurvey SyntheticSurvey::Make(const SurveyOptions& options) {
                                            options.horizontal_fov_deg);
   survey.camera_.camera_id = 0;
   survey.enu_ = EnuFrame(options.enu_origin);
-  SynthRandom rng(options.seed * 1000003 + 17);
+  SeededRandom rng(options.seed * 1000003 + 17);
   for (uint32_t f = 0; f < options.flights.size(); ++f) {
     const FlightSpec& spec = options.flights[f];
     const std::vector<PlannedView> views = PlanFlight(spec, survey.camera_);

@@ -5,7 +5,7 @@
 #include <map>
 
 #include "g3ar/core/error.h"
-#include "g3ar/synth/random.h"
+#include "g3ar/core/random.h"
 
 namespace g3ar {
 namespace {
@@ -54,7 +54,7 @@ void SyntheticChunksOptions::Check() const {
 
 SyntheticChunks MakeSyntheticChunks(const SyntheticChunksOptions& options) {
   options.Check();
-  SynthRandom rng(options.seed);
+  SeededRandom rng(options.seed);
   SyntheticChunks scene;
 
   // Cameras: flights shifted by half a strip so their footprints interleave and overlap.

@@ -44,6 +44,9 @@ class Matcher {
 struct SiftMatcherOptions {
   int max_image_size = 1600;  // longer side the image is resized to before extraction
   int max_features = 4096;
+  // SIFT's DoG contrast threshold (OpenCV's default is 0.04); lower finds more features in weak
+  // texture, as COLMAP's default does.
+  double contrast_threshold = 0.02;
   double ratio = 0.8;         // Lowe's ratio test on descriptor distances
   bool mutual = true;         // keep only mutual nearest neighbours
   bool root_sift = true;      // Hellinger-normalised descriptors (RootSIFT)

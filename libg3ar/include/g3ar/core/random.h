@@ -1,4 +1,4 @@
-// A seeded random source whose sequences are the same on every platform and standard library
+// A seeded random source (used by the synthetic generators and sampling) whose sequences are the same on every platform and standard library
 // (std:: distributions are implementation-defined), so a synthetic scene is fully determined by
 // its seed.
 #pragma once
@@ -10,9 +10,9 @@
 
 namespace g3ar {
 
-class SynthRandom {
+class SeededRandom {
  public:
-  explicit SynthRandom(uint64_t seed) : state_(seed ^ 0x9E3779B97F4A7C15ull) { Next(); }
+  explicit SeededRandom(uint64_t seed) : state_(seed ^ 0x9E3779B97F4A7C15ull) { Next(); }
 
   // splitmix64.
   uint64_t Next() {
@@ -41,7 +41,7 @@ class SynthRandom {
     return radius * std::cos(2.0 * M_PI * v);
   }
   // A generator for a sub-task, independent of this one's later draws.
-  SynthRandom Fork(uint64_t salt) { return SynthRandom(Next() ^ (salt * 0xD1B54A32D192ED03ull)); }
+  SeededRandom Fork(uint64_t salt) { return SeededRandom(Next() ^ (salt * 0xD1B54A32D192ED03ull)); }
 
  private:
   uint64_t state_;
@@ -50,13 +50,13 @@ class SynthRandom {
 };
 
 // A rotation drawn uniformly from SO(3).
-inline Eigen::Quaterniond RandomRotation(SynthRandom& rng) {
+inline Eigen::Quaterniond RandomRotation(SeededRandom& rng) {
   const double w = rng.Normal(), x = rng.Normal(), y = rng.Normal(), z = rng.Normal();
   return Eigen::Quaterniond(w, x, y, z).normalized();
 }
 
 // A small rotation: random axis, angle ~ N(0, sigma_deg).
-inline Eigen::Quaterniond SmallRotation(SynthRandom& rng, double sigma_deg) {
+inline Eigen::Quaterniond SmallRotation(SeededRandom& rng, double sigma_deg) {
   const double x = rng.Normal(), y = rng.Normal(), z = rng.Normal();
   const double angle = sigma_deg * M_PI / 180.0 * rng.Normal();
   return Eigen::Quaterniond(Eigen::AngleAxisd(angle, Eigen::Vector3d(x, y, z).normalized()));

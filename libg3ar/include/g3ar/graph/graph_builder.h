@@ -1,0 +1,77 @@
+// Building the verified proximity graph (DESIGN.md, "The method"):
+//   G0 = Verify(temporal candidates + retrieval candidates); G = G0 + Verify(propagation).
+// Candidate proposers:
+// - temporal: images within +-temporal_window frames of the same flight (flights whose frame
+//   order is unknown propose none);
+// - retrieval (k, keep, ratio): the retriever returns each image's top k; the best `keep` are
+//   verified; an image none of whose `keep` verified gets a second round with the candidates
+//   ranked keep+1 .. keep*ratio (within the top k). Paper: (50, 5, 3); "wide": (300, 40, 10);
+// - propagation: for each verified retrieval edge i -> j, i is proposed with every neighbour of j
+//   in G0 not yet linked to (or tried with) i.
+// Optional reconnection joins components through their best sub-threshold verified pair.
+#pragma once
+
+#include <string>
+#include <unordered_map>
+#include <utility>
+#include <vector>
+
+#include "g3ar/features/feature_store.h"
+#include "g3ar/graph/proximity_graph.h"
+#include "g3ar/graph/verification.h"
+#include "g3ar/retrieval/retriever.h"
+
+namespace g3ar {
+
+struct RetrievalCandidateOptions {
+  int k = 50;
+  int keep = 5;
+  int ratio = 3;
+  void Check() const;
+};
+
+struct GraphBuilderOptions {
+  int temporal_window = 3;
+  RetrievalCandidateOptions retrieval;
+  bool propagation = true;
+  bool reconnect = false;
+  VerificationOptions verification;
+  int num_threads = -1;
+  // "paper" (retrieval 50 / 5 / 3) or "wide" (300 / 40 / 10).
+  static GraphBuilderOptions Preset(const std::string& name);
+  void Check() const;
+};
+
+struct CandidatePair {
+  image_t image_id1 = kInvalidImageId, image_id2 = kInvalidImageId;
+  EdgeKind kind = EdgeKind::kTemporal;
+};
+
+struct GraphStats {
+  std::vector<size_t> proposed = std::vector<size_t>(kNumEdgeKinds, 0);  // by EdgeKind
+  std::vector<size_t> verified = std::vector<size_t>(kNumEdgeKinds, 0);
+  size_t pairs_tried = 0;
+  double feature_seconds = 0, verification_seconds = 0;
+  size_t components = 0;
+};
+
+struct GraphBuildResult {
+  ProximityGraph graph;
+  // Inlier matches of every edge, keyed by (min id << 32 | max id), indices (smaller id first).
+  std::unordered_map<uint64_t, std::vector<std::pair<uint32_t, uint32_t>>> inlier_matches;
+  GraphStats stats;
+};
+
+std::vector<CandidatePair> TemporalCandidates(const ImageCollection& images, int window);
+
+// For each verified retrieval edge (i, j), (i, n) for n adjacent to j in `g0`, n != i, not linked
+// to i in g0 and not in `tried`; sorted and unique.
+std::vector<CandidatePair> PropagationCandidates(const ProximityGraph& g0,
+                                                 const std::vector<std::pair<image_t, image_t>>& retrieval_edges,
+                                                 const std::vector<std::pair<image_t, image_t>>& tried);
+
+GraphBuildResult BuildProximityGraph(const ImageCollection& images, const FeatureStore& store,
+                                     const Matcher& matcher, const Retriever* retriever,
+                                     const GraphBuilderOptions& options = {});
+
+}  // namespace g3ar

@@ -1,0 +1,69 @@
+// Retrieval (DESIGN.md, "retrieval/"): for each image, the most similar other images, best
+// first, excluding the image itself and its temporal neighbours (same flight, within
+// `exclude_temporal_window` frames, when the flight's frame order is known). Two retrievers need
+// no weights: GPS neighbours in a local ENU frame, and VLAD over local features with a
+// vocabulary learned from the collection.
+#pragma once
+
+#include <vector>
+
+#include "g3ar/core/image_collection.h"
+#include "g3ar/features/feature_store.h"
+
+namespace g3ar {
+
+struct ScoredImage {
+  image_t image_id = kInvalidImageId;
+  double score = 0;  // higher is more similar
+};
+
+class Retriever {
+ public:
+  virtual ~Retriever() = default;
+  virtual std::vector<std::vector<ScoredImage>> Retrieve(const ImageCollection& images, int top_k,
+                                                         int exclude_temporal_window) const = 0;
+};
+
+struct GpsRetrieverOptions {
+  double max_distance = 0;  // metres, horizontal; 0 = no limit (k nearest only)
+  void Check() const;
+};
+
+// Nearest neighbours by horizontal GPS distance (score = -distance). Images without GPS get no
+// neighbours.
+class GpsRetriever : public Retriever {
+ public:
+  explicit GpsRetriever(const GpsRetrieverOptions& options = {});
+  std::vector<std::vector<ScoredImage>> Retrieve(const ImageCollection& images, int top_k,
+                                                 int exclude_temporal_window) const override;
+
+ private:
+  GpsRetrieverOptions options_;
+};
+
+struct VladOptions {
+  int vocabulary_size = 64;
+  int descriptors_per_image = 300;  // sampled per image to learn the vocabulary
+  int kmeans_iterations = 15;
+  uint64_t seed = 0;
+  void Check() const;
+};
+
+// VLAD with intra-normalisation, signed square root and L2 normalisation; cosine similarity.
+class VladRetriever : public Retriever {
+ public:
+  VladRetriever(const FeatureStore& store, const VladOptions& options = {});
+  std::vector<std::vector<ScoredImage>> Retrieve(const ImageCollection& images, int top_k,
+                                                 int exclude_temporal_window) const override;
+
+ private:
+  const FeatureStore& store_;
+  VladOptions options_;
+};
+
+// Top-k of each row of an N x N similarity matrix under the exclusion rule.
+std::vector<std::vector<ScoredImage>> TopKByScore(const ImageCollection& images,
+                                                  const Eigen::MatrixXd& similarity, int top_k,
+                                                  int exclude_temporal_window);
+
+}  // namespace g3ar

@@ -1,0 +1,2 @@
+target_sources(g3ar PRIVATE
+  retriever.cc)

@@ -1,0 +1,142 @@
+#include "g3ar/retrieval/retriever.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+
+#include <opencv2/core.hpp>
+
+#include "g3ar/core/error.h"
+#include "g3ar/core/geodesy.h"
+#include "g3ar/core/threading.h"
+#include "g3ar/core/random.h"
+
+namespace g3ar {
+
+namespace {
+
+bool TemporallyExcluded(const ImageInfo& a, const ImageInfo& b, int window) {
+  return window > 0 && a.sequence_id == b.sequence_id && a.has_frame && b.has_frame &&
+         std::abs(a.frame - b.frame) <= window;
+}
+
+}  // namespace
+
+std::vector<std::vector<ScoredImage>> TopKByScore(const ImageCollection& images,
+                                                  const Eigen::MatrixXd& similarity, int top_k,
+                                                  int exclude_temporal_window) {
+  const size_t n = images.NumImages();
+  G3AR_CHECK_ARG(static_cast<size_t>(similarity.rows()) == n && static_cast<size_t>(similarity.cols()) == n,
+                 "similarity is {}x{} for {} images", similarity.rows(), similarity.cols(), n);
+  std::vector<std::vector<ScoredImage>> result(n);
+  for (size_t i = 0; i < n; ++i) {
+    std::vector<ScoredImage> row;
+    for (size_t j = 0; j < n; ++j) {
+      if (i == j || !std::isfinite(similarity(i, j))) continue;
+      if (TemporallyExcluded(images.Image(i), images.Image(j), exclude_temporal_window)) continue;
+      row.push_back({static_cast<image_t>(j), similarity(i, j)});
+    }
+    const size_t keep = std::min<size_t>(row.size(), std::max(0, top_k));
+    std::partial_sort(row.begin(), row.begin() + keep, row.end(), [](const ScoredImage& a, const ScoredImage& b) {
+      return a.score != b.score ? a.score > b.score : a.image_id < b.image_id;
+    });
+    row.resize(keep);
+    result[i] = std::move(row);
+  }
+  return result;
+}
+
+void GpsRetrieverOptions::Check() const {
+  G3AR_CHECK_ARG(max_distance >= 0, "GpsRetrieverOptions.max_distance must be >= 0");
+}
+
+GpsRetriever::GpsRetriever(const GpsRetrieverOptions& options) : options_(options) { options_.Check(); }
+
+std::vector<std::vector<ScoredImage>> GpsRetriever::Retrieve(const ImageCollection& images, int top_k,
+                                                             int exclude_temporal_window) const {
+  const size_t n = images.NumImages();
+  std::vector<Eigen::Vector3d> enu(n, Eigen::Vector3d::Constant(NAN));
+  std::optional<EnuFrame> frame;
+  for (size_t i = 0; i < n; ++i) {
+    const auto& gps = images.Image(i).gps;
+    if (!gps) continue;
+    if (!frame) frame.emplace(Eigen::Vector3d(gps->latitude, gps->longitude, gps->altitude));
+    enu[i] = frame->EnuFromGeodetic(Eigen::Vector3d(gps->latitude, gps->longitude, gps->altitude));
+  }
+  Eigen::MatrixXd similarity = Eigen::MatrixXd::Constant(n, n, NAN);
+  for (size_t i = 0; i < n; ++i) {
+    for (size_t j = 0; j < n; ++j) {
+      if (!enu[i].allFinite() || !enu[j].allFinite()) continue;
+      const double distance = (enu[i] - enu[j]).head<2>().norm();
+      if (options_.max_distance > 0 && distance > options_.max_distance) continue;
+      similarity(i, j) = -distance;
+    }
+  }
+  return TopKByScore(images, similarity, top_k, exclude_temporal_window);
+}
+
+void VladOptions::Check() const {
+  G3AR_CHECK_ARG(vocabulary_size >= 2 && descriptors_per_image >= 1 && kmeans_iterations >= 1,
+                 "VladOptions: vocabulary_size >= 2, descriptors_per_image >= 1, kmeans_iterations >= 1");
+}
+
+VladRetriever::VladRetriever(const FeatureStore& store, const VladOptions& options)
+    : store_(store), options_(options) {
+  options_.Check();
+}
+
+std::vector<std::vector<ScoredImage>> VladRetriever::Retrieve(const ImageCollection& images, int top_k,
+                                                              int exclude_temporal_window) const {
+  const size_t n = images.NumImages();
+  std::vector<ImageFeatures> features(n);
+  ParallelFor(n, -1, [&](size_t i) { features[i] = store_.Get(images, static_cast<image_t>(i)); });
+  int dim = 0;
+  for (const ImageFeatures& f : features) dim = std::max(dim, static_cast<int>(f.descriptors.cols()));
+  G3AR_CHECK_ARG(dim > 0, "VLAD retrieval: no image has features");
+  // Vocabulary: k-means on a deterministic sample of every image's descriptors.
+  SeededRandom rng(options_.seed + 1);
+  std::vector<float> sample;
+  int rows = 0;
+  for (const ImageFeatures& f : features) {
+    if (f.descriptors.cols() != dim) continue;
+    for (int k = 0; k < options_.descriptors_per_image && f.size() > 0; ++k) {
+      const Eigen::Index r = static_cast<Eigen::Index>(rng.Index(f.size()));
+      sample.insert(sample.end(), f.descriptors.row(r).data(), f.descriptors.row(r).data() + dim);
+      ++rows;
+    }
+  }
+  const int words = std::min(options_.vocabulary_size, std::max(2, rows / 4));
+  G3AR_CHECK_ARG(rows >= words, "VLAD retrieval: {} descriptors are too few for a vocabulary", rows);
+  cv::Mat data(rows, dim, CV_32F, sample.data());
+  cv::Mat labels, centers;
+  cv::setRNGSeed(static_cast<int>(options_.seed));
+  cv::kmeans(data, words, labels, cv::TermCriteria(cv::TermCriteria::COUNT, options_.kmeans_iterations, 0), 1,
+             cv::KMEANS_PP_CENTERS, centers);
+  Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> vocabulary(
+      centers.ptr<float>(), words, dim);
+  // VLAD per image.
+  Eigen::MatrixXd vlad = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(words) * dim, n);
+  ParallelFor(n, -1, [&](size_t i) {
+    const ImageFeatures& f = features[i];
+    if (f.size() == 0 || f.descriptors.cols() != dim) return;
+    Eigen::MatrixXf residuals = Eigen::MatrixXf::Zero(dim, words);
+    const Eigen::MatrixXf similarity = vocabulary * f.descriptors.transpose();  // words x N
+    for (Eigen::Index k = 0; k < similarity.cols(); ++k) {
+      Eigen::Index word = 0;
+      similarity.col(k).maxCoeff(&word);  // unit descriptors: nearest = most similar (approximately)
+      residuals.col(word) += f.descriptors.row(k).transpose() - vocabulary.row(word).transpose();
+    }
+    for (int w = 0; w < words; ++w) {
+      const float norm = residuals.col(w).norm();
+      if (norm > 0) residuals.col(w) /= norm;  // intra-normalisation
+    }
+    Eigen::VectorXd v = Eigen::Map<Eigen::VectorXf>(residuals.data(), residuals.size()).cast<double>();
+    v = v.array().sign() * v.array().abs().sqrt();
+    const double norm = v.norm();
+    if (norm > 0) vlad.col(i) = v / norm;
+  });
+  const Eigen::MatrixXd similarity = vlad.transpose() * vlad;
+  return TopKByScore(images, similarity, top_k, exclude_temporal_window);
+}
+
+}  // namespace g3ar
