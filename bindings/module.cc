@@ -5,6 +5,7 @@ namespace py = pybind11;
 
 namespace g3ar::bindings {
 void BindCore(py::module_& m);
+void BindFeatures(py::module_& m);
 void BindBackbone(py::module_& m);
 void BindGraph(py::module_& m);
 void BindChunking(py::module_& m);
@@ -19,6 +20,7 @@ PYBIND11_MODULE(_core, m) {
   g3ar::bindings::BindCore(m);
   g3ar::bindings::BindBackbone(m);
   g3ar::bindings::BindGraph(m);
+  g3ar::bindings::BindFeatures(m);  // features, retrieval and graph building: after the graph type
   g3ar::bindings::BindChunking(m);
   g3ar::bindings::BindMerge(m);
   g3ar::bindings::BindIo(m);

@@ -1,0 +1,131 @@
+#include "g3ar/features/feature_store.h"
+#include "g3ar/features/matcher.h"
+#include "g3ar/graph/graph_builder.h"
+#include "g3ar/retrieval/retriever.h"
+#include "helpers.h"
+
+namespace g3ar::bindings {
+
+void BindFeatures(py::module_& m) {
+  py::class_<ImageFeatures>(m, "ImageFeatures")
+      .def(py::init<>())
+      .def_readwrite("width", &ImageFeatures::width)
+      .def_readwrite("height", &ImageFeatures::height)
+      .def_readwrite("keypoints", &ImageFeatures::keypoints, "(N, 2) float32, original pixels")
+      .def_readwrite("scales", &ImageFeatures::scales)
+      .def_readwrite("descriptors", &ImageFeatures::descriptors, "(N, D) float32, unit rows")
+      .def("__len__", &ImageFeatures::size);
+  py::class_<FeatureMatch>(m, "FeatureMatch")
+      .def_readonly("index1", &FeatureMatch::index1)
+      .def_readonly("index2", &FeatureMatch::index2)
+      .def_readonly("distance", &FeatureMatch::distance);
+  py::class_<SiftMatcherOptions> options(m, "SiftMatcherOptions");
+  options.def(py::init<>())
+      .def_readwrite("max_image_size", &SiftMatcherOptions::max_image_size)
+      .def_readwrite("max_features", &SiftMatcherOptions::max_features)
+      .def_readwrite("contrast_threshold", &SiftMatcherOptions::contrast_threshold)
+      .def_readwrite("ratio", &SiftMatcherOptions::ratio)
+      .def_readwrite("mutual", &SiftMatcherOptions::mutual)
+      .def_readwrite("root_sift", &SiftMatcherOptions::root_sift);
+  MakeDataclass(options);
+  py::class_<Matcher>(m, "Matcher");
+  py::class_<SiftMatcher, Matcher>(m, "SiftMatcher", "OpenCV SIFT with RootSIFT, ratio and mutual tests.")
+      .def(py::init<const SiftMatcherOptions&>(), py::arg_v("options", SiftMatcherOptions(), "SiftMatcherOptions()"))
+      .def_property_readonly("key", &SiftMatcher::Key)
+      .def("extract", &SiftMatcher::Extract, py::arg("image_path"), py::call_guard<py::gil_scoped_release>())
+      .def("match",
+           [](const SiftMatcher& matcher, const ImageFeatures& a, const ImageFeatures& b) {
+             std::vector<FeatureMatch> matches;
+             {
+               py::gil_scoped_release release;
+               matches = matcher.Match(a, b);
+             }
+             Eigen::Matrix<uint32_t, Eigen::Dynamic, 2, Eigen::RowMajor> pairs(matches.size(), 2);
+             for (size_t k = 0; k < matches.size(); ++k) pairs.row(k) << matches[k].index1, matches[k].index2;
+             return pairs;
+           },
+           py::arg("first"), py::arg("second"), "(M, 2) keypoint index pairs");
+  py::class_<FeatureStore>(m, "FeatureStore", "Features on disk keyed by image and matcher settings.")
+      .def(py::init<std::filesystem::path, const Matcher&>(), py::arg("root"), py::arg("matcher"), py::keep_alive<1, 3>())
+      .def("get", &FeatureStore::Get, py::arg("images"), py::arg("image_id"), py::call_guard<py::gil_scoped_release>())
+      .def("extract_all", &FeatureStore::ExtractAll, py::arg("images"), py::arg("num_threads") = -1,
+           py::call_guard<py::gil_scoped_release>())
+      .def("path_for", &FeatureStore::PathFor, py::arg("image_name"))
+      .def_property_readonly("extractions", &FeatureStore::extractions);
+
+  py::class_<ScoredImage>(m, "ScoredImage")
+      .def_readonly("image_id", &ScoredImage::image_id)
+      .def_readonly("score", &ScoredImage::score)
+      .def("__repr__", [](const ScoredImage& s) {
+        return "ScoredImage(" + std::to_string(s.image_id) + ", " + std::to_string(s.score) + ")";
+      });
+  py::class_<Retriever>(m, "Retriever")
+      .def("retrieve", &Retriever::Retrieve, py::arg("images"), py::arg("top_k"),
+           py::arg("exclude_temporal_window") = 0, py::call_guard<py::gil_scoped_release>());
+  py::class_<GpsRetrieverOptions> gps_options(m, "GpsRetrieverOptions");
+  gps_options.def(py::init<>()).def_readwrite("max_distance", &GpsRetrieverOptions::max_distance);
+  MakeDataclass(gps_options);
+  py::class_<GpsRetriever, Retriever>(m, "GpsRetriever")
+      .def(py::init<const GpsRetrieverOptions&>(), py::arg_v("options", GpsRetrieverOptions(), "GpsRetrieverOptions()"));
+  py::class_<VladOptions> vlad_options(m, "VladOptions");
+  vlad_options.def(py::init<>())
+      .def_readwrite("vocabulary_size", &VladOptions::vocabulary_size)
+      .def_readwrite("descriptors_per_image", &VladOptions::descriptors_per_image)
+      .def_readwrite("kmeans_iterations", &VladOptions::kmeans_iterations)
+      .def_readwrite("seed", &VladOptions::seed);
+  MakeDataclass(vlad_options);
+  py::class_<VladRetriever, Retriever>(m, "VladRetriever")
+      .def(py::init<const FeatureStore&, const VladOptions&>(), py::arg("store"),
+           py::arg_v("options", VladOptions(), "VladOptions()"), py::keep_alive<1, 2>());
+
+  py::class_<VerificationOptions> verification(m, "VerificationOptions");
+  verification.def(py::init<>())
+      .def_readwrite("max_epipolar_error", &VerificationOptions::max_epipolar_error)
+      .def_readwrite("confidence", &VerificationOptions::confidence)
+      .def_readwrite("max_iterations", &VerificationOptions::max_iterations)
+      .def_readwrite("grid_size", &VerificationOptions::grid_size)
+      .def_readwrite("min_weight", &VerificationOptions::min_weight)
+      .def_readwrite("min_matches", &VerificationOptions::min_matches);
+  MakeDataclass(verification);
+  py::class_<RetrievalCandidateOptions> retrieval(m, "RetrievalCandidateOptions");
+  retrieval.def(py::init<>())
+      .def_readwrite("k", &RetrievalCandidateOptions::k)
+      .def_readwrite("keep", &RetrievalCandidateOptions::keep)
+      .def_readwrite("ratio", &RetrievalCandidateOptions::ratio);
+  MakeDataclass(retrieval);
+  py::class_<GraphBuilderOptions> builder(m, "GraphBuilderOptions");
+  builder.def(py::init<>())
+      .def_readwrite("temporal_window", &GraphBuilderOptions::temporal_window)
+      .def_readwrite("retrieval", &GraphBuilderOptions::retrieval)
+      .def_readwrite("propagation", &GraphBuilderOptions::propagation)
+      .def_readwrite("reconnect", &GraphBuilderOptions::reconnect)
+      .def_readwrite("verification", &GraphBuilderOptions::verification)
+      .def_readwrite("num_threads", &GraphBuilderOptions::num_threads)
+      .def_static("preset", &GraphBuilderOptions::Preset, py::arg("name"), "paper | wide");
+  MakeDataclass(builder);
+  py::class_<GraphStats>(m, "GraphStats")
+      .def_readonly("proposed", &GraphStats::proposed)
+      .def_readonly("verified", &GraphStats::verified)
+      .def_readonly("pairs_tried", &GraphStats::pairs_tried)
+      .def_readonly("feature_seconds", &GraphStats::feature_seconds)
+      .def_readonly("verification_seconds", &GraphStats::verification_seconds)
+      .def_readonly("components", &GraphStats::components);
+  py::class_<GraphBuildResult>(m, "GraphBuildResult")
+      .def_readonly("graph", &GraphBuildResult::graph)
+      .def_readonly("stats", &GraphBuildResult::stats)
+      .def("inlier_matches",
+           [](const GraphBuildResult& r, image_t a, image_t b) {
+             const uint64_t key = a < b ? (uint64_t{a} << 32) | b : (uint64_t{b} << 32) | a;
+             const auto it = r.inlier_matches.find(key);
+             G3AR_CHECK_ARG(it != r.inlier_matches.end(), "no edge between images {} and {}", a, b);
+             Eigen::Matrix<uint32_t, Eigen::Dynamic, 2, Eigen::RowMajor> pairs(it->second.size(), 2);
+             for (size_t k = 0; k < it->second.size(); ++k) pairs.row(k) << it->second[k].first, it->second[k].second;
+             return pairs;
+           },
+           py::arg("image_id1"), py::arg("image_id2"), "(M, 2) keypoint indices, smaller image id first");
+  m.def("build_proximity_graph", &BuildProximityGraph, py::arg("images"), py::arg("store"), py::arg("matcher"),
+        py::arg("retriever") = nullptr, py::arg_v("options", GraphBuilderOptions(), "GraphBuilderOptions()"),
+        py::call_guard<py::gil_scoped_release>());
+}
+
+}  // namespace g3ar::bindings

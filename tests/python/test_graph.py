@@ -1,0 +1,26 @@
+import numpy as np
+
+import g3ar
+import g3ar.synth
+
+
+def test_graph_of_a_small_synthetic_dataset(tmp_path):
+    g3ar.synth.make_scene("tiny", seed=4, out=tmp_path / "ds", point_spacing=5.0,
+                          flights=[g3ar.FlightSpec(name="nadir", altitude=60.0, half_extent=[40.0, 30.0])])
+    images = g3ar.ImageCollection.from_dataset(tmp_path / "ds")
+    matcher = g3ar.SiftMatcher(g3ar.SiftMatcherOptions(max_features=2048))
+    store = g3ar.FeatureStore(tmp_path / "features", matcher)
+    result = g3ar.build_proximity_graph(images, store, matcher, g3ar.GpsRetriever(),
+                                        g3ar.GraphBuilderOptions(temporal_window=2))
+    graph = result.graph
+    assert graph.num_images == len(images)
+    assert graph.num_edges >= len(images) - 1
+    assert (graph.weights >= 200).all()  # only verified edges, w_ij >= tau
+    a, b = graph.pairs[0]
+    matches = result.inlier_matches(int(a), int(b))
+    assert matches.shape[1] == 2 and len(matches) == graph.edges[0].num_inliers
+    features = store.get(images, int(a))
+    assert features.keypoints.shape[1] == 2 and len(features) > 100
+    assert store.extractions == len(images)  # each image extracted once
+    plan = g3ar.Chunker(g3ar.ChunkerOptions(partition_budget=6, chunk_budget=8)).plan(graph)
+    assert sorted(i for c in plan.chunks for i in c.core_images) == list(range(len(images)))
