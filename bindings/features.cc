@@ -115,8 +115,7 @@ void BindFeatures(py::module_& m) {
       .def_readonly("stats", &GraphBuildResult::stats)
       .def("inlier_matches",
            [](const GraphBuildResult& r, image_t a, image_t b) {
-             const uint64_t key = a < b ? (uint64_t{a} << 32) | b : (uint64_t{b} << 32) | a;
-             const auto it = r.inlier_matches.find(key);
+             const auto it = r.inlier_matches.find(PairKey(a, b));
              G3AR_CHECK_ARG(it != r.inlier_matches.end(), "no edge between images {} and {}", a, b);
              Eigen::Matrix<uint32_t, Eigen::Dynamic, 2, Eigen::RowMajor> pairs(it->second.size(), 2);
              for (size_t k = 0; k < it->second.size(); ++k) pairs.row(k) << it->second[k].first, it->second[k].second;

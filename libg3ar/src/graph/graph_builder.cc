@@ -13,10 +13,6 @@
 namespace g3ar {
 namespace {
 
-uint64_t PairKey(image_t a, image_t b) {
-  return a < b ? (uint64_t{a} << 32) | b : (uint64_t{b} << 32) | a;
-}
-
 double Seconds(std::chrono::steady_clock::time_point start) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }

@@ -53,7 +53,7 @@ void ProximityGraph::AddEdge(const ProximityEdge& edge) {
   G3AR_CHECK_ARG(static_cast<int>(edge.kind) < kNumEdgeKinds, "edge ({}, {}) has invalid kind {}",
                  edge.image_id1, edge.image_id2, static_cast<int>(edge.kind));
   const uint32_t index = static_cast<uint32_t>(edges_.size());
-  G3AR_CHECK_ARG(edge_index_.emplace(Key(edge.image_id1, edge.image_id2), index).second,
+  G3AR_CHECK_ARG(edge_index_.emplace(PairKey(edge.image_id1, edge.image_id2), index).second,
                  "edge ({}, {}) is added twice", edge.image_id1, edge.image_id2);
   ProximityEdge stored = edge;
   if (stored.image_id1 > stored.image_id2) std::swap(stored.image_id1, stored.image_id2);
@@ -69,7 +69,7 @@ const std::vector<uint32_t>& ProximityGraph::IncidentEdges(image_t image_id) con
 }
 
 std::optional<size_t> ProximityGraph::FindEdge(image_t image_id1, image_t image_id2) const {
-  const auto it = edge_index_.find(Key(image_id1, image_id2));
+  const auto it = edge_index_.find(PairKey(image_id1, image_id2));
   if (it == edge_index_.end()) return std::nullopt;
   return it->second;
 }

@@ -17,4 +17,9 @@ inline constexpr camera_t kInvalidCameraId = std::numeric_limits<camera_t>::max(
 inline constexpr sequence_t kInvalidSequenceId = std::numeric_limits<sequence_t>::max();
 inline constexpr chunk_t kInvalidChunkId = std::numeric_limits<chunk_t>::max();
 
+// One 64-bit key for an unordered pair of 32-bit ids (image or chunk): smaller id high.
+inline constexpr uint64_t PairKey(uint32_t a, uint32_t b) {
+  return a < b ? (uint64_t{a} << 32) | b : (uint64_t{b} << 32) | a;
+}
+
 }  // namespace g3ar

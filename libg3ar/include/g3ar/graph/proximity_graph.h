@@ -64,9 +64,6 @@ class ProximityGraph {
   static ProximityGraph Load(const std::filesystem::path& path);
 
  private:
-  static uint64_t Key(image_t a, image_t b) {
-    return a < b ? (uint64_t{a} << 32) | b : (uint64_t{b} << 32) | a;
-  }
   std::vector<ProximityEdge> edges_;
   std::vector<std::vector<uint32_t>> adjacency_;
   std::unordered_map<uint64_t, uint32_t> edge_index_;
