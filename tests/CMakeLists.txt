@@ -15,7 +15,8 @@ foreach(stage core features backbone graph chunking merge eval synth)
   g3ar_add_test_suite(${stage})
 endforeach()
 target_link_libraries(g3ar_test_synth PRIVATE opencv_features2d opencv_calib3d opencv_imgproc)
-target_link_libraries(g3ar_test_features PRIVATE opencv_imgcodecs opencv_imgproc)
+# The features suite also tests the internal nearest-neighbour kernels directly.
+target_include_directories(g3ar_test_features PRIVATE ${PROJECT_SOURCE_DIR}/libg3ar/src)
 
 # examples/cpp_consumer: install this build into a prefix, then configure, build and run an
 # outside project that only knows find_package(g3ar).

@@ -9,7 +9,7 @@
 
 #include "g3ar/core/error.h"
 #include "g3ar/features/matcher.h"
-#include "descriptor_products.h"
+#include "nearest_neighbours.h"
 
 namespace g3ar {
 
@@ -21,6 +21,8 @@ void SiftMatcherOptions::Check() const {
   G3AR_CHECK_ARG(contrast_threshold > 0, "SiftMatcherOptions.contrast_threshold must be > 0, got {}",
                  contrast_threshold);
   G3AR_CHECK_ARG(ratio > 0 && ratio <= 1, "SiftMatcherOptions.ratio must be in (0, 1], got {}", ratio);
+  G3AR_CHECK_ARG(guided_ratio > 0 && guided_ratio <= 1, "SiftMatcherOptions.guided_ratio must be in (0, 1], got {}",
+                 guided_ratio);
 }
 
 SiftMatcher::SiftMatcher(const SiftMatcherOptions& options) : options_(options) { options_.Check(); }
@@ -74,55 +76,80 @@ std::vector<FeatureMatch> SiftMatcher::Match(const ImageFeatures& first, const I
   return MatchDescriptors(first.descriptors, second.descriptors, options_.ratio, options_.mutual);
 }
 
-std::vector<FeatureMatch> MatchDescriptors(
-    const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>& first,
-    const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>& second,
-    double ratio, bool mutual) {
+namespace {
+
+std::vector<FeatureMatch> RatioAndMutual(const internal::NearestTwo& nearest, double ratio, bool mutual,
+                                         double max_distance = 0) {
+  const float max_squared = max_distance > 0 ? static_cast<float>(max_distance * max_distance) : 4.0f;
   std::vector<FeatureMatch> matches;
-  if (first.rows() < 2 || second.rows() < 2) return matches;
-  G3AR_CHECK_ARG(first.cols() == second.cols(), "descriptor sizes differ: {} and {}", first.cols(),
-                 second.cols());
-  // Column i of `similarity` holds a.b for first-image descriptor i against every second-image
-  // descriptor: contiguous, so one pass finds each i's two best and each j's best.
-  const Eigen::MatrixXf similarity = internal::DescriptorSimilarity(second, first);  // n2 x n1
-  const Eigen::Index n2 = similarity.rows(), n1 = similarity.cols();
-  std::vector<float> best_for_second(n2, -2.0f);
-  std::vector<Eigen::Index> best_of_second(n2, -1);
-  std::vector<Eigen::Index> best_j(n1, 0);
-  std::vector<float> best(n1, -2.0f), second_best(n1, -2.0f);
-  for (Eigen::Index i = 0; i < n1; ++i) {
-    const float* column = similarity.col(i).data();
-    float b = -2.0f, sb = -2.0f;
-    Eigen::Index bj = 0;
-    for (Eigen::Index j = 0; j < n2; ++j) {
-      const float s = column[j];
-      if (s > sb) {
-        if (s > b) {
-          sb = b;
-          b = s;
-          bj = j;
-        } else {
-          sb = s;
-        }
-      }
-      if (s > best_for_second[j]) {
-        best_for_second[j] = s;
-        best_of_second[j] = i;
-      }
-    }
-    best[i] = b;
-    second_best[i] = sb;
-    best_j[i] = bj;
-  }
   const float ratio_squared = static_cast<float>(ratio * ratio);
-  for (Eigen::Index i = 0; i < n1; ++i) {
-    const float d_best = std::max(0.0f, 2.0f - 2.0f * best[i]);
-    const float d_second = std::max(0.0f, 2.0f - 2.0f * second_best[i]);
-    if (d_best >= ratio_squared * d_second) continue;
-    if (mutual && best_of_second[best_j[i]] != i) continue;
-    matches.push_back({static_cast<uint32_t>(i), static_cast<uint32_t>(best_j[i]), std::sqrt(d_best)});
+  for (size_t i = 0; i < nearest.best_j.size(); ++i) {
+    const int32_t j = nearest.best_j[i];
+    if (j < 0) continue;
+    const float d_best = std::max(0.0f, 2.0f - 2.0f * nearest.best[i]);
+    // No second candidate (possible under an epipolar constraint): the farthest possible one.
+    const float d_second = nearest.second[i] < -1.0f ? 4.0f : std::max(0.0f, 2.0f - 2.0f * nearest.second[i]);
+    if (d_best >= ratio_squared * d_second || d_best > max_squared) continue;
+    if (mutual && nearest.best_i[j] != static_cast<int32_t>(i)) continue;
+    matches.push_back({static_cast<uint32_t>(i), static_cast<uint32_t>(j), std::sqrt(d_best)});
   }
   return matches;
+}
+
+}  // namespace
+
+std::vector<FeatureMatch> MatchDescriptors(const DescriptorMatrix& first, const DescriptorMatrix& second,
+                                           double ratio, bool mutual) {
+  if (first.rows() < 2 || second.rows() < 2) return {};
+  G3AR_CHECK_ARG(first.cols() == second.cols(), "descriptor sizes differ: {} and {}", first.cols(),
+                 second.cols());
+  return RatioAndMutual(internal::FindNearestTwo(first, second), ratio, mutual);
+}
+
+std::vector<FeatureMatch> MatchDescriptorsGuided(const ImageFeatures& first, const ImageFeatures& second,
+                                                 const GuidedMatchingPrior& prior, double ratio, bool mutual) {
+  if (first.size() < 1 || second.size() < 1) return {};
+  G3AR_CHECK_ARG(first.descriptors.cols() == second.descriptors.cols(), "descriptor sizes differ: {} and {}",
+                 first.descriptors.cols(), second.descriptors.cols());
+  internal::EpipolarGuide guide{prior.F, prior.max_epipolar_error, &first.keypoints, &second.keypoints};
+  if (prior.predicted.rows() > 0) {
+    G3AR_CHECK_ARG(prior.predicted.rows() == first.keypoints.rows(),
+                   "guided matching: {} predicted positions for {} keypoints", prior.predicted.rows(), first.size());
+    guide.predicted = &prior.predicted;
+    guide.max_prediction_error = prior.max_prediction_error;
+  }
+  return RatioAndMutual(internal::FindNearestTwoGuided(first.descriptors, second.descriptors, guide), ratio, mutual,
+                        prior.max_descriptor_distance);
+}
+
+double SampsonError(const Eigen::Matrix3d& F, const Eigen::Vector2d& x1, const Eigen::Vector2d& x2) {
+  const Eigen::Vector3d p1(x1.x(), x1.y(), 1.0), p2(x2.x(), x2.y(), 1.0);
+  const Eigen::Vector3d l2 = F * p1, l1 = F.transpose() * p2;
+  const double denominator = l2.head<2>().squaredNorm() + l1.head<2>().squaredNorm();
+  return denominator > 0 ? std::abs(p2.dot(l2)) / std::sqrt(denominator) : std::numeric_limits<double>::infinity();
+}
+
+bool Admits(const GuidedMatchingPrior& prior, uint32_t i, const Eigen::Vector2d& x1, const Eigen::Vector2d& x2) {
+  if (!(SampsonError(prior.F, x1, x2) <= prior.max_epipolar_error)) return false;  // NaN: no
+  if (prior.predicted.rows() == 0) return true;
+  G3AR_CHECK_ARG(i < prior.predicted.rows(), "guided matching: no predicted position for keypoint {}", i);
+  return (prior.predicted.row(i).transpose().cast<double>() - x2).norm() <= prior.max_prediction_error;  // NaN: no
+}
+
+std::vector<FeatureMatch> Matcher::MatchGuided(const ImageFeatures& first, const ImageFeatures& second,
+                                               const GuidedMatchingPrior& prior) const {
+  std::vector<FeatureMatch> matches = Match(first, second);
+  const auto rejected = [&](const FeatureMatch& m) {
+    return !Admits(prior, m.index1, first.keypoints.row(m.index1).transpose().cast<double>(),
+                   second.keypoints.row(m.index2).transpose().cast<double>());
+  };
+  matches.erase(std::remove_if(matches.begin(), matches.end(), rejected), matches.end());
+  return matches;
+}
+
+std::vector<FeatureMatch> SiftMatcher::MatchGuided(const ImageFeatures& first, const ImageFeatures& second,
+                                                   const GuidedMatchingPrior& prior) const {
+  return MatchDescriptorsGuided(first, second, prior, options_.guided_ratio, options_.mutual);
 }
 
 namespace internal {
