@@ -1,4 +1,5 @@
 target_sources(g3ar PRIVATE
+  covisibility.cc
   flight_plan.cc
   renderer.cc
   scene.cc

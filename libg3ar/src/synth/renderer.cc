@@ -4,6 +4,10 @@
 #include <cmath>
 #include <limits>
 
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
 #include "g3ar/core/error.h"
 
 namespace g3ar {
@@ -203,6 +207,27 @@ RenderedView RenderView(const Scene& scene, const Camera& camera, const Rigid3d&
     }
   }
   return view;
+}
+
+}  // namespace g3ar
+
+namespace g3ar {
+
+void WriteImage(const RenderedView& view, const std::filesystem::path& path, int jpeg_quality) {
+  G3AR_CHECK_ARG(view.width > 0 && view.height > 0 &&
+                     view.rgb.size() == static_cast<size_t>(view.width) * view.height * 3,
+                 "WriteImage needs a view rendered with colour ({}x{}, {} bytes)", view.width, view.height,
+                 view.rgb.size());
+  cv::Mat rgb(view.height, view.width, CV_8UC3, const_cast<uint8_t*>(view.rgb.data()));
+  cv::Mat bgr;
+  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+  bool written = false;
+  try {
+    written = cv::imwrite(path.string(), bgr, {cv::IMWRITE_JPEG_QUALITY, jpeg_quality});
+  } catch (const cv::Exception& e) {
+    G3AR_THROW_RUNTIME("cannot write {}: {}", path.string(), e.what());
+  }
+  if (!written) G3AR_THROW_RUNTIME("cannot write {}", path.string());
 }
 
 }  // namespace g3ar

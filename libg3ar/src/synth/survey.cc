@@ -316,13 +316,7 @@ size_t SyntheticSurvey::WriteDataset(const fs::path& root, const DatasetWriteOpt
   ProgressReporter progress("render", images_.size());
   ParallelFor(images_.size(), options.num_threads, [&](size_t k) {
     const RenderedView view = Render(k);
-    cv::Mat rgb(view.height, view.width, CV_8UC3, const_cast<uint8_t*>(view.rgb.data()));
-    cv::Mat bgr;
-    cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
-    const fs::path path = images_root / images_[k].name;
-    if (!cv::imwrite(path.string(), bgr, {cv::IMWRITE_JPEG_QUALITY, options.jpeg_quality})) {
-      G3AR_THROW_RUNTIME("cannot write {}", path.string());
-    }
+    WriteImage(view, images_root / images_[k].name, options.jpeg_quality);
     if (options.depth_maps) {
       fs::path depth_path = gt / "depth" / images_[k].name;
       depth_path.replace_extension(".npy");

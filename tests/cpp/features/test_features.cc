@@ -3,8 +3,6 @@
 #include <random>
 
 #include <catch2/catch.hpp>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 
 #include "g3ar/features/feature_store.h"
 #include "g3ar/features/matcher.h"
@@ -27,13 +25,6 @@ Descriptors RandomUnitRows(int n, int dim, std::mt19937_64& rng) {
     d.row(i).normalize();
   }
   return d;
-}
-
-void WriteJpeg(const RenderedView& view, const fs::path& path) {
-  cv::Mat rgb(view.height, view.width, CV_8UC3, const_cast<uint8_t*>(view.rgb.data()));
-  cv::Mat bgr;
-  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
-  REQUIRE(cv::imwrite(path.string(), bgr));
 }
 
 // Counts extractions, delegating to SIFT.
@@ -83,8 +74,8 @@ TEST_CASE("SIFT features of two rendered views match consistently with the true 
   const fs::path dir = testing::FreshTempDir("sift");
   const SyntheticSurvey survey = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1));
   const RenderedView a = survey.Render(10), b = survey.Render(11);
-  WriteJpeg(a, dir / "a.jpg");
-  WriteJpeg(b, dir / "b.jpg");
+  WriteImage(a, dir / "a.jpg");
+  WriteImage(b, dir / "b.jpg");
   SiftMatcherOptions options;
   options.max_image_size = 480;  // exercises the resize and its mapping back
   const SiftMatcher matcher(options);
@@ -130,8 +121,8 @@ TEST_CASE("the feature store extracts each image once and re-extracts changed or
   const fs::path dir = testing::FreshTempDir("store");
   const SyntheticSurvey survey = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1));
   fs::create_directories(dir / "images" / "f");
-  WriteJpeg(survey.Render(10), dir / "images" / "f" / "a.jpg");
-  WriteJpeg(survey.Render(11), dir / "images" / "f" / "b.jpg");
+  WriteImage(survey.Render(10), dir / "images" / "f" / "a.jpg");
+  WriteImage(survey.Render(11), dir / "images" / "f" / "b.jpg");
   const ImageCollection images = ImageCollection::FromFolders(dir / "images");
   CountingMatcher matcher;
   const FeatureStore store(dir / "features", matcher);
@@ -151,7 +142,7 @@ TEST_CASE("the feature store extracts each image once and re-extracts changed or
   store.Get(images, 1);
   REQUIRE(matcher.calls == 3);
   // A changed image is re-extracted.
-  WriteJpeg(survey.Render(12), dir / "images" / "f" / "a.jpg");
+  WriteImage(survey.Render(12), dir / "images" / "f" / "a.jpg");
   fs::last_write_time(dir / "images" / "f" / "a.jpg", fs::last_write_time(dir / "images" / "f" / "a.jpg") + std::chrono::seconds(5));
   store.Get(images, 0);
   REQUIRE(matcher.calls == 4);

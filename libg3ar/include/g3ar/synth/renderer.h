@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdint>
+#include <filesystem>
 #include <vector>
 
 #include <Eigen/Core>
@@ -32,5 +33,9 @@ struct RenderedView {
 // exact at each pixel centre: the centre ray intersected with the visible triangle.
 RenderedView RenderView(const Scene& scene, const Camera& camera, const Rigid3d& cam_from_world,
                         const RenderOptions& options = {});
+
+// Writes the colour image (format from the extension, e.g. .jpg or .png); throws
+// std::runtime_error when it cannot, std::invalid_argument for a view without colour.
+void WriteImage(const RenderedView& view, const std::filesystem::path& path, int jpeg_quality = 92);
 
 }  // namespace g3ar
