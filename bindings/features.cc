@@ -25,10 +25,15 @@ void BindFeatures(py::module_& m) {
       .def_readwrite("max_features", &SiftMatcherOptions::max_features)
       .def_readwrite("contrast_threshold", &SiftMatcherOptions::contrast_threshold)
       .def_readwrite("ratio", &SiftMatcherOptions::ratio)
+      .def_readwrite("guided_ratio", &SiftMatcherOptions::guided_ratio)
       .def_readwrite("mutual", &SiftMatcherOptions::mutual)
       .def_readwrite("root_sift", &SiftMatcherOptions::root_sift);
   MakeDataclass(options);
-  py::class_<Matcher>(m, "Matcher");
+  m.attr("PAPER_MIN_WEIGHT") = kPaperMinWeight;
+  m.attr("SIFT_MIN_WEIGHT") = kSiftMinWeight;
+  py::class_<Matcher>(m, "Matcher")
+      .def_property_readonly("calibrated_min_weight", &Matcher::CalibratedMinWeight,
+                             "tau at which this matcher's w_ij separates overlapping from non-overlapping views");
   py::class_<SiftMatcher, Matcher>(m, "SiftMatcher", "OpenCV SIFT with RootSIFT, ratio and mutual tests.")
       .def(py::init<const SiftMatcherOptions&>(), py::arg_v("options", SiftMatcherOptions(), "SiftMatcherOptions()"))
       .def_property_readonly("key", &SiftMatcher::Key)
@@ -72,7 +77,8 @@ void BindFeatures(py::module_& m) {
       .def_readwrite("vocabulary_size", &VladOptions::vocabulary_size)
       .def_readwrite("descriptors_per_image", &VladOptions::descriptors_per_image)
       .def_readwrite("kmeans_iterations", &VladOptions::kmeans_iterations)
-      .def_readwrite("seed", &VladOptions::seed);
+      .def_readwrite("seed", &VladOptions::seed)
+      .def_readwrite("standardize_per_flight", &VladOptions::standardize_per_flight);
   MakeDataclass(vlad_options);
   py::class_<VladRetriever, Retriever>(m, "VladRetriever")
       .def(py::init<const FeatureStore&, const VladOptions&>(), py::arg("store"),
@@ -84,8 +90,15 @@ void BindFeatures(py::module_& m) {
       .def_readwrite("confidence", &VerificationOptions::confidence)
       .def_readwrite("max_iterations", &VerificationOptions::max_iterations)
       .def_readwrite("grid_size", &VerificationOptions::grid_size)
-      .def_readwrite("min_weight", &VerificationOptions::min_weight)
-      .def_readwrite("min_matches", &VerificationOptions::min_matches);
+      .def_readwrite("min_weight", &VerificationOptions::min_weight, "tau; None: the matcher's calibrated value")
+      .def_readwrite("min_matches", &VerificationOptions::min_matches)
+      .def_readwrite("guided_matching", &VerificationOptions::guided_matching)
+      .def_readwrite("guided_min_inliers", &VerificationOptions::guided_min_inliers)
+      .def_readwrite("guided_min_inlier_ratio", &VerificationOptions::guided_min_inlier_ratio)
+      .def_readwrite("guided_window", &VerificationOptions::guided_window)
+      .def_readwrite("guided_neighbours", &VerificationOptions::guided_neighbours)
+      .def_readwrite("guided_neighbour_radius", &VerificationOptions::guided_neighbour_radius)
+      .def_readwrite("guided_distance_quantile", &VerificationOptions::guided_distance_quantile);
   MakeDataclass(verification);
   py::class_<RetrievalCandidateOptions> retrieval(m, "RetrievalCandidateOptions");
   retrieval.def(py::init<>())
@@ -110,8 +123,17 @@ void BindFeatures(py::module_& m) {
       .def_readonly("feature_seconds", &GraphStats::feature_seconds)
       .def_readonly("verification_seconds", &GraphStats::verification_seconds)
       .def_readonly("components", &GraphStats::components);
+  py::class_<PairAttempt>(m, "PairAttempt", "One verified candidate pair, kept or not.")
+      .def_readonly("image_id1", &PairAttempt::image_id1)
+      .def_readonly("image_id2", &PairAttempt::image_id2)
+      .def_readonly("kind", &PairAttempt::kind)
+      .def_readonly("num_matches", &PairAttempt::num_matches)
+      .def_readonly("num_inliers", &PairAttempt::num_inliers)
+      .def_readonly("weight", &PairAttempt::weight)
+      .def_readonly("guided", &PairAttempt::guided);
   py::class_<GraphBuildResult>(m, "GraphBuildResult")
       .def_readonly("graph", &GraphBuildResult::graph)
+      .def_readonly("attempts", &GraphBuildResult::attempts)
       .def_readonly("stats", &GraphBuildResult::stats)
       .def("inlier_matches",
            [](const GraphBuildResult& r, image_t a, image_t b) {

@@ -15,7 +15,17 @@ def test_graph_of_a_small_synthetic_dataset(tmp_path):
     graph = result.graph
     assert graph.num_images == len(images)
     assert graph.num_edges >= len(images) - 1
-    assert (graph.weights >= 200).all()  # only verified edges, w_ij >= tau
+    assert matcher.calibrated_min_weight == g3ar.SIFT_MIN_WEIGHT == 15.0
+    assert (graph.weights >= g3ar.SIFT_MIN_WEIGHT).all()  # only verified edges, w_ij >= tau
+    # Every attempt is recorded; the kept ones are exactly the edges.
+    kept = [a for a in result.attempts if a.weight >= g3ar.SIFT_MIN_WEIGHT]
+    assert len(result.attempts) == result.stats.pairs_tried and len(kept) == graph.num_edges
+    # An explicit tau overrides the matcher's.
+    strict = g3ar.GraphBuilderOptions(temporal_window=2)
+    strict.verification.min_weight = g3ar.PAPER_MIN_WEIGHT
+    assert g3ar.VerificationOptions().min_weight is None
+    strict_graph = g3ar.build_proximity_graph(images, store, matcher, g3ar.GpsRetriever(), strict).graph
+    assert (strict_graph.weights >= 200).all() and strict_graph.num_edges <= graph.num_edges
     a, b = graph.pairs[0]
     matches = result.inlier_matches(int(a), int(b))
     assert matches.shape[1] == 2 and len(matches) == graph.edges[0].num_inliers

@@ -117,7 +117,7 @@ GraphBuildResult BuildProximityGraph(const ImageCollection& images, const Featur
     ParallelFor(fresh.size(), options.num_threads, [&](size_t k) {
       const ImageFeatures& a = features[fresh[k].image_id1];
       const ImageFeatures& b = features[fresh[k].image_id2];
-      results[k] = VerifyPair(a, b, matcher.Match(a, b), options.verification);
+      results[k] = VerifyPair(a, b, matcher, options.verification);
       progress.Advance();
     });
     progress.Finish();
@@ -129,6 +129,8 @@ GraphBuildResult BuildProximityGraph(const ImageCollection& images, const Featur
       if (p.image_id1 > p.image_id2) {
         for (auto& m : r.inliers) std::swap(m.first, m.second);  // smaller image id first
       }
+      result.attempts.push_back({std::min(p.image_id1, p.image_id2), std::max(p.image_id1, p.image_id2), p.kind,
+                                 r.num_matches, r.num_inliers, r.weight, r.guided});
       if (!r.verified) {
         if (r.num_inliers > 0) failed.emplace(PairKey(p.image_id1, p.image_id2), std::move(r));
         continue;

@@ -1,6 +1,7 @@
 #include "g3ar/graph/verification.h"
 
 #include <algorithm>
+#include <limits>
 
 #include <opencv2/calib3d.hpp>
 
@@ -11,8 +12,14 @@ namespace g3ar {
 void VerificationOptions::Check() const {
   G3AR_CHECK_ARG(max_epipolar_error > 0, "VerificationOptions.max_epipolar_error must be > 0");
   G3AR_CHECK_ARG(confidence > 0 && confidence < 1, "VerificationOptions.confidence must be in (0, 1)");
-  G3AR_CHECK_ARG(max_iterations > 0 && grid_size >= 1 && min_weight >= 0 && min_matches >= 8,
+  G3AR_CHECK_ARG(max_iterations > 0 && grid_size >= 1 && min_weight.value_or(0) >= 0 && min_matches >= 8,
                  "VerificationOptions: iterations, grid size, tau and min_matches (>= 8) out of range");
+  G3AR_CHECK_ARG(guided_min_inliers >= 8 && guided_min_inlier_ratio >= 0 && guided_min_inlier_ratio <= 1,
+                 "VerificationOptions: guided_min_inliers must be >= 8 and guided_min_inlier_ratio in [0, 1]");
+  G3AR_CHECK_ARG(guided_distance_quantile >= 0 && guided_distance_quantile <= 1,
+                 "VerificationOptions.guided_distance_quantile must be in [0, 1]");
+  G3AR_CHECK_ARG(guided_window >= 0 && guided_neighbours >= 1 && guided_neighbour_radius > 0,
+                 "VerificationOptions: guided_window >= 0, guided_neighbours >= 1, guided_neighbour_radius > 0");
 }
 
 double GridCoverage(const std::vector<Eigen::Vector2f>& points, int width, int height, int grid_size) {
@@ -42,7 +49,7 @@ VerificationResult WeighInliers(const ImageFeatures& first, const ImageFeatures&
   result.coverage1 = GridCoverage(p1, first.width, first.height, options.grid_size);
   result.coverage2 = GridCoverage(p2, second.width, second.height, options.grid_size);
   result.weight = result.num_inliers * std::max(result.coverage1, result.coverage2);
-  result.verified = result.weight >= options.min_weight;
+  result.verified = result.weight >= options.min_weight.value_or(kPaperMinWeight);
   result.inliers = std::move(inliers);
   return result;
 }
@@ -77,12 +84,105 @@ VerificationResult VerifyPair(const ImageFeatures& first, const ImageFeatures& s
     F = cv::Mat();
   }
   std::vector<std::pair<uint32_t, uint32_t>> inliers;
-  if (!F.empty() && mask.size() == matches.size()) {
+  const bool found = !F.empty() && F.rows == 3 && F.cols == 3 && mask.size() == matches.size();
+  if (found) {
     for (size_t k = 0; k < matches.size(); ++k) {
       if (mask[k]) inliers.emplace_back(matches[k].index1, matches[k].index2);
     }
   }
-  return WeighInliers(first, second, std::move(inliers), static_cast<uint32_t>(matches.size()), options);
+  VerificationResult result =
+      WeighInliers(first, second, std::move(inliers), static_cast<uint32_t>(matches.size()), options);
+  if (found) {
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) result.F(r, c) = F.at<double>(r, c);
+    }
+  }
+  return result;
+}
+
+Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor> PredictFromInliers(
+    const ImageFeatures& first, const ImageFeatures& second, const std::vector<std::pair<uint32_t, uint32_t>>& inliers,
+    int neighbours, double max_distance) {
+  G3AR_CHECK_ARG(neighbours >= 1 && max_distance > 0, "PredictFromInliers needs neighbours >= 1 and max_distance > 0");
+  Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor> predicted(first.size(), 2);
+  predicted.setConstant(std::numeric_limits<float>::quiet_NaN());
+  if (inliers.empty()) return predicted;
+  std::vector<Eigen::Vector2f> from, shift;
+  for (const auto& [i, j] : inliers) {
+    G3AR_CHECK_ARG(i < first.size() && j < second.size(), "inlier ({}, {}) outside the keypoints", i, j);
+    from.push_back(first.keypoints.row(i).transpose());
+    shift.push_back(second.keypoints.row(j).transpose() - first.keypoints.row(i).transpose());
+  }
+  const float limit = static_cast<float>(max_distance * max_distance);
+  std::vector<std::pair<float, uint32_t>> near;
+  std::vector<float> dx, dy;
+  for (Eigen::Index k = 0; k < first.keypoints.rows(); ++k) {
+    const Eigen::Vector2f x = first.keypoints.row(k).transpose();
+    near.clear();
+    for (uint32_t m = 0; m < from.size(); ++m) {
+      const float d = (from[m] - x).squaredNorm();
+      if (d <= limit) near.emplace_back(d, m);
+    }
+    if (static_cast<int>(near.size()) < neighbours) continue;
+    std::nth_element(near.begin(), near.begin() + (neighbours - 1), near.end());
+    dx.clear();
+    dy.clear();
+    for (int n = 0; n < neighbours; ++n) {
+      dx.push_back(shift[near[n].second].x());
+      dy.push_back(shift[near[n].second].y());
+    }
+    std::nth_element(dx.begin(), dx.begin() + dx.size() / 2, dx.end());
+    std::nth_element(dy.begin(), dy.begin() + dy.size() / 2, dy.end());
+    predicted.row(k) << x.x() + dx[dx.size() / 2], x.y() + dy[dy.size() / 2];
+  }
+  return predicted;
+}
+
+VerificationResult VerifyPair(const ImageFeatures& first, const ImageFeatures& second, const Matcher& matcher,
+                              const VerificationOptions& given) {
+  VerificationOptions options = given;
+  if (!options.min_weight) options.min_weight = matcher.CalibratedMinWeight();
+  const std::vector<FeatureMatch> matches = matcher.Match(first, second);
+  VerificationResult result = VerifyPair(first, second, matches, options);
+  if (!options.guided_matching || result.num_inliers < static_cast<uint32_t>(options.guided_min_inliers) ||
+      result.num_inliers < options.guided_min_inlier_ratio * result.num_matches || !result.F.allFinite() ||
+      result.F.isZero()) {
+    return result;
+  }
+  GuidedMatchingPrior prior;
+  prior.F = result.F;
+  prior.max_epipolar_error = options.max_epipolar_error;
+  if (options.guided_distance_quantile > 0) {
+    // No guided match may be less alike than most of the pair's first inliers.
+    std::vector<float> distances;
+    for (const auto& [i, j] : result.inliers) {
+      distances.push_back((first.descriptors.row(i) - second.descriptors.row(j)).norm());
+    }
+    const size_t q = std::min(distances.size() - 1,
+                              static_cast<size_t>(options.guided_distance_quantile * (distances.size() - 1) + 0.5));
+    std::nth_element(distances.begin(), distances.begin() + q, distances.end());
+    prior.max_descriptor_distance = std::max(1e-6f, distances[q]);
+  }
+  if (options.guided_window > 0) {
+    prior.predicted = PredictFromInliers(first, second, result.inliers, options.guided_neighbours,
+                                         options.guided_neighbour_radius * std::max(first.width, first.height));
+    prior.max_prediction_error = options.guided_window * std::max(second.width, second.height);
+  }
+  const std::vector<FeatureMatch> guided = matcher.MatchGuided(first, second, prior);
+  // The first inliers plus the guided matches between keypoints they leave free (one to one).
+  std::vector<uint8_t> used1(first.size(), 0), used2(second.size(), 0);
+  std::vector<std::pair<uint32_t, uint32_t>> inliers = result.inliers;
+  for (const auto& [i, j] : inliers) used1[i] = used2[j] = 1;
+  for (const FeatureMatch& m : guided) {
+    if (used1[m.index1] || used2[m.index2]) continue;
+    used1[m.index1] = used2[m.index2] = 1;
+    inliers.emplace_back(m.index1, m.index2);
+  }
+  if (inliers.size() == result.inliers.size()) return result;
+  VerificationResult densified = WeighInliers(first, second, std::move(inliers), result.num_matches, options);
+  densified.F = result.F;
+  densified.guided = true;
+  return densified;
 }
 
 }  // namespace g3ar

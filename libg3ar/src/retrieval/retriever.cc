@@ -22,6 +22,39 @@ bool TemporallyExcluded(const ImageInfo& a, const ImageInfo& b, int window) {
 
 }  // namespace
 
+Eigen::MatrixXd StandardizePerFlight(const ImageCollection& images, const Eigen::MatrixXd& similarity,
+                                     int exclude_temporal_window) {
+  const size_t n = images.NumImages();
+  G3AR_CHECK_ARG(static_cast<size_t>(similarity.rows()) == n && static_cast<size_t>(similarity.cols()) == n,
+                 "similarity is {}x{} for {} images", similarity.rows(), similarity.cols(), n);
+  Eigen::MatrixXd out = Eigen::MatrixXd::Constant(n, n, NAN);
+  const size_t flights = images.NumSequences();
+  for (size_t i = 0; i < n; ++i) {
+    std::vector<double> sum(flights, 0.0), sum2(flights, 0.0);
+    std::vector<size_t> count(flights, 0);
+    const auto eligible = [&](size_t j) {
+      return j != i && std::isfinite(similarity(i, j)) &&
+             !TemporallyExcluded(images.Image(i), images.Image(j), exclude_temporal_window);
+    };
+    for (size_t j = 0; j < n; ++j) {
+      if (!eligible(j)) continue;
+      const sequence_t s = images.Image(j).sequence_id;
+      sum[s] += similarity(i, j);
+      sum2[s] += similarity(i, j) * similarity(i, j);
+      ++count[s];
+    }
+    for (size_t j = 0; j < n; ++j) {
+      if (!eligible(j)) continue;
+      const sequence_t s = images.Image(j).sequence_id;
+      if (count[s] < 3) continue;  // too few to standardise: left out
+      const double mean = sum[s] / count[s];
+      const double sd = std::sqrt(std::max(0.0, sum2[s] / count[s] - mean * mean));
+      out(i, j) = sd > 1e-12 ? (similarity(i, j) - mean) / sd : 0.0;
+    }
+  }
+  return out;
+}
+
 std::vector<std::vector<ScoredImage>> TopKByScore(const ImageCollection& images,
                                                   const Eigen::MatrixXd& similarity, int top_k,
                                                   int exclude_temporal_window) {
@@ -135,7 +168,10 @@ std::vector<std::vector<ScoredImage>> VladRetriever::Retrieve(const ImageCollect
     const double norm = v.norm();
     if (norm > 0) vlad.col(i) = v / norm;
   });
-  const Eigen::MatrixXd similarity = vlad.transpose() * vlad;
+  Eigen::MatrixXd similarity = vlad.transpose() * vlad;
+  if (options_.standardize_per_flight && images.NumSequences() > 1) {
+    similarity = StandardizePerFlight(images, similarity, exclude_temporal_window);
+  }
   return TopKByScore(images, similarity, top_k, exclude_temporal_window);
 }
 

@@ -4,7 +4,7 @@
 #include <catch2/catch.hpp>
 
 #include "g3ar/graph/graph_builder.h"
-#include "g3ar/synth/survey.h"
+#include "g3ar/synth/covisibility.h"
 #include "test_utils.h"
 
 using namespace g3ar;
@@ -124,9 +124,42 @@ TEST_CASE("GPS retrieval returns nearest neighbours, excluding self and temporal
   REQUIRE(GpsRetriever(near).Retrieve(images, 5, 1)[0].size() == 1);
 }
 
-// Issue 4 asks for every strongly overlapping pair; the builder reaches about 3/4 of them on tiny
-// so far (see the closing note), and never links views that share nothing.
-TEST_CASE("on the tiny survey the graph links most strongly overlapping pairs and no blind one") {
+TEST_CASE("VLAD scores are standardised per candidate flight, so other flights compete fairly") {
+  std::vector<ImageInfo> infos;
+  for (int k = 0; k < 8; ++k) {
+    ImageInfo info;
+    info.name = std::to_string(k);
+    info.sequence_id = k < 4 ? 0 : 1;
+    info.frame = k % 4;
+    infos.push_back(info);
+  }
+  const ImageCollection images = ImageCollection::FromImages(infos, {"a", "b"});
+  Eigen::MatrixXd similarity = Eigen::MatrixXd::Constant(8, 8, 0.3);
+  similarity.row(0) << 1.0, 0.9, 0.8, 0.7, 0.5, 0.3, 0.3, 0.3;
+  const Eigen::MatrixXd z = StandardizePerFlight(images, similarity, 0);
+  // Flight a: mean 0.8, sd sqrt(0.02 / 3); flight b: mean 0.35, sd sqrt(0.0075).
+  REQUIRE(std::isnan(z(0, 0)));
+  REQUIRE(z(0, 1) == Approx(0.1 / std::sqrt(0.02 / 3)));
+  REQUIRE(z(0, 3) == Approx(-0.1 / std::sqrt(0.02 / 3)));
+  REQUIRE(z(0, 4) == Approx(0.15 / std::sqrt(0.0075)));
+  REQUIRE(z(0, 5) == Approx(-0.05 / std::sqrt(0.0075)));
+  // The other flight's best view now ranks first; on raw scores it is not even in the top 2.
+  REQUIRE(TopKByScore(images, z, 2, 0)[0][0].image_id == 4);
+  REQUIRE(TopKByScore(images, z, 2, 0)[0][1].image_id == 1);
+  REQUIRE(TopKByScore(images, similarity, 2, 0)[0][0].image_id == 1);
+  // Temporal exclusion leaves flight a with 2 candidates for image 0: too few, left out.
+  const Eigen::MatrixXd windowed = StandardizePerFlight(images, similarity, 1);
+  REQUIRE(std::isnan(windowed(0, 1)));
+  REQUIRE(std::isnan(windowed(0, 2)));
+  REQUIRE(std::isnan(windowed(0, 3)));
+  REQUIRE(windowed(0, 4) == Approx(z(0, 4)));
+  // A constant row: zero, not NaN.
+  REQUIRE(StandardizePerFlight(images, Eigen::MatrixXd::Constant(8, 8, 0.5), 0)(1, 5) == 0.0);
+}
+
+// Issue 4's target: recall >= 0.95 of the pairs with >= 30% footprint overlap both ways, and no
+// edge between views that share nothing, with the paper's settings.
+TEST_CASE("on the tiny survey the graph links the overlapping pairs and no blind one") {
   const fs::path root = testing::FreshTempDir("graph_tiny");
   const SyntheticSurvey survey = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1));
   DatasetWriteOptions write;
@@ -140,42 +173,17 @@ TEST_CASE("on the tiny survey the graph links most strongly overlapping pairs an
   const VladRetriever retriever(store);
   const GraphBuildResult result = BuildProximityGraph(images, store, matcher, &retriever);
   const ProximityGraph& graph = result.graph;
-  // Footprint overlap from depth: fraction of view i's pixels seen unoccluded by view j.
   const size_t n = images.NumImages();
-  std::vector<RenderedView> depth(n);
-  RenderOptions depth_only;
-  depth_only.render_color = false;
-  Camera small = survey.camera().Rescaled(0.125, 0.125, 80, 60);
-  std::vector<Rigid3d> poses(n);
-  for (image_t i = 0; i < n; ++i) {
-    poses[i] = survey.images()[*survey.FindImage(images.Image(i).name)].cam_from_world;
-    depth[i] = RenderView(survey.scene(), small, poses[i], depth_only);
-  }
-  const auto overlap = [&](image_t i, image_t j) {
-    int seen = 0, total = 0;
-    const Rigid3d world_from_i = poses[i].Inverse();
-    for (int v = 0; v < 60; v += 2) {
-      for (int u = 0; u < 80; u += 2) {
-        const float z = depth[i].depth(v, u);
-        if (z <= 0) continue;
-        ++total;
-        const Eigen::Vector3d in_j = poses[j] * (world_from_i * Eigen::Vector3d(z * (u - small.cx) / small.fx,
-                                                                                z * (v - small.cy) / small.fy, z));
-        if (in_j.z() <= 0) continue;
-        const Eigen::Vector2d p = small.ImgFromCam(in_j);
-        const int pu = static_cast<int>(std::lround(p.x())), pv = static_cast<int>(std::lround(p.y()));
-        if (pu < 0 || pv < 0 || pu >= 80 || pv >= 60) continue;
-        seen += std::abs(depth[j].depth(pv, pu) - in_j.z()) < 0.03 * in_j.z();
-      }
-    }
-    return total > 0 ? static_cast<double>(seen) / total : 0.0;
-  };
+  std::vector<std::string> names;
+  for (image_t i = 0; i < n; ++i) names.push_back(images.Image(i).name);
+  const CoVisibility covisibility = CoVisibility::ForImages(survey, names);
+  const auto overlap = [&](image_t i, image_t j) { return covisibility.Overlap(i, j); };
   int strong = 0, strong_found = 0, false_edges = 0;
   for (image_t i = 0; i < n; ++i) {
     for (image_t j = i + 1; j < n; ++j) {
       const double o = std::min(overlap(i, j), overlap(j, i));
       const bool edge = graph.FindEdge(i, j).has_value();
-      if (o >= 0.5) {
+      if (o >= 0.3) {
         ++strong;
         strong_found += edge;
       }
@@ -184,7 +192,8 @@ TEST_CASE("on the tiny survey the graph links most strongly overlapping pairs an
   }
   CAPTURE(graph.NumEdges(), strong, strong_found, false_edges, result.stats.pairs_tried);
   REQUIRE(strong > 20);
-  REQUIRE(strong_found >= 0.7 * strong);
+  REQUIRE(strong_found >= 0.95 * strong);
+  REQUIRE(result.stats.components == 1);
   REQUIRE(false_edges == 0);
   REQUIRE(result.stats.verified[static_cast<int>(EdgeKind::kTemporal)] > 0);
   REQUIRE(result.stats.verified[static_cast<int>(EdgeKind::kRetrieval)] > 0);

@@ -55,10 +55,20 @@ struct GraphStats {
   size_t components = 0;
 };
 
+// One verified candidate pair, kept or not (for statistics, reports and diagnosis).
+struct PairAttempt {
+  image_t image_id1 = kInvalidImageId, image_id2 = kInvalidImageId;  // image_id1 < image_id2
+  EdgeKind kind = EdgeKind::kTemporal;  // the first proposer
+  uint32_t num_matches = 0, num_inliers = 0;
+  double weight = 0;
+  bool guided = false;
+};
+
 struct GraphBuildResult {
   ProximityGraph graph;
   // Inlier matches of every edge, keyed by (min id << 32 | max id), indices (smaller id first).
   std::unordered_map<uint64_t, std::vector<std::pair<uint32_t, uint32_t>>> inlier_matches;
+  std::vector<PairAttempt> attempts;  // every pair verified, in verification order
   GraphStats stats;
 };
 

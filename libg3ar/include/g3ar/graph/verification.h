@@ -1,10 +1,12 @@
 // Geometric verification of an image pair (DESIGN.md, "The method"): tentative matches, a
 // fundamental matrix with USAC MAGSAC, inliers M; rho_i is the fraction of the cells of a grid
 // over image i that hold an inlier; w_ij = |M| * max(rho_i, rho_j); the pair is kept when
-// w_ij >= tau (200). The inlier matches are returned for later stages.
+// w_ij >= tau (200 in the paper, for LightGlue matches; each matcher states its own calibrated
+// tau, Matcher::CalibratedMinWeight). The inlier matches are returned for later stages.
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <utility>
 #include <vector>
 
@@ -17,8 +19,33 @@ struct VerificationOptions {
   double confidence = 0.999;
   int max_iterations = 5000;
   int grid_size = 10;               // coverage grid: grid_size x grid_size cells per image
-  double min_weight = 200.0;        // tau
+  // tau; unset: the matcher's CalibratedMinWeight() (SIFT 15; 200, the paper's value, for
+  // learned matchers and where no matcher is known).
+  std::optional<double> min_weight;
   int min_matches = 15;             // fewer tentative matches: not verified, no model fitted
+  // Guided matching (as COLMAP's guided_matching, off by default as there): once F is found,
+  // the pair is matched again among keypoint pairs within max_epipolar_error of F and within
+  // guided_window (a fraction of the larger image side) of where the inliers nearby predict
+  // them (the median shift of the guided_neighbours nearest inliers within
+  // guided_neighbour_radius), with the ratio and mutual tests over those candidates only; M
+  // gains the guided matches between keypoints it leaves free. The window keeps keypoints from
+  // pairing with look-alikes elsewhere on their epipolar lines (repeated texture), keypoints
+  // with no inlier nearby are not matched at all, and the descriptor limit
+  // (guided_distance_quantile) keeps a keypoint whose partner was not detected from pairing
+  // with whatever else the window holds. Only for pairs whose first estimate is already
+  // convincing (>= guided_min_inliers inliers making up >= guided_min_inlier_ratio of the
+  // tentative matches), so a chance F between unrelated views is never densified.
+  // Measured on synthetic ground truth (docs/graph.md): without these limits most added
+  // matches are wrong; with them few are added.
+  bool guided_matching = false;
+  int guided_min_inliers = 30;
+  double guided_min_inlier_ratio = 0.25;
+  double guided_window = 0.02;           // 0: epipolar constraint only
+  // Guided matches must be at least as alike as this quantile of the first inliers' descriptor
+  // distances (0: no limit).
+  double guided_distance_quantile = 0.9;
+  int guided_neighbours = 4;
+  double guided_neighbour_radius = 0.08;
   void Check() const;
 };
 
@@ -28,6 +55,8 @@ struct VerificationResult {
   double coverage1 = 0, coverage2 = 0;  // rho_i, rho_j
   double weight = 0;          // w_ij (0 when no model was found)
   bool verified = false;      // weight >= tau
+  bool guided = false;        // the inliers come from guided matching
+  Eigen::Matrix3d F = Eigen::Matrix3d::Zero();  // x2^T F x1 = 0; zero when no model was found
   std::vector<std::pair<uint32_t, uint32_t>> inliers;  // keypoint indices (first, second)
 };
 
@@ -40,9 +69,19 @@ VerificationResult WeighInliers(const ImageFeatures& first, const ImageFeatures&
                                 std::vector<std::pair<uint32_t, uint32_t>> inliers,
                                 uint32_t num_matches, const VerificationOptions& options);
 
-// Fits F to the matches with cv::USAC_MAGSAC and weighs the inliers.
+// Fits F to the matches with cv::USAC_MAGSAC and weighs the inliers (no guided matching).
 VerificationResult VerifyPair(const ImageFeatures& first, const ImageFeatures& second,
                               const std::vector<FeatureMatch>& matches,
+                              const VerificationOptions& options);
+
+// Where the inliers predict each first-image keypoint in the second image: plus the median
+// shift of its `neighbours` nearest inliers within max_distance pixels (NaN when there are fewer).
+Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor> PredictFromInliers(
+    const ImageFeatures& first, const ImageFeatures& second, const std::vector<std::pair<uint32_t, uint32_t>>& inliers,
+    int neighbours, double max_distance);
+
+// Matches the pair with `matcher`, fits F, and (options.guided_matching) matches it again under F.
+VerificationResult VerifyPair(const ImageFeatures& first, const ImageFeatures& second, const Matcher& matcher,
                               const VerificationOptions& options);
 
 }  // namespace g3ar

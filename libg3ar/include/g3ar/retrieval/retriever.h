@@ -46,6 +46,11 @@ struct VladOptions {
   int descriptors_per_image = 300;  // sampled per image to learn the vocabulary
   int kmeans_iterations = 15;
   uint64_t seed = 0;
+  // With several flights, each image's similarities to the images of each flight are
+  // standardised (z-scores over that flight): views of one flight look alike to a global
+  // descriptor (same altitude, tilt, light), which would otherwise crowd out the other flights'
+  // views of the same ground.
+  bool standardize_per_flight = true;
   void Check() const;
 };
 
@@ -60,6 +65,12 @@ class VladRetriever : public Retriever {
   const FeatureStore& store_;
   VladOptions options_;
 };
+
+// Row i's scores standardised per flight of the candidate j: (s_ij - mean) / sd over the
+// candidates of that flight (not i, not temporally excluded); NaN where a flight has fewer than
+// three candidates, and for excluded pairs.
+Eigen::MatrixXd StandardizePerFlight(const ImageCollection& images, const Eigen::MatrixXd& similarity,
+                                     int exclude_temporal_window);
 
 // Top-k of each row of an N x N similarity matrix under the exclusion rule.
 std::vector<std::vector<ScoredImage>> TopKByScore(const ImageCollection& images,
