@@ -1,7 +1,8 @@
 // Proximity-graph benchmark: pairs proposed / verified per kind, verification throughput,
 // feature extraction time per image, and (on synthetic surveys) recall / precision against
 // ground-truth co-visibility.
-//   g3ar_bench_graph DATASET [--synthetic PRESET SEED] [--retrieval vlad|gps] [--preset paper|wide] [--no-guided] [--tau T] [--window W] [--quantile Q]
+//   g3ar_bench_graph DATASET [--synthetic PRESET SEED] [--retrieval vlad|gps] [--preset paper|wide]
+//                    [--no-standardize] [--tau T] [--guided] [--window W] [--quantile Q]
 //                    [--ratio R] [--guided-ratio R] [--contrast C] [--features N] [--work DIR]
 // DATASET is a folder with images/ (+ metadata.csv). With --synthetic the ground truth of that
 // preset and seed (as written by `g3ar synth`) gives recall (pairs with >= 30% footprint overlap
@@ -23,7 +24,8 @@ int main(int argc, char** argv) {
   if (argc < 2) {
     std::fprintf(stderr,
                  "usage: g3ar_bench_graph DATASET [--synthetic PRESET SEED] [--retrieval vlad|gps] "
-                 "[--preset paper|wide] [--no-guided] [--tau T] [--window W] [--quantile Q] [--ratio R] [--guided-ratio R] "
+                 "[--preset paper|wide] [--no-standardize] [--tau T] [--guided] [--window W] [--quantile Q] "
+                 "[--ratio R] [--guided-ratio R] "
                  "[--contrast C] [--features N] [--work DIR]\n");
     return 2;
   }
@@ -32,6 +34,7 @@ int main(int argc, char** argv) {
   uint64_t seed = 0;
   GraphBuilderOptions options;
   SiftMatcherOptions sift;
+  VladOptions vlad_options;
   fs::path work = fs::temp_directory_path() / "g3ar_bench_graph";
   for (int i = 2; i < argc; ++i) {
     if (std::strcmp(argv[i], "--synthetic") == 0 && i + 2 < argc) {
@@ -41,10 +44,12 @@ int main(int argc, char** argv) {
       retrieval = argv[++i];
     } else if (std::strcmp(argv[i], "--preset") == 0 && i + 1 < argc) {
       options = GraphBuilderOptions::Preset(argv[++i]);
-    } else if (std::strcmp(argv[i], "--no-guided") == 0) {
-      options.verification.guided_matching = false;
+    } else if (std::strcmp(argv[i], "--guided") == 0) {
+      options.verification.guided_matching = true;
     } else if (std::strcmp(argv[i], "--window") == 0 && i + 1 < argc) {
       options.verification.guided_window = std::stod(argv[++i]);
+    } else if (std::strcmp(argv[i], "--no-standardize") == 0) {
+      vlad_options.standardize_per_flight = false;
     } else if (std::strcmp(argv[i], "--tau") == 0 && i + 1 < argc) {
       options.verification.min_weight = std::stod(argv[++i]);
     } else if (std::strcmp(argv[i], "--quantile") == 0 && i + 1 < argc) {
@@ -66,7 +71,7 @@ int main(int argc, char** argv) {
   const ImageCollection images = ImageCollection::FromDataset(dataset);
   const SiftMatcher matcher(sift);
   const FeatureStore store(work / "features", matcher);
-  const VladRetriever vlad(store);
+  const VladRetriever vlad(store, vlad_options);
   const GpsRetriever gps;
   const Retriever* retriever = retrieval == "gps" ? static_cast<const Retriever*>(&gps) : &vlad;
   const GraphBuildResult result = BuildProximityGraph(images, store, matcher, retriever, options);
