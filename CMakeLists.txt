@@ -22,8 +22,7 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
 endif()
 
 if(G3AR_WITH_TORCH)
-  message(FATAL_ERROR "G3AR_WITH_TORCH=ON: the TorchScript backbone is not part of this version "
-                      "yet (it arrives with the neural backbone work); configure with it OFF.")
+  include(${PROJECT_SOURCE_DIR}/cmake/g3arTorch.cmake)
 endif()
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)

@@ -41,6 +41,26 @@ install(FILES ${CMAKE_CURRENT_BINARY_DIR}/g3arConfig.cmake
               ${CMAKE_CURRENT_BINARY_DIR}/g3arConfigVersion.cmake
         DESTINATION ${G3AR_CMAKE_DIR} COMPONENT devel)
 
+# The TorchScript backbone: its own library, so only what uses it loads libtorch (~0.7 s per
+# process) and pays its compile time.
+if(G3AR_WITH_TORCH)
+  add_library(g3ar_torch src/backbone/torchscript/torchscript_backbone.cc)
+  add_library(g3ar::g3ar_torch ALIAS g3ar_torch)
+  target_link_libraries(g3ar_torch PUBLIC g3ar::g3ar PRIVATE g3ar_torch::torch_cpu ${CMAKE_DL_LIBS})
+  # torch's include folder carries its own fmt, found before the system one: use it header-only
+  # here (inline namespaces keep its symbols apart from the fmt the rest of g3ar links).
+  target_compile_definitions(g3ar_torch PRIVATE G3AR_TORCH_LIB_DIR="${G3AR_TORCH_LIB_DIR}" FMT_HEADER_ONLY)
+  # Headers of torch are third-party code: no warnings from them.
+  get_target_property(_torch_includes g3ar_torch::torch_cpu INTERFACE_INCLUDE_DIRECTORIES)
+  target_include_directories(g3ar_torch SYSTEM PRIVATE ${_torch_includes})
+  # torch 2.x headers need C++20 (the rest of g3ar is C++17; the public header is torch-free).
+  set_target_properties(g3ar_torch PROPERTIES CXX_STANDARD 20 BUILD_RPATH "${G3AR_TORCH_LIB_DIR}"
+                                              INSTALL_RPATH "${G3AR_TORCH_LIB_DIR}")
+  if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+    target_compile_options(g3ar_torch PRIVATE -Wall -Wextra)
+  endif()
+endif()
+
 # The g3ar command.
 add_executable(g3ar_cli src/exe/g3ar.cc)
 target_link_libraries(g3ar_cli PRIVATE g3ar::g3ar)

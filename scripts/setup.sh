@@ -13,6 +13,9 @@ debian_packages=(
 )
 python_packages=(
   "numpy>=1.24" "pytest>=7" "scikit-build-core>=0.10" "pybind11>=2.11" "pybind11-stubgen>=2.5"
+  # torch 2.x: the TorchScript backbone links the libtorch inside this wheel (TOOLCHAIN.md). PyPI's
+  # default is the CUDA build (~4 GB with its nvidia-* wheels, ~2 min to install here).
+  "torch>=2.7"
 )
 
 missing=()

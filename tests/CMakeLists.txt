@@ -55,3 +55,15 @@ add_test(NAME "cli: g3ar synth rejects an unknown preset"
          COMMAND g3ar_cli synth --preset huge --out ${CMAKE_CURRENT_BINARY_DIR}/cli_none)
 set_tests_properties("cli: g3ar synth rejects an unknown preset" PROPERTIES
                      PASS_REGULAR_EXPRESSION "error: unknown survey preset 'huge'")
+
+# The TorchScript backbone: its own executable, so only it loads libtorch.
+if(G3AR_WITH_TORCH)
+  add_executable(g3ar_test_torch torch/test_torchscript_backbone.cc)
+  target_link_libraries(g3ar_test_torch PRIVATE g3ar::g3ar_torch g3ar_torch::torch_cpu opencv_imgcodecs
+                                                Catch2::Catch2WithMain)
+  target_include_directories(g3ar_test_torch PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/cpp)
+  target_compile_definitions(g3ar_test_torch PRIVATE FMT_HEADER_ONLY)  # see libg3ar/CMakeLists.txt
+  set_target_properties(g3ar_test_torch PROPERTIES CXX_STANDARD 20 BUILD_RPATH "${G3AR_TORCH_LIB_DIR}")
+  catch_discover_tests(g3ar_test_torch TEST_PREFIX "torch: "
+                       PROPERTIES ENVIRONMENT "G3AR_TEST_TMP=${CMAKE_CURRENT_BINARY_DIR}/tmp")
+endif()

@@ -1,3 +1,4 @@
 target_sources(g3ar PRIVATE
   backbone.cc
-  chunk_prediction.cc)
+  chunk_prediction.cc
+  model_input.cc)

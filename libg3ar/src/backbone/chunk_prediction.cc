@@ -1,5 +1,6 @@
 #include "g3ar/backbone/chunk_prediction.h"
 
+#include <algorithm>
 #include <cmath>
 #include <unordered_set>
 
@@ -56,6 +57,12 @@ void CheckRasterSize(const Raster& raster, const ChunkPrediction& prediction, im
 }
 
 }  // namespace
+
+float NormalizedConfidence(ConfidenceKind kind, float raw) {
+  if (!std::isfinite(raw)) return 0.0f;
+  if (kind == ConfidenceKind::kExpPlusOne) return raw > 1.0f ? 1.0f - 1.0f / raw : 0.0f;
+  return std::clamp(raw, 0.0f, 1.0f);
+}
 
 const char* ScaleKindName(ScaleKind kind) {
   return kind == ScaleKind::kMetric ? "metric" : "relative";

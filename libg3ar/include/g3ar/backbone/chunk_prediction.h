@@ -34,6 +34,11 @@ enum class ConfidenceKind {
   kOther,
 };
 
+// A raw confidence of the given kind mapped to [0, 1], monotonically: 1 - 1 / c for
+// 1 + exp(x) confidences, the value itself (clamped) for probabilities and other kinds; 0 for
+// non-finite values.
+float NormalizedConfidence(ConfidenceKind kind, float raw);
+
 const char* ScaleKindName(ScaleKind kind);
 ScaleKind ScaleKindFromName(const std::string& name);
 const char* ConfidenceKindName(ConfidenceKind kind);

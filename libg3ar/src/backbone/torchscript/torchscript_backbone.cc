@@ -1,0 +1,238 @@
+#include "g3ar/backbone/torchscript_backbone.h"
+
+#include <dlfcn.h>
+
+#include <mutex>
+
+#include <torch/script.h>
+
+#include "g3ar/core/error.h"
+#include "g3ar/core/logging.h"
+
+namespace g3ar {
+namespace {
+
+// A CUDA build of the torch wheel keeps its CUDA half in libtorch_cuda.so, which this library
+// does not link (so that building needs no CUDA toolkit); it is loaded when a CUDA device is
+// asked for, from the directory the build found torch in (or $G3AR_TORCH_LIB_DIR).
+void LoadTorchCuda() {
+  static std::once_flag once;
+  std::call_once(once, [] {
+    if (dlopen("libtorch_cuda.so", RTLD_NOW | RTLD_GLOBAL | RTLD_NOLOAD) != nullptr) return;  // loaded already
+    const char* env = std::getenv("G3AR_TORCH_LIB_DIR");
+    const std::string dir = env != nullptr ? env : G3AR_TORCH_LIB_DIR;
+    if (dlopen((dir + "/libtorch_cuda.so").c_str(), RTLD_NOW | RTLD_GLOBAL) == nullptr) {
+      LogWarning("cannot load {}/libtorch_cuda.so ({}): CUDA devices are unavailable", dir, dlerror());
+    }
+  });
+}
+
+torch::Dtype DtypeFromName(const std::string& name) {
+  if (name == "float32") return torch::kFloat32;
+  if (name == "float16") return torch::kFloat16;
+  if (name == "bfloat16") return torch::kBFloat16;
+  G3AR_CHECK_ARG(false, "unknown dtype '{}' (float32 | float16 | bfloat16)", name);
+  return torch::kFloat32;
+}
+
+std::string StringAttribute(const torch::jit::Module& module, const char* name, const char* fallback) {
+  if (!module.hasattr(name)) {
+    G3AR_CHECK_ARG(fallback != nullptr, "TorchScript module lacks the g3ar contract attribute '{}'", name);
+    return fallback;
+  }
+  const c10::IValue value = module.attr(name);
+  G3AR_CHECK_ARG(value.isString(), "TorchScript module attribute '{}' must be a str", name);
+  return value.toStringRef();
+}
+
+int64_t IntAttribute(const torch::jit::Module& module, const char* name, std::optional<int64_t> fallback) {
+  if (!module.hasattr(name)) {
+    G3AR_CHECK_ARG(fallback.has_value(), "TorchScript module lacks the g3ar contract attribute '{}'", name);
+    return *fallback;
+  }
+  const c10::IValue value = module.attr(name);
+  G3AR_CHECK_ARG(value.isInt(), "TorchScript module attribute '{}' must be an int", name);
+  return value.toInt();
+}
+
+ConfidenceKind ConfidenceFromContract(const std::string& name) {
+  if (name == "exp-plus-one") return ConfidenceKind::kExpPlusOne;
+  if (name == "sigmoid") return ConfidenceKind::kSigmoid;
+  if (name == "other") return ConfidenceKind::kOther;
+  G3AR_CHECK_ARG(false, "TorchScript module attribute 'g3ar_confidence' is '{}' (exp-plus-one | sigmoid | other)", name);
+  return ConfidenceKind::kOther;
+}
+
+// The output tensor `key`, on the CPU as contiguous float32, with shape [S, dims...] where a
+// trailing 1 may be dropped; throws naming the key.
+torch::Tensor OutputTensor(const c10::impl::GenericDict& outputs, const std::string& key,
+                           const std::vector<std::vector<int64_t>>& shapes, bool required, const std::string& model) {
+  const auto it = outputs.find(key);
+  if (it == outputs.end()) {
+    if (!required) return {};
+    G3AR_THROW_RUNTIME("backbone '{}': output has no '{}' (the g3ar contract needs cam_from_world, intrinsics, "
+                       "depth, confidence)",
+                       model, key);
+  }
+  if (!it->value().isTensor()) G3AR_THROW_RUNTIME("backbone '{}': output '{}' is not a tensor", model, key);
+  torch::Tensor t = it->value().toTensor();
+  if (!t.is_floating_point()) {
+    G3AR_THROW_RUNTIME("backbone '{}': output '{}' has dtype {}, not floating point", model, key,
+                       std::string(c10::toString(t.scalar_type())));
+  }
+  bool matched = false;
+  for (const std::vector<int64_t>& shape : shapes) {
+    if (t.sizes().vec() == shape) matched = true;
+  }
+  if (!matched) {
+    std::string expected;
+    for (const auto& shape : shapes) expected += (expected.empty() ? "" : " or ") + c10::str(c10::IntArrayRef(shape));
+    G3AR_THROW_RUNTIME("backbone '{}': output '{}' has shape {}, expected {}", model, key, c10::str(t.sizes()),
+                       expected);
+  }
+  t = t.to(torch::kCPU, torch::kFloat32).contiguous();
+  if (!torch::isfinite(t).all().item<bool>()) {
+    G3AR_THROW_RUNTIME("backbone '{}': output '{}' holds NaN or infinite values", model, key);
+  }
+  return t;
+}
+
+}  // namespace
+
+void TorchScriptBackboneOptions::Check() const {
+  G3AR_CHECK_ARG(!model_path.empty(), "TorchScriptBackboneOptions.model_path is empty");
+  G3AR_CHECK_ARG(device == "cpu" || device.rfind("cuda", 0) == 0, "unknown device '{}' (cpu | cuda | cuda:N)", device);
+  DtypeFromName(dtype);
+}
+
+struct TorchScriptBackbone::Impl {
+  TorchScriptBackboneOptions options;
+  TorchScriptModelInfo info;
+  torch::jit::Module module;
+  torch::Device device = torch::kCPU;
+  torch::Dtype dtype = torch::kFloat32;
+};
+
+TorchScriptBackbone::TorchScriptBackbone(const TorchScriptBackboneOptions& options) : impl_(std::make_unique<Impl>()) {
+  options.Check();
+  impl_->options = options;
+  if (!std::filesystem::is_regular_file(options.model_path)) {
+    G3AR_THROW_RUNTIME("cannot load TorchScript model {}: no such file", options.model_path.string());
+  }
+  if (options.device != "cpu") LoadTorchCuda();
+  try {
+    impl_->device = torch::Device(options.device);
+  } catch (const c10::Error& e) {
+    G3AR_CHECK_ARG(false, "bad device '{}': {}", options.device, e.what_without_backtrace());
+  }
+  impl_->dtype = DtypeFromName(options.dtype);
+  try {
+    impl_->module = torch::jit::load(options.model_path.string(), torch::kCPU);
+  } catch (const c10::Error& e) {
+    G3AR_THROW_RUNTIME("cannot load TorchScript model {}: {}", options.model_path.string(), e.what_without_backtrace());
+  }
+  const torch::jit::Module& m = impl_->module;
+  TorchScriptModelInfo& info = impl_->info;
+  info.contract = static_cast<int>(IntAttribute(m, "g3ar_contract", std::nullopt));
+  G3AR_CHECK_ARG(info.contract == 1, "TorchScript module declares g3ar_contract {}; this g3ar reads contract 1",
+                 info.contract);
+  info.name = StringAttribute(m, "g3ar_name", nullptr);
+  info.input.rule = ResizeRuleFromName(StringAttribute(m, "g3ar_resize", nullptr));
+  info.input.target_size = static_cast<int>(IntAttribute(m, "g3ar_target_size", std::nullopt));
+  info.input.patch_size = static_cast<int>(IntAttribute(m, "g3ar_patch_size", std::nullopt));
+  info.input.pixel_limit = static_cast<int>(IntAttribute(m, "g3ar_pixel_limit", 255000));
+  info.input.convention = PixelConventionFromName(StringAttribute(m, "g3ar_pixel_convention", "integer_centers"));
+  info.input.Check();
+  info.confidence_kind = ConfidenceFromContract(StringAttribute(m, "g3ar_confidence", "other"));
+  info.scale_kind = ScaleKindFromName(StringAttribute(m, "g3ar_scale", "relative"));
+  try {
+    impl_->module.to(impl_->device, impl_->dtype);
+  } catch (const c10::Error& e) {
+    G3AR_CHECK_ARG(false, "cannot move the model to {} / {}: {}", options.device, options.dtype,
+                   e.what_without_backtrace());
+  }
+  impl_->module.eval();
+  LogInfo("TorchScript backbone '{}' from {} on {} ({}), input rule {} {}", info.name, options.model_path.string(),
+          options.device, options.dtype, ResizeRuleName(info.input.rule), info.input.target_size);
+}
+
+TorchScriptBackbone::~TorchScriptBackbone() = default;
+
+std::string TorchScriptBackbone::Name() const { return impl_->info.name; }
+
+const TorchScriptModelInfo& TorchScriptBackbone::info() const { return impl_->info; }
+
+ChunkPrediction TorchScriptBackbone::Predict(const ImageCollection& images, const Chunk& chunk) {
+  chunk.Check();
+  const TorchScriptModelInfo& info = impl_->info;
+  const ModelInputBatch batch = LoadModelInputs(images, chunk.members, info.input);
+  const int64_t S = batch.count, H = batch.height, W = batch.width;
+  c10::InferenceMode inference;  // no autograd state for anything below
+  const torch::Tensor input =
+      torch::from_blob(const_cast<float*>(batch.data.data()), {S, 3, H, W}, torch::kFloat32).to(impl_->device, impl_->dtype);
+  c10::IValue result;
+  try {
+    result = impl_->module.forward({input});
+  } catch (const std::exception& e) {
+    G3AR_THROW_RUNTIME("backbone '{}' failed on chunk {} ({} images of {}x{}): {}", info.name, chunk.chunk_id, S, W, H,
+                       e.what());
+  }
+  if (!result.isGenericDict()) {
+    G3AR_THROW_RUNTIME("backbone '{}': forward must return Dict[str, Tensor], got {}", info.name, result.tagKind());
+  }
+  const c10::impl::GenericDict outputs = result.toGenericDict();
+  const torch::Tensor cam = OutputTensor(outputs, "cam_from_world", {{S, 3, 4}, {S, 4, 4}}, true, info.name);
+  const torch::Tensor K = OutputTensor(outputs, "intrinsics", {{S, 3, 3}}, true, info.name);
+  const torch::Tensor depth = OutputTensor(outputs, "depth", {{S, H, W}, {S, H, W, 1}}, true, info.name);
+  const torch::Tensor confidence = OutputTensor(outputs, "confidence", {{S, H, W}, {S, H, W, 1}}, true, info.name);
+  const torch::Tensor points = OutputTensor(outputs, "points", {{S, H, W, 3}}, false, info.name);
+
+  ChunkPrediction prediction;
+  prediction.chunk_id = chunk.chunk_id;
+  prediction.backbone = info.name;
+  prediction.height = static_cast<int>(H);
+  prediction.width = static_cast<int>(W);
+  prediction.scale_kind = info.scale_kind;
+  prediction.confidence_kind = info.confidence_kind;
+  prediction.pixel_convention = info.input.convention;
+  const auto cam_a = cam.accessor<float, 3>();
+  const auto k_a = K.accessor<float, 3>();
+  const size_t plane = static_cast<size_t>(H) * W;
+  for (int64_t s = 0; s < S; ++s) {
+    ImagePrediction image;
+    image.image_id = chunk.members[s];
+    Eigen::Matrix3d R;
+    Eigen::Vector3d t;
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) R(r, c) = cam_a[s][r][c];
+      t(r) = cam_a[s][r][3];
+    }
+    const Eigen::JacobiSVD<Eigen::Matrix3d> svd(R, Eigen::ComputeFullU | Eigen::ComputeFullV);
+    const Eigen::Matrix3d orthonormal = svd.matrixU() * svd.matrixV().transpose();
+    if ((orthonormal - R).norm() > 1e-3 || orthonormal.determinant() < 0) {
+      G3AR_THROW_RUNTIME("backbone '{}': output 'cam_from_world' of image {} is not a rotation (|R - R*| = {:.3g})",
+                         info.name, image.image_id, (orthonormal - R).norm());
+    }
+    image.cam_from_chunk = Rigid3d(Eigen::Quaterniond(orthonormal), t);
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) image.K(r, c) = k_a[s][r][c];
+    }
+    image.to_original = batch.layouts[s].ToOriginal(info.input.convention);
+    image.depth = Eigen::Map<const FloatRaster>(depth.data_ptr<float>() + plane * s, H, W);
+    image.confidence = Eigen::Map<const FloatRaster>(confidence.data_ptr<float>() + plane * s, H, W);
+    image.confidence_normalized.resize(H, W);
+    image.valid.resize(H, W);
+    for (Eigen::Index k = 0; k < image.depth.size(); ++k) {
+      image.confidence_normalized.data()[k] = NormalizedConfidence(info.confidence_kind, image.confidence.data()[k]);
+      image.valid.data()[k] = image.depth.data()[k] > 0 ? 1 : 0;
+    }
+    if (points.defined()) {
+      image.points = Eigen::Map<const PointRaster>(points.data_ptr<float>() + plane * 3 * s, H * W, 3);
+    }
+    prediction.images.push_back(std::move(image));
+  }
+  prediction.Check();
+  return prediction;
+}
+
+}  // namespace g3ar
