@@ -1,5 +1,7 @@
 // The TorchScript backbone on small modules built here with torch::jit (the same contract a
 // real exported model follows): loading, preprocessing sizes and mapping, every error path.
+#include <fstream>
+
 #include <catch2/catch.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <torch/script.h>
@@ -190,4 +192,42 @@ TEST_CASE("modules that break the contract give errors naming the key or attribu
   fs::remove(dir / "images" / "f" / "1.png");
   options.device = "cpu";
   REQUIRE_THROWS_WITH(TorchScriptBackbone(options).Predict(images, chunk), Contains("1.png"));
+}
+
+// Run by tests/python/test_backbone_conversions.py after it exports a VGGT stand-in with
+// g3ar.export: $G3AR_EXPORTED_MODEL is the file, $G3AR_EXPORTED_TRUTH holds, per view, the
+// expected cam_from_world (12 numbers, row-major 3 x 4), fx, fy and depth. Hidden from ctest.
+TEST_CASE("a file exported by g3ar.export runs here and gives back its cameras", "[.exported]") {
+  const char* model = std::getenv("G3AR_EXPORTED_MODEL");
+  const char* truth_path = std::getenv("G3AR_EXPORTED_TRUTH");
+  REQUIRE(model != nullptr);
+  REQUIRE(truth_path != nullptr);
+  std::ifstream truth(truth_path);
+  int views = 0, width = 0, height = 0;
+  truth >> views >> width >> height;
+  REQUIRE(views > 0);
+  const fs::path dir = testing::FreshTempDir("torch_exported");
+  std::vector<std::pair<int, int>> sizes(views, {width, height});
+  const ImageCollection images = MakeImages(dir, sizes);
+  TorchScriptBackboneOptions options;
+  options.model_path = model;
+  TorchScriptBackbone backbone(options);
+  REQUIRE(backbone.Name() == "vggt");
+  REQUIRE(backbone.info().input.convention == PixelConvention::kHalfCenters);
+  const ChunkPrediction prediction = backbone.Predict(images, AllImages(images));
+  REQUIRE(static_cast<int>(prediction.images.size()) == views);
+  for (int k = 0; k < views; ++k) {
+    Eigen::Matrix<double, 3, 4> expected;
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 4; ++c) truth >> expected(r, c);
+    }
+    double fx = 0, fy = 0, depth = 0;
+    truth >> fx >> fy >> depth;
+    const ImagePrediction& image = prediction.images[k];
+    CAPTURE(k);
+    REQUIRE((image.cam_from_chunk.ToMatrix3x4() - expected).cwiseAbs().maxCoeff() < 1e-5);
+    REQUIRE(image.K(0, 0) == Approx(fx).epsilon(1e-5));
+    REQUIRE(image.K(1, 1) == Approx(fy).epsilon(1e-5));
+    REQUIRE(image.depth(3, 4) == Approx(depth).epsilon(1e-5));
+  }
 }
