@@ -1,12 +1,30 @@
 #include <pybind11/stl_bind.h>
 
+#include <pybind11/functional.h>
+
 #include "g3ar/backbone/backbone.h"
 #include "g3ar/backbone/chunk_prediction.h"
+#include "g3ar/backbone/chunk_scheduler.h"
+#include "g3ar/backbone/model_input.h"
 #include "helpers.h"
 
 PYBIND11_MAKE_OPAQUE(std::vector<g3ar::ImagePrediction>)
 
 namespace g3ar::bindings {
+namespace {
+
+// Lets a Python class implement Backbone (name() and predict()), so Python backbones run in the
+// C++ scheduler and pipeline; calls from C++ threads take the GIL.
+class PyBackbone : public Backbone {
+ public:
+  using Backbone::Backbone;
+  std::string Name() const override { PYBIND11_OVERRIDE_PURE_NAME(std::string, Backbone, "name", Name); }
+  ChunkPrediction Predict(const ImageCollection& images, const Chunk& chunk) override {
+    PYBIND11_OVERRIDE_PURE_NAME(ChunkPrediction, Backbone, "predict", Predict, images, chunk);
+  }
+};
+
+}  // namespace
 
 void BindBackbone(py::module_& m) {
   py::enum_<ScaleKind> scale_kind(m, "ScaleKind");
@@ -120,6 +138,81 @@ void BindBackbone(py::module_& m) {
                "', images=" + std::to_string(p.images.size()) + ", resolution=" + std::to_string(p.height) +
                "x" + std::to_string(p.width) + ")";
       });
+  m.def("normalized_confidence", &NormalizedConfidence, py::arg("kind"), py::arg("raw"));
+
+  py::class_<Backbone, PyBackbone>(m, "Backbone",
+                                   "Base of backbones; subclass it in Python with name() and predict(images, chunk).")
+      .def(py::init<>())
+      .def("name", &Backbone::Name)
+      .def("predict", &Backbone::Predict, py::arg("images"), py::arg("chunk"));
+  m.def("check_prediction_for_chunk", &CheckPredictionForChunk, py::arg("prediction"), py::arg("chunk"));
+
+  py::enum_<ResizeRule> rule(m, "ResizeRule");
+  rule.value("vggt_crop", ResizeRule::kVggtCrop)
+      .value("vggt_pad", ResizeRule::kVggtPad)
+      .value("pixel_limit", ResizeRule::kPixelLimit)
+      .value("upper_bound_resize", ResizeRule::kUpperBoundResize);
+  AcceptStringNames(rule, &ResizeRuleFromName, &ResizeRuleName);
+  py::class_<ModelInputOptions> input(m, "ModelInputOptions");
+  input.def(py::init<>())
+      .def_readwrite("rule", &ModelInputOptions::rule)
+      .def_readwrite("target_size", &ModelInputOptions::target_size)
+      .def_readwrite("patch_size", &ModelInputOptions::patch_size)
+      .def_readwrite("pixel_limit", &ModelInputOptions::pixel_limit)
+      .def_readwrite("pad_value", &ModelInputOptions::pad_value)
+      .def_readwrite("convention", &ModelInputOptions::convention);
+  MakeDataclass(input);
+  py::class_<ModelInputLayout>(m, "ModelInputLayout")
+      .def_readonly("original_width", &ModelInputLayout::original_width)
+      .def_readonly("original_height", &ModelInputLayout::original_height)
+      .def_readonly("resized_width", &ModelInputLayout::resized_width)
+      .def_readonly("resized_height", &ModelInputLayout::resized_height)
+      .def_readonly("left", &ModelInputLayout::left)
+      .def_readonly("top", &ModelInputLayout::top)
+      .def_readonly("model_width", &ModelInputLayout::model_width)
+      .def_readonly("model_height", &ModelInputLayout::model_height)
+      .def("to_original", &ModelInputLayout::ToOriginal, py::arg("convention"));
+  m.def("plan_model_input", &PlanModelInput, py::arg("width"), py::arg("height"), py::arg("options"));
+  m.def(
+      "load_model_inputs",
+      [](const ImageCollection& images, const std::vector<image_t>& ids, const ModelInputOptions& options) {
+        ModelInputBatch batch;
+        {
+          py::gil_scoped_release release;
+          batch = LoadModelInputs(images, ids, options);
+        }
+        py::array_t<float> array({batch.count, 3, batch.height, batch.width});
+        std::copy(batch.data.begin(), batch.data.end(), array.mutable_data());
+        return py::make_tuple(array, batch.layouts);
+      },
+      py::arg("images"), py::arg("image_ids"), py::arg("options"),
+      "([S, 3, H, W] float32 RGB in [0, 1], layouts): the images as a network takes them");
+
+  m.def("assign_longest_processing_time", &AssignLongestProcessingTime, py::arg("costs"), py::arg("bins"));
+  py::class_<ChunkSchedulerOptions> scheduler_options(m, "ChunkSchedulerOptions");
+  scheduler_options.def(py::init<>()).def_readwrite("max_attempts", &ChunkSchedulerOptions::max_attempts);
+  MakeDataclass(scheduler_options);
+  py::class_<ChunkRunRecord>(m, "ChunkRunRecord")
+      .def_readonly("chunk_id", &ChunkRunRecord::chunk_id)
+      .def_readonly("num_images", &ChunkRunRecord::num_images)
+      .def_readonly("device", &ChunkRunRecord::device)
+      .def_readonly("attempts", &ChunkRunRecord::attempts)
+      .def_readonly("seconds", &ChunkRunRecord::seconds)
+      .def_readonly("succeeded", &ChunkRunRecord::succeeded)
+      .def_readonly("error", &ChunkRunRecord::error)
+      .def_readonly("peak_rss_bytes", &ChunkRunRecord::peak_rss_bytes);
+  py::class_<ChunkRunResult>(m, "ChunkRunResult")
+      .def_readonly("predictions", &ChunkRunResult::predictions)
+      .def_readonly("records", &ChunkRunResult::records)
+      .def_readonly("failed", &ChunkRunResult::failed)
+      .def_readonly("seconds", &ChunkRunResult::seconds);
+  py::class_<ChunkScheduler>(m, "ChunkScheduler",
+                             "Runs chunks on several devices (one backbone each): LPT by image count, one retry.")
+      .def(py::init<std::vector<Backbone*>, const ChunkSchedulerOptions&>(), py::arg("backbones"),
+           py::arg_v("options", ChunkSchedulerOptions(), "ChunkSchedulerOptions()"), py::keep_alive<1, 2>())
+      .def("run", &ChunkScheduler::Run, py::arg("images"), py::arg("chunks"), py::arg_v("on_prediction", nullptr, "None"),
+           py::call_guard<py::gil_scoped_release>())
+      .def_property_readonly("num_devices", &ChunkScheduler::NumDevices);
 }
 
 }  // namespace g3ar::bindings

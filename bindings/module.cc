@@ -18,10 +18,10 @@ void BindSynth(py::module_& m);
 PYBIND11_MODULE(_core, m) {
   m.doc() = "g3ar: graph-guided neural visual geometry for aerial registration (C++ core)";
   g3ar::bindings::BindCore(m);
-  g3ar::bindings::BindBackbone(m);
   g3ar::bindings::BindGraph(m);
   g3ar::bindings::BindFeatures(m);  // features, retrieval and graph building: after the graph type
   g3ar::bindings::BindChunking(m);
+  g3ar::bindings::BindBackbone(m);  // backbones and the scheduler take chunks
   g3ar::bindings::BindMerge(m);
   g3ar::bindings::BindIo(m);
   g3ar::bindings::BindEval(m);

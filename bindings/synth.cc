@@ -224,7 +224,7 @@ void BindSurvey(py::module_& m) {
       .def("check", &SimulatedBackboneOptions::Check);
   MakeDataclass(backbone_options);
 
-  py::class_<SimulatedBackbone>(m, "SimulatedBackbone",
+  py::class_<SimulatedBackbone, Backbone>(m, "SimulatedBackbone",
                                 "Simulates a feed-forward backbone's chunk predictions from a survey's ground truth.")
       .def(py::init([](std::shared_ptr<SyntheticSurvey> survey, const SimulatedBackboneOptions& options) {
              return std::make_unique<SimulatedBackbone>(std::move(survey), options);

@@ -1,4 +1,5 @@
 target_sources(g3ar PRIVATE
   backbone.cc
+  chunk_scheduler.cc
   chunk_prediction.cc
   model_input.cc)

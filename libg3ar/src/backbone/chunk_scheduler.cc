@@ -1,0 +1,123 @@
+#include "g3ar/backbone/chunk_scheduler.h"
+
+#include <sys/resource.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <mutex>
+#include <numeric>
+#include <optional>
+#include <thread>
+
+#include "g3ar/core/error.h"
+#include "g3ar/core/logging.h"
+#include "g3ar/core/progress.h"
+
+namespace g3ar {
+namespace {
+
+size_t PeakResidentBytes() {
+  rusage usage{};
+  getrusage(RUSAGE_SELF, &usage);
+  return static_cast<size_t>(usage.ru_maxrss) * 1024;  // Linux reports kilobytes
+}
+
+}  // namespace
+
+std::vector<std::vector<size_t>> AssignLongestProcessingTime(const std::vector<double>& costs, size_t bins) {
+  G3AR_CHECK_ARG(bins >= 1, "LPT assignment needs at least one bin");
+  std::vector<size_t> order(costs.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return costs[a] > costs[b]; });
+  std::vector<std::vector<size_t>> assignment(bins);
+  std::vector<double> load(bins, 0.0);
+  for (size_t item : order) {
+    G3AR_CHECK_ARG(costs[item] >= 0 && std::isfinite(costs[item]), "LPT cost {} of item {} is not >= 0", costs[item],
+                   item);
+    const size_t bin = static_cast<size_t>(std::min_element(load.begin(), load.end()) - load.begin());
+    assignment[bin].push_back(item);
+    load[bin] += costs[item];
+  }
+  return assignment;
+}
+
+void ChunkSchedulerOptions::Check() const {
+  G3AR_CHECK_ARG(max_attempts >= 1, "ChunkSchedulerOptions.max_attempts must be >= 1, got {}", max_attempts);
+}
+
+ChunkScheduler::ChunkScheduler(std::vector<Backbone*> devices, const ChunkSchedulerOptions& options)
+    : devices_(std::move(devices)), options_(options) {
+  options_.Check();
+  G3AR_CHECK_ARG(!devices_.empty(), "ChunkScheduler needs at least one backbone (one per device)");
+  for (const Backbone* backbone : devices_) G3AR_CHECK_ARG(backbone != nullptr, "ChunkScheduler: null backbone");
+}
+
+ChunkRunResult ChunkScheduler::Run(const ImageCollection& images, const std::vector<Chunk>& chunks,
+                                   const std::function<void(const ChunkPrediction&)>& on_prediction) const {
+  CheckChunks(chunks);
+  const auto start = std::chrono::steady_clock::now();
+  std::vector<double> costs;
+  for (const Chunk& chunk : chunks) costs.push_back(static_cast<double>(chunk.members.size()));
+  const std::vector<std::vector<size_t>> assignment = AssignLongestProcessingTime(costs, devices_.size());
+  ChunkRunResult result;
+  result.records.resize(chunks.size());
+  std::vector<std::optional<ChunkPrediction>> predictions(chunks.size());
+  std::mutex callback_mutex;
+  ProgressReporter progress("infer", chunks.size());
+  const auto work = [&](size_t device) {
+    Backbone& backbone = *devices_[device];
+    for (size_t index : assignment[device]) {
+      const Chunk& chunk = chunks[index];
+      ChunkRunRecord& record = result.records[index];
+      record.chunk_id = chunk.chunk_id;
+      record.num_images = chunk.members.size();
+      record.device = device;
+      for (int attempt = 1; attempt <= options_.max_attempts && !record.succeeded; ++attempt) {
+        record.attempts = attempt;
+        const auto chunk_start = std::chrono::steady_clock::now();
+        try {
+          ChunkPrediction prediction = backbone.Predict(images, chunk);
+          CheckPredictionForChunk(prediction, chunk);
+          record.succeeded = true;
+          record.error.clear();
+          if (on_prediction) {
+            std::lock_guard<std::mutex> lock(callback_mutex);
+            on_prediction(prediction);
+          }
+          predictions[index] = std::move(prediction);
+        } catch (const std::exception& e) {
+          record.error = e.what();
+          LogWarning("chunk {} on device {} ({}), attempt {} of {}: {}", chunk.chunk_id, device, backbone.Name(),
+                     attempt, options_.max_attempts, e.what());
+        }
+        record.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - chunk_start).count();
+      }
+      record.peak_rss_bytes = PeakResidentBytes();
+      progress.Advance();
+    }
+  };
+  if (devices_.size() == 1) {
+    work(0);
+  } else {
+    std::vector<std::thread> threads;
+    for (size_t d = 0; d < devices_.size(); ++d) threads.emplace_back(work, d);
+    for (std::thread& t : threads) t.join();
+  }
+  progress.Finish();
+  for (size_t k = 0; k < chunks.size(); ++k) {
+    if (predictions[k]) {
+      result.predictions.push_back(std::move(*predictions[k]));
+    } else {
+      result.failed.push_back(chunks[k].chunk_id);
+    }
+  }
+  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  if (!result.failed.empty()) {
+    LogWarning("{} of {} chunks failed after {} attempts each; the others are kept", result.failed.size(),
+               chunks.size(), options_.max_attempts);
+  }
+  return result;
+}
+
+}  // namespace g3ar
