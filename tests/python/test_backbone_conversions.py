@@ -183,3 +183,39 @@ def test_the_cpp_backbone_runs_an_exported_file(tmp_path):
     run = subprocess.run([str(binary), "[.exported]"], env=env, capture_output=True, text=True)
     assert run.returncode == 0, run.stdout + run.stderr
     assert "1 test case" in run.stdout or "All tests passed" in run.stdout
+
+
+def test_python_vggt_backbone_predicts_a_chunk_of_a_synthetic_survey(tmp_path):
+    import g3ar.backbones
+    import g3ar.synth
+    g3ar.synth.make_scene("tiny", seed=3, out=tmp_path / "ds", point_spacing=5.0)
+    images = g3ar.ImageCollection.from_dataset(tmp_path / "ds")
+    chunk = g3ar.Chunk()
+    chunk.chunk_id = 7
+    chunk.core_images = chunk.members = [0, 1, 2]
+    # 640 x 480 under vggt-crop: 518 x 392.
+    h, w = 392, 518
+    q, cam_from_world, fx, fy, _ = truth(6)
+    pose_enc = torch.cat([cam_from_world[:3, :, 3], q[:3], (2 * torch.atan((h / 2) / fy[:3]))[:, None],
+                          (2 * torch.atan((w / 2) / fx[:3]))[:, None]], dim=1).float()
+    depth = 2 + torch.rand(3, h, w)
+    backbone = g3ar.backbones.VGGT(model=VGGTStandIn(pose_enc, depth, 1 + torch.rand(3, h, w)))
+    assert backbone.name() == "vggt"
+    prediction = backbone.predict(images, chunk)
+    g3ar.check_prediction_for_chunk(prediction, chunk)
+    assert (prediction.width, prediction.height) == (w, h) and prediction.chunk_id == 7
+    first = prediction.images[0]
+    assert np.allclose(first.cam_from_chunk.matrix()[:3], cam_from_world[0].numpy(), atol=1e-5)
+    assert np.allclose(first.depth, depth[0].numpy()) and first.valid.all()
+    assert np.allclose(first.to_original.apply([w / 2, h / 2]), [320, 240], atol=1e-9)  # half-pixel centres
+    # The same object runs in the C++ scheduler.
+    result = g3ar.ChunkScheduler([backbone]).run(images, [chunk])
+    assert result.failed == [] and result.predictions[0].num_registered == 3
+
+
+def test_backbones_name_the_missing_package():
+    import g3ar.backbones
+    with pytest.raises(ImportError, match="depth-anything-3"):
+        g3ar.backbones.DA3()
+    with pytest.raises(ImportError, match="'vggt' package"):
+        g3ar.backbones.VGGT()

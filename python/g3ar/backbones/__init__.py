@@ -8,7 +8,7 @@ import importlib
 
 from . import conversions  # noqa: F401
 
-__all__ = ["conversions", "require"]
+__all__ = ["conversions", "require", "ContractBackbone", "VGGT", "Pi3", "DA3"]
 
 
 def require(module: str, package: str):
@@ -18,3 +18,6 @@ def require(module: str, package: str):
     except ImportError as error:
         raise ImportError(f"this backbone needs the '{package}' package ({module} is not importable: {error}); "
                           f"install it, e.g. pip install {package}") from error
+
+
+from .contract_backbone import DA3, ContractBackbone, Pi3, VGGT  # noqa: E402

@@ -40,6 +40,10 @@ class ContractModule(torch.nn.Module):
         self.g3ar_pixel_convention = pixel_convention
         self.g3ar_traced_views = 0
 
+    def forward(self, images: torch.Tensor) -> Dict[str, torch.Tensor]:
+        """The contract's outputs for images [S, 3, H, W] in [0, 1] (run from Python)."""
+        return self.convert(self.raw(images), images.shape[2], images.shape[3])
+
 
 class VGGTContract(ContractModule):
     """VGGT (``vggt.models.vggt.VGGT``): crop rule at 518, K with cx = W / 2 (half-pixel centres)."""
