@@ -16,6 +16,8 @@ python_packages=(
   # torch 2.x: the TorchScript backbone links the libtorch inside this wheel (TOOLCHAIN.md). PyPI's
   # default is the CUDA build (~4 GB with its nvidia-* wheels, ~2 min to install here).
   "torch>=2.7"
+  # ray: chunk inference spread over a cluster (g3ar.backbones.ray_scheduler), tested on a local instance.
+  "ray>=2.9"
 )
 
 missing=()

@@ -214,8 +214,14 @@ def test_python_vggt_backbone_predicts_a_chunk_of_a_synthetic_survey(tmp_path):
 
 
 def test_backbones_name_the_missing_package():
+    import importlib.util
     import g3ar.backbones
-    with pytest.raises(ImportError, match="depth-anything-3"):
-        g3ar.backbones.DA3()
-    with pytest.raises(ImportError, match="'vggt' package"):
-        g3ar.backbones.VGGT()
+    if importlib.util.find_spec("vggt") is None:
+        with pytest.raises(ImportError, match="'vggt' package"):
+            g3ar.backbones.VGGT()
+    if importlib.util.find_spec("pi3") is None:
+        with pytest.raises(ImportError, match="'pi3' package"):
+            g3ar.backbones.Pi3()
+    if importlib.util.find_spec("depth_anything_3") is None:
+        with pytest.raises(ImportError, match="depth-anything-3"):
+            g3ar.backbones.DA3()

@@ -3,6 +3,8 @@
 ``conversions`` maps each family's raw outputs to the g3ar contract (docs/backbones.md). The
 Python backbones (``VGGT``, ``Pi3``, ``DA3``) import the official packages lazily, so
 ``import g3ar`` works without them and a missing package is named when a backbone is built.
+``ray_scheduler.run_chunks_on_ray`` spreads chunks over a Ray cluster with the policy of the C++
+ChunkScheduler.
 """
 import importlib
 

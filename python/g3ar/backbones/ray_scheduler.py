@@ -1,0 +1,110 @@
+"""Chunk inference spread over a Ray cluster (or a local Ray instance): the same policy as the C++
+ChunkScheduler (longest processing time by image count, one retry, failed chunks reported, the
+run goes on), with one Ray actor per device holding its own backbone.
+
+Workers read the images from ``dataset`` (a path every node can reach) and write each prediction
+to ``out_dir`` (likewise shared), the way a workspace collects predictions from other machines;
+the driver loads them back.
+"""
+import pathlib
+import time
+from dataclasses import dataclass, field
+from typing import Callable, List, Optional, Sequence
+
+from .. import _core
+from . import require
+
+
+@dataclass
+class RayChunkRecord:
+    chunk_id: int
+    num_images: int
+    worker: int
+    attempts: int = 0
+    seconds: float = 0.0
+    succeeded: bool = False
+    error: str = ""
+    path: str = ""
+
+
+@dataclass
+class RayRunResult:
+    predictions: List[_core.ChunkPrediction] = field(default_factory=list)
+    records: List[RayChunkRecord] = field(default_factory=list)
+    failed: List[int] = field(default_factory=list)
+    seconds: float = 0.0
+
+
+class _Worker:
+    def __init__(self, dataset: str, make_backbone: Callable[[], _core.Backbone]):
+        import g3ar
+        self.images = g3ar.ImageCollection.from_dataset(dataset)
+        self.backbone = make_backbone()
+
+    def predict(self, chunk_id: int, core: Sequence[int], members: Sequence[int], path: str) -> float:
+        import g3ar
+        start = time.perf_counter()
+        chunk = g3ar.Chunk()
+        chunk.chunk_id = chunk_id
+        chunk.core_images = list(core)
+        chunk.members = list(members)
+        prediction = self.backbone.predict(self.images, chunk)
+        g3ar.check_prediction_for_chunk(prediction, chunk)
+        prediction.save(path)
+        return time.perf_counter() - start
+
+
+def run_chunks_on_ray(dataset, chunks: Sequence[_core.Chunk], make_backbone: Callable[[], _core.Backbone], out_dir,
+                      num_workers: int = 1, worker_options: Optional[dict] = None, max_attempts: int = 2,
+                      address: Optional[str] = None) -> RayRunResult:
+    """Runs ``chunks`` on ``num_workers`` Ray actors, each built with ``worker_options`` (e.g.
+    ``{"num_gpus": 1}``, one GPU each) and holding ``make_backbone()``. Connects to ``address``
+    (or starts a local instance) when Ray is not initialised yet."""
+    ray = require("ray", "ray")
+    if max_attempts < 1 or num_workers < 1:
+        raise ValueError("run_chunks_on_ray needs num_workers >= 1 and max_attempts >= 1")
+    if not ray.is_initialized():
+        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    actor = ray.remote(_Worker)
+    workers = [actor.options(**(worker_options or {})).remote(str(dataset), make_backbone) for _ in range(num_workers)]
+    assignment = _core.assign_longest_processing_time([float(len(c.members)) for c in chunks], num_workers)
+    records = [RayChunkRecord(c.chunk_id, len(c.members), -1) for c in chunks]
+    pending = {}
+    for w, indices in enumerate(assignment):
+        for index in indices:
+            records[index].worker = w
+            pending[_submit(workers[w], chunks[index], out)] = index
+    while pending:
+        done, _ = ray.wait(list(pending), num_returns=1)
+        index = pending.pop(done[0])
+        record = records[index]
+        record.attempts += 1
+        try:
+            record.seconds = ray.get(done[0])
+            record.succeeded = True
+            record.path = str(_path(out, chunks[index]))
+        except Exception as error:  # noqa: BLE001 - a chunk's failure is reported, not raised
+            record.error = str(error).strip().splitlines()[-1] if str(error).strip() else repr(error)
+            if record.attempts < max_attempts:
+                pending[_submit(workers[record.worker], chunks[index], out)] = index
+    result = RayRunResult(records=records)
+    for chunk, record in zip(chunks, records):
+        if record.succeeded:
+            result.predictions.append(_core.ChunkPrediction.load(record.path))
+        else:
+            result.failed.append(chunk.chunk_id)
+    result.seconds = time.perf_counter() - start
+    for w in workers:
+        ray.kill(w)
+    return result
+
+
+def _path(out: pathlib.Path, chunk) -> pathlib.Path:
+    return out / f"chunk_{chunk.chunk_id:05d}.g3p"
+
+
+def _submit(worker, chunk, out: pathlib.Path):
+    return worker.predict.remote(chunk.chunk_id, list(chunk.core_images), list(chunk.members), str(_path(out, chunk)))
