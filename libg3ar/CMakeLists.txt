@@ -44,9 +44,15 @@ install(FILES ${CMAKE_CURRENT_BINARY_DIR}/g3arConfig.cmake
 # The TorchScript backbone: its own library, so only what uses it loads libtorch (~0.7 s per
 # process) and pays its compile time.
 if(G3AR_WITH_TORCH)
-  add_library(g3ar_torch src/backbone/torchscript/torchscript_backbone.cc)
+  add_library(g3ar_torch
+    src/backbone/torchscript/torch_support.cc
+    src/backbone/torchscript/torchscript_backbone.cc
+    src/features/torchscript/torchscript_matcher.cc
+    src/retrieval/torchscript/torchscript_retriever.cc)
   add_library(g3ar::g3ar_torch ALIAS g3ar_torch)
-  target_link_libraries(g3ar_torch PUBLIC g3ar::g3ar PRIVATE g3ar_torch::torch_cpu ${CMAKE_DL_LIBS})
+  target_link_libraries(g3ar_torch PUBLIC g3ar::g3ar
+                                   PRIVATE g3ar_torch::torch_cpu opencv_core opencv_imgcodecs opencv_imgproc
+                                           ${CMAKE_DL_LIBS})
   # torch's include folder carries its own fmt, found before the system one: use it header-only
   # here (inline namespaces keep its symbols apart from the fmt the rest of g3ar links).
   target_compile_definitions(g3ar_torch PRIVATE G3AR_TORCH_LIB_DIR="${G3AR_TORCH_LIB_DIR}" FMT_HEADER_ONLY)

@@ -58,7 +58,8 @@ set_tests_properties("cli: g3ar synth rejects an unknown preset" PROPERTIES
 
 # The TorchScript backbone: its own executable, so only it loads libtorch.
 if(G3AR_WITH_TORCH)
-  add_executable(g3ar_test_torch torch/test_torchscript_backbone.cc)
+  file(GLOB torch_test_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/torch/*.cc)
+  add_executable(g3ar_test_torch ${torch_test_sources})
   target_link_libraries(g3ar_test_torch PRIVATE g3ar::g3ar_torch g3ar_torch::torch_cpu opencv_imgcodecs
                                                 Catch2::Catch2WithMain)
   target_include_directories(g3ar_test_torch PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/cpp)

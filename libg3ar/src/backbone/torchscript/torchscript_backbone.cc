@@ -1,31 +1,16 @@
 #include "g3ar/backbone/torchscript_backbone.h"
 
-#include <dlfcn.h>
-
-#include <mutex>
-
 #include <torch/script.h>
 
 #include "g3ar/core/error.h"
 #include "g3ar/core/logging.h"
+#include "torch_support.h"
 
 namespace g3ar {
 namespace {
 
-// A CUDA build of the torch wheel keeps its CUDA half in libtorch_cuda.so, which this library
-// does not link (so that building needs no CUDA toolkit); it is loaded when a CUDA device is
-// asked for, from the directory the build found torch in (or $G3AR_TORCH_LIB_DIR).
-void LoadTorchCuda() {
-  static std::once_flag once;
-  std::call_once(once, [] {
-    if (dlopen("libtorch_cuda.so", RTLD_NOW | RTLD_GLOBAL | RTLD_NOLOAD) != nullptr) return;  // loaded already
-    const char* env = std::getenv("G3AR_TORCH_LIB_DIR");
-    const std::string dir = env != nullptr ? env : G3AR_TORCH_LIB_DIR;
-    if (dlopen((dir + "/libtorch_cuda.so").c_str(), RTLD_NOW | RTLD_GLOBAL) == nullptr) {
-      LogWarning("cannot load {}/libtorch_cuda.so ({}): CUDA devices are unavailable", dir, dlerror());
-    }
-  });
-}
+using internal::IntAttribute;
+using internal::StringAttribute;
 
 torch::Dtype DtypeFromName(const std::string& name) {
   if (name == "float32") return torch::kFloat32;
@@ -33,26 +18,6 @@ torch::Dtype DtypeFromName(const std::string& name) {
   if (name == "bfloat16") return torch::kBFloat16;
   G3AR_CHECK_ARG(false, "unknown dtype '{}' (float32 | float16 | bfloat16)", name);
   return torch::kFloat32;
-}
-
-std::string StringAttribute(const torch::jit::Module& module, const char* name, const char* fallback) {
-  if (!module.hasattr(name)) {
-    G3AR_CHECK_ARG(fallback != nullptr, "TorchScript module lacks the g3ar contract attribute '{}'", name);
-    return fallback;
-  }
-  const c10::IValue value = module.attr(name);
-  G3AR_CHECK_ARG(value.isString(), "TorchScript module attribute '{}' must be a str", name);
-  return value.toStringRef();
-}
-
-int64_t IntAttribute(const torch::jit::Module& module, const char* name, std::optional<int64_t> fallback) {
-  if (!module.hasattr(name)) {
-    G3AR_CHECK_ARG(fallback.has_value(), "TorchScript module lacks the g3ar contract attribute '{}'", name);
-    return *fallback;
-  }
-  const c10::IValue value = module.attr(name);
-  G3AR_CHECK_ARG(value.isInt(), "TorchScript module attribute '{}' must be an int", name);
-  return value.toInt();
 }
 
 ConfidenceKind ConfidenceFromContract(const std::string& name) {
@@ -116,26 +81,11 @@ struct TorchScriptBackbone::Impl {
 TorchScriptBackbone::TorchScriptBackbone(const TorchScriptBackboneOptions& options) : impl_(std::make_unique<Impl>()) {
   options.Check();
   impl_->options = options;
-  if (!std::filesystem::is_regular_file(options.model_path)) {
-    G3AR_THROW_RUNTIME("cannot load TorchScript model {}: no such file", options.model_path.string());
-  }
-  if (options.device != "cpu") LoadTorchCuda();
-  try {
-    impl_->device = torch::Device(options.device);
-  } catch (const c10::Error& e) {
-    G3AR_CHECK_ARG(false, "bad device '{}': {}", options.device, e.what_without_backtrace());
-  }
   impl_->dtype = DtypeFromName(options.dtype);
-  try {
-    impl_->module = torch::jit::load(options.model_path.string(), torch::kCPU);
-  } catch (const c10::Error& e) {
-    G3AR_THROW_RUNTIME("cannot load TorchScript model {}: {}", options.model_path.string(), e.what_without_backtrace());
-  }
+  impl_->module = internal::LoadContractModule(options.model_path, options.device, &impl_->device);
   const torch::jit::Module& m = impl_->module;
   TorchScriptModelInfo& info = impl_->info;
-  info.contract = static_cast<int>(IntAttribute(m, "g3ar_contract", std::nullopt));
-  G3AR_CHECK_ARG(info.contract == 1, "TorchScript module declares g3ar_contract {}; this g3ar reads contract 1",
-                 info.contract);
+  info.contract = 1;
   info.name = StringAttribute(m, "g3ar_name", nullptr);
   info.input.rule = ResizeRuleFromName(StringAttribute(m, "g3ar_resize", nullptr));
   info.input.target_size = static_cast<int>(IntAttribute(m, "g3ar_target_size", std::nullopt));
