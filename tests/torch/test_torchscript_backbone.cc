@@ -119,6 +119,20 @@ TEST_CASE("a contract module loads, runs on the chunk and fills every field of t
   }
 }
 
+TEST_CASE("the model runs in the dtype asked for (bfloat16 on the CPU here)") {
+  const fs::path dir = testing::FreshTempDir("torch_dtype");
+  const ImageCollection images = MakeImages(dir, {{112, 84}, {112, 84}});
+  TorchScriptBackboneOptions options;
+  options.model_path = SaveStub(dir / "stub.pt");
+  options.dtype = "bfloat16";
+  const ChunkPrediction prediction = TorchScriptBackbone(options).Predict(images, AllImages(images));
+  // The input went in as bfloat16 (8 bits of mantissa): 1 + 40 / 255 comes back rounded.
+  const float expected = 1.0f + 40.0f / 255.0f;
+  const float got = prediction.images[1].depth(5, 5);
+  REQUIRE(got == Approx(expected).margin(1e-2));
+  REQUIRE(got != expected);
+}
+
 TEST_CASE("images of several sizes are padded to one model size and their mappings say so") {
   const fs::path dir = testing::FreshTempDir("torch_mixed");
   const ImageCollection images = MakeImages(dir, {{112, 84}, {84, 112}});
