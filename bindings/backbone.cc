@@ -138,7 +138,8 @@ void BindBackbone(py::module_& m) {
                "', images=" + std::to_string(p.images.size()) + ", resolution=" + std::to_string(p.height) +
                "x" + std::to_string(p.width) + ")";
       });
-  m.def("normalized_confidence", &NormalizedConfidence, py::arg("kind"), py::arg("raw"));
+  m.def("normalized_confidence", py::vectorize(&NormalizedConfidence), py::arg("kind"), py::arg("raw"),
+        "raw confidences (a number or an array) of `kind` mapped to [0, 1]");
 
   py::class_<Backbone, PyBackbone>(m, "Backbone",
                                    "Base of backbones; subclass it in Python with name() and predict(images, chunk).")

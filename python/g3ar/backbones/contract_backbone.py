@@ -8,13 +8,6 @@ from . import require
 _CONFIDENCE_KINDS = {"exp-plus-one": "exp_plus_one", "sigmoid": "sigmoid", "other": "other"}
 
 
-def _normalized_confidence(kind: str, raw: np.ndarray) -> np.ndarray:
-    raw = np.where(np.isfinite(raw), raw, 0.0)
-    if kind == "exp-plus-one":
-        return np.where(raw > 1, 1 - 1 / np.maximum(raw, 1), 0.0).astype(np.float32)
-    return np.clip(raw, 0, 1).astype(np.float32)
-
-
 class ContractBackbone(_core.Backbone):
     """Runs ``module`` (attributes ``g3ar_*`` and ``forward(images) -> dict`` as in
     docs/backbones.md) on ``device`` with ``dtype``; the C++ side sees an ordinary Backbone, so the
@@ -64,7 +57,7 @@ class ContractBackbone(_core.Backbone):
             image.to_original = layouts[k].to_original(self.input.convention)
             image.depth = depth[k]
             image.confidence = confidence[k]
-            image.confidence_normalized = _normalized_confidence(self.confidence, confidence[k])
+            image.confidence_normalized = _core.normalized_confidence(prediction.confidence_kind, confidence[k])
             image.valid = (depth[k] > 0).astype(np.uint8)
             if "points" in out:
                 image.points = out["points"][k].reshape(h * w, 3)
