@@ -33,6 +33,11 @@ find_package(OpenCV 4 REQUIRED COMPONENTS core imgcodecs imgproc features2d cali
 # METIS ships no CMake config (and Ceres' FindMETIS misbehaves): find it under our own names.
 find_path(G3AR_METIS_INCLUDE_DIR metis.h REQUIRED)
 find_library(G3AR_METIS_LIBRARY metis REQUIRED)
+# Bundle adjustment of the classical backbone. Ceres' config brings its own FindMETIS (whose
+# METIS::METIS target is broken); g3ar links METIS through the variables above only.
+find_package(Ceres 2 REQUIRED)
+# EXIF/XMP of the photos (GPS, focal length, attitude).
+find_package(exiv2 REQUIRED)
 
 add_subdirectory(libg3ar)
 

@@ -17,7 +17,7 @@ target_link_libraries(g3ar
   PUBLIC Eigen3::Eigen fmt::fmt Threads::Threads
   PRIVATE nlohmann_json::nlohmann_json opencv_core opencv_imgcodecs opencv_imgproc
           opencv_features2d opencv_calib3d
-          ${G3AR_METIS_LIBRARY})
+          ${G3AR_METIS_LIBRARY} Ceres::ceres exiv2lib)
 target_include_directories(g3ar SYSTEM PRIVATE ${G3AR_METIS_INCLUDE_DIR})
 target_compile_features(g3ar PUBLIC cxx_std_17)
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")

@@ -9,6 +9,7 @@ venv="${G3AR_VENV:-$root/.venv}"
 debian_packages=(
   cmake ninja-build g++ pkg-config
   libeigen3-dev libfmt-dev catch2 nlohmann-json3-dev libopencv-dev libmetis-dev
+  libceres-dev libexiv2-dev libcli11-dev
   python3-dev python3-venv
 )
 python_packages=(

@@ -4,6 +4,7 @@ target_sources(g3ar PRIVATE
   csv.cc
   geodesy.cc
   image_collection.cc
+  image_metadata.cc
   logging.cc
   progress.cc
   reconstruction.cc

@@ -9,6 +9,7 @@
 
 #include "g3ar/core/csv.h"
 #include "g3ar/core/error.h"
+#include "g3ar/core/image_metadata.h"
 
 #include <fmt/ranges.h>
 
@@ -164,7 +165,7 @@ ImageCollection ImageCollection::FromFolders(const fs::path& images_root,
   collection.images_root_ = images_root;
   collection.images_ = std::move(images);
   collection.sequence_names_ = std::move(sequence_names);
-  collection.Finalize(nullptr);
+  collection.Finalize(&options);
   return collection;
 }
 
@@ -318,6 +319,19 @@ void ImageCollection::Finalize(const ImageCollectionOptions* options) {
     }
   }
   if (options != nullptr && options->require_files) CheckFilesExist(images_, images_root_);
+  if (options != nullptr && options->read_metadata) {
+    for (ImageInfo& image : images_) {
+      const fs::path path = images_root_ / image.name;
+      std::error_code error;
+      if (!fs::is_regular_file(path, error)) continue;
+      try {
+        FillFromMetadata(ReadImageMetadata(path), &image);
+      } catch (const std::runtime_error&) {
+        // Unreadable metadata: the image keeps the manifest's values; a damaged file is reported
+        // by the stage that decodes it.
+      }
+    }
+  }
 }
 
 const ImageInfo& ImageCollection::Image(image_t image_id) const {

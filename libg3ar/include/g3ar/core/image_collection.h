@@ -8,6 +8,7 @@
 //    focal_35mm, sensor_width_mm, roll_deg, pitch_deg, yaw_deg; others are ignored;
 //  - a folder of images: each subfolder of images/ is one flight (images directly in images/ form
 //    a flight of their own), frames in file-name order.
+// Either way the photos' EXIF/XMP fill what the source leaves empty (read_metadata).
 // Image ids are assigned in (sequence, frame, file) order, sequence ids in order of first
 // appearance (manifest) or of folder name (folders).
 #pragma once
@@ -54,6 +55,10 @@ struct ImageInfo {
 struct ImageCollectionOptions {
   // Throw when a listed image file does not exist (the message lists the missing files).
   bool require_files = true;
+  // Fill what the manifest leaves empty (time, GPS, focal length, sensor width, attitude) from
+  // each photo's EXIF/XMP (core/image_metadata.h); a photo whose metadata cannot be read keeps
+  // its manifest values only.
+  bool read_metadata = true;
   // File extensions (lower case) picked up when scanning folders.
   std::vector<std::string> extensions = {".jpg", ".jpeg", ".png", ".tif", ".tiff"};
   void Check() const;

@@ -1,0 +1,60 @@
+// Bundle adjustment of the classical backbone (Ceres): camera poses, 3-D points and the shared
+// intrinsics of each camera (one focal length with a fixed aspect ratio, optionally the principal
+// point and the first radial coefficient k1, as COLMAP's SIMPLE_RADIAL) minimise the robust
+// reprojection error of every observation.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "g3ar/core/camera.h"
+#include "g3ar/core/rigid3.h"
+
+namespace g3ar {
+
+struct BundleObservation {
+  uint32_t image = 0;  // index into the poses
+  uint32_t point = 0;  // index into the points
+  Eigen::Vector2d pixel = Eigen::Vector2d::Zero();
+};
+
+struct BundleAdjustmentOptions {
+  // Cauchy loss scale in pixels (residuals well above it weigh little); 0: plain least squares.
+  double loss_scale_px = 1.0;
+  bool refine_focal = true;
+  bool refine_principal_point = false;
+  bool refine_distortion = true;  // k1
+  int max_iterations = 50;
+  double function_tolerance = 1e-6;
+  int num_threads = 1;
+  void Check() const;
+};
+
+// Which parameters stay as they are. The gauge of a full adjustment (a similarity) is fixed by
+// one constant pose and, for the scale, the largest translation coordinate of `scale_image`.
+struct BundleAdjustmentGauge {
+  std::vector<uint32_t> constant_poses;
+  int scale_image = -1;              // -1: none
+  std::vector<uint32_t> variable_poses;  // non-empty: every other pose is constant (local adjustment)
+  bool constant_intrinsics = false;
+};
+
+struct BundleAdjustmentSummary {
+  bool usable = false;  // the solver finished without numerical failure
+  int iterations = 0;
+  size_t residuals = 0;
+  double initial_rmse_px = 0, final_rmse_px = 0;
+  double seconds = 0;
+};
+
+// Adjusts in place. `camera_of_image[i]` is the camera of pose i. Points that no observation
+// references and poses that no observation references are left untouched. Throws
+// std::invalid_argument on out-of-range indices.
+BundleAdjustmentSummary BundleAdjust(const std::vector<BundleObservation>& observations,
+                                     const std::vector<uint32_t>& camera_of_image, std::vector<Camera>* cameras,
+                                     std::vector<Rigid3d>* cam_from_world, std::vector<Eigen::Vector3d>* points,
+                                     const BundleAdjustmentOptions& options, const BundleAdjustmentGauge& gauge = {});
+
+}  // namespace g3ar

@@ -1,0 +1,101 @@
+// Incremental structure from motion on one chunk (the classical backbone's solver): tracks from
+// the verified pairwise matches, an initial pair with enough inliers and parallax (essential
+// matrix; for a camera whose focal length no prior gives, the focal length that makes the pair's
+// fundamental matrix most nearly essential), then images registered one by one by PnP + RANSAC,
+// new tracks triangulated, local bundle adjustment after each image and a global one whenever the
+// model has grown by a factor, observations filtered by reprojection error and points by
+// triangulation angle. Images that cannot be placed are reported as unregistered, never guessed.
+// Indices are local: image i of `images`, camera c of `cameras`.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "g3ar/backbone/classical/bundle_adjustment.h"
+#include "g3ar/backbone/classical/tracks.h"
+#include "g3ar/core/camera.h"
+#include "g3ar/core/rigid3.h"
+
+namespace g3ar {
+
+struct MapperImage {
+  uint32_t camera = 0;
+  std::vector<Eigen::Vector2d> keypoints;  // pixels of the camera's image (first pixel centre (0, 0))
+};
+
+struct MapperCamera {
+  Camera camera;  // initial intrinsics
+  bool focal_known = true;  // false: a default guess that the initial pair may re-estimate
+};
+
+struct MapperOptions {
+  // Initial pair: at least this many essential-matrix inliers with this median triangulation angle.
+  int min_init_inliers = 100;
+  double min_init_angle_deg = 4.0;
+  int max_init_pairs = 30;  // candidate pairs tried, by number of matches
+  // Registration: PnP RANSAC inliers (count and fraction of the 2D-3D correspondences).
+  int min_pnp_inliers = 30;
+  double min_pnp_inlier_ratio = 0.25;
+  double ransac_error_px = 4.0;
+  // Observations with a larger reprojection error are dropped; points whose rays meet at less
+  // than min_triangulation_angle_deg are not kept.
+  double max_reprojection_error_px = 4.0;
+  double min_triangulation_angle_deg = 1.5;
+  // An image keeps its registration only with this many observations after the final adjustment.
+  int min_image_observations = 15;
+  // Local adjustment after each registration: the new image and its best-connected registered
+  // neighbours, the points they see (others fixed); 0 images: none.
+  int local_ba_images = 3;
+  int local_ba_iterations = 5;
+  // Global adjustment whenever the registered images have grown by this factor, and at the end.
+  // The intermediate ones stop early (they only keep the model from drifting), the final one
+  // runs to the tighter tolerance.
+  double global_ba_growth = 1.3;
+  int global_ba_iterations = 10;
+  double global_ba_tolerance = 1e-4;
+  int final_ba_iterations = 40;
+  double final_ba_tolerance = 1e-5;
+  // Global adjustments use at most this many points, the longest tracks (which tie the most
+  // images together); the others are re-triangulated from the adjusted cameras afterwards.
+  // 0: all points.
+  size_t ba_max_points = 15000;
+  BundleAdjustmentOptions bundle_adjustment;
+  // Re-estimate the focal length of cameras without a focal prior from the initial pair.
+  bool estimate_unknown_focal = true;
+  void Check() const;
+};
+
+struct MapperPoint {
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();
+  std::vector<TrackElement> observations;  // image (local index) and keypoint, each within the error limit
+  std::vector<double> errors_px;           // reprojection error of each observation
+  double max_angle_deg = 0;                // largest angle between two of its rays
+};
+
+struct MapperResult {
+  std::vector<Camera> cameras;  // refined
+  std::vector<bool> registered;
+  std::vector<Rigid3d> cam_from_world;  // world: the first initial image's camera frame
+  std::vector<MapperPoint> points;
+  int init_image1 = -1, init_image2 = -1;
+  size_t num_tracks = 0;
+  size_t global_adjustments = 0, local_adjustments = 0;
+  double mean_reprojection_error_px = 0;
+  double seconds_initialization = 0, seconds_registration = 0, seconds_bundle_adjustment = 0;
+  size_t NumRegistered() const;
+};
+
+// Throws std::runtime_error when no initial pair qualifies (no or too few matches, no parallax:
+// e.g. identical images); the message says which condition failed.
+MapperResult ReconstructIncrementally(const std::vector<MapperImage>& images, const std::vector<MapperCamera>& cameras,
+                                      const std::vector<PairMatches>& pairs, const MapperOptions& options = {});
+
+// The focal length (pixels, same for both images, principal point pp) that makes K^T F K closest
+// to an essential matrix (two equal singular values), searched over [min_focal, max_focal].
+double FocalFromFundamental(const Eigen::Matrix3d& F, const Eigen::Vector2d& principal_point, double min_focal,
+                            double max_focal);
+
+}  // namespace g3ar

@@ -1,0 +1,41 @@
+// Feature tracks of the classical backbone: the pairwise inlier matches of a chunk's images
+// joined into tracks (connected components of (image, keypoint) observations). A component that
+// holds two keypoints of one image is inconsistent (some match in it is wrong): those images'
+// observations are dropped from it, and the rest is kept when two or more images remain.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <utility>
+#include <vector>
+
+#include "g3ar/core/types.h"
+
+namespace g3ar {
+
+struct PairMatches {
+  image_t image_id1 = kInvalidImageId, image_id2 = kInvalidImageId;
+  std::vector<std::pair<uint32_t, uint32_t>> matches;  // (keypoint in image 1, keypoint in image 2)
+};
+
+struct TrackElement {
+  image_t image_id = kInvalidImageId;
+  uint32_t keypoint = 0;
+  bool operator==(const TrackElement& other) const {
+    return image_id == other.image_id && keypoint == other.keypoint;
+  }
+};
+
+struct TrackStats {
+  size_t observations = 0;          // distinct (image, keypoint) pairs in any match
+  size_t tracks = 0;                // kept
+  size_t inconsistent_tracks = 0;   // components with two keypoints in one image
+  size_t dropped_observations = 0;  // removed from inconsistent components
+};
+
+// Tracks with at least `min_length` images, each sorted by image id; the order of tracks is
+// deterministic (by their smallest element).
+std::vector<std::vector<TrackElement>> BuildTracks(const std::vector<PairMatches>& pairs, size_t min_length = 2,
+                                                   TrackStats* stats = nullptr);
+
+}  // namespace g3ar

@@ -1,0 +1,237 @@
+#include "g3ar/backbone/classical/bundle_adjustment.h"
+
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <cmath>
+#include <memory>
+#include <unordered_set>
+
+#include <ceres/ceres.h>
+#include <ceres/product_manifold.h>
+
+#include "g3ar/core/error.h"
+
+namespace g3ar {
+namespace {
+
+// Reprojection error with analytic derivatives. Blocks: camera [f, cx, cy, k1], pose [unit
+// quaternion in Eigen's memory order (x, y, z, w), translation], point; the pixel is
+// f (1 + k1 r^2 + k2 r^4) (x, a y) + (cx, cy) with (x, y) = P / P_z, P = R X + t, a = fy / fx.
+class ReprojectionCost : public ceres::SizedCostFunction<2, 4, 7, 3> {
+ public:
+  ReprojectionCost(const Eigen::Vector2d& pixel, double aspect, double k2) : pixel_(pixel), aspect_(aspect), k2_(k2) {}
+
+  bool Evaluate(double const* const* parameters, double* residuals, double** jacobians) const override {
+    const double* camera = parameters[0];
+    const Eigen::Map<const Eigen::Quaterniond> q(parameters[1]);
+    const Eigen::Map<const Eigen::Vector3d> t(parameters[1] + 4);
+    const Eigen::Map<const Eigen::Vector3d> X(parameters[2]);
+    const Eigen::Matrix3d R = q.toRotationMatrix();
+    const Eigen::Vector3d P = R * X + t;
+    if (std::abs(P.z()) < 1e-12) return false;
+    const double inv_z = 1.0 / P.z();
+    const double x = P.x() * inv_z, y = P.y() * inv_z;
+    const double f = camera[0], k1 = camera[3];
+    const double r2 = x * x + y * y;
+    const double d = 1.0 + k1 * r2 + k2_ * r2 * r2;
+    residuals[0] = f * d * x + camera[1] - pixel_.x();
+    residuals[1] = f * aspect_ * d * y + camera[2] - pixel_.y();
+    if (jacobians == nullptr) return true;
+
+    // d(u, v) / d(x, y), then / dP.
+    const double dd = 2.0 * (k1 + 2.0 * k2_ * r2);  // d(d)/d(r2) * 2
+    Eigen::Matrix2d J_xy;
+    J_xy << f * (d + x * x * dd), f * x * y * dd, f * aspect_ * x * y * dd, f * aspect_ * (d + y * y * dd);
+    Eigen::Matrix<double, 2, 3> J_P_xy;
+    J_P_xy << inv_z, 0, -x * inv_z, 0, inv_z, -y * inv_z;
+    const Eigen::Matrix<double, 2, 3> J_P = J_xy * J_P_xy;
+
+    if (jacobians[0] != nullptr) {
+      Eigen::Map<Eigen::Matrix<double, 2, 4, Eigen::RowMajor>> J(jacobians[0]);
+      J << d * x, 1, 0, f * x * r2, aspect_ * d * y, 0, 1, f * aspect_ * y * r2;
+    }
+    if (jacobians[1] != nullptr) {
+      // R X = X + 2 w (v x X) + 2 v x (v x X) for a unit quaternion (v, w).
+      const Eigen::Vector3d v(q.x(), q.y(), q.z());
+      const double w = q.w();
+      Eigen::Matrix3d X_cross;
+      X_cross << 0, -X.z(), X.y(), X.z(), 0, -X.x(), -X.y(), X.x(), 0;
+      Eigen::Matrix<double, 3, 4> dP_dq;
+      dP_dq.leftCols<3>() = -2.0 * w * X_cross +
+                            2.0 * (v.dot(X) * Eigen::Matrix3d::Identity() + v * X.transpose() - 2.0 * X * v.transpose());
+      dP_dq.col(3) = 2.0 * v.cross(X);
+      Eigen::Map<Eigen::Matrix<double, 2, 7, Eigen::RowMajor>> J(jacobians[1]);
+      J.leftCols<4>() = J_P * dP_dq;
+      J.rightCols<3>() = J_P;
+    }
+    if (jacobians[2] != nullptr) {
+      Eigen::Map<Eigen::Matrix<double, 2, 3, Eigen::RowMajor>> J(jacobians[2]);
+      J = J_P * R;
+    }
+    return true;
+  }
+
+ private:
+  Eigen::Vector2d pixel_;
+  double aspect_, k2_;
+};
+
+// Quaternion (x, y, z, w) then translation.
+using PoseParameters = std::array<double, 7>;
+
+PoseParameters ToParameters(const Rigid3d& pose) {
+  const Eigen::Quaterniond q = pose.rotation.normalized();
+  return {q.x(), q.y(), q.z(), q.w(), pose.translation.x(), pose.translation.y(), pose.translation.z()};
+}
+
+Rigid3d FromParameters(const PoseParameters& p) {
+  return Rigid3d(Eigen::Quaterniond(p[3], p[0], p[1], p[2]), Eigen::Vector3d(p[4], p[5], p[6]));
+}
+
+double Rmse(ceres::Problem& problem) {
+  double cost = 0;
+  ceres::Problem::EvaluateOptions options;
+  options.apply_loss_function = false;  // the plain reprojection error
+  problem.Evaluate(options, &cost, nullptr, nullptr, nullptr);
+  const int n = problem.NumResiduals();
+  return n > 0 ? std::sqrt(2 * cost / n) : 0.0;
+}
+
+}  // namespace
+
+void BundleAdjustmentOptions::Check() const {
+  G3AR_CHECK_ARG(loss_scale_px >= 0 && std::isfinite(loss_scale_px), "loss_scale_px must be >= 0, got {}",
+                 loss_scale_px);
+  G3AR_CHECK_ARG(max_iterations > 0, "max_iterations must be positive, got {}", max_iterations);
+  G3AR_CHECK_ARG(function_tolerance > 0, "function_tolerance must be positive, got {}", function_tolerance);
+  G3AR_CHECK_ARG(num_threads > 0, "num_threads must be positive, got {}", num_threads);
+}
+
+BundleAdjustmentSummary BundleAdjust(const std::vector<BundleObservation>& observations,
+                                     const std::vector<uint32_t>& camera_of_image, std::vector<Camera>* cameras,
+                                     std::vector<Rigid3d>* cam_from_world, std::vector<Eigen::Vector3d>* points,
+                                     const BundleAdjustmentOptions& options, const BundleAdjustmentGauge& gauge) {
+  options.Check();
+  const auto start = std::chrono::steady_clock::now();
+  G3AR_CHECK_ARG(camera_of_image.size() == cam_from_world->size(), "{} camera indices for {} poses",
+                 camera_of_image.size(), cam_from_world->size());
+  for (uint32_t c : camera_of_image) {
+    G3AR_CHECK_ARG(c < cameras->size(), "camera index {} out of range ({} cameras)", c, cameras->size());
+  }
+
+  std::vector<std::array<double, 4>> camera_parameters(cameras->size());
+  for (size_t c = 0; c < cameras->size(); ++c) {
+    const Camera& camera = (*cameras)[c];
+    camera_parameters[c] = {camera.fx, camera.cx, camera.cy, camera.k1};
+  }
+  std::vector<PoseParameters> pose_parameters(cam_from_world->size());
+  std::vector<bool> pose_used(cam_from_world->size(), false), camera_used(cameras->size(), false);
+  std::vector<bool> point_used(points->size(), false);
+
+  ceres::Problem::Options problem_options;
+  problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  ceres::Problem problem(problem_options);
+  std::unique_ptr<ceres::LossFunction> loss;
+  if (options.loss_scale_px > 0) loss = std::make_unique<ceres::CauchyLoss>(options.loss_scale_px);
+
+  for (const BundleObservation& observation : observations) {
+    G3AR_CHECK_ARG(observation.image < cam_from_world->size() && observation.point < points->size(),
+                   "observation (image {}, point {}) out of range ({} poses, {} points)", observation.image,
+                   observation.point, cam_from_world->size(), points->size());
+    const uint32_t c = camera_of_image[observation.image];
+    if (!pose_used[observation.image]) {
+      pose_parameters[observation.image] = ToParameters((*cam_from_world)[observation.image]);
+      pose_used[observation.image] = true;
+    }
+    camera_used[c] = true;
+    point_used[observation.point] = true;
+    const Camera& camera = (*cameras)[c];
+    problem.AddResidualBlock(new ReprojectionCost(observation.pixel, camera.fy / camera.fx, camera.k2), loss.get(),
+                             camera_parameters[c].data(), pose_parameters[observation.image].data(),
+                             (*points)[observation.point].data());
+  }
+  BundleAdjustmentSummary summary;
+  summary.residuals = static_cast<size_t>(problem.NumResiduals());
+  if (observations.empty()) {
+    summary.usable = true;
+    return summary;
+  }
+
+  // Intrinsics: constant, or a subset of [f, cx, cy, k1].
+  std::vector<int> constant_intrinsics;
+  if (!options.refine_focal) constant_intrinsics.push_back(0);
+  if (!options.refine_principal_point) constant_intrinsics.insert(constant_intrinsics.end(), {1, 2});
+  if (!options.refine_distortion) constant_intrinsics.push_back(3);
+  for (size_t c = 0; c < cameras->size(); ++c) {
+    if (!camera_used[c]) continue;
+    if (gauge.constant_intrinsics || constant_intrinsics.size() == 4) {
+      problem.SetParameterBlockConstant(camera_parameters[c].data());
+    } else if (!constant_intrinsics.empty()) {
+      problem.SetManifold(camera_parameters[c].data(), new ceres::SubsetManifold(4, constant_intrinsics));
+    }
+  }
+  // Poses.
+  const std::unordered_set<uint32_t> variable(gauge.variable_poses.begin(), gauge.variable_poses.end());
+  for (size_t i = 0; i < cam_from_world->size(); ++i) {
+    if (!pose_used[i]) continue;
+    const bool constant = (!variable.empty() && variable.count(static_cast<uint32_t>(i)) == 0) ||
+                          std::find(gauge.constant_poses.begin(), gauge.constant_poses.end(), i) !=
+                              gauge.constant_poses.end();
+    double* pose = pose_parameters[i].data();
+    if (constant) {
+      problem.SetParameterBlockConstant(pose);
+    } else if (static_cast<int>(i) == gauge.scale_image) {
+      int largest = 0;
+      Eigen::Map<const Eigen::Vector3d>(pose + 4).cwiseAbs().maxCoeff(&largest);
+      problem.SetManifold(pose, new ceres::ProductManifold<ceres::EigenQuaternionManifold, ceres::SubsetManifold>(
+                                    ceres::EigenQuaternionManifold(), ceres::SubsetManifold(3, {largest})));
+    } else {
+      problem.SetManifold(pose, new ceres::ProductManifold<ceres::EigenQuaternionManifold, ceres::EuclideanManifold<3>>());
+    }
+  }
+
+  ceres::Solver::Options solver;
+  solver.linear_solver_type = ceres::SPARSE_SCHUR;
+  if (!ceres::IsSparseLinearAlgebraLibraryTypeAvailable(ceres::SUITE_SPARSE)) {
+    solver.linear_solver_type = ceres::ITERATIVE_SCHUR;
+    solver.preconditioner_type = ceres::SCHUR_JACOBI;
+  }
+  size_t variable_poses = 0;
+  for (size_t i = 0; i < pose_used.size(); ++i) variable_poses += pose_used[i] ? 1 : 0;
+  if (variable_poses <= 30) solver.linear_solver_type = ceres::DENSE_SCHUR;
+  solver.max_num_iterations = options.max_iterations;
+  solver.function_tolerance = options.function_tolerance;
+  solver.gradient_tolerance = 1e-10;
+  solver.parameter_tolerance = 1e-8;
+  solver.num_threads = options.num_threads;
+  solver.logging_type = ceres::SILENT;
+  solver.minimizer_progress_to_stdout = false;
+
+  summary.initial_rmse_px = Rmse(problem);
+  ceres::Solver::Summary result;
+  ceres::Solve(solver, &problem, &result);
+  summary.usable = result.IsSolutionUsable();
+
+  summary.iterations = static_cast<int>(result.iterations.size());
+  if (summary.usable) {
+    summary.final_rmse_px = Rmse(problem);
+    for (size_t i = 0; i < cam_from_world->size(); ++i) {
+      if (pose_used[i]) (*cam_from_world)[i] = FromParameters(pose_parameters[i]);
+    }
+    for (size_t c = 0; c < cameras->size(); ++c) {
+      if (!camera_used[c]) continue;
+      Camera& camera = (*cameras)[c];
+      const double aspect = camera.fy / camera.fx;
+      camera.fx = camera_parameters[c][0];
+      camera.fy = aspect * camera.fx;
+      camera.cx = camera_parameters[c][1];
+      camera.cy = camera_parameters[c][2];
+      camera.k1 = camera_parameters[c][3];
+    }
+  }
+  summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  return summary;
+}
+
+}  // namespace g3ar

@@ -1,0 +1,226 @@
+#include "g3ar/backbone/classical_backbone.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <map>
+#include <tuple>
+#include <unordered_map>
+
+#include "g3ar/core/error.h"
+#include "g3ar/core/logging.h"
+
+namespace g3ar {
+namespace {
+
+double Seconds(std::chrono::steady_clock::time_point since) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
+}
+
+// Chunk pairs the graph never tried, with their number of common neighbours inside the chunk.
+std::vector<std::pair<size_t, size_t>> NewPairs(const std::vector<image_t>& members, const ProximityGraph& graph,
+                                                const std::unordered_set<uint64_t>& tried,
+                                                const ClassicalBackboneOptions& options) {
+  std::unordered_map<image_t, size_t> local;
+  for (size_t k = 0; k < members.size(); ++k) local[members[k]] = k;
+  std::vector<std::vector<size_t>> neighbours(members.size());
+  for (size_t k = 0; k < members.size(); ++k) {
+    for (uint32_t e : graph.IncidentEdges(members[k])) {
+      const ProximityEdge& edge = graph.edges()[e];
+      const image_t other = edge.image_id1 == members[k] ? edge.image_id2 : edge.image_id1;
+      const auto it = local.find(other);
+      if (it != local.end()) neighbours[k].push_back(it->second);
+    }
+  }
+  std::map<std::pair<size_t, size_t>, int> common;
+  for (size_t k = 0; k < members.size(); ++k) {
+    const auto& n = neighbours[k];
+    for (size_t a = 0; a < n.size(); ++a) {
+      for (size_t b = a + 1; b < n.size(); ++b) ++common[{std::min(n[a], n[b]), std::max(n[a], n[b])}];
+    }
+  }
+  std::vector<std::tuple<int, size_t, size_t>> ranked;
+  for (const auto& [pair, count] : common) {
+    if (count < options.min_common_neighbours) continue;
+    if (tried.count(PairKey(members[pair.first], members[pair.second])) != 0) continue;
+    ranked.emplace_back(count, pair.first, pair.second);
+  }
+  std::sort(ranked.begin(), ranked.end(), [](const auto& a, const auto& b) {
+    if (std::get<0>(a) != std::get<0>(b)) return std::get<0>(a) > std::get<0>(b);
+    return std::tie(std::get<1>(a), std::get<2>(a)) < std::tie(std::get<1>(b), std::get<2>(b));
+  });
+  std::vector<int> used(members.size(), 0);
+  std::vector<std::pair<size_t, size_t>> pairs;
+  for (const auto& [count, a, b] : ranked) {
+    if (used[a] >= options.max_new_pairs_per_image || used[b] >= options.max_new_pairs_per_image) continue;
+    ++used[a];
+    ++used[b];
+    pairs.emplace_back(a, b);
+  }
+  return pairs;
+}
+
+}  // namespace
+
+void ClassicalBackboneOptions::Check() const {
+  mapper.Check();
+  verification.Check();
+  G3AR_CHECK_ARG(default_focal_factor > 0, "default_focal_factor must be positive, got {}", default_focal_factor);
+  G3AR_CHECK_ARG(min_common_neighbours >= 1, "min_common_neighbours must be >= 1, got {}", min_common_neighbours);
+  G3AR_CHECK_ARG(max_new_pairs_per_image >= 0, "max_new_pairs_per_image must be >= 0");
+  G3AR_CHECK_ARG(confidence_error_px > 0, "confidence_error_px must be positive, got {}", confidence_error_px);
+}
+
+ClassicalBackbone::ClassicalBackbone(const FeatureStore& features, const Matcher& matcher,
+                                     const GraphBuildResult& graph, ClassicalBackboneOptions options)
+    : features_(features), matcher_(matcher), graph_(graph), options_(std::move(options)) {
+  options_.Check();
+  for (const PairAttempt& attempt : graph_.attempts) tried_pairs_.insert(PairKey(attempt.image_id1, attempt.image_id2));
+  for (const ProximityEdge& edge : graph_.graph.edges()) tried_pairs_.insert(PairKey(edge.image_id1, edge.image_id2));
+}
+
+ChunkPrediction ClassicalBackbone::Predict(const ImageCollection& images, const Chunk& chunk) {
+  const auto start = std::chrono::steady_clock::now();
+  chunk.Check();
+  ClassicalChunkReport report;
+  report.chunk_id = chunk.chunk_id;
+  const std::vector<image_t>& members = chunk.members;
+  report.images = members.size();
+  G3AR_CHECK_ARG(graph_.graph.NumImages() == images.NumImages(),
+                 "the graph has {} images but the collection {}", graph_.graph.NumImages(), images.NumImages());
+
+  // Features (keypoints; descriptors only for the pairs verified here).
+  std::vector<ImageFeatures> features(members.size());
+  for (size_t k = 0; k < members.size(); ++k) features[k] = features_.Get(images, members[k]);
+  report.seconds_features = Seconds(start);
+
+  // Cameras: one per (size, prior).
+  std::vector<MapperCamera> cameras;
+  std::vector<MapperImage> mapper_images(members.size());
+  std::map<std::tuple<int, int, long, long, long>, uint32_t> camera_of_key;
+  for (size_t k = 0; k < members.size(); ++k) {
+    const ImageFeatures& f = features[k];
+    FocalSource source = FocalSource::kDefault;
+    const Camera camera =
+        CameraFromPrior(images.Image(members[k]).intrinsics, f.width, f.height, options_.default_focal_factor, &source);
+    const auto key = std::make_tuple(f.width, f.height, std::lround(camera.fx * 100), std::lround(camera.cx * 100),
+                                     std::lround(camera.cy * 100));
+    const auto [it, inserted] = camera_of_key.emplace(key, static_cast<uint32_t>(cameras.size()));
+    if (inserted) {
+      cameras.push_back({camera, source != FocalSource::kDefault});
+      report.focal_sources.push_back(source);
+    }
+    mapper_images[k].camera = it->second;
+    mapper_images[k].keypoints.resize(f.size());
+    for (size_t p = 0; p < f.size(); ++p) mapper_images[k].keypoints[p] = f.keypoints.row(p).transpose().cast<double>();
+  }
+
+  // Matches: the graph's inliers, plus pairs verified here.
+  std::vector<PairMatches> pairs;
+  for (size_t a = 0; a < members.size(); ++a) {
+    for (size_t b = a + 1; b < members.size(); ++b) {
+      const auto it = graph_.inlier_matches.find(PairKey(members[a], members[b]));
+      if (it == graph_.inlier_matches.end() || it->second.empty()) continue;
+      PairMatches pair{static_cast<image_t>(a), static_cast<image_t>(b), it->second};
+      if (members[a] > members[b]) {  // stored with the smaller image id first
+        for (auto& [first, second] : pair.matches) std::swap(first, second);
+      }
+      pairs.push_back(std::move(pair));
+    }
+  }
+  report.graph_pairs = pairs.size();
+  const auto verify_start = std::chrono::steady_clock::now();
+  if (options_.verify_new_pairs && options_.max_new_pairs_per_image > 0) {
+    for (const auto& [a, b] : NewPairs(members, graph_.graph, tried_pairs_, options_)) {
+      ++report.new_pairs_tried;
+      VerificationResult result = VerifyPair(features[a], features[b], matcher_, options_.verification);
+      if (!result.verified) continue;
+      ++report.new_pairs_verified;
+      pairs.push_back({static_cast<image_t>(a), static_cast<image_t>(b), std::move(result.inliers)});
+    }
+  }
+  report.seconds_verification = Seconds(verify_start);
+  for (ImageFeatures& f : features) f.descriptors.resize(0, 0);
+
+  const auto map_start = std::chrono::steady_clock::now();
+  MapperResult mapped;
+  try {
+    mapped = ReconstructIncrementally(mapper_images, cameras, pairs, options_.mapper);
+  } catch (const std::runtime_error& error) {
+    last_report_ = report;
+    G3AR_THROW_RUNTIME("classical backbone, chunk {} ({} images, {} matched pairs): {}", chunk.chunk_id,
+                       members.size(), pairs.size(), error.what());
+  }
+  report.seconds_mapping = Seconds(map_start);
+  LogDebug("classical: chunk {}: initialisation {:.2f} s, registration {:.2f} s, bundle adjustment {:.2f} s ({} global, "
+           "{} local)",
+           chunk.chunk_id, mapped.seconds_initialization, mapped.seconds_registration, mapped.seconds_bundle_adjustment,
+           mapped.global_adjustments, mapped.local_adjustments);
+
+  // Chunk units: the median depth of the samples is 1.
+  std::vector<double> depths;
+  for (const MapperPoint& point : mapped.points) {
+    for (const TrackElement& element : point.observations) {
+      depths.push_back((mapped.cam_from_world[element.image_id] * point.position).z());
+    }
+  }
+  double scale = 1;
+  if (!depths.empty()) {
+    std::nth_element(depths.begin(), depths.begin() + depths.size() / 2, depths.end());
+    if (depths[depths.size() / 2] > 0) scale = 1.0 / depths[depths.size() / 2];
+  }
+
+  ChunkPrediction prediction;
+  prediction.chunk_id = chunk.chunk_id;
+  prediction.backbone = Name();
+  prediction.scale_kind = ScaleKind::kRelative;
+  prediction.confidence_kind = ConfidenceKind::kClassical;
+  prediction.pixel_convention = PixelConvention::kIntegerCenters;
+  for (const ImageFeatures& f : features) {
+    prediction.width = std::max(prediction.width, f.width);
+    prediction.height = std::max(prediction.height, f.height);
+  }
+  prediction.images.resize(members.size());
+  for (size_t k = 0; k < members.size(); ++k) {
+    ImagePrediction& image = prediction.images[k];
+    image.image_id = members[k];
+    image.registered = mapped.registered[k];
+    const Camera& camera = mapped.cameras[mapper_images[k].camera];
+    image.K = camera.K();
+    image.to_original.original_width = features[k].width;
+    image.to_original.original_height = features[k].height;
+    image.cam_from_chunk = mapped.cam_from_world[k];
+    image.cam_from_chunk.translation *= scale;
+  }
+  for (const MapperPoint& point : mapped.points) {
+    const double length_factor = 1.0 - 1.0 / static_cast<double>(point.observations.size());
+    for (size_t o = 0; o < point.observations.size(); ++o) {
+      const TrackElement& element = point.observations[o];
+      ImagePrediction& image = prediction.images[element.image_id];
+      const Eigen::Vector3d in_cam = mapped.cam_from_world[element.image_id] * point.position;
+      const Eigen::Vector3d pixel = image.K * (in_cam / in_cam.z());  // pinhole: PointInChunk is exact
+      const double e = point.errors_px[o] / options_.confidence_error_px;
+      KeypointSample sample;
+      sample.keypoint_id = element.keypoint;
+      sample.u = pixel.x();
+      sample.v = pixel.y();
+      sample.depth = in_cam.z() * scale;
+      sample.confidence = static_cast<float>(std::clamp(length_factor * std::exp(-0.5 * e * e), 0.0, 1.0));
+      image.keypoints.push_back(sample);
+      ++report.observations;
+    }
+  }
+  report.registered = prediction.NumRegistered();
+  report.tracks = mapped.num_tracks;
+  report.points = mapped.points.size();
+  report.mean_reprojection_error_px = mapped.mean_reprojection_error_px;
+  report.cameras = mapped.cameras;
+  report.seconds_total = Seconds(start);
+  last_report_ = report;
+  LogDebug("classical: chunk {}: {}/{} registered, {} points, {:.2f} px, {:.1f} s", chunk.chunk_id, report.registered,
+           report.images, report.points, report.mean_reprojection_error_px, report.seconds_total);
+  prediction.Check();
+  return prediction;
+}
+
+}  // namespace g3ar

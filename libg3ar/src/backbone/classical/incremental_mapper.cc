@@ -1,0 +1,697 @@
+#include "g3ar/backbone/classical/incremental_mapper.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <numeric>
+
+#include <Eigen/SVD>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/core.hpp>
+
+#include "g3ar/core/error.h"
+#include "g3ar/core/logging.h"
+
+namespace g3ar {
+namespace {
+
+constexpr double kDegrees = 180.0 / M_PI;
+
+double Seconds(std::chrono::steady_clock::time_point since) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
+}
+
+double Median(std::vector<double> values) {
+  if (values.empty()) return 0;
+  const size_t mid = values.size() / 2;
+  std::nth_element(values.begin(), values.begin() + mid, values.end());
+  return values[mid];
+}
+
+// Angle between the rays from two camera centres to a point.
+double RayAngle(const Eigen::Vector3d& point, const Eigen::Vector3d& center1, const Eigen::Vector3d& center2) {
+  const Eigen::Vector3d a = (point - center1).normalized(), b = (point - center2).normalized();
+  return std::atan2(a.cross(b).norm(), a.dot(b));
+}
+
+// Linear triangulation from normalised image coordinates and poses (cam_from_world).
+Eigen::Vector3d TriangulateDlt(const std::vector<Matrix3x4d>& poses, const std::vector<Eigen::Vector2d>& rays) {
+  Eigen::MatrixXd A(2 * poses.size(), 4);
+  for (size_t k = 0; k < poses.size(); ++k) {
+    A.row(2 * k) = rays[k].x() * poses[k].row(2) - poses[k].row(0);
+    A.row(2 * k + 1) = rays[k].y() * poses[k].row(2) - poses[k].row(1);
+  }
+  const Eigen::JacobiSVD<Eigen::MatrixXd> svd(A, Eigen::ComputeFullV);
+  const Eigen::Vector4d X = svd.matrixV().col(3);
+  if (std::abs(X(3)) < 1e-12) return Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
+  return X.head<3>() / X(3);
+}
+
+struct TrackState {
+  std::vector<TrackElement> elements;
+  std::vector<uint8_t> inlier;
+  bool triangulated = false;
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();
+};
+
+class Mapper {
+ public:
+  Mapper(const std::vector<MapperImage>& images, const std::vector<MapperCamera>& cameras,
+         const std::vector<PairMatches>& pairs, const MapperOptions& options)
+      : images_(images), pairs_(pairs), options_(options) {
+    for (const MapperCamera& camera : cameras) {
+      camera.camera.Check();
+      cameras_.push_back(camera.camera);
+      focal_known_.push_back(camera.focal_known);
+    }
+    for (size_t i = 0; i < images.size(); ++i) {
+      G3AR_CHECK_ARG(images[i].camera < cameras_.size(), "image {} uses camera {} of {}", i, images[i].camera,
+                     cameras_.size());
+      for (const Eigen::Vector2d& p : images[i].keypoints) {
+        G3AR_CHECK_ARG(p.allFinite(), "image {} has a non-finite keypoint", i);
+      }
+    }
+    for (const PairMatches& pair : pairs) {
+      G3AR_CHECK_ARG(pair.image_id1 < images.size() && pair.image_id2 < images.size(),
+                     "pair ({}, {}) outside the {} images", pair.image_id1, pair.image_id2, images.size());
+      for (const auto& [k1, k2] : pair.matches) {
+        G3AR_CHECK_ARG(k1 < images[pair.image_id1].keypoints.size() && k2 < images[pair.image_id2].keypoints.size(),
+                       "match ({}, {}) of pair ({}, {}) outside the keypoints", k1, k2, pair.image_id1,
+                       pair.image_id2);
+      }
+    }
+    const size_t n = images.size();
+    registered_.assign(n, false);
+    poses_.assign(n, Rigid3d());
+    failed_at_.assign(n, 0);
+    track_of_.resize(n);
+    normalized_.resize(n);
+    for (size_t i = 0; i < n; ++i) {
+      track_of_[i].assign(images[i].keypoints.size(), -1);
+      Normalize(i);
+    }
+    for (auto& elements : BuildTracks(pairs)) {
+      TrackState track;
+      track.inlier.assign(elements.size(), 0);
+      track.elements = std::move(elements);
+      for (const TrackElement& e : track.elements) track_of_[e.image_id][e.keypoint] = static_cast<int32_t>(tracks_.size());
+      tracks_.push_back(std::move(track));
+    }
+  }
+
+  MapperResult Run() {
+    const auto start = std::chrono::steady_clock::now();
+    Initialize();
+    result_.seconds_initialization = Seconds(start);
+    size_t last_global = num_registered_;
+    while (true) {
+      const auto register_start = std::chrono::steady_clock::now();
+      const bool added = RegisterNext();
+      result_.seconds_registration += Seconds(register_start);
+      if (!added) break;
+      if (num_registered_ >= options_.global_ba_growth * last_global) {
+        GlobalAdjust(options_.global_ba_iterations, options_.global_ba_tolerance);
+        RetriangulateAll();
+        last_global = num_registered_;
+      }
+    }
+    GlobalAdjust(options_.final_ba_iterations, options_.final_ba_tolerance);
+    RetriangulateAll();
+    DropWeakImages();
+    return Finish();
+  }
+
+ private:
+  // --- geometry helpers ---------------------------------------------------------------------
+  void Normalize(size_t image) {
+    const Camera& camera = cameras_[images_[image].camera];
+    auto& out = normalized_[image];
+    out.resize(images_[image].keypoints.size());
+    for (size_t k = 0; k < out.size(); ++k) out[k] = camera.CamFromImg(images_[image].keypoints[k]);
+  }
+
+  double Focal(size_t image) const { return cameras_[images_[image].camera].fx; }
+
+  double Error(size_t image, uint32_t keypoint, const Eigen::Vector3d& point) const {
+    const Eigen::Vector3d p = poses_[image] * point;
+    if (!(p.z() > 1e-9)) return std::numeric_limits<double>::infinity();
+    return (cameras_[images_[image].camera].ImgFromCam(p) - images_[image].keypoints[keypoint]).norm();
+  }
+
+  Eigen::Vector3d Center(size_t image) const { return poses_[image].Inverse().translation; }
+
+  double MaxAngle(const Eigen::Vector3d& point, const std::vector<size_t>& image_list) const {
+    double best = 0;
+    const size_t m = std::min<size_t>(image_list.size(), 12);
+    for (size_t a = 0; a < m; ++a) {
+      for (size_t b = a + 1; b < image_list.size(); ++b) {
+        best = std::max(best, RayAngle(point, Center(image_list[a]), Center(image_list[b])));
+      }
+    }
+    return best * kDegrees;
+  }
+
+  // (Re)triangulates a track from its observations in registered images; false when it does
+  // not give a point within the error and angle limits (the track is then untriangulated).
+  bool Triangulate(size_t t) {
+    TrackState& track = tracks_[t];
+    std::vector<size_t> use;
+    for (size_t e = 0; e < track.elements.size(); ++e) {
+      if (registered_[track.elements[e].image_id]) use.push_back(e);
+    }
+    if (use.size() < 2) return false;
+    for (int round = 0; round < 2; ++round) {
+      std::vector<Matrix3x4d> poses;
+      std::vector<Eigen::Vector2d> rays;
+      for (size_t e : use) {
+        const TrackElement& element = track.elements[e];
+        poses.push_back(poses_[element.image_id].ToMatrix3x4());
+        rays.push_back(normalized_[element.image_id][element.keypoint]);
+      }
+      const Eigen::Vector3d X = TriangulateDlt(poses, rays);
+      if (!X.allFinite()) return false;
+      std::vector<size_t> good;
+      for (size_t e = 0; e < track.elements.size(); ++e) {
+        const TrackElement& element = track.elements[e];
+        if (registered_[element.image_id] &&
+            Error(element.image_id, element.keypoint, X) <= options_.max_reprojection_error_px) {
+          good.push_back(e);
+        }
+      }
+      if (good.size() < 2) return false;
+      if (good.size() == use.size() || round == 1) {
+        std::vector<size_t> image_list;
+        for (size_t e : good) image_list.push_back(track.elements[e].image_id);
+        if (MaxAngle(X, image_list) < options_.min_triangulation_angle_deg) return false;
+        std::fill(track.inlier.begin(), track.inlier.end(), 0);
+        for (size_t e : good) track.inlier[e] = 1;
+        track.position = X;
+        track.triangulated = true;
+        return true;
+      }
+      use = good;
+    }
+    return false;
+  }
+
+  // Keeps the observations of a triangulated track that are within the error limit (completing
+  // it with registered images not yet counted); untriangulates it when too little remains.
+  void Filter(size_t t) {
+    TrackState& track = tracks_[t];
+    if (!track.triangulated) return;
+    std::vector<size_t> image_list;
+    for (size_t e = 0; e < track.elements.size(); ++e) {
+      const TrackElement& element = track.elements[e];
+      const bool ok = registered_[element.image_id] &&
+                      Error(element.image_id, element.keypoint, track.position) <= options_.max_reprojection_error_px;
+      track.inlier[e] = ok ? 1 : 0;
+      if (ok) image_list.push_back(element.image_id);
+    }
+    if (image_list.size() < 2 || MaxAngle(track.position, image_list) < options_.min_triangulation_angle_deg) {
+      track.triangulated = false;
+      std::fill(track.inlier.begin(), track.inlier.end(), 0);
+    }
+  }
+
+  void RetriangulateAll() {
+    for (size_t t = 0; t < tracks_.size(); ++t) {
+      if (!tracks_[t].triangulated) Triangulate(t);
+    }
+  }
+
+  // --- initial pair ---------------------------------------------------------------------------
+  std::vector<cv::Point2d> Rays(size_t image, const std::vector<uint32_t>& keypoints) const {
+    std::vector<cv::Point2d> out;
+    out.reserve(keypoints.size());
+    for (uint32_t k : keypoints) out.emplace_back(normalized_[image][k].x(), normalized_[image][k].y());
+    return out;
+  }
+
+  // Essential-matrix inliers (with cheirality) and the relative pose of a pair.
+  int RelativePose(size_t i, size_t j, const std::vector<uint32_t>& k1, const std::vector<uint32_t>& k2,
+                   Rigid3d* second_from_first, std::vector<uint8_t>* inliers) const {
+    const std::vector<cv::Point2d> p1 = Rays(i, k1), p2 = Rays(j, k2);
+    const double threshold = options_.ransac_error_px / (0.5 * (Focal(i) + Focal(j)));
+    cv::Mat mask;
+    cv::Mat E = cv::findEssentialMat(p1, p2, 1.0, cv::Point2d(0, 0), cv::RANSAC, 0.9999, threshold, mask);
+    if (E.rows < 3 || E.cols != 3) return 0;
+    E = E.rowRange(0, 3).clone();
+    cv::Mat R, t;
+    const int count = cv::recoverPose(E, p1, p2, R, t, 1.0, cv::Point2d(0, 0), mask);
+    Eigen::Matrix3d rotation;
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) rotation(r, c) = R.at<double>(r, c);
+    }
+    *second_from_first = Rigid3d(Eigen::Quaterniond(rotation),
+                                 Eigen::Vector3d(t.at<double>(0), t.at<double>(1), t.at<double>(2)));
+    inliers->assign(k1.size(), 0);
+    for (size_t m = 0; m < k1.size(); ++m) (*inliers)[m] = mask.at<uint8_t>(static_cast<int>(m)) ? 1 : 0;
+    return count;
+  }
+
+  // For a camera without a focal prior shared by both images: the focal length from F, kept
+  // when it explains more of the pair's matches than the default guess.
+  void MaybeEstimateFocal(size_t i, size_t j, const std::vector<uint32_t>& k1, const std::vector<uint32_t>& k2) {
+    const uint32_t c = images_[i].camera;
+    if (!options_.estimate_unknown_focal || c != images_[j].camera || focal_known_[c] || focal_estimated_[c]) return;
+    focal_estimated_[c] = true;
+    std::vector<cv::Point2d> x1, x2;
+    for (size_t m = 0; m < k1.size(); ++m) {
+      x1.emplace_back(images_[i].keypoints[k1[m]].x(), images_[i].keypoints[k1[m]].y());
+      x2.emplace_back(images_[j].keypoints[k2[m]].x(), images_[j].keypoints[k2[m]].y());
+    }
+    const cv::Mat F = cv::findFundamentalMat(x1, x2, cv::FM_RANSAC, 1.0, 0.999);
+    if (F.rows != 3) return;
+    Eigen::Matrix3d f_matrix;
+    for (int r = 0; r < 3; ++r) {
+      for (int col = 0; col < 3; ++col) f_matrix(r, col) = F.at<double>(r, col);
+    }
+    Camera& camera = cameras_[c];
+    const double longer = std::max(camera.width, camera.height);
+    const double focal = FocalFromFundamental(f_matrix, {camera.cx, camera.cy}, 0.3 * longer, 3.0 * longer);
+    Rigid3d pose;
+    std::vector<uint8_t> mask;
+    const int before = RelativePose(i, j, k1, k2, &pose, &mask);
+    const Camera previous = camera;
+    const double aspect = camera.fy / camera.fx;
+    camera.fx = focal;
+    camera.fy = aspect * focal;
+    RenormalizeCamera(c);
+    const int after = RelativePose(i, j, k1, k2, &pose, &mask);
+    if (after < 1.05 * before) {
+      camera = previous;
+      RenormalizeCamera(c);
+    } else {
+      LogDebug("classical: focal of camera {} estimated from F: {:.1f} px (was {:.1f})", c, focal,
+               previous.fx);
+    }
+  }
+
+  void RenormalizeCamera(uint32_t camera) {
+    for (size_t i = 0; i < images_.size(); ++i) {
+      if (images_[i].camera == camera) Normalize(i);
+    }
+  }
+
+  void Initialize() {
+    focal_estimated_.assign(cameras_.size(), false);
+    std::vector<size_t> order(pairs_.size());
+    std::iota(order.begin(), order.end(), 0);
+    std::stable_sort(order.begin(), order.end(),
+                     [&](size_t a, size_t b) { return pairs_[a].matches.size() > pairs_[b].matches.size(); });
+    int tried = 0;
+    size_t best_inliers = 0;
+    double best_angle = 0;
+    for (size_t index : order) {
+      const PairMatches& pair = pairs_[index];
+      if (pair.matches.size() < static_cast<size_t>(options_.min_init_inliers)) break;
+      if (tried++ >= options_.max_init_pairs) break;
+      const size_t i = pair.image_id1, j = pair.image_id2;
+      std::vector<uint32_t> k1, k2;
+      for (const auto& [a, b] : pair.matches) {
+        k1.push_back(a);
+        k2.push_back(b);
+      }
+      MaybeEstimateFocal(i, j, k1, k2);
+      Rigid3d pose;
+      std::vector<uint8_t> mask;
+      const int inliers = RelativePose(i, j, k1, k2, &pose, &mask);
+      best_inliers = std::max<size_t>(best_inliers, inliers);
+      if (inliers < options_.min_init_inliers) continue;
+      // Parallax of the inliers.
+      std::vector<double> angles;
+      const Matrix3x4d P1 = Rigid3d().ToMatrix3x4(), P2 = pose.ToMatrix3x4();
+      const Eigen::Vector3d c1 = Eigen::Vector3d::Zero(), c2 = pose.Inverse().translation;
+      for (size_t m = 0; m < k1.size(); ++m) {
+        if (!mask[m]) continue;
+        const Eigen::Vector3d X = TriangulateDlt({P1, P2}, {normalized_[i][k1[m]], normalized_[j][k2[m]]});
+        if (X.allFinite()) angles.push_back(RayAngle(X, c1, c2) * kDegrees);
+      }
+      const double angle = Median(angles);
+      best_angle = std::max(best_angle, angle);
+      if (angle < options_.min_init_angle_deg) continue;
+
+      registered_[i] = registered_[j] = true;
+      num_registered_ = 2;
+      poses_[i] = Rigid3d();
+      poses_[j] = pose;
+      result_.init_image1 = static_cast<int>(i);
+      result_.init_image2 = static_cast<int>(j);
+      for (size_t t = 0; t < tracks_.size(); ++t) Triangulate(t);
+      GlobalAdjust(options_.global_ba_iterations, options_.global_ba_tolerance);
+      RetriangulateAll();
+      size_t points = 0;
+      for (const TrackState& track : tracks_) points += track.triangulated ? 1 : 0;
+      if (points >= static_cast<size_t>(options_.min_init_inliers) / 2) return;
+      // The adjustment did not hold up: try the next pair.
+      registered_[i] = registered_[j] = false;
+      num_registered_ = 0;
+      for (TrackState& track : tracks_) {
+        track.triangulated = false;
+        std::fill(track.inlier.begin(), track.inlier.end(), 0);
+      }
+    }
+    if (pairs_.empty() || order.empty() || pairs_[order[0]].matches.size() < static_cast<size_t>(options_.min_init_inliers)) {
+      G3AR_THROW_RUNTIME("no initial pair: the best pair has {} matches, {} needed",
+                         pairs_.empty() ? 0 : pairs_[order[0]].matches.size(), options_.min_init_inliers);
+    }
+    G3AR_THROW_RUNTIME(
+        "no initial pair: best essential-matrix inliers {} (need {}), best median triangulation angle {:.2f} deg "
+        "(need {}) over {} pairs tried",
+        best_inliers, options_.min_init_inliers, best_angle, options_.min_init_angle_deg, tried);
+  }
+
+  // --- registration ---------------------------------------------------------------------------
+  size_t Correspondences(size_t image) const {
+    size_t count = 0;
+    for (int32_t t : track_of_[image]) count += t >= 0 && tracks_[t].triangulated ? 1 : 0;
+    return count;
+  }
+
+  bool RegisterNext() {
+    std::vector<std::pair<size_t, size_t>> candidates;  // (count, image)
+    for (size_t i = 0; i < images_.size(); ++i) {
+      if (registered_[i]) continue;
+      const size_t count = Correspondences(i);
+      // An image that failed is tried again only once it sees clearly more points.
+      if (count >= static_cast<size_t>(options_.min_pnp_inliers) && count > 1.2 * failed_at_[i]) {
+        candidates.emplace_back(count, i);
+      }
+    }
+    std::sort(candidates.begin(), candidates.end(), std::greater<>());
+    for (const auto& [count, image] : candidates) {
+      if (Register(image)) return true;
+      failed_at_[image] = count;
+    }
+    return false;
+  }
+
+  bool Register(size_t image) {
+    std::vector<cv::Point3d> object;
+    std::vector<cv::Point2d> rays;
+    std::vector<uint32_t> keypoints;
+    for (uint32_t k = 0; k < track_of_[image].size(); ++k) {
+      const int32_t t = track_of_[image][k];
+      if (t < 0 || !tracks_[t].triangulated) continue;
+      const Eigen::Vector3d& X = tracks_[t].position;
+      object.emplace_back(X.x(), X.y(), X.z());
+      rays.emplace_back(normalized_[image][k].x(), normalized_[image][k].y());
+      keypoints.push_back(k);
+    }
+    if (object.size() < static_cast<size_t>(options_.min_pnp_inliers)) return false;
+    const cv::Mat K = cv::Mat::eye(3, 3, CV_64F);
+    cv::Mat rvec, tvec;
+    std::vector<int> inliers;
+    const double threshold = options_.ransac_error_px / Focal(image);
+    bool ok = false;
+    try {
+      ok = cv::solvePnPRansac(object, rays, K, cv::noArray(), rvec, tvec, false, 1000, static_cast<float>(threshold),
+                              0.9999, inliers, cv::SOLVEPNP_EPNP);
+    } catch (const cv::Exception&) {
+      ok = false;
+    }
+    if (!ok || inliers.size() < static_cast<size_t>(options_.min_pnp_inliers) ||
+        inliers.size() < options_.min_pnp_inlier_ratio * object.size()) {
+      return false;
+    }
+    std::vector<cv::Point3d> object_inliers;
+    std::vector<cv::Point2d> ray_inliers;
+    for (int m : inliers) {
+      object_inliers.push_back(object[m]);
+      ray_inliers.push_back(rays[m]);
+    }
+    cv::solvePnPRefineLM(object_inliers, ray_inliers, K, cv::noArray(), rvec, tvec);
+    cv::Mat R;
+    cv::Rodrigues(rvec, R);
+    Eigen::Matrix3d rotation;
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) rotation(r, c) = R.at<double>(r, c);
+    }
+    poses_[image] = Rigid3d(Eigen::Quaterniond(rotation),
+                            Eigen::Vector3d(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2)));
+    if (!poses_[image].translation.allFinite() || !poses_[image].rotation.coeffs().allFinite()) return false;
+    registered_[image] = true;
+    ++num_registered_;
+    for (int32_t t : track_of_[image]) {
+      if (t < 0) continue;
+      if (tracks_[t].triangulated) {
+        Filter(t);
+      } else {
+        Triangulate(t);
+      }
+    }
+    if (options_.local_ba_images > 0) LocalAdjust(image);
+    return true;
+  }
+
+  // --- bundle adjustment ----------------------------------------------------------------------
+  std::vector<uint32_t> CameraOfImage() const {
+    std::vector<uint32_t> out(images_.size());
+    for (size_t i = 0; i < images_.size(); ++i) out[i] = images_[i].camera;
+    return out;
+  }
+
+  void Adjust(const std::vector<size_t>& point_tracks, const BundleAdjustmentGauge& gauge, int iterations,
+              double tolerance) {
+    std::vector<BundleObservation> observations;
+    std::vector<Eigen::Vector3d> positions;
+    positions.reserve(point_tracks.size());
+    for (size_t t : point_tracks) {
+      const TrackState& track = tracks_[t];
+      const uint32_t point = static_cast<uint32_t>(positions.size());
+      positions.push_back(track.position);
+      for (size_t e = 0; e < track.elements.size(); ++e) {
+        if (!track.inlier[e]) continue;
+        const TrackElement& element = track.elements[e];
+        observations.push_back({element.image_id, point, images_[element.image_id].keypoints[element.keypoint]});
+      }
+    }
+    BundleAdjustmentOptions options = options_.bundle_adjustment;
+    options.max_iterations = iterations;
+    options.function_tolerance = tolerance;
+    const auto start = std::chrono::steady_clock::now();
+    const BundleAdjustmentSummary summary =
+        BundleAdjust(observations, CameraOfImage(), &cameras_, &poses_, &positions, options, gauge);
+    result_.seconds_bundle_adjustment += Seconds(start);
+    LogDebug("classical: adjustment of {} poses ({} variable), {} points, {} residuals: {} iterations, {:.3f} s, rmse "
+             "{:.3f} -> {:.3f} px",
+             num_registered_, gauge.variable_poses.empty() ? num_registered_ : gauge.variable_poses.size(),
+             positions.size(), summary.residuals, summary.iterations, summary.seconds, summary.initial_rmse_px,
+             summary.final_rmse_px);
+    if (!summary.usable) G3AR_THROW_RUNTIME("bundle adjustment failed numerically ({} residuals)", summary.residuals);
+    for (size_t p = 0; p < point_tracks.size(); ++p) tracks_[point_tracks[p]].position = positions[p];
+  }
+
+  void GlobalAdjust(int iterations, double tolerance) {
+    std::vector<size_t> point_tracks, rest;
+    for (size_t t = 0; t < tracks_.size(); ++t) {
+      if (tracks_[t].triangulated) point_tracks.push_back(t);
+    }
+    if (options_.ba_max_points > 0 && point_tracks.size() > options_.ba_max_points) {
+      std::vector<size_t> length(tracks_.size(), 0);
+      for (size_t t : point_tracks) {
+        for (uint8_t inlier : tracks_[t].inlier) length[t] += inlier;
+      }
+      std::stable_sort(point_tracks.begin(), point_tracks.end(),
+                       [&](size_t a, size_t b) { return length[a] > length[b]; });
+      rest.assign(point_tracks.begin() + options_.ba_max_points, point_tracks.end());
+      point_tracks.resize(options_.ba_max_points);
+    }
+    BundleAdjustmentGauge gauge;
+    gauge.constant_poses = {static_cast<uint32_t>(result_.init_image1)};
+    gauge.scale_image = result_.init_image2;
+    Adjust(point_tracks, gauge, iterations, tolerance);
+    ++result_.global_adjustments;
+    for (size_t i = 0; i < images_.size(); ++i) Normalize(i);
+    for (size_t t : point_tracks) Filter(t);
+    for (size_t t : rest) {
+      if (!Triangulate(t)) {
+        tracks_[t].triangulated = false;
+        std::fill(tracks_[t].inlier.begin(), tracks_[t].inlier.end(), 0);
+      }
+    }
+  }
+
+  void LocalAdjust(size_t image) {
+    // The registered images sharing the most triangulated tracks with `image`.
+    std::vector<size_t> shared(images_.size(), 0);
+    for (int32_t t : track_of_[image]) {
+      if (t < 0 || !tracks_[t].triangulated) continue;
+      const TrackState& track = tracks_[t];
+      for (size_t e = 0; e < track.elements.size(); ++e) {
+        if (track.inlier[e] && track.elements[e].image_id != image) ++shared[track.elements[e].image_id];
+      }
+    }
+    std::vector<size_t> order;
+    for (size_t i = 0; i < images_.size(); ++i) {
+      if (shared[i] > 0) order.push_back(i);
+    }
+    std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return shared[a] > shared[b]; });
+    std::vector<uint32_t> variable = {static_cast<uint32_t>(image)};
+    for (size_t k = 0; k < order.size() && variable.size() < static_cast<size_t>(options_.local_ba_images); ++k) {
+      variable.push_back(static_cast<uint32_t>(order[k]));
+    }
+    std::vector<uint8_t> is_variable(images_.size(), 0);
+    for (uint32_t i : variable) is_variable[i] = 1;
+    std::vector<size_t> point_tracks;
+    for (size_t t = 0; t < tracks_.size(); ++t) {
+      const TrackState& track = tracks_[t];
+      if (!track.triangulated) continue;
+      for (size_t e = 0; e < track.elements.size(); ++e) {
+        if (track.inlier[e] && is_variable[track.elements[e].image_id]) {
+          point_tracks.push_back(t);
+          break;
+        }
+      }
+    }
+    BundleAdjustmentGauge gauge;
+    gauge.variable_poses = variable;
+    gauge.constant_intrinsics = true;
+    // With every registered image variable, fix the gauge as a global adjustment does.
+    gauge.constant_poses = {static_cast<uint32_t>(result_.init_image1)};
+    if (variable.size() >= num_registered_) gauge.scale_image = result_.init_image2;
+    Adjust(point_tracks, gauge, options_.local_ba_iterations, options_.global_ba_tolerance);
+    ++result_.local_adjustments;
+    for (size_t t : point_tracks) Filter(t);
+  }
+
+  // Images left with too few observations lose their registration.
+  void DropWeakImages() {
+    bool dropped = true;
+    while (dropped) {
+      dropped = false;
+      std::vector<size_t> count(images_.size(), 0);
+      for (const TrackState& track : tracks_) {
+        if (!track.triangulated) continue;
+        for (size_t e = 0; e < track.elements.size(); ++e) count[track.elements[e].image_id] += track.inlier[e];
+      }
+      for (size_t i = 0; i < images_.size(); ++i) {
+        if (registered_[i] && count[i] < static_cast<size_t>(options_.min_image_observations) &&
+            static_cast<int>(i) != result_.init_image1) {
+          registered_[i] = false;
+          --num_registered_;
+          dropped = true;
+        }
+      }
+      if (dropped) {
+        for (size_t t = 0; t < tracks_.size(); ++t) Filter(t);
+      }
+    }
+  }
+
+  MapperResult Finish() {
+    result_.cameras = cameras_;
+    result_.registered = registered_;
+    result_.cam_from_world = poses_;
+    result_.num_tracks = tracks_.size();
+    double error_sum = 0;
+    size_t error_count = 0;
+    for (const TrackState& track : tracks_) {
+      if (!track.triangulated) continue;
+      MapperPoint point;
+      point.position = track.position;
+      std::vector<size_t> image_list;
+      for (size_t e = 0; e < track.elements.size(); ++e) {
+        if (!track.inlier[e]) continue;
+        const TrackElement& element = track.elements[e];
+        point.observations.push_back(element);
+        point.errors_px.push_back(Error(element.image_id, element.keypoint, track.position));
+        image_list.push_back(element.image_id);
+        error_sum += point.errors_px.back();
+        ++error_count;
+      }
+      point.max_angle_deg = MaxAngle(track.position, image_list);
+      result_.points.push_back(std::move(point));
+    }
+    for (size_t i = 0; i < images_.size(); ++i) {
+      if (!registered_[i]) result_.cam_from_world[i] = Rigid3d();
+    }
+    result_.mean_reprojection_error_px = error_count > 0 ? error_sum / error_count : 0;
+    return std::move(result_);
+  }
+
+  const std::vector<MapperImage>& images_;
+  const std::vector<PairMatches>& pairs_;
+  const MapperOptions& options_;
+  std::vector<Camera> cameras_;
+  std::vector<bool> focal_known_, focal_estimated_;
+  std::vector<TrackState> tracks_;
+  std::vector<std::vector<int32_t>> track_of_;
+  std::vector<std::vector<Eigen::Vector2d>> normalized_;
+  std::vector<bool> registered_;
+  std::vector<Rigid3d> poses_;
+  std::vector<size_t> failed_at_;
+  size_t num_registered_ = 0;
+  MapperResult result_;
+};
+
+}  // namespace
+
+void MapperOptions::Check() const {
+  G3AR_CHECK_ARG(min_init_inliers >= 8, "min_init_inliers must be >= 8, got {}", min_init_inliers);
+  G3AR_CHECK_ARG(min_init_angle_deg >= 0, "min_init_angle_deg must be >= 0, got {}", min_init_angle_deg);
+  G3AR_CHECK_ARG(max_init_pairs > 0, "max_init_pairs must be positive, got {}", max_init_pairs);
+  G3AR_CHECK_ARG(min_pnp_inliers >= 6, "min_pnp_inliers must be >= 6, got {}", min_pnp_inliers);
+  G3AR_CHECK_ARG(min_pnp_inlier_ratio >= 0 && min_pnp_inlier_ratio <= 1, "min_pnp_inlier_ratio must be in [0, 1]");
+  G3AR_CHECK_ARG(ransac_error_px > 0 && max_reprojection_error_px > 0, "error thresholds must be positive");
+  G3AR_CHECK_ARG(min_triangulation_angle_deg >= 0, "min_triangulation_angle_deg must be >= 0");
+  G3AR_CHECK_ARG(min_image_observations >= 0, "min_image_observations must be >= 0");
+  G3AR_CHECK_ARG(local_ba_images >= 0 && local_ba_iterations >= 1, "local adjustment sizes must be >= 0 / positive");
+  G3AR_CHECK_ARG(global_ba_growth > 1, "global_ba_growth must be > 1, got {}", global_ba_growth);
+  G3AR_CHECK_ARG(global_ba_iterations >= 1 && final_ba_iterations >= 1, "adjustment iterations must be positive");
+  G3AR_CHECK_ARG(global_ba_tolerance > 0 && final_ba_tolerance > 0, "adjustment tolerances must be positive");
+  bundle_adjustment.Check();
+}
+
+size_t MapperResult::NumRegistered() const {
+  return static_cast<size_t>(std::count(registered.begin(), registered.end(), true));
+}
+
+double FocalFromFundamental(const Eigen::Matrix3d& F, const Eigen::Vector2d& principal_point, double min_focal,
+                            double max_focal) {
+  G3AR_CHECK_ARG(F.allFinite(), "F must be finite");
+  G3AR_CHECK_ARG(min_focal > 0 && max_focal > min_focal, "focal range [{}, {}] is empty", min_focal, max_focal);
+  const auto cost = [&](double log_focal) {
+    const double f = std::exp(log_focal);
+    Eigen::Matrix3d K;
+    K << f, 0, principal_point.x(), 0, f, principal_point.y(), 0, 0, 1;
+    const Eigen::Matrix3d E = K.transpose() * F * K;
+    const Eigen::Vector3d s = Eigen::JacobiSVD<Eigen::Matrix3d>(E).singularValues();
+    return (s(0) - s(1)) / (s(0) + s(1) + 1e-300);
+  };
+  const double lo = std::log(min_focal), hi = std::log(max_focal);
+  constexpr int kSteps = 200;
+  double best = lo, best_cost = std::numeric_limits<double>::infinity();
+  for (int k = 0; k <= kSteps; ++k) {
+    const double x = lo + (hi - lo) * k / kSteps;
+    const double c = cost(x);
+    if (c < best_cost) {
+      best_cost = c;
+      best = x;
+    }
+  }
+  // Golden-section refinement around the best sample.
+  const double step = (hi - lo) / kSteps;
+  double a = std::max(lo, best - step), b = std::min(hi, best + step);
+  const double golden = 0.5 * (std::sqrt(5.0) - 1.0);
+  for (int k = 0; k < 60; ++k) {
+    const double x1 = b - golden * (b - a), x2 = a + golden * (b - a);
+    if (cost(x1) < cost(x2)) {
+      b = x2;
+    } else {
+      a = x1;
+    }
+  }
+  return std::exp(0.5 * (a + b));
+}
+
+MapperResult ReconstructIncrementally(const std::vector<MapperImage>& images, const std::vector<MapperCamera>& cameras,
+                                      const std::vector<PairMatches>& pairs, const MapperOptions& options) {
+  options.Check();
+  G3AR_CHECK_ARG(!cameras.empty() || images.empty(), "images without cameras");
+  Mapper mapper(images, cameras, pairs, options);
+  return mapper.Run();
+}
+
+}  // namespace g3ar

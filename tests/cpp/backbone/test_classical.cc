@@ -1,0 +1,359 @@
+// The classical backbone: tracks, bundle adjustment, incremental mapping on constructed
+// geometry, focal length from F, and the backbone itself on the rendered tiny survey.
+#include <algorithm>
+#include <random>
+#include <set>
+
+#include <catch2/catch.hpp>
+
+#include "g3ar/backbone/classical_backbone.h"
+#include "g3ar/eval/metrics.h"
+#include "g3ar/synth/survey.h"
+#include "test_utils.h"
+
+using namespace g3ar;
+namespace fs = std::filesystem;
+
+namespace {
+
+// A nadir survey over rough terrain: `rows` x `cols` cameras at height 50 looking down, with
+// random tilts up to ~6 degrees; points on a 120 x 90 m patch with up to 12 m of relief.
+struct TestScene {
+  Camera camera;
+  std::vector<Rigid3d> cam_from_world;
+  std::vector<Eigen::Vector3d> points;
+};
+
+TestScene MakeScene(int rows, int cols, size_t num_points, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> uniform(-1.0, 1.0);
+  TestScene scene;
+  scene.camera = Camera::FromFieldOfView(800, 600, 60.0);
+  for (int r = 0; r < rows; ++r) {
+    for (int c = 0; c < cols; ++c) {
+      const Eigen::Vector3d center(-45.0 + 90.0 * c / std::max(1, cols - 1), -30.0 + 60.0 * r / std::max(1, rows - 1),
+                                   50.0 + 2.0 * uniform(rng));
+      // Looking down (camera z = world -z), yaw by row, a few degrees of tilt.
+      const Eigen::Matrix3d down = (Eigen::Matrix3d() << 1, 0, 0, 0, -1, 0, 0, 0, -1).finished();
+      const Eigen::Matrix3d tilt = (Eigen::AngleAxisd(0.1 * uniform(rng), Eigen::Vector3d::UnitX()) *
+                                    Eigen::AngleAxisd(0.1 * uniform(rng), Eigen::Vector3d::UnitY()) *
+                                    Eigen::AngleAxisd(0.1 * uniform(rng), Eigen::Vector3d::UnitZ()))
+                                       .toRotationMatrix();
+      const Eigen::Matrix3d R = tilt * down;  // cam_from_world rotation
+      scene.cam_from_world.emplace_back(Eigen::Quaterniond(R), -R * center);
+    }
+  }
+  for (size_t k = 0; k < num_points; ++k) {
+    const double x = 60.0 * uniform(rng), y = 45.0 * uniform(rng);
+    scene.points.emplace_back(x, y, 6.0 * std::sin(0.1 * x) * std::cos(0.13 * y) + 6.0 * uniform(rng));
+  }
+  return scene;
+}
+
+// Keypoints (projections + noise) and matches of every pair that sees a point in common, with
+// `outlier_fraction` of each pair's matches replaced by wrong ones.
+void Observe(const TestScene& scene, double noise_px, double outlier_fraction, uint64_t seed,
+             std::vector<MapperImage>* images, std::vector<PairMatches>* pairs,
+             std::vector<std::vector<int>>* point_of_keypoint = nullptr) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> noise(0.0, noise_px);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  const size_t n = scene.cam_from_world.size();
+  images->assign(n, MapperImage{});
+  std::vector<std::vector<int>> keypoint_of(n, std::vector<int>(scene.points.size(), -1));
+  if (point_of_keypoint != nullptr) point_of_keypoint->assign(n, {});
+  for (size_t i = 0; i < n; ++i) {
+    for (size_t p = 0; p < scene.points.size(); ++p) {
+      const Eigen::Vector3d in_cam = scene.cam_from_world[i] * scene.points[p];
+      if (in_cam.z() <= 0) continue;
+      const Eigen::Vector2d pixel = scene.camera.ImgFromCam(in_cam);
+      if (pixel.x() < 0 || pixel.y() < 0 || pixel.x() > 799 || pixel.y() > 599) continue;
+      keypoint_of[i][p] = static_cast<int>((*images)[i].keypoints.size());
+      (*images)[i].keypoints.push_back(pixel + Eigen::Vector2d(noise(rng), noise(rng)));
+      if (point_of_keypoint != nullptr) (*point_of_keypoint)[i].push_back(static_cast<int>(p));
+    }
+  }
+  pairs->clear();
+  for (size_t i = 0; i < n; ++i) {
+    for (size_t j = i + 1; j < n; ++j) {
+      PairMatches pair{static_cast<image_t>(i), static_cast<image_t>(j), {}};
+      for (size_t p = 0; p < scene.points.size(); ++p) {
+        if (keypoint_of[i][p] < 0 || keypoint_of[j][p] < 0) continue;
+        uint32_t second = static_cast<uint32_t>(keypoint_of[j][p]);
+        if (unit(rng) < outlier_fraction) second = static_cast<uint32_t>(rng() % (*images)[j].keypoints.size());
+        pair.matches.emplace_back(static_cast<uint32_t>(keypoint_of[i][p]), second);
+      }
+      if (pair.matches.size() >= 30) pairs->push_back(std::move(pair));
+    }
+  }
+}
+
+// Rotation errors (degrees) and relative centre RMSE of registered cameras after a Sim(3)
+// alignment to the truth.
+PoseEvaluation Evaluate(const std::vector<Rigid3d>& estimate, const std::vector<bool>& registered,
+                        const std::vector<Rigid3d>& truth) {
+  Reconstruction reconstruction;
+  std::vector<RegisteredImage> reference;
+  for (size_t i = 0; i < truth.size(); ++i) {
+    RegisteredImage image;
+    image.image_id = static_cast<image_t>(i);
+    image.cam_from_world = truth[i];
+    reference.push_back(image);
+    if (!registered[i]) continue;
+    image.cam_from_world = estimate[i];
+    reconstruction.images.push_back(image);
+  }
+  reconstruction.components.push_back({0, {0}, reconstruction.images.size()});
+  return EvaluatePoses(reconstruction, reference);
+}
+
+}  // namespace
+
+TEST_CASE("tracks join pairwise matches and drop the images a component holds twice") {
+  std::vector<PairMatches> pairs = {
+      {0, 1, {{0, 0}, {1, 1}, {2, 2}}},
+      {1, 2, {{0, 5}, {1, 6}}},
+      {0, 2, {{2, 7}, {3, 8}}},
+      // Image 3 keypoint 4 joins the track of (0, 1) and also (0, 3): keypoints 1 and 4 of
+      // image 3 end in the same component -> image 3 is dropped from it.
+      {0, 3, {{1, 1}}},
+      {1, 3, {{1, 4}}},
+  };
+  TrackStats stats;
+  const auto tracks = BuildTracks(pairs, 2, &stats);
+  std::set<std::vector<std::pair<image_t, uint32_t>>> got;
+  for (const auto& track : tracks) {
+    std::vector<std::pair<image_t, uint32_t>> t;
+    for (const TrackElement& e : track) t.emplace_back(e.image_id, e.keypoint);
+    got.insert(t);
+  }
+  const std::set<std::vector<std::pair<image_t, uint32_t>>> expected = {
+      {{0, 0}, {1, 0}, {2, 5}},
+      {{0, 1}, {1, 1}, {2, 6}},  // image 3 dropped (keypoints 1 and 4)
+      {{0, 2}, {1, 2}, {2, 7}},
+      {{0, 3}, {2, 8}},
+  };
+  REQUIRE(got == expected);
+  REQUIRE(stats.inconsistent_tracks == 1);
+  REQUIRE(stats.dropped_observations == 2);
+  REQUIRE(stats.tracks == 4);
+  REQUIRE(BuildTracks(pairs, 3).size() == 3);
+  REQUIRE_THROWS_AS(BuildTracks({{1, 1, {{0, 1}}}}), std::invalid_argument);
+}
+
+TEST_CASE("bundle adjustment recovers poses, points and the focal length from a perturbed start") {
+  // Exact observations: the truth is recovered; 0.3 px noise: within what the noise allows.
+  const double noise_px = GENERATE(0.0, 0.3);
+  CAPTURE(noise_px);
+  const TestScene scene = MakeScene(3, 4, 1500, 3);
+  std::vector<MapperImage> images;
+  std::vector<PairMatches> pairs;
+  std::vector<std::vector<int>> point_of_keypoint;
+  Observe(scene, noise_px, 0.0, 4, &images, &pairs, &point_of_keypoint);
+  std::vector<BundleObservation> observations;
+  for (size_t i = 0; i < images.size(); ++i) {
+    for (size_t k = 0; k < images[i].keypoints.size(); ++k) {
+      observations.push_back({static_cast<uint32_t>(i), static_cast<uint32_t>(point_of_keypoint[i][k]),
+                              images[i].keypoints[k]});
+    }
+  }
+  std::mt19937_64 rng(5);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  std::vector<Rigid3d> poses = scene.cam_from_world;
+  for (size_t i = 2; i < poses.size(); ++i) {  // 0 fixed, 1 fixes the scale
+    poses[i].rotation = Eigen::Quaterniond(Eigen::AngleAxisd(0.03, Eigen::Vector3d(normal(rng), normal(rng), normal(rng)).normalized())) * poses[i].rotation;
+    poses[i].translation += 1.0 * Eigen::Vector3d(normal(rng), normal(rng), normal(rng));
+  }
+  std::vector<Eigen::Vector3d> points = scene.points;
+  for (Eigen::Vector3d& p : points) p += 0.3 * Eigen::Vector3d(normal(rng), normal(rng), normal(rng));
+  std::vector<Camera> cameras = {scene.camera};
+  cameras[0].fx *= 1.05;
+  cameras[0].fy *= 1.05;
+  BundleAdjustmentOptions options;
+  options.refine_distortion = false;
+  BundleAdjustmentGauge gauge;
+  gauge.constant_poses = {0};
+  gauge.scale_image = 1;
+  const BundleAdjustmentSummary summary =
+      BundleAdjust(observations, std::vector<uint32_t>(poses.size(), 0), &cameras, &poses, &points, options, gauge);
+  CAPTURE(summary.initial_rmse_px, summary.final_rmse_px, summary.iterations, cameras[0].fx);
+  REQUIRE(summary.usable);
+  REQUIRE(summary.initial_rmse_px > 10.0);
+  REQUIRE(summary.final_rmse_px < noise_px + 1e-4);
+  // Nadir views over shallow relief tie focal length and altitude together: within 1% with noise.
+  REQUIRE(cameras[0].fx == Approx(scene.camera.fx).epsilon(noise_px > 0 ? 0.01 : 1e-5));
+  REQUIRE(cameras[0].cx == scene.camera.cx);  // principal point not refined by default
+  const PoseEvaluation evaluation = Evaluate(poses, std::vector<bool>(poses.size(), true), scene.cam_from_world);
+  CAPTURE(evaluation.rotation_error_max_deg, evaluation.ate_max);
+  REQUIRE(evaluation.rotation_error_max_deg < (noise_px > 0 ? 0.15 : 1e-4));  // from ~1.7 degrees
+  REQUIRE(evaluation.ate_max < (noise_px > 0 ? 0.1 : 1e-4));                   // metres, from ~1.7 m
+  // Bad input is rejected.
+  std::vector<BundleObservation> bad = {{0, static_cast<uint32_t>(points.size()), {0, 0}}};
+  REQUIRE_THROWS_AS(BundleAdjust(bad, std::vector<uint32_t>(poses.size(), 0), &cameras, &poses, &points, options),
+                    std::invalid_argument);
+}
+
+TEST_CASE("the focal length that makes F essential is the true one") {
+  const TestScene scene = MakeScene(1, 2, 10, 7);
+  const Eigen::Matrix3d K = scene.camera.K();
+  const Rigid3d second_from_first = scene.cam_from_world[1] * scene.cam_from_world[0].Inverse();
+  const Eigen::Vector3d t = second_from_first.translation;
+  Eigen::Matrix3d t_cross;
+  t_cross << 0, -t.z(), t.y(), t.z(), 0, -t.x(), -t.y(), t.x(), 0;
+  const Eigen::Matrix3d E = t_cross * second_from_first.rotation.toRotationMatrix();
+  const Eigen::Matrix3d F = K.inverse().transpose() * E * K.inverse();
+  const double f = FocalFromFundamental(F, Eigen::Vector2d(scene.camera.cx, scene.camera.cy), 200, 3000);
+  REQUIRE(f == Approx(scene.camera.fx).epsilon(0.01));
+  REQUIRE_THROWS_AS(FocalFromFundamental(F, Eigen::Vector2d(0, 0), 100, 50), std::invalid_argument);
+}
+
+TEST_CASE("incremental mapping registers a survey with outliers and an unknown focal length") {
+  const TestScene scene = MakeScene(4, 6, 5000, 11);
+  std::vector<MapperImage> images;
+  std::vector<PairMatches> pairs;
+  Observe(scene, 0.5, 0.05, 12, &images, &pairs);
+  Camera guess = scene.camera;
+  guess.fx = guess.fy = kDefaultFocalFactor * 800;  // the default guess, 30% too long
+  const MapperResult result = ReconstructIncrementally(images, {{guess, false}}, pairs);
+  const PoseEvaluation evaluation = Evaluate(result.cam_from_world, result.registered, scene.cam_from_world);
+  CAPTURE(result.NumRegistered(), result.points.size(), result.mean_reprojection_error_px, result.cameras[0].fx,
+          evaluation.rotation_error_max_deg, evaluation.ate_rmse);
+  REQUIRE(result.NumRegistered() >= 0.95 * images.size());
+  REQUIRE(evaluation.rotation_error_max_deg < 0.5);
+  REQUIRE(evaluation.ate_rmse < 0.01 * 90.0);  // 1% of the survey's extent
+  REQUIRE(result.cameras[0].fx == Approx(scene.camera.fx).epsilon(0.01));
+  REQUIRE(result.mean_reprojection_error_px < 1.0);
+  REQUIRE(result.points.size() > 2000);
+  for (const MapperPoint& point : result.points) {
+    REQUIRE(point.observations.size() >= 2);
+    REQUIRE(point.max_angle_deg >= 1.5);
+    for (double e : point.errors_px) REQUIRE(e <= 4.0);
+  }
+}
+
+TEST_CASE("degenerate chunks give a reported failure: identical views, no matches") {
+  TestScene scene = MakeScene(1, 4, 800, 13);
+  for (Rigid3d& pose : scene.cam_from_world) pose = scene.cam_from_world[0];  // four identical images
+  std::vector<MapperImage> images;
+  std::vector<PairMatches> pairs;
+  Observe(scene, 0.0, 0.0, 14, &images, &pairs);
+  REQUIRE(!pairs.empty());
+  REQUIRE_THROWS_WITH(ReconstructIncrementally(images, {{scene.camera, true}}, pairs),
+                      Catch::Contains("no initial pair") && Catch::Contains("triangulation angle"));
+  REQUIRE_THROWS_WITH(ReconstructIncrementally(images, {{scene.camera, true}}, {}),
+                      Catch::Contains("no initial pair") && Catch::Contains("matches"));
+  // A match outside the keypoints is bad input.
+  REQUIRE_THROWS_AS(ReconstructIncrementally(images, {{scene.camera, true}}, {{0, 1, {{100000, 0}}}}),
+                    std::invalid_argument);
+}
+
+TEST_CASE("initial cameras from priors: pixels, sensor width, 35 mm equivalent, default") {
+  IntrinsicsPrior prior;
+  FocalSource source;
+  Camera camera = CameraFromPrior(prior, 1800, 1350, kDefaultFocalFactor, &source);
+  REQUIRE(source == FocalSource::kDefault);
+  REQUIRE(camera.fx == Approx(1.2 * 1800));
+  REQUIRE(camera.cx == Approx(899.5));
+  prior.focal_35mm = 20;
+  camera = CameraFromPrior(prior, 2000, 1125, kDefaultFocalFactor, &source);
+  REQUIRE(source == FocalSource::kEquivalent35mm);
+  REQUIRE(camera.fx == Approx(20.0 / 36.0 * 2000));
+  prior.focal_mm = 4.3;
+  prior.sensor_width_mm = 6.2;
+  camera = CameraFromPrior(prior, 1800, 1350, kDefaultFocalFactor, &source);
+  REQUIRE(source == FocalSource::kSensorWidth);
+  REQUIRE(camera.fx == Approx(4.3 / 6.2 * 1800));
+  prior.fx = 1275;
+  prior.cx = 900;
+  camera = CameraFromPrior(prior, 1800, 1350, kDefaultFocalFactor, &source);
+  REQUIRE(source == FocalSource::kPixels);
+  REQUIRE(camera.fx == 1275);
+  REQUIRE(camera.fy == 1275);
+  REQUIRE(camera.cx == 900);
+  REQUIRE(camera.cy == Approx(674.5));
+  REQUIRE_THROWS_AS(CameraFromPrior(prior, 0, 10), std::invalid_argument);
+}
+
+// The backbone on real pixels: the tiny survey rendered, its proximity graph, one chunk of all
+// 67 images reconstructed from SIFT matches and aligned to ground truth.
+TEST_CASE("the classical backbone reconstructs the rendered tiny survey") {
+  const fs::path root = testing::FreshTempDir("classical_tiny");
+  const SyntheticSurvey survey = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1));
+  DatasetWriteOptions write;
+  write.point_spacing = 5.0;
+  survey.WriteDataset(root / "ds", write);
+  const ImageCollection images = ImageCollection::FromDataset(root / "ds");
+  const SiftMatcher matcher;
+  const FeatureStore store(root / "features", matcher);
+  const VladRetriever retriever(store);
+  const GraphBuildResult graph = BuildProximityGraph(images, store, matcher, &retriever);
+  Chunk chunk;
+  chunk.chunk_id = 4;
+  for (image_t i = 0; i < images.NumImages(); ++i) chunk.members.push_back(i);
+  chunk.core_images = chunk.members;
+  ClassicalBackbone backbone(store, matcher, graph);
+  const ChunkPrediction prediction = backbone.Predict(images, chunk);
+  REQUIRE_NOTHROW(CheckPredictionForChunk(prediction, chunk));
+  REQUIRE(prediction.backbone == "classical");
+  REQUIRE(prediction.confidence_kind == ConfidenceKind::kClassical);
+  const ClassicalChunkReport& report = backbone.last_report();
+  CAPTURE(report.registered, report.points, report.mean_reprojection_error_px, report.new_pairs_tried,
+          report.new_pairs_verified, report.seconds_total);
+  REQUIRE(report.registered >= 0.95 * images.NumImages());
+
+  std::vector<Rigid3d> estimate, truth;
+  std::vector<bool> registered;
+  const std::vector<RegisteredImage> reference = survey.GroundTruth(images);
+  for (const ImagePrediction& image : prediction.images) {
+    estimate.push_back(image.cam_from_chunk);
+    registered.push_back(image.registered);
+    truth.push_back(reference[image.image_id].cam_from_world);
+  }
+  const PoseEvaluation evaluation = Evaluate(estimate, registered, truth);
+  CAPTURE(evaluation.rotation_error_mean_deg, evaluation.rotation_error_max_deg, evaluation.ate_rmse);
+  REQUIRE(evaluation.rotation_error_max_deg < 0.5);
+  // Sparse samples: keypoint ids index the stored features, and each sample lies on the
+  // keypoint's ray (its pixel is within the reprojection limit of the detected keypoint).
+  size_t samples = 0;
+  for (const ImagePrediction& image : prediction.images) {
+    if (!image.registered) {
+      REQUIRE(image.keypoints.empty());
+      continue;
+    }
+    REQUIRE(!image.IsDense());
+    const ImageFeatures features = store.Get(images, image.image_id);
+    for (const KeypointSample& sample : image.keypoints) {
+      REQUIRE(sample.keypoint_id < features.size());
+      const Eigen::Vector2d keypoint = features.keypoints.row(sample.keypoint_id).transpose().cast<double>();
+      REQUIRE((Eigen::Vector2d(sample.u, sample.v) - keypoint).norm() < 4.5);
+      REQUIRE(sample.confidence > 0);
+      ++samples;
+    }
+  }
+  REQUIRE(samples == report.observations);
+  REQUIRE(samples > 10000);
+  // The prediction survives its file.
+  prediction.Save(root / "chunk.pred");
+  const ChunkPrediction loaded = ChunkPrediction::Load(root / "chunk.pred");
+  REQUIRE(loaded.images.size() == prediction.images.size());
+  REQUIRE(loaded.images[10].keypoints.size() == prediction.images[10].keypoints.size());
+}
+
+TEST_CASE("the classical backbone reports a chunk without matches as a failure") {
+  const fs::path root = testing::FreshTempDir("classical_empty");
+  const SyntheticSurvey survey = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1));
+  survey.WriteDataset(root / "ds");
+  const ImageCollection images = ImageCollection::FromDataset(root / "ds");
+  const SiftMatcher matcher;
+  const FeatureStore store(root / "features", matcher);
+  GraphBuildResult graph;  // no edges, no matches
+  graph.graph = ProximityGraph(images.NumImages());
+  ClassicalBackboneOptions options;
+  options.verify_new_pairs = false;
+  ClassicalBackbone backbone(store, matcher, graph, options);
+  Chunk chunk;
+  chunk.chunk_id = 0;
+  chunk.members = {0, 1, 2};
+  chunk.core_images = chunk.members;
+  REQUIRE_THROWS_WITH(backbone.Predict(images, chunk), Catch::Contains("chunk 0") && Catch::Contains("no initial pair"));
+}
