@@ -5,6 +5,7 @@
 #include "g3ar/backbone/backbone.h"
 #include "g3ar/backbone/chunk_prediction.h"
 #include "g3ar/backbone/chunk_scheduler.h"
+#include "g3ar/backbone/classical_backbone.h"
 #include "g3ar/backbone/model_input.h"
 #include "helpers.h"
 
@@ -214,6 +215,82 @@ void BindBackbone(py::module_& m) {
       .def("run", &ChunkScheduler::Run, py::arg("images"), py::arg("chunks"), py::arg_v("on_prediction", nullptr, "None"),
            py::call_guard<py::gil_scoped_release>())
       .def_property_readonly("num_devices", &ChunkScheduler::NumDevices);
+}
+
+void BindClassicalBackbone(py::module_& m) {
+  py::class_<BundleAdjustmentOptions> ba(m, "BundleAdjustmentOptions");
+  ba.def(py::init<>())
+      .def_readwrite("loss_scale_px", &BundleAdjustmentOptions::loss_scale_px)
+      .def_readwrite("refine_focal", &BundleAdjustmentOptions::refine_focal)
+      .def_readwrite("refine_principal_point", &BundleAdjustmentOptions::refine_principal_point)
+      .def_readwrite("refine_distortion", &BundleAdjustmentOptions::refine_distortion)
+      .def_readwrite("max_iterations", &BundleAdjustmentOptions::max_iterations)
+      .def_readwrite("function_tolerance", &BundleAdjustmentOptions::function_tolerance)
+      .def_readwrite("num_threads", &BundleAdjustmentOptions::num_threads)
+      .def("check", &BundleAdjustmentOptions::Check);
+  MakeDataclass(ba);
+  py::class_<MapperOptions> mapper(m, "MapperOptions", "Incremental SfM of one chunk (classical backbone).");
+  mapper.def(py::init<>())
+      .def_readwrite("min_init_inliers", &MapperOptions::min_init_inliers)
+      .def_readwrite("min_init_angle_deg", &MapperOptions::min_init_angle_deg)
+      .def_readwrite("max_init_pairs", &MapperOptions::max_init_pairs)
+      .def_readwrite("min_pnp_inliers", &MapperOptions::min_pnp_inliers)
+      .def_readwrite("min_pnp_inlier_ratio", &MapperOptions::min_pnp_inlier_ratio)
+      .def_readwrite("ransac_error_px", &MapperOptions::ransac_error_px)
+      .def_readwrite("max_reprojection_error_px", &MapperOptions::max_reprojection_error_px)
+      .def_readwrite("min_triangulation_angle_deg", &MapperOptions::min_triangulation_angle_deg)
+      .def_readwrite("min_image_observations", &MapperOptions::min_image_observations)
+      .def_readwrite("local_ba_images", &MapperOptions::local_ba_images)
+      .def_readwrite("local_ba_iterations", &MapperOptions::local_ba_iterations)
+      .def_readwrite("global_ba_growth", &MapperOptions::global_ba_growth)
+      .def_readwrite("global_ba_iterations", &MapperOptions::global_ba_iterations)
+      .def_readwrite("global_ba_tolerance", &MapperOptions::global_ba_tolerance)
+      .def_readwrite("final_ba_iterations", &MapperOptions::final_ba_iterations)
+      .def_readwrite("final_ba_tolerance", &MapperOptions::final_ba_tolerance)
+      .def_readwrite("ba_max_points", &MapperOptions::ba_max_points)
+      .def_readwrite("bundle_adjustment", &MapperOptions::bundle_adjustment)
+      .def_readwrite("estimate_unknown_focal", &MapperOptions::estimate_unknown_focal)
+      .def("check", &MapperOptions::Check);
+  MakeDataclass(mapper);
+  py::class_<ClassicalBackboneOptions> options(m, "ClassicalBackboneOptions");
+  options.def(py::init<>())
+      .def_readwrite("mapper", &ClassicalBackboneOptions::mapper)
+      .def_readwrite("default_focal_factor", &ClassicalBackboneOptions::default_focal_factor)
+      .def_readwrite("verify_new_pairs", &ClassicalBackboneOptions::verify_new_pairs)
+      .def_readwrite("min_common_neighbours", &ClassicalBackboneOptions::min_common_neighbours)
+      .def_readwrite("max_new_pairs_per_image", &ClassicalBackboneOptions::max_new_pairs_per_image)
+      .def_readwrite("verification", &ClassicalBackboneOptions::verification)
+      .def_readwrite("confidence_error_px", &ClassicalBackboneOptions::confidence_error_px)
+      .def("check", &ClassicalBackboneOptions::Check);
+  MakeDataclass(options);
+  py::class_<ClassicalChunkReport> report(m, "ClassicalChunkReport", "What one classical Predict did.");
+  report.def(py::init<>())
+      .def_readonly("chunk_id", &ClassicalChunkReport::chunk_id)
+      .def_readonly("images", &ClassicalChunkReport::images)
+      .def_readonly("registered", &ClassicalChunkReport::registered)
+      .def_readonly("graph_pairs", &ClassicalChunkReport::graph_pairs)
+      .def_readonly("new_pairs_tried", &ClassicalChunkReport::new_pairs_tried)
+      .def_readonly("new_pairs_verified", &ClassicalChunkReport::new_pairs_verified)
+      .def_readonly("tracks", &ClassicalChunkReport::tracks)
+      .def_readonly("points", &ClassicalChunkReport::points)
+      .def_readonly("observations", &ClassicalChunkReport::observations)
+      .def_readonly("mean_reprojection_error_px", &ClassicalChunkReport::mean_reprojection_error_px)
+      .def_readonly("cameras", &ClassicalChunkReport::cameras)
+      .def_readonly("focal_sources", &ClassicalChunkReport::focal_sources)
+      .def_readonly("seconds_features", &ClassicalChunkReport::seconds_features)
+      .def_readonly("seconds_verification", &ClassicalChunkReport::seconds_verification)
+      .def_readonly("seconds_mapping", &ClassicalChunkReport::seconds_mapping)
+      .def_readonly("seconds_total", &ClassicalChunkReport::seconds_total);
+  py::class_<ClassicalBackbone, Backbone>(
+      m, "ClassicalBackbone",
+      "Chunk-local structure from motion on the CPU from the graph's features and verified matches "
+      "(sparse predictions: keypoint samples with ids shared across chunks).")
+      .def(py::init<const FeatureStore&, const Matcher&, const GraphBuildResult&, ClassicalBackboneOptions>(),
+           py::arg("features"), py::arg("matcher"), py::arg("graph"),
+           py::arg_v("options", ClassicalBackboneOptions(), "ClassicalBackboneOptions()"), py::keep_alive<1, 2>(),
+           py::keep_alive<1, 3>(), py::keep_alive<1, 4>())
+      .def_property_readonly("last_report", &ClassicalBackbone::last_report)
+      .def_property_readonly("options", &ClassicalBackbone::options);
 }
 
 }  // namespace g3ar::bindings

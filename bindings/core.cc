@@ -2,6 +2,7 @@
 
 #include "g3ar/core/camera.h"
 #include "g3ar/core/image_collection.h"
+#include "g3ar/core/image_metadata.h"
 #include "g3ar/core/logging.h"
 #include "g3ar/core/reconstruction.h"
 #include "g3ar/core/rigid3.h"
@@ -198,6 +199,7 @@ void BindImageCollection(py::module_& m) {
   py::class_<ImageCollectionOptions> options(m, "ImageCollectionOptions");
   options.def(py::init<>())
       .def_readwrite("require_files", &ImageCollectionOptions::require_files)
+      .def_readwrite("read_metadata", &ImageCollectionOptions::read_metadata)
       .def_readwrite("extensions", &ImageCollectionOptions::extensions);
   MakeDataclass(options);
 
@@ -230,6 +232,39 @@ void BindImageCollection(py::module_& m) {
   m.def("parse_datetime", &ParseDateTime, py::arg("text"),
         "Seconds since 1970-01-01 UTC of an ISO 8601 or EXIF date-time.");
   m.def("format_datetime", &FormatDateTime, py::arg("seconds_since_epoch"));
+}
+
+void BindImageMetadata(py::module_& m) {
+  py::class_<ImageMetadata> metadata(m, "ImageMetadata", "What a photo's EXIF/XMP says (exiv2).");
+  metadata.def(py::init<>())
+      .def_readwrite("width", &ImageMetadata::width)
+      .def_readwrite("height", &ImageMetadata::height)
+      .def_readwrite("make", &ImageMetadata::make)
+      .def_readwrite("model", &ImageMetadata::model)
+      .def_readwrite("timestamp", &ImageMetadata::timestamp)
+      .def_readwrite("gps", &ImageMetadata::gps)
+      .def_readwrite("focal_mm", &ImageMetadata::focal_mm)
+      .def_readwrite("focal_35mm", &ImageMetadata::focal_35mm)
+      .def_readwrite("sensor_width_mm", &ImageMetadata::sensor_width_mm)
+      .def_readwrite("attitude_deg", &ImageMetadata::attitude_deg);
+  MakeDataclass(metadata);
+  m.def("read_image_metadata", &ReadImageMetadata, py::arg("path"),
+        "EXIF/XMP of an image file; raises RuntimeError when it cannot be read.");
+  py::enum_<FocalSource> source(m, "FocalSource");
+  source.value("pixels", FocalSource::kPixels)
+      .value("sensor_width", FocalSource::kSensorWidth)
+      .value("equivalent_35mm", FocalSource::kEquivalent35mm)
+      .value("default", FocalSource::kDefault);
+  m.attr("DEFAULT_FOCAL_FACTOR") = kDefaultFocalFactor;
+  m.def(
+      "camera_from_prior",
+      [](const IntrinsicsPrior& prior, int width, int height, double factor) {
+        FocalSource used = FocalSource::kDefault;
+        Camera camera = CameraFromPrior(prior, width, height, factor, &used);
+        return py::make_tuple(camera, used);
+      },
+      py::arg("prior"), py::arg("width"), py::arg("height"), py::arg("default_focal_factor") = kDefaultFocalFactor,
+      "(camera, focal source): the initial camera of a width x height image from its prior.");
 }
 
 void BindReconstruction(py::module_& m) {
@@ -304,6 +339,7 @@ void BindCore(py::module_& m) {
   BindTransforms(m);
   BindCamera(m);
   BindImageCollection(m);
+  BindImageMetadata(m);
   BindReconstruction(m);
   BindLogging(m);
 }

@@ -7,6 +7,7 @@ namespace g3ar::bindings {
 void BindCore(py::module_& m);
 void BindFeatures(py::module_& m);
 void BindBackbone(py::module_& m);
+void BindClassicalBackbone(py::module_& m);
 void BindGraph(py::module_& m);
 void BindChunking(py::module_& m);
 void BindMerge(py::module_& m);
@@ -22,6 +23,7 @@ PYBIND11_MODULE(_core, m) {
   g3ar::bindings::BindFeatures(m);  // features, retrieval and graph building: after the graph type
   g3ar::bindings::BindChunking(m);
   g3ar::bindings::BindBackbone(m);  // backbones and the scheduler take chunks
+  g3ar::bindings::BindClassicalBackbone(m);
   g3ar::bindings::BindMerge(m);
   g3ar::bindings::BindIo(m);
   g3ar::bindings::BindEval(m);

@@ -7,6 +7,8 @@ function(g3ar_add_test_suite stage)
   add_executable(g3ar_test_${stage} ${sources})
   target_link_libraries(g3ar_test_${stage} PRIVATE g3ar::g3ar Catch2::Catch2WithMain)
   target_include_directories(g3ar_test_${stage} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/cpp)
+  # The real photos of ../shared/data (tests that need them warn and pass when it is absent).
+  target_compile_definitions(g3ar_test_${stage} PRIVATE G3AR_SHARED_DATA_DIR="${PROJECT_SOURCE_DIR}/../shared/data")
   catch_discover_tests(g3ar_test_${stage} TEST_PREFIX "${stage}: "
                        PROPERTIES ENVIRONMENT "G3AR_TEST_TMP=${CMAKE_CURRENT_BINARY_DIR}/tmp")
 endfunction()

@@ -3,8 +3,11 @@
 // images registered, mean reprojection error and, on synthetic surveys, the rotation and
 // centre errors after a Sim(3) alignment of the chunk to ground truth.
 //   g3ar_bench_classical DATASET [--synthetic PRESET SEED] [--retrieval vlad|gps] [--chunks N]
-//                        [--max-size PX] [--features N] [--no-new-pairs] [--work DIR]
-// Feature extraction and the graph are timed apart (they belong to the graph stage).
+//                        [--max-size PX] [--features N] [--no-new-pairs] [--sequential N] [--work DIR]
+// --sequential N: chunks of N images in frame order (overlap 35) instead of the graph's plan, so
+// every chunk (but the last) has exactly N images.
+// Feature extraction and the graph are timed apart (they belong to the graph stage); both are
+// kept in the work folder and reused by the next run on the same dataset.
 #include <chrono>
 #include <cstdio>
 #include <cstring>
@@ -30,13 +33,14 @@ int main(int argc, char** argv) {
   if (argc < 2) {
     std::fprintf(stderr,
                  "usage: g3ar_bench_classical DATASET [--synthetic PRESET SEED] [--retrieval vlad|gps] "
-                 "[--chunks N] [--max-size PX] [--features N] [--no-new-pairs] [--work DIR]\n");
+                 "[--chunks N] [--max-size PX] [--features N] [--no-new-pairs] [--sequential N] [--work DIR]\n");
     return 2;
   }
   const fs::path dataset = argv[1];
   std::string preset, retrieval = "vlad";
   uint64_t seed = 0;
   size_t max_chunks = 1000000;
+  int sequential = 0;
   SiftMatcherOptions sift;
   ClassicalBackboneOptions backbone_options;
   fs::path work = fs::temp_directory_path() / "g3ar_bench_classical";
@@ -52,6 +56,12 @@ int main(int argc, char** argv) {
       sift.max_image_size = std::stoi(argv[++i]);
     } else if (std::strcmp(argv[i], "--features") == 0 && i + 1 < argc) {
       sift.max_features = std::stoi(argv[++i]);
+    } else if (std::strcmp(argv[i], "--sequential") == 0 && i + 1 < argc) {
+      sequential = std::stoi(argv[++i]);
+    } else if (std::strcmp(argv[i], "--common") == 0 && i + 1 < argc) {
+      backbone_options.min_common_neighbours = std::stoi(argv[++i]);
+    } else if (std::strcmp(argv[i], "--new-pairs") == 0 && i + 1 < argc) {
+      backbone_options.max_new_pairs_per_image = std::stoi(argv[++i]);
     } else if (std::strcmp(argv[i], "--no-new-pairs") == 0) {
       backbone_options.verify_new_pairs = false;
     } else if (std::strcmp(argv[i], "--work") == 0 && i + 1 < argc) {
@@ -75,9 +85,20 @@ int main(int argc, char** argv) {
   const VladRetriever vlad(store);
   const GpsRetriever gps;
   const Retriever* retriever = retrieval == "gps" ? static_cast<const Retriever*>(&gps) : &vlad;
-  const GraphBuildResult graph = BuildProximityGraph(images, store, matcher, retriever);
+  // The graph is cached beside the features (a rerun with other backbone options reuses it).
+  const fs::path graph_folder = work / ("graph-" + retrieval);
+  GraphBuildResult graph;
+  if (fs::exists(graph_folder / "matches.g3m")) {
+    graph = LoadGraphBuildResult(graph_folder);
+  } else {
+    graph = BuildProximityGraph(images, store, matcher, retriever);
+    SaveGraphBuildResult(graph, graph_folder);
+  }
   const double graph_seconds = Since(graph_start);
-  const ChunkPlan plan = Chunker().Plan(graph.graph);
+  SequentialChunkerOptions sequential_options;
+  sequential_options.chunk_size = sequential;
+  const ChunkPlan plan =
+      sequential > 0 ? SequentialChunks(images.NumImages(), sequential_options) : Chunker().Plan(graph.graph);
   std::printf("%s: %zu images, %zu edges, %zu components, %zu chunks; graph %.1f s (features %.1f s)\n",
               dataset.c_str(), images.NumImages(), graph.graph.NumEdges(), graph.stats.components,
               plan.chunks.size(), graph_seconds, graph.stats.feature_seconds);
@@ -127,6 +148,16 @@ int main(int argc, char** argv) {
         centres.row(k) = truth[estimate.images[k].image_id].ProjectionCenter().transpose();
       }
       const double extent = (centres.rowwise() - centres.colwise().mean()).rowwise().norm().maxCoeff();
+      // Images placed far off (after the chunk's alignment), for diagnosis.
+      if (!evaluation.component_alignments.empty()) {
+        const Sim3d& align = evaluation.component_alignments.front().second;
+        for (const RegisteredImage& image : estimate.images) {
+          const Eigen::Quaterniond aligned = image.cam_from_world.rotation * align.rotation.inverse();
+          const double error = aligned.angularDistance(truth[image.image_id].cam_from_world.rotation) * 180 / M_PI;
+          if (error > 2.0) std::printf("      image %u (%s) off by %.1f deg\n", image.image_id,
+                                       images.Image(image.image_id).name.c_str(), error);
+        }
+      }
       rotation = fmt::format("{:.3f}", evaluation.rotation_error_mean_deg);
       rotation_max = fmt::format("{:.3f}", evaluation.rotation_error_max_deg);
       ate = fmt::format("{:.4f}", extent > 0 ? evaluation.ate_rmse / extent : 0.0);

@@ -5,6 +5,7 @@
 #include <map>
 #include <set>
 
+#include "g3ar/core/binary_io.h"
 #include "g3ar/core/error.h"
 #include "g3ar/core/logging.h"
 #include "g3ar/core/progress.h"
@@ -202,6 +203,111 @@ GraphBuildResult BuildProximityGraph(const ImageCollection& images, const Featur
           "in {:.1f} s, {} components",
           n, result.graph.NumEdges(), stats.verified[0], stats.verified[1], stats.verified[2], stats.pairs_tried,
           stats.verification_seconds, stats.components);
+  return result;
+}
+
+}  // namespace g3ar
+
+namespace g3ar {
+namespace {
+constexpr char kMatchesMagic[] = "G3ARMTCH";
+constexpr uint32_t kMatchesVersion = 1;
+}  // namespace
+
+void SaveGraphBuildResult(const GraphBuildResult& result, const std::filesystem::path& folder) {
+  std::filesystem::create_directories(folder);
+  result.graph.Save(folder / "graph.g3g");
+  BinaryWriter writer;
+  writer.Write<uint64_t>(result.graph.NumImages());
+  // Matches in edge order, so the file does not depend on hash-map order.
+  writer.Write<uint64_t>(result.inlier_matches.size());
+  std::vector<uint64_t> keys;
+  for (const auto& [key, matches] : result.inlier_matches) keys.push_back(key);
+  std::sort(keys.begin(), keys.end());
+  for (uint64_t key : keys) {
+    writer.Write<uint64_t>(key);
+    const auto& matches = result.inlier_matches.at(key);
+    std::vector<uint32_t> flat;
+    flat.reserve(2 * matches.size());
+    for (const auto& [a, b] : matches) {
+      flat.push_back(a);
+      flat.push_back(b);
+    }
+    writer.WriteVector(flat);
+  }
+  writer.Write<uint64_t>(result.attempts.size());
+  for (const PairAttempt& attempt : result.attempts) {
+    writer.Write<uint32_t>(attempt.image_id1);
+    writer.Write<uint32_t>(attempt.image_id2);
+    writer.Write<uint8_t>(static_cast<uint8_t>(attempt.kind));
+    writer.Write<uint32_t>(attempt.num_matches);
+    writer.Write<uint32_t>(attempt.num_inliers);
+    writer.Write<double>(attempt.weight);
+    writer.Write<uint8_t>(attempt.guided ? 1 : 0);
+  }
+  const GraphStats& stats = result.stats;
+  std::vector<uint64_t> proposed(stats.proposed.begin(), stats.proposed.end());
+  std::vector<uint64_t> verified(stats.verified.begin(), stats.verified.end());
+  writer.WriteVector(proposed);
+  writer.WriteVector(verified);
+  writer.Write<uint64_t>(stats.pairs_tried);
+  writer.Write<double>(stats.feature_seconds);
+  writer.Write<double>(stats.verification_seconds);
+  writer.Write<uint64_t>(stats.components);
+  WriteBinaryFile(folder / "matches.g3m", kMatchesMagic, kMatchesVersion, writer.buffer());
+}
+
+GraphBuildResult LoadGraphBuildResult(const std::filesystem::path& folder) {
+  GraphBuildResult result;
+  result.graph = ProximityGraph::Load(folder / "graph.g3g");
+  const std::filesystem::path path = folder / "matches.g3m";
+  uint32_t version = 0;
+  const std::string payload = ReadBinaryFile(path, kMatchesMagic, kMatchesVersion, &version);
+  BinaryReader reader(payload, path.string());
+  const uint64_t num_images = reader.Read<uint64_t>("num_images");
+  G3AR_CHECK_ARG(num_images == result.graph.NumImages(), "{}: matches for {} images, graph of {}", path.string(),
+                 num_images, result.graph.NumImages());
+  const uint64_t num_pairs = reader.ReadCount("matches", 16);
+  for (uint64_t p = 0; p < num_pairs; ++p) {
+    const uint64_t key = reader.Read<uint64_t>("pair key");
+    const auto first = static_cast<image_t>(key >> 32), second = static_cast<image_t>(key & 0xffffffffu);
+    G3AR_CHECK_ARG(first < second && second < num_images, "{}: bad pair ({}, {})", path.string(), first, second);
+    const std::vector<uint32_t> flat = reader.ReadVector<uint32_t>("inliers");
+    G3AR_CHECK_ARG(flat.size() % 2 == 0, "{}: odd inlier list for pair ({}, {})", path.string(), first, second);
+    auto& matches = result.inlier_matches[key];
+    matches.reserve(flat.size() / 2);
+    for (size_t k = 0; k < flat.size(); k += 2) matches.emplace_back(flat[k], flat[k + 1]);
+  }
+  const uint64_t num_attempts = reader.ReadCount("attempts", 26);
+  result.attempts.resize(num_attempts);
+  for (PairAttempt& attempt : result.attempts) {
+    attempt.image_id1 = reader.Read<uint32_t>("image_id1");
+    attempt.image_id2 = reader.Read<uint32_t>("image_id2");
+    const uint8_t kind = reader.Read<uint8_t>("kind");
+    G3AR_CHECK_ARG(kind < kNumEdgeKinds, "{}: bad edge kind {}", path.string(), kind);
+    attempt.kind = static_cast<EdgeKind>(kind);
+    attempt.num_matches = reader.Read<uint32_t>("num_matches");
+    attempt.num_inliers = reader.Read<uint32_t>("num_inliers");
+    attempt.weight = reader.Read<double>("weight");
+    attempt.guided = reader.Read<uint8_t>("guided") != 0;
+    G3AR_CHECK_ARG(attempt.image_id1 < num_images && attempt.image_id2 < num_images, "{}: attempt outside the images",
+                   path.string());
+  }
+  const auto proposed = reader.ReadVector<uint64_t>("proposed");
+  const auto verified = reader.ReadVector<uint64_t>("verified");
+  G3AR_CHECK_ARG(proposed.size() == kNumEdgeKinds && verified.size() == kNumEdgeKinds, "{}: bad statistics",
+                 path.string());
+  result.stats.proposed.assign(proposed.begin(), proposed.end());
+  result.stats.verified.assign(verified.begin(), verified.end());
+  result.stats.pairs_tried = reader.Read<uint64_t>("pairs_tried");
+  result.stats.feature_seconds = reader.Read<double>("feature_seconds");
+  result.stats.verification_seconds = reader.Read<double>("verification_seconds");
+  result.stats.components = reader.Read<uint64_t>("components");
+  reader.ExpectEnd();
+  for (const ProximityEdge& edge : result.graph.edges()) {
+    G3AR_CHECK_ARG(result.inlier_matches.count(PairKey(edge.image_id1, edge.image_id2)) != 0,
+                   "{}: no matches for edge ({}, {})", path.string(), edge.image_id1, edge.image_id2);
+  }
   return result;
 }
 

@@ -1,9 +1,14 @@
 #include <catch2/catch.hpp>
 
+#include <fstream>
+#include <tuple>
+
+#include "g3ar/graph/graph_builder.h"
 #include "g3ar/graph/proximity_graph.h"
 #include "test_utils.h"
 
 using namespace g3ar;
+namespace fs = std::filesystem;
 using Catch::Matchers::Contains;
 
 namespace {
@@ -68,4 +73,51 @@ TEST_CASE("proximity graph save/load round-trips every edge field") {
     REQUIRE(a.weight == b.weight);
   }
   REQUIRE(loaded.FindEdge(1, 3).value() == 1);
+}
+
+TEST_CASE("a graph build result round-trips through its folder, every field") {
+  GraphBuildResult result;
+  result.graph = ProximityGraph(4);
+  result.graph.AddEdge({0, 2, EdgeKind::kRetrieval, 120, 0.5, 60.0});
+  result.graph.AddEdge({1, 3, EdgeKind::kPropagation, 40, 0.25, 10.0});
+  result.inlier_matches[PairKey(0, 2)] = {{1, 2}, {5, 7}, {9, 4}};
+  result.inlier_matches[PairKey(1, 3)] = {{0, 0}};
+  result.attempts = {{0, 2, EdgeKind::kRetrieval, 300, 120, 60.0, false}, {1, 3, EdgeKind::kPropagation, 90, 40, 10.0, true},
+                     {0, 1, EdgeKind::kTemporal, 20, 0, 0.0, false}};
+  result.stats.proposed = {3, 2, 1, 0};
+  result.stats.verified = {0, 1, 1, 0};
+  result.stats.pairs_tried = 3;
+  result.stats.feature_seconds = 1.5;
+  result.stats.verification_seconds = 2.25;
+  result.stats.components = 2;
+  const fs::path folder = testing::FreshTempDir("graph_result");
+  SaveGraphBuildResult(result, folder);
+  const GraphBuildResult loaded = LoadGraphBuildResult(folder);
+  REQUIRE(loaded.graph.NumImages() == 4);
+  REQUIRE(loaded.graph.NumEdges() == 2);
+  for (size_t e = 0; e < 2; ++e) {
+    const ProximityEdge &a = result.graph.edges()[e], &b = loaded.graph.edges()[e];
+    REQUIRE(std::tie(a.image_id1, a.image_id2, a.kind, a.num_inliers, a.coverage, a.weight) ==
+            std::tie(b.image_id1, b.image_id2, b.kind, b.num_inliers, b.coverage, b.weight));
+  }
+  REQUIRE(loaded.inlier_matches == result.inlier_matches);
+  REQUIRE(loaded.attempts.size() == result.attempts.size());
+  for (size_t k = 0; k < result.attempts.size(); ++k) {
+    const PairAttempt &a = result.attempts[k], &b = loaded.attempts[k];
+    REQUIRE(std::tie(a.image_id1, a.image_id2, a.kind, a.num_matches, a.num_inliers, a.weight, a.guided) ==
+            std::tie(b.image_id1, b.image_id2, b.kind, b.num_matches, b.num_inliers, b.weight, b.guided));
+  }
+  REQUIRE(loaded.stats.proposed == result.stats.proposed);
+  REQUIRE(loaded.stats.verified == result.stats.verified);
+  REQUIRE(loaded.stats.pairs_tried == 3);
+  REQUIRE(loaded.stats.feature_seconds == 1.5);
+  REQUIRE(loaded.stats.verification_seconds == 2.25);
+  REQUIRE(loaded.stats.components == 2);
+  // A damaged matches file is an error, not a silent empty result.
+  {
+    std::fstream file(folder / "matches.g3m", std::ios::in | std::ios::out | std::ios::binary);
+    file.seekp(40);
+    file.put('\x7f');
+  }
+  REQUIRE_THROWS_AS(LoadGraphBuildResult(folder), std::invalid_argument);
 }

@@ -33,6 +33,11 @@ struct ClassicalBackboneOptions {
   bool verify_new_pairs = true;
   int min_common_neighbours = 2;
   int max_new_pairs_per_image = 4;
+  // Images of the chunk that no match ties to its largest group (a partition need not be
+  // connected inside its chunk) get up to this many bridge pairs verified: the images of the
+  // largest group sharing the most graph neighbours with them (outside the chunk too), then the
+  // nearest by GPS. 0: none.
+  int bridge_pairs_per_image = 3;
   VerificationOptions verification;  // for those pairs (tau: the matcher's unless set)
   // Confidence of a sample: (1 - 1 / track length) x exp(-(error / confidence_error_px)^2 / 2).
   double confidence_error_px = 1.0;
@@ -44,7 +49,9 @@ struct ClassicalChunkReport {
   chunk_t chunk_id = kInvalidChunkId;
   size_t images = 0, registered = 0;
   size_t graph_pairs = 0;                  // pairs with graph inliers inside the chunk
-  size_t new_pairs_tried = 0, new_pairs_verified = 0;
+  size_t new_pairs_tried = 0, new_pairs_verified = 0;  // pairs verified here, bridges included
+  size_t match_components = 1;  // groups of the chunk's match graph before bridging
+  size_t bridge_pairs = 0;      // verified pairs that bridge them
   size_t tracks = 0, points = 0, observations = 0;
   double mean_reprojection_error_px = 0;
   std::vector<Camera> cameras;             // refined, one per intrinsics group

@@ -11,6 +11,7 @@
 // Optional reconnection joins components through their best sub-threshold verified pair.
 #pragma once
 
+#include <filesystem>
 #include <string>
 #include <unordered_map>
 #include <utility>
@@ -83,5 +84,11 @@ std::vector<CandidatePair> PropagationCandidates(const ProximityGraph& g0,
 GraphBuildResult BuildProximityGraph(const ImageCollection& images, const FeatureStore& store,
                                      const Matcher& matcher, const Retriever* retriever,
                                      const GraphBuilderOptions& options = {});
+
+// A graph stage's result on disk: FOLDER/graph.g3g (ProximityGraph::Save) and FOLDER/matches.g3m
+// (inlier matches of every edge, every attempt, the statistics; docs/formats.md). Load throws
+// std::invalid_argument on a damaged or mismatched file.
+void SaveGraphBuildResult(const GraphBuildResult& result, const std::filesystem::path& folder);
+GraphBuildResult LoadGraphBuildResult(const std::filesystem::path& folder);
 
 }  // namespace g3ar

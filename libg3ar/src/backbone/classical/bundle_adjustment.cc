@@ -5,10 +5,12 @@
 #include <chrono>
 #include <cmath>
 #include <memory>
+#include <mutex>
 #include <unordered_set>
 
 #include <ceres/ceres.h>
 #include <ceres/product_manifold.h>
+#include <glog/logging.h>
 
 #include "g3ar/core/error.h"
 
@@ -89,6 +91,15 @@ Rigid3d FromParameters(const PoseParameters& p) {
   return Rigid3d(Eigen::Quaterniond(p[3], p[0], p[1], p[2]), Eigen::Vector3d(p[4], p[5], p[6]));
 }
 
+// Ceres reports recoverable solver events (a failed Cholesky step that LM retries with more
+// damping) as glog warnings. When the host program has not set glog up, keep only its errors.
+void QuietCeresLogging() {
+  static std::once_flag once;
+  std::call_once(once, [] {
+    if (!google::IsGoogleLoggingInitialized()) FLAGS_minloglevel = google::GLOG_ERROR;
+  });
+}
+
 double Rmse(ceres::Problem& problem) {
   double cost = 0;
   ceres::Problem::EvaluateOptions options;
@@ -113,6 +124,7 @@ BundleAdjustmentSummary BundleAdjust(const std::vector<BundleObservation>& obser
                                      std::vector<Rigid3d>* cam_from_world, std::vector<Eigen::Vector3d>* points,
                                      const BundleAdjustmentOptions& options, const BundleAdjustmentGauge& gauge) {
   options.Check();
+  QuietCeresLogging();
   const auto start = std::chrono::steady_clock::now();
   G3AR_CHECK_ARG(camera_of_image.size() == cam_from_world->size(), "{} camera indices for {} poses",
                  camera_of_image.size(), cam_from_world->size());

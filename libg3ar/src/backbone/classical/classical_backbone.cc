@@ -3,11 +3,14 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <map>
+#include <optional>
 #include <tuple>
 #include <unordered_map>
 
 #include "g3ar/core/error.h"
+#include "g3ar/core/geodesy.h"
 #include "g3ar/core/logging.h"
 
 namespace g3ar {
@@ -60,6 +63,97 @@ std::vector<std::pair<size_t, size_t>> NewPairs(const std::vector<image_t>& memb
   return pairs;
 }
 
+// Connected components of the chunk's match graph (local indices), largest first.
+std::vector<int> MatchComponents(size_t n, const std::vector<PairMatches>& pairs, size_t* num_components) {
+  std::vector<std::vector<size_t>> adjacency(n);
+  for (const PairMatches& pair : pairs) {
+    adjacency[pair.image_id1].push_back(pair.image_id2);
+    adjacency[pair.image_id2].push_back(pair.image_id1);
+  }
+  std::vector<int> label(n, -1);
+  std::vector<size_t> sizes;
+  for (size_t start = 0; start < n; ++start) {
+    if (label[start] >= 0) continue;
+    const int id = static_cast<int>(sizes.size());
+    std::vector<size_t> stack = {start};
+    label[start] = id;
+    size_t size = 0;
+    while (!stack.empty()) {
+      const size_t k = stack.back();
+      stack.pop_back();
+      ++size;
+      for (size_t other : adjacency[k]) {
+        if (label[other] < 0) {
+          label[other] = id;
+          stack.push_back(other);
+        }
+      }
+    }
+    sizes.push_back(size);
+  }
+  // Relabel by size, largest first.
+  std::vector<int> order(sizes.size());
+  for (size_t k = 0; k < order.size(); ++k) order[k] = static_cast<int>(k);
+  std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return sizes[a] > sizes[b]; });
+  std::vector<int> rank(sizes.size());
+  for (size_t k = 0; k < order.size(); ++k) rank[order[k]] = static_cast<int>(k);
+  for (int& l : label) l = rank[l];
+  *num_components = sizes.size();
+  return label;
+}
+
+// Pairs that would join the chunk's smaller match components to the largest one: for each image
+// of a smaller component, the images of the largest that share the most neighbours with it in
+// the whole graph (through images outside the chunk too), then the nearest by GPS.
+std::vector<std::pair<size_t, size_t>> BridgePairs(const std::vector<image_t>& members, const std::vector<int>& component,
+                                                   const ImageCollection& images, const ProximityGraph& graph,
+                                                   const std::unordered_set<uint64_t>& tried, int per_image) {
+  std::vector<std::pair<size_t, size_t>> out;
+  const auto neighbours = [&](image_t image) {
+    std::unordered_set<image_t> set;
+    for (uint32_t e : graph.IncidentEdges(image)) {
+      const ProximityEdge& edge = graph.edges()[e];
+      set.insert(edge.image_id1 == image ? edge.image_id2 : edge.image_id1);
+    }
+    return set;
+  };
+  std::vector<std::unordered_set<image_t>> neighbour_sets(members.size());
+  for (size_t k = 0; k < members.size(); ++k) neighbour_sets[k] = neighbours(members[k]);
+  std::optional<EnuFrame> enu;
+  for (image_t id : members) {
+    if (const auto& gps = images.Image(id).gps) {
+      enu.emplace(Eigen::Vector3d(gps->latitude, gps->longitude, gps->altitude));
+      break;
+    }
+  }
+  const auto position = [&](size_t k) -> std::optional<Eigen::Vector3d> {
+    const auto& gps = images.Image(members[k]).gps;
+    if (!enu || !gps) return std::nullopt;
+    return enu->EnuFromGeodetic(Eigen::Vector3d(gps->latitude, gps->longitude, gps->altitude));
+  };
+  for (size_t c = 0; c < members.size(); ++c) {
+    if (component[c] == 0) continue;
+    std::vector<std::tuple<int, double, size_t>> ranked;  // (-common neighbours, distance, image)
+    const auto pc = position(c);
+    for (size_t m = 0; m < members.size(); ++m) {
+      if (component[m] != 0 || tried.count(PairKey(members[c], members[m])) != 0) continue;
+      int common = 0;
+      for (image_t n : neighbour_sets[c]) common += neighbour_sets[m].count(n) != 0 ? 1 : 0;
+      const auto pm = position(m);
+      const double distance = pc && pm ? (*pc - *pm).norm() : std::numeric_limits<double>::infinity();
+      if (common == 0 && !std::isfinite(distance)) continue;
+      ranked.emplace_back(-common, distance, m);
+    }
+    std::sort(ranked.begin(), ranked.end());
+    for (size_t k = 0; k < ranked.size() && k < static_cast<size_t>(per_image); ++k) {
+      out.emplace_back(std::min(c, std::get<2>(ranked[k])), std::max(c, std::get<2>(ranked[k])));
+    }
+  }
+  std::sort(out.begin(), out.end());
+  out.erase(std::unique(out.begin(), out.end()), out.end());
+  return out;
+}
+
 }  // namespace
 
 void ClassicalBackboneOptions::Check() const {
@@ -68,6 +162,7 @@ void ClassicalBackboneOptions::Check() const {
   G3AR_CHECK_ARG(default_focal_factor > 0, "default_focal_factor must be positive, got {}", default_focal_factor);
   G3AR_CHECK_ARG(min_common_neighbours >= 1, "min_common_neighbours must be >= 1, got {}", min_common_neighbours);
   G3AR_CHECK_ARG(max_new_pairs_per_image >= 0, "max_new_pairs_per_image must be >= 0");
+  G3AR_CHECK_ARG(bridge_pairs_per_image >= 0, "bridge_pairs_per_image must be >= 0");
   G3AR_CHECK_ARG(confidence_error_px > 0, "confidence_error_px must be positive, got {}", confidence_error_px);
 }
 
@@ -137,6 +232,26 @@ ChunkPrediction ClassicalBackbone::Predict(const ImageCollection& images, const 
       if (!result.verified) continue;
       ++report.new_pairs_verified;
       pairs.push_back({static_cast<image_t>(a), static_cast<image_t>(b), std::move(result.inliers)});
+    }
+  }
+  // Images that no match ties to the largest group (a chunk's partition need not be connected
+  // inside the chunk): verify pairs that would bridge them, once.
+  if (options_.bridge_pairs_per_image > 0) {
+    size_t num_components = 0;
+    const std::vector<int> component = MatchComponents(members.size(), pairs, &num_components);
+    if (num_components > 1) {
+      std::unordered_set<uint64_t> tried = tried_pairs_;
+      for (const PairMatches& pair : pairs) tried.insert(PairKey(members[pair.image_id1], members[pair.image_id2]));
+      for (const auto& [a, b] :
+           BridgePairs(members, component, images, graph_.graph, tried, options_.bridge_pairs_per_image)) {
+        ++report.new_pairs_tried;
+        VerificationResult result = VerifyPair(features[a], features[b], matcher_, options_.verification);
+        if (!result.verified) continue;
+        ++report.new_pairs_verified;
+        ++report.bridge_pairs;
+        pairs.push_back({static_cast<image_t>(a), static_cast<image_t>(b), std::move(result.inliers)});
+      }
+      report.match_components = num_components;
     }
   }
   report.seconds_verification = Seconds(verify_start);

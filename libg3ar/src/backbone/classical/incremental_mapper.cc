@@ -581,6 +581,20 @@ class Mapper {
   }
 
   MapperResult Finish() {
+    for (size_t i = 0; i < images_.size(); ++i) {
+      if (!registered_[i]) {
+        size_t tracks = 0;
+        for (int32_t t : track_of_[i]) tracks += t >= 0 ? 1 : 0;
+        std::string partners;
+        for (const PairMatches& pair : pairs_) {
+          if (pair.image_id1 != i && pair.image_id2 != i) continue;
+          const size_t other = pair.image_id1 == i ? pair.image_id2 : pair.image_id1;
+          partners += fmt::format(" {}{}:{}", other, registered_[other] ? "R" : "", pair.matches.size());
+        }
+        LogDebug("classical: image {} not registered: {} keypoints in tracks, {} see points, last failed with {}; pairs{}", i,
+                 tracks, Correspondences(i), failed_at_[i], partners);
+      }
+    }
     result_.cameras = cameras_;
     result_.registered = registered_;
     result_.cam_from_world = poses_;
