@@ -240,6 +240,7 @@ void BindClassicalBackbone(py::module_& m) {
       .def_readwrite("max_reprojection_error_px", &MapperOptions::max_reprojection_error_px)
       .def_readwrite("min_triangulation_angle_deg", &MapperOptions::min_triangulation_angle_deg)
       .def_readwrite("min_image_observations", &MapperOptions::min_image_observations)
+      .def_readwrite("min_image_inlier_ratio", &MapperOptions::min_image_inlier_ratio)
       .def_readwrite("local_ba_images", &MapperOptions::local_ba_images)
       .def_readwrite("local_ba_iterations", &MapperOptions::local_ba_iterations)
       .def_readwrite("global_ba_growth", &MapperOptions::global_ba_growth)
@@ -248,6 +249,7 @@ void BindClassicalBackbone(py::module_& m) {
       .def_readwrite("final_ba_iterations", &MapperOptions::final_ba_iterations)
       .def_readwrite("final_ba_tolerance", &MapperOptions::final_ba_tolerance)
       .def_readwrite("ba_max_points", &MapperOptions::ba_max_points)
+      .def_readwrite("intermediate_ba_max_points", &MapperOptions::intermediate_ba_max_points)
       .def_readwrite("bundle_adjustment", &MapperOptions::bundle_adjustment)
       .def_readwrite("estimate_unknown_focal", &MapperOptions::estimate_unknown_focal)
       .def("check", &MapperOptions::Check);

@@ -8,6 +8,7 @@
 // every chunk (but the last) has exactly N images.
 // Feature extraction and the graph are timed apart (they belong to the graph stage); both are
 // kept in the work folder and reused by the next run on the same dataset.
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstring>
@@ -62,6 +63,14 @@ int main(int argc, char** argv) {
       backbone_options.min_common_neighbours = std::stoi(argv[++i]);
     } else if (std::strcmp(argv[i], "--new-pairs") == 0 && i + 1 < argc) {
       backbone_options.max_new_pairs_per_image = std::stoi(argv[++i]);
+    } else if (std::strcmp(argv[i], "--pnp-ratio") == 0 && i + 1 < argc) {
+      backbone_options.mapper.min_pnp_inlier_ratio = std::stod(argv[++i]);
+    } else if (std::strcmp(argv[i], "--ransac-px") == 0 && i + 1 < argc) {
+      backbone_options.mapper.ransac_error_px = std::stod(argv[++i]);
+    } else if (std::strcmp(argv[i], "--min-angle") == 0 && i + 1 < argc) {
+      backbone_options.mapper.min_triangulation_angle_deg = std::stod(argv[++i]);
+    } else if (std::strcmp(argv[i], "--no-k1") == 0) {
+      backbone_options.mapper.bundle_adjustment.refine_distortion = false;
     } else if (std::strcmp(argv[i], "--no-new-pairs") == 0) {
       backbone_options.verify_new_pairs = false;
     } else if (std::strcmp(argv[i], "--work") == 0 && i + 1 < argc) {
@@ -154,8 +163,12 @@ int main(int argc, char** argv) {
         for (const RegisteredImage& image : estimate.images) {
           const Eigen::Quaterniond aligned = image.cam_from_world.rotation * align.rotation.inverse();
           const double error = aligned.angularDistance(truth[image.image_id].cam_from_world.rotation) * 180 / M_PI;
-          if (error > 2.0) std::printf("      image %u (%s) off by %.1f deg\n", image.image_id,
-                                       images.Image(image.image_id).name.c_str(), error);
+          if (error > 2.0) {
+            const auto local = std::find(chunk.members.begin(), chunk.members.end(), image.image_id) - chunk.members.begin();
+            std::printf("      image %u (%s, chunk index %zd) off by %.1f deg, %zu samples\n", image.image_id,
+                        images.Image(image.image_id).name.c_str(), local, error,
+                        prediction.FindImage(image.image_id)->keypoints.size());
+          }
         }
       }
       rotation = fmt::format("{:.3f}", evaluation.rotation_error_mean_deg);
@@ -167,6 +180,7 @@ int main(int argc, char** argv) {
                 report.points, report.mean_reprojection_error_px,
                 report.cameras.empty() ? 0.0 : report.cameras.front().fx, rotation.c_str(), rotation_max.c_str(),
                 ate.c_str());
+    if (!report.cameras.empty()) std::printf("      camera 0: f %.1f, k1 %.5f\n", report.cameras[0].fx, report.cameras[0].k1);
     std::printf("      time: features %.2f s, new pairs %.2f s, mapping %.2f s; %zu tracks, %zu observations\n",
                 report.seconds_features, report.seconds_verification, report.seconds_mapping, report.tracks,
                 report.observations);

@@ -32,7 +32,7 @@ struct ClassicalBackboneOptions {
   // with the most common neighbours first); they add tracks the graph's sparser edges miss.
   bool verify_new_pairs = true;
   int min_common_neighbours = 2;
-  int max_new_pairs_per_image = 4;
+  int max_new_pairs_per_image = 2;
   // Images of the chunk that no match ties to its largest group (a partition need not be
   // connected inside its chunk) get up to this many bridge pairs verified: the images of the
   // largest group sharing the most graph neighbours with them (outside the chunk too), then the

@@ -84,6 +84,7 @@ class Mapper {
     const size_t n = images.size();
     registered_.assign(n, false);
     poses_.assign(n, Rigid3d());
+    centers_.assign(n, Eigen::Vector3d::Zero());
     failed_at_.assign(n, 0);
     track_of_.resize(n);
     normalized_.resize(n);
@@ -91,7 +92,14 @@ class Mapper {
       track_of_[i].assign(images[i].keypoints.size(), -1);
       Normalize(i);
     }
-    for (auto& elements : BuildTracks(pairs)) {
+    TrackStats track_stats;
+    std::vector<std::vector<TrackElement>> built = BuildTracks(pairs, 2, &track_stats);
+    size_t longest = 0;
+    for (const auto& elements : built) longest = std::max(longest, elements.size());
+    LogDebug("classical: {} tracks from {} observations ({} inconsistent, {} observations dropped), longest {}",
+             track_stats.tracks, track_stats.observations, track_stats.inconsistent_tracks,
+             track_stats.dropped_observations, longest);
+    for (auto& elements : built) {
       TrackState track;
       track.inlier.assign(elements.size(), 0);
       track.elements = std::move(elements);
@@ -111,14 +119,18 @@ class Mapper {
       result_.seconds_registration += Seconds(register_start);
       if (!added) break;
       if (num_registered_ >= options_.global_ba_growth * last_global) {
-        GlobalAdjust(options_.global_ba_iterations, options_.global_ba_tolerance);
+        GlobalAdjust(options_.global_ba_iterations, options_.global_ba_tolerance, options_.intermediate_ba_max_points);
+        DropWeakImages();
         RetriangulateAll();
         last_global = num_registered_;
       }
     }
-    GlobalAdjust(options_.final_ba_iterations, options_.final_ba_tolerance);
+    GlobalAdjust(options_.final_ba_iterations, options_.final_ba_tolerance, options_.ba_max_points);
     RetriangulateAll();
-    DropWeakImages();
+    if (DropWeakImages() > 0) {  // the points those images held up are adjusted again without them
+      GlobalAdjust(options_.global_ba_iterations, options_.global_ba_tolerance, options_.intermediate_ba_max_points);
+      DropWeakImages();
+    }
     return Finish();
   }
 
@@ -139,21 +151,29 @@ class Mapper {
     return (cameras_[images_[image].camera].ImgFromCam(p) - images_[image].keypoints[keypoint]).norm();
   }
 
-  Eigen::Vector3d Center(size_t image) const { return poses_[image].Inverse().translation; }
+  const Eigen::Vector3d& Center(size_t image) const { return centers_[image]; }
+  void UpdateCenter(size_t image) { centers_[image] = poses_[image].Inverse().translation; }
+  void UpdateCenters() {
+    for (size_t i = 0; i < images_.size(); ++i) UpdateCenter(i);
+  }
 
+  // Largest angle between two rays from the cameras to the point (the first 12 against all).
   double MaxAngle(const Eigen::Vector3d& point, const std::vector<size_t>& image_list) const {
-    double best = 0;
-    const size_t m = std::min<size_t>(image_list.size(), 12);
+    thread_local std::vector<Eigen::Vector3d> rays;
+    rays.clear();
+    for (size_t image : image_list) rays.push_back((point - Center(image)).normalized());
+    double min_cos = 1.0;
+    const size_t m = std::min<size_t>(rays.size(), 12);
     for (size_t a = 0; a < m; ++a) {
-      for (size_t b = a + 1; b < image_list.size(); ++b) {
-        best = std::max(best, RayAngle(point, Center(image_list[a]), Center(image_list[b])));
-      }
+      for (size_t b = a + 1; b < rays.size(); ++b) min_cos = std::min(min_cos, rays[a].dot(rays[b]));
     }
-    return best * kDegrees;
+    return std::acos(std::clamp(min_cos, -1.0, 1.0)) * kDegrees;
   }
 
   // (Re)triangulates a track from its observations in registered images; false when it does
-  // not give a point within the error and angle limits (the track is then untriangulated).
+  // not give a point within the error and angle limits (the track is then left as it was). With
+  // three or more views the point comes from the pair of views that most others agree with (a
+  // wrong match in a track must not pull the point towards itself), then from all that agree.
   bool Triangulate(size_t t) {
     TrackState& track = tracks_[t];
     std::vector<size_t> use;
@@ -161,38 +181,64 @@ class Mapper {
       if (registered_[track.elements[e].image_id]) use.push_back(e);
     }
     if (use.size() < 2) return false;
-    for (int round = 0; round < 2; ++round) {
+    const auto solve = [&](const std::vector<size_t>& subset) {
       std::vector<Matrix3x4d> poses;
       std::vector<Eigen::Vector2d> rays;
-      for (size_t e : use) {
+      for (size_t e : subset) {
         const TrackElement& element = track.elements[e];
         poses.push_back(poses_[element.image_id].ToMatrix3x4());
         rays.push_back(normalized_[element.image_id][element.keypoint]);
       }
-      const Eigen::Vector3d X = TriangulateDlt(poses, rays);
-      if (!X.allFinite()) return false;
+      return TriangulateDlt(poses, rays);
+    };
+    const auto agreeing = [&](const Eigen::Vector3d& X) {
       std::vector<size_t> good;
-      for (size_t e = 0; e < track.elements.size(); ++e) {
+      for (size_t e : use) {
         const TrackElement& element = track.elements[e];
-        if (registered_[element.image_id] &&
-            Error(element.image_id, element.keypoint, X) <= options_.max_reprojection_error_px) {
-          good.push_back(e);
+        if (Error(element.image_id, element.keypoint, X) <= options_.max_reprojection_error_px) good.push_back(e);
+      }
+      return good;
+    };
+    std::vector<size_t> best;
+    if (use.size() == 2) {
+      const Eigen::Vector3d X = solve(use);
+      if (X.allFinite()) best = agreeing(X);
+    } else {
+      // All pairs of up to 10 views, else 45 pairs spread over the track.
+      std::vector<std::pair<size_t, size_t>> candidates;
+      const size_t m = use.size();
+      if (m <= 10) {
+        for (size_t a = 0; a < m; ++a) {
+          for (size_t b = a + 1; b < m; ++b) candidates.emplace_back(a, b);
+        }
+      } else {
+        for (size_t k = 0; k < 45; ++k) {
+          const size_t a = (k * 7) % m, b = (a + 1 + (k * 13) % (m - 1)) % m;
+          candidates.emplace_back(std::min(a, b), std::max(a, b));
         }
       }
-      if (good.size() < 2) return false;
-      if (good.size() == use.size() || round == 1) {
-        std::vector<size_t> image_list;
-        for (size_t e : good) image_list.push_back(track.elements[e].image_id);
-        if (MaxAngle(X, image_list) < options_.min_triangulation_angle_deg) return false;
-        std::fill(track.inlier.begin(), track.inlier.end(), 0);
-        for (size_t e : good) track.inlier[e] = 1;
-        track.position = X;
-        track.triangulated = true;
-        return true;
+      for (const auto& [a, b] : candidates) {
+        if (a == b) continue;
+        const Eigen::Vector3d X = solve({use[a], use[b]});
+        if (!X.allFinite()) continue;
+        std::vector<size_t> good = agreeing(X);
+        if (good.size() > best.size()) best = std::move(good);
+        if (best.size() == m) break;
       }
-      use = good;
     }
-    return false;
+    if (best.size() < 2) return false;
+    Eigen::Vector3d X = solve(best);
+    if (!X.allFinite()) return false;
+    std::vector<size_t> good = agreeing(X);
+    if (good.size() < 2) return false;
+    std::vector<size_t> image_list;
+    for (size_t e : good) image_list.push_back(track.elements[e].image_id);
+    if (MaxAngle(X, image_list) < options_.min_triangulation_angle_deg) return false;
+    std::fill(track.inlier.begin(), track.inlier.end(), 0);
+    for (size_t e : good) track.inlier[e] = 1;
+    track.position = X;
+    track.triangulated = true;
+    return true;
   }
 
   // Keeps the observations of a triangulated track that are within the error limit (completing
@@ -212,6 +258,28 @@ class Mapper {
       track.triangulated = false;
       std::fill(track.inlier.begin(), track.inlier.end(), 0);
     }
+  }
+
+  // A point that some registered views of its track disagree with (it was triangulated from a
+  // few views, later ones see it elsewhere) is triangulated again from the consensus of all its
+  // views, and kept when more of them agree.
+  void Reconsider(size_t t) {
+    TrackState& track = tracks_[t];
+    if (!track.triangulated) return;
+    size_t registered = 0, inliers = 0;
+    for (size_t e = 0; e < track.elements.size(); ++e) {
+      registered += registered_[track.elements[e].image_id] ? 1 : 0;
+      inliers += track.inlier[e];
+    }
+    if (inliers == registered) return;
+    const TrackState before = track;
+    if (!Triangulate(t)) {
+      track = before;
+      return;
+    }
+    size_t after = 0;
+    for (uint8_t inlier : track.inlier) after += inlier;
+    if (after <= inliers) track = before;
   }
 
   void RetriangulateAll() {
@@ -336,10 +404,12 @@ class Mapper {
       num_registered_ = 2;
       poses_[i] = Rigid3d();
       poses_[j] = pose;
+      UpdateCenter(i);
+      UpdateCenter(j);
       result_.init_image1 = static_cast<int>(i);
       result_.init_image2 = static_cast<int>(j);
       for (size_t t = 0; t < tracks_.size(); ++t) Triangulate(t);
-      GlobalAdjust(options_.global_ba_iterations, options_.global_ba_tolerance);
+      GlobalAdjust(options_.global_ba_iterations, options_.global_ba_tolerance, options_.intermediate_ba_max_points);
       RetriangulateAll();
       size_t points = 0;
       for (const TrackState& track : tracks_) points += track.triangulated ? 1 : 0;
@@ -407,36 +477,53 @@ class Mapper {
     bool ok = false;
     try {
       ok = cv::solvePnPRansac(object, rays, K, cv::noArray(), rvec, tvec, false, 1000, static_cast<float>(threshold),
-                              0.9999, inliers, cv::SOLVEPNP_EPNP);
+                              0.9999, inliers, cv::SOLVEPNP_AP3P);
     } catch (const cv::Exception&) {
       ok = false;
     }
-    if (!ok || inliers.size() < static_cast<size_t>(options_.min_pnp_inliers) ||
-        inliers.size() < options_.min_pnp_inlier_ratio * object.size()) {
-      return false;
-    }
+    if (!ok || inliers.size() < static_cast<size_t>(options_.min_pnp_inliers)) return false;
+    // OpenCV re-solves the consensus set with EPnP, which breaks down on (near-)planar points such
+    // as flat terrain: solve it again with SQPnP (globally optimal, planar or not), refine, and
+    // count the inliers of that pose over every correspondence.
     std::vector<cv::Point3d> object_inliers;
     std::vector<cv::Point2d> ray_inliers;
     for (int m : inliers) {
       object_inliers.push_back(object[m]);
       ray_inliers.push_back(rays[m]);
     }
-    cv::solvePnPRefineLM(object_inliers, ray_inliers, K, cv::noArray(), rvec, tvec);
+    try {
+      cv::solvePnP(object_inliers, ray_inliers, K, cv::noArray(), rvec, tvec, false, cv::SOLVEPNP_SQPNP);
+      cv::solvePnPRefineLM(object_inliers, ray_inliers, K, cv::noArray(), rvec, tvec);
+    } catch (const cv::Exception&) {
+      return false;
+    }
     cv::Mat R;
     cv::Rodrigues(rvec, R);
     Eigen::Matrix3d rotation;
     for (int r = 0; r < 3; ++r) {
       for (int c = 0; c < 3; ++c) rotation(r, c) = R.at<double>(r, c);
     }
-    poses_[image] = Rigid3d(Eigen::Quaterniond(rotation),
-                            Eigen::Vector3d(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2)));
+    const Rigid3d pose(Eigen::Quaterniond(rotation),
+                       Eigen::Vector3d(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2)));
+    size_t count = 0;
+    for (size_t m = 0; m < object.size(); ++m) {
+      const Eigen::Vector3d p = pose * Eigen::Vector3d(object[m].x, object[m].y, object[m].z);
+      if (p.z() > 0 && (p.head<2>() / p.z() - Eigen::Vector2d(rays[m].x, rays[m].y)).norm() <= threshold) ++count;
+    }
+    if (count < static_cast<size_t>(options_.min_pnp_inliers) || count < options_.min_pnp_inlier_ratio * object.size()) {
+      return false;
+    }
+    poses_[image] = pose;
     if (!poses_[image].translation.allFinite() || !poses_[image].rotation.coeffs().allFinite()) return false;
+    UpdateCenter(image);
+    LogDebug("classical: image {} registered from {} of {} correspondences", image, count, object.size());
     registered_[image] = true;
     ++num_registered_;
     for (int32_t t : track_of_[image]) {
       if (t < 0) continue;
       if (tracks_[t].triangulated) {
         Filter(t);
+        Reconsider(t);
       } else {
         Triangulate(t);
       }
@@ -481,22 +568,23 @@ class Mapper {
              summary.final_rmse_px);
     if (!summary.usable) G3AR_THROW_RUNTIME("bundle adjustment failed numerically ({} residuals)", summary.residuals);
     for (size_t p = 0; p < point_tracks.size(); ++p) tracks_[point_tracks[p]].position = positions[p];
+    UpdateCenters();
   }
 
-  void GlobalAdjust(int iterations, double tolerance) {
+  void GlobalAdjust(int iterations, double tolerance, size_t max_points) {
     std::vector<size_t> point_tracks, rest;
     for (size_t t = 0; t < tracks_.size(); ++t) {
       if (tracks_[t].triangulated) point_tracks.push_back(t);
     }
-    if (options_.ba_max_points > 0 && point_tracks.size() > options_.ba_max_points) {
+    if (max_points > 0 && point_tracks.size() > max_points) {
       std::vector<size_t> length(tracks_.size(), 0);
       for (size_t t : point_tracks) {
         for (uint8_t inlier : tracks_[t].inlier) length[t] += inlier;
       }
       std::stable_sort(point_tracks.begin(), point_tracks.end(),
                        [&](size_t a, size_t b) { return length[a] > length[b]; });
-      rest.assign(point_tracks.begin() + options_.ba_max_points, point_tracks.end());
-      point_tracks.resize(options_.ba_max_points);
+      rest.assign(point_tracks.begin() + max_points, point_tracks.end());
+      point_tracks.resize(max_points);
     }
     BundleAdjustmentGauge gauge;
     gauge.constant_poses = {static_cast<uint32_t>(result_.init_image1)};
@@ -504,7 +592,10 @@ class Mapper {
     Adjust(point_tracks, gauge, iterations, tolerance);
     ++result_.global_adjustments;
     for (size_t i = 0; i < images_.size(); ++i) Normalize(i);
-    for (size_t t : point_tracks) Filter(t);
+    for (size_t t : point_tracks) {
+      Filter(t);
+      Reconsider(t);
+    }
     for (size_t t : rest) {
       if (!Triangulate(t)) {
         tracks_[t].triangulated = false;
@@ -534,17 +625,14 @@ class Mapper {
     }
     std::vector<uint8_t> is_variable(images_.size(), 0);
     for (uint32_t i : variable) is_variable[i] = 1;
+    // The points the new image sees (each once): they tie it to its neighbours.
     std::vector<size_t> point_tracks;
-    for (size_t t = 0; t < tracks_.size(); ++t) {
-      const TrackState& track = tracks_[t];
-      if (!track.triangulated) continue;
-      for (size_t e = 0; e < track.elements.size(); ++e) {
-        if (track.inlier[e] && is_variable[track.elements[e].image_id]) {
-          point_tracks.push_back(t);
-          break;
-        }
-      }
+    for (uint32_t k = 0; k < track_of_[image].size(); ++k) {
+      const int32_t t = track_of_[image][k];
+      if (t >= 0 && tracks_[t].triangulated) point_tracks.push_back(static_cast<size_t>(t));
     }
+    std::sort(point_tracks.begin(), point_tracks.end());
+    point_tracks.erase(std::unique(point_tracks.begin(), point_tracks.end()), point_tracks.end());
     BundleAdjustmentGauge gauge;
     gauge.variable_poses = variable;
     gauge.constant_intrinsics = true;
@@ -556,8 +644,11 @@ class Mapper {
     for (size_t t : point_tracks) Filter(t);
   }
 
-  // Images left with too few observations lose their registration.
-  void DropWeakImages() {
+  // Images left with too few observations, or keeping too small a share of the points they see
+  // (a pose that fits a look-alike part of the model: healthy images keep > 95% of theirs), lose
+  // their registration; returns how many did.
+  size_t DropWeakImages() {
+    size_t total = 0;
     bool dropped = true;
     while (dropped) {
       dropped = false;
@@ -567,17 +658,25 @@ class Mapper {
         for (size_t e = 0; e < track.elements.size(); ++e) count[track.elements[e].image_id] += track.inlier[e];
       }
       for (size_t i = 0; i < images_.size(); ++i) {
-        if (registered_[i] && count[i] < static_cast<size_t>(options_.min_image_observations) &&
-            static_cast<int>(i) != result_.init_image1) {
+        if (!registered_[i] || static_cast<int>(i) == result_.init_image1 || static_cast<int>(i) == result_.init_image2) {
+          continue;
+        }
+        const size_t seen = Correspondences(i);
+        if (count[i] < static_cast<size_t>(options_.min_image_observations) ||
+            count[i] < options_.min_image_inlier_ratio * seen) {
+          LogDebug("classical: image {} unregistered: keeps {} of the {} points it sees", i, count[i], seen);
           registered_[i] = false;
+          failed_at_[i] = seen;
           --num_registered_;
           dropped = true;
+          ++total;
         }
       }
       if (dropped) {
         for (size_t t = 0; t < tracks_.size(); ++t) Filter(t);
       }
     }
+    return total;
   }
 
   MapperResult Finish() {
@@ -635,6 +734,7 @@ class Mapper {
   std::vector<std::vector<Eigen::Vector2d>> normalized_;
   std::vector<bool> registered_;
   std::vector<Rigid3d> poses_;
+  std::vector<Eigen::Vector3d> centers_;  // camera centres of poses_
   std::vector<size_t> failed_at_;
   size_t num_registered_ = 0;
   MapperResult result_;
@@ -651,6 +751,7 @@ void MapperOptions::Check() const {
   G3AR_CHECK_ARG(ransac_error_px > 0 && max_reprojection_error_px > 0, "error thresholds must be positive");
   G3AR_CHECK_ARG(min_triangulation_angle_deg >= 0, "min_triangulation_angle_deg must be >= 0");
   G3AR_CHECK_ARG(min_image_observations >= 0, "min_image_observations must be >= 0");
+  G3AR_CHECK_ARG(min_image_inlier_ratio >= 0 && min_image_inlier_ratio <= 1, "min_image_inlier_ratio must be in [0, 1]");
   G3AR_CHECK_ARG(local_ba_images >= 0 && local_ba_iterations >= 1, "local adjustment sizes must be >= 0 / positive");
   G3AR_CHECK_ARG(global_ba_growth > 1, "global_ba_growth must be > 1, got {}", global_ba_growth);
   G3AR_CHECK_ARG(global_ba_iterations >= 1 && final_ba_iterations >= 1, "adjustment iterations must be positive");

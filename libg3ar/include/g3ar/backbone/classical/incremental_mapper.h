@@ -43,11 +43,14 @@ struct MapperOptions {
   // Observations with a larger reprojection error are dropped; points whose rays meet at less
   // than min_triangulation_angle_deg are not kept.
   double max_reprojection_error_px = 4.0;
-  double min_triangulation_angle_deg = 1.5;
-  // An image keeps its registration only with this many observations after the final adjustment.
+  double min_triangulation_angle_deg = 4.0;
+  // An image keeps its registration (checked after every global adjustment) only with this many
+  // observations and this share of the triangulated points its keypoints see: a pose that fits a
+  // look-alike part of the model keeps about half, a right one more than 95% (synthetic small).
   int min_image_observations = 15;
+  double min_image_inlier_ratio = 0.6;
   // Local adjustment after each registration: the new image and its best-connected registered
-  // neighbours, the points they see (others fixed); 0 images: none.
+  // neighbours, over the points the new image sees (other poses fixed); 0 images: none.
   int local_ba_images = 3;
   int local_ba_iterations = 5;
   // Global adjustment whenever the registered images have grown by this factor, and at the end.
@@ -58,10 +61,11 @@ struct MapperOptions {
   double global_ba_tolerance = 1e-4;
   int final_ba_iterations = 40;
   double final_ba_tolerance = 1e-5;
-  // Global adjustments use at most this many points, the longest tracks (which tie the most
-  // images together); the others are re-triangulated from the adjusted cameras afterwards.
-  // 0: all points.
+  // Global adjustments use at most this many points (intermediate ones fewer), the longest tracks
+  // (which tie the most images together); the others are re-triangulated from the adjusted
+  // cameras afterwards. 0: all points.
   size_t ba_max_points = 15000;
+  size_t intermediate_ba_max_points = 6000;
   BundleAdjustmentOptions bundle_adjustment;
   // Re-estimate the focal length of cameras without a focal prior from the initial pair.
   bool estimate_unknown_focal = true;
