@@ -350,10 +350,21 @@ TEST_CASE("the classical backbone reports a chunk without matches as a failure")
   graph.graph = ProximityGraph(images.NumImages());
   ClassicalBackboneOptions options;
   options.verify_new_pairs = false;
+  options.bridge_pairs_per_image = 0;
   ClassicalBackbone backbone(store, matcher, graph, options);
   Chunk chunk;
   chunk.chunk_id = 0;
   chunk.members = {0, 1, 2};
   chunk.core_images = chunk.members;
   REQUIRE_THROWS_WITH(backbone.Predict(images, chunk), Catch::Contains("chunk 0") && Catch::Contains("no initial pair"));
+  // With bridging, the three unconnected neighbours are verified against each other (GPS
+  // nearest) and the chunk is reconstructed.
+  options.bridge_pairs_per_image = 3;
+  options.mapper.min_init_inliers = 50;
+  ClassicalBackbone bridging(store, matcher, graph, options);
+  const ChunkPrediction prediction = bridging.Predict(images, chunk);
+  CAPTURE(bridging.last_report().match_components, bridging.last_report().bridge_pairs);
+  REQUIRE(bridging.last_report().match_components == 3);
+  REQUIRE(bridging.last_report().bridge_pairs >= 2);
+  REQUIRE(prediction.NumRegistered() == 3);
 }
