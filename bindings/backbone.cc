@@ -261,6 +261,7 @@ void BindClassicalBackbone(py::module_& m) {
       .def_readwrite("verify_new_pairs", &ClassicalBackboneOptions::verify_new_pairs)
       .def_readwrite("min_common_neighbours", &ClassicalBackboneOptions::min_common_neighbours)
       .def_readwrite("max_new_pairs_per_image", &ClassicalBackboneOptions::max_new_pairs_per_image)
+      .def_readwrite("bridge_pairs_per_image", &ClassicalBackboneOptions::bridge_pairs_per_image)
       .def_readwrite("verification", &ClassicalBackboneOptions::verification)
       .def_readwrite("confidence_error_px", &ClassicalBackboneOptions::confidence_error_px)
       .def("check", &ClassicalBackboneOptions::Check);
@@ -273,6 +274,8 @@ void BindClassicalBackbone(py::module_& m) {
       .def_readonly("graph_pairs", &ClassicalChunkReport::graph_pairs)
       .def_readonly("new_pairs_tried", &ClassicalChunkReport::new_pairs_tried)
       .def_readonly("new_pairs_verified", &ClassicalChunkReport::new_pairs_verified)
+      .def_readonly("match_components", &ClassicalChunkReport::match_components)
+      .def_readonly("bridge_pairs", &ClassicalChunkReport::bridge_pairs)
       .def_readonly("tracks", &ClassicalChunkReport::tracks)
       .def_readonly("points", &ClassicalChunkReport::points)
       .def_readonly("observations", &ClassicalChunkReport::observations)

@@ -147,6 +147,9 @@ void BindFeatures(py::module_& m) {
   m.def("build_proximity_graph", &BuildProximityGraph, py::arg("images"), py::arg("store"), py::arg("matcher"),
         py::arg("retriever") = nullptr, py::arg_v("options", GraphBuilderOptions(), "GraphBuilderOptions()"),
         py::call_guard<py::gil_scoped_release>());
+  m.def("save_graph_build_result", &SaveGraphBuildResult, py::arg("result"), py::arg("folder"),
+        "Writes FOLDER/graph.g3g and FOLDER/matches.g3m.");
+  m.def("load_graph_build_result", &LoadGraphBuildResult, py::arg("folder"));
 }
 
 }  // namespace g3ar::bindings

@@ -17,7 +17,10 @@ def test_classical_backbone_on_a_rendered_flight(tmp_path):
     images = g3ar.ImageCollection.from_dataset(tmp_path / "ds")
     matcher = g3ar.SiftMatcher()
     store = g3ar.FeatureStore(tmp_path / "features", matcher)
-    graph = g3ar.build_proximity_graph(images, store, matcher, g3ar.GpsRetriever())
+    built = g3ar.build_proximity_graph(images, store, matcher, g3ar.GpsRetriever())
+    g3ar.save_graph_build_result(built, tmp_path / "graph")
+    graph = g3ar.load_graph_build_result(tmp_path / "graph")  # what a later stage reads
+    assert graph.graph.num_edges == built.graph.num_edges and len(graph.attempts) == len(built.attempts)
     chunk = g3ar.Chunk()
     chunk.chunk_id = 2
     chunk.members = list(range(len(images)))
@@ -48,9 +51,10 @@ def test_classical_backbone_on_a_rendered_flight(tmp_path):
     # Sparse samples index the stored features.
     image = next(p for p in prediction.images if p.registered)
     features = store.get(images, image.image_id)
-    assert not image.is_dense and len(image.keypoints) > 100
-    sample = image.keypoints[0]
-    assert np.linalg.norm(np.array([sample.u, sample.v]) - features.keypoints[sample.keypoint_id]) < 4.5
+    assert not image.is_dense and image.num_keypoints > 100
+    ids, uv = image.keypoint_ids, image.keypoint_uv
+    assert (np.linalg.norm(uv - features.keypoints[ids], axis=1) < 4.5).all()
+    assert ((image.keypoint_confidence > 0) & (image.keypoint_confidence <= 1)).all() and (image.keypoint_depth > 0).all()
 
 
 def test_classical_backbone_reports_a_chunk_it_cannot_reconstruct(tmp_path):
