@@ -251,6 +251,8 @@ void BindClassicalBackbone(py::module_& m) {
       .def_readwrite("ba_max_points", &MapperOptions::ba_max_points)
       .def_readwrite("intermediate_ba_max_points", &MapperOptions::intermediate_ba_max_points)
       .def_readwrite("bundle_adjustment", &MapperOptions::bundle_adjustment)
+      .def_readwrite("max_models", &MapperOptions::max_models)
+      .def_readwrite("min_model_fraction", &MapperOptions::min_model_fraction)
       .def_readwrite("estimate_unknown_focal", &MapperOptions::estimate_unknown_focal)
       .def("check", &MapperOptions::Check);
   MakeDataclass(mapper);

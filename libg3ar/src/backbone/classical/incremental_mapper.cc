@@ -57,9 +57,10 @@ struct TrackState {
 
 class Mapper {
  public:
+  // `no_init`: images an initial pair must not use (those of an earlier, smaller model).
   Mapper(const std::vector<MapperImage>& images, const std::vector<MapperCamera>& cameras,
-         const std::vector<PairMatches>& pairs, const MapperOptions& options)
-      : images_(images), pairs_(pairs), options_(options) {
+         const std::vector<PairMatches>& pairs, const MapperOptions& options, std::vector<bool> no_init)
+      : images_(images), pairs_(pairs), options_(options), no_init_(std::move(no_init)) {
     for (const MapperCamera& camera : cameras) {
       camera.camera.Check();
       cameras_.push_back(camera.camera);
@@ -376,6 +377,10 @@ class Mapper {
       if (pair.matches.size() < static_cast<size_t>(options_.min_init_inliers)) break;
       if (tried++ >= options_.max_init_pairs) break;
       const size_t i = pair.image_id1, j = pair.image_id2;
+      if (no_init_[i] || no_init_[j]) {
+        --tried;
+        continue;
+      }
       std::vector<uint32_t> k1, k2;
       for (const auto& [a, b] : pair.matches) {
         k1.push_back(a);
@@ -727,6 +732,7 @@ class Mapper {
   const std::vector<MapperImage>& images_;
   const std::vector<PairMatches>& pairs_;
   const MapperOptions& options_;
+  std::vector<bool> no_init_;
   std::vector<Camera> cameras_;
   std::vector<bool> focal_known_, focal_estimated_;
   std::vector<TrackState> tracks_;
@@ -756,6 +762,8 @@ void MapperOptions::Check() const {
   G3AR_CHECK_ARG(global_ba_growth > 1, "global_ba_growth must be > 1, got {}", global_ba_growth);
   G3AR_CHECK_ARG(global_ba_iterations >= 1 && final_ba_iterations >= 1, "adjustment iterations must be positive");
   G3AR_CHECK_ARG(global_ba_tolerance > 0 && final_ba_tolerance > 0, "adjustment tolerances must be positive");
+  G3AR_CHECK_ARG(max_models >= 1, "max_models must be >= 1, got {}", max_models);
+  G3AR_CHECK_ARG(min_model_fraction >= 0 && min_model_fraction <= 1, "min_model_fraction must be in [0, 1]");
   bundle_adjustment.Check();
 }
 
@@ -805,8 +813,34 @@ MapperResult ReconstructIncrementally(const std::vector<MapperImage>& images, co
                                       const std::vector<PairMatches>& pairs, const MapperOptions& options) {
   options.Check();
   G3AR_CHECK_ARG(!cameras.empty() || images.empty(), "images without cameras");
-  Mapper mapper(images, cameras, pairs, options);
-  return mapper.Run();
+  // A model that stops short (its initial pair sat in a weakly tied part of the chunk, e.g. two
+  // passes over the same ground) is grown again from a pair outside it; the largest model wins.
+  MapperResult best;
+  bool have = false;
+  std::vector<bool> no_init(images.size(), false);
+  for (int attempt = 0; attempt < options.max_models; ++attempt) {
+    MapperResult result;
+    try {
+      result = Mapper(images, cameras, pairs, options, no_init).Run();
+    } catch (const std::runtime_error& error) {
+      if (!have) throw;
+      LogDebug("classical: no further model: {}", error.what());
+      break;
+    }
+    LogDebug("classical: model {} registers {} of {} images", attempt, result.NumRegistered(), images.size());
+    if (!have || result.NumRegistered() > best.NumRegistered()) best = std::move(result);
+    have = true;
+    if (best.NumRegistered() >= options.min_model_fraction * images.size()) break;
+    for (size_t i = 0; i < images.size(); ++i) {
+      if (best.registered[i]) no_init[i] = true;
+    }
+    if (result.registered.size() == images.size()) {
+      for (size_t i = 0; i < images.size(); ++i) {
+        if (result.registered[i]) no_init[i] = true;
+      }
+    }
+  }
+  return best;
 }
 
 }  // namespace g3ar

@@ -67,6 +67,10 @@ struct MapperOptions {
   size_t ba_max_points = 15000;
   size_t intermediate_ba_max_points = 6000;
   BundleAdjustmentOptions bundle_adjustment;
+  // A model registering fewer than min_model_fraction of the images is grown again from an
+  // initial pair outside it, up to max_models times; the largest model is returned.
+  int max_models = 3;
+  double min_model_fraction = 0.8;
   // Re-estimate the focal length of cameras without a focal prior from the initial pair.
   bool estimate_unknown_focal = true;
   void Check() const;
