@@ -6,6 +6,7 @@
 
 #include <catch2/catch.hpp>
 
+#include "g3ar/backbone/chunk_scheduler.h"
 #include "g3ar/backbone/classical_backbone.h"
 #include "g3ar/eval/metrics.h"
 #include "g3ar/synth/survey.h"
@@ -332,6 +333,37 @@ TEST_CASE("the classical backbone reconstructs the rendered tiny survey") {
   }
   REQUIRE(samples == report.observations);
   REQUIRE(samples > 10000);
+  // Two overlapping chunks on two CPU workers (one backbone each, sharing store, matcher and
+  // graph): both reconstruct, and the images they share carry samples of the same keypoints, so
+  // the merge aligns them on exactly corresponding points.
+  Chunk first, second;
+  first.chunk_id = 0;
+  second.chunk_id = 1;
+  for (image_t i = 0; i < 40; ++i) first.members.push_back(i);
+  for (image_t i = 27; i < images.NumImages(); ++i) second.members.push_back(i);
+  first.core_images.assign(first.members.begin(), first.members.begin() + 34);
+  second.core_images.assign(second.members.begin() + 7, second.members.end());
+  ClassicalBackbone worker1(store, matcher, graph), worker2(store, matcher, graph);
+  const ChunkRunResult run = ChunkScheduler({&worker1, &worker2}).Run(images, {first, second});
+  REQUIRE(run.predictions.size() == 2);
+  REQUIRE(run.failed.empty());
+  const ChunkPrediction& a = run.predictions[0];  // chunk order
+  const ChunkPrediction& b = run.predictions[1];
+  REQUIRE((a.chunk_id == 0 && b.chunk_id == 1));
+  REQUIRE(a.NumRegistered() >= 38);
+  REQUIRE(b.NumRegistered() >= 38);
+  size_t shared = 0;
+  for (image_t i = 27; i < 40; ++i) {
+    const ImagePrediction *pa = a.FindImage(i), *pb = b.FindImage(i);
+    REQUIRE(pa != nullptr);
+    REQUIRE(pb != nullptr);
+    std::set<uint32_t> ids;
+    for (const KeypointSample& sample : pa->keypoints) ids.insert(sample.keypoint_id);
+    for (const KeypointSample& sample : pb->keypoints) shared += ids.count(sample.keypoint_id);
+  }
+  CAPTURE(shared);
+  REQUIRE(shared > 2000);
+
   // The prediction survives its file.
   prediction.Save(root / "chunk.pred");
   const ChunkPrediction loaded = ChunkPrediction::Load(root / "chunk.pred");
