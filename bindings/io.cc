@@ -1,9 +1,28 @@
+#include "g3ar/io/colmap_binary.h"
+#include "g3ar/io/colmap_text.h"
 #include "g3ar/io/ply.h"
 #include "helpers.h"
 
 namespace g3ar::bindings {
 
 void BindIo(py::module_& m) {
+  py::class_<ColmapImage> image(m, "ColmapImage", "One image of a COLMAP model (g3ar ids; written 1-based).");
+  image.def(py::init<>())
+      .def_readwrite("image_id", &ColmapImage::image_id)
+      .def_readwrite("camera_id", &ColmapImage::camera_id)
+      .def_readwrite("name", &ColmapImage::name)
+      .def_readwrite("cam_from_world", &ColmapImage::cam_from_world);
+  MakeDataclass(image);
+  m.def("write_colmap_text_model", &WriteColmapTextModel, py::arg("folder"), py::arg("cameras"), py::arg("images"));
+  m.def("write_colmap_binary_model", &WriteColmapBinaryModel, py::arg("folder"), py::arg("cameras"),
+        py::arg("images"));
+  m.def(
+      "read_colmap_binary_model",
+      [](const std::filesystem::path& folder) {
+        ColmapModel model = ReadColmapBinaryModel(folder);
+        return py::make_tuple(model.cameras, model.images, model.num_points);
+      },
+      py::arg("folder"), "(cameras, images, number of points) of a COLMAP binary model");
   m.def("read_ply",
         [](const std::filesystem::path& path) {
           const PointCloud cloud = ReadPly(path);

@@ -19,6 +19,8 @@ python_packages=(
   "torch>=2.7"
   # ray: chunk inference spread over a cluster (g3ar.backbones.ray_scheduler), tested on a local instance.
   "ray>=2.9"
+  # pycolmap: the real COLMAP reads g3ar's exported models back in the tests.
+  "pycolmap>=3.11"
 )
 
 missing=()

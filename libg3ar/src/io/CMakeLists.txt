@@ -1,3 +1,4 @@
 target_sources(g3ar PRIVATE
+  colmap_binary.cc
   colmap_text.cc
   ply.cc)

@@ -1,0 +1,30 @@
+// COLMAP binary models (cameras.bin, images.bin, points3D.bin; DESIGN.md, "Formats"):
+// little-endian, pose world-to-camera, quaternion qw qx qy qz, principal points in COLMAP's
+// convention (first pixel centre at (0.5, 0.5)), ids 1-based (g3ar id + 1) as in the text model.
+// Camera models: PINHOLE (1) without distortion, OPENCV (4) with k1, k2 (p1 = p2 = 0).
+#pragma once
+
+#include <filesystem>
+#include <vector>
+
+#include "g3ar/io/colmap_text.h"
+
+namespace g3ar {
+
+// Writes the three files into `folder` (created); points3D.bin holds no points and the images no
+// 2-D points.
+void WriteColmapBinaryModel(const std::filesystem::path& folder, const std::vector<Camera>& cameras,
+                            const std::vector<ColmapImage>& images);
+
+struct ColmapModel {
+  std::vector<Camera> cameras;  // g3ar ids (COLMAP id - 1), integer-centre convention
+  std::vector<ColmapImage> images;
+  size_t num_points = 0;
+};
+
+// Reads cameras.bin and images.bin (PINHOLE, SIMPLE_PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV) and
+// counts the points of points3D.bin. Throws std::invalid_argument on a truncated file or an
+// unsupported camera model, naming the file.
+ColmapModel ReadColmapBinaryModel(const std::filesystem::path& folder);
+
+}  // namespace g3ar

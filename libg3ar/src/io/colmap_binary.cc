@@ -1,0 +1,197 @@
+#include "g3ar/io/colmap_binary.h"
+
+#include <cstring>
+#include <fstream>
+#include <iterator>
+#include <limits>
+#include <string>
+
+#include "g3ar/core/error.h"
+
+namespace g3ar {
+namespace {
+
+// Little-endian writer (x86-64 and ARM64 are little-endian; checked below).
+class Writer {
+ public:
+  explicit Writer(const std::filesystem::path& path) : path_(path), out_(path, std::ios::binary) {
+    if (!out_) G3AR_THROW_RUNTIME("cannot write {}", path.string());
+  }
+  template <typename T>
+  void Put(T value) {
+    out_.write(reinterpret_cast<const char*>(&value), sizeof(T));
+  }
+  void PutString(const std::string& text) { out_.write(text.c_str(), static_cast<std::streamsize>(text.size() + 1)); }
+  ~Writer() noexcept(false) {
+    out_.flush();
+    if (!out_) G3AR_THROW_RUNTIME("writing {} failed", path_.string());
+  }
+
+ private:
+  std::filesystem::path path_;
+  std::ofstream out_;
+};
+
+class Reader {
+ public:
+  explicit Reader(const std::filesystem::path& path) : path_(path) {
+    std::ifstream in(path, std::ios::binary);
+    G3AR_CHECK_ARG(in.good(), "cannot open {}", path.string());
+    data_.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+  }
+  template <typename T>
+  T Get(const char* field) {
+    G3AR_CHECK_ARG(offset_ + sizeof(T) <= data_.size(), "{}: truncated at '{}' (byte {})", path_.string(), field,
+                   offset_);
+    T value;
+    std::memcpy(&value, data_.data() + offset_, sizeof(T));
+    offset_ += sizeof(T);
+    return value;
+  }
+  std::string GetString(const char* field) {
+    const size_t end = data_.find('\0', offset_);
+    G3AR_CHECK_ARG(end != std::string::npos, "{}: unterminated '{}'", path_.string(), field);
+    std::string text = data_.substr(offset_, end - offset_);
+    offset_ = end + 1;
+    return text;
+  }
+  void Skip(uint64_t bytes, const char* field) {
+    G3AR_CHECK_ARG(bytes <= data_.size() - offset_, "{}: truncated in '{}'", path_.string(), field);
+    offset_ += bytes;
+  }
+  uint64_t Count(const char* field, size_t min_element_size) {
+    const uint64_t count = Get<uint64_t>(field);
+    G3AR_CHECK_ARG(count <= (data_.size() - offset_) / std::max<size_t>(1, min_element_size),
+                   "{}: impossible count {} for '{}'", path_.string(), count, field);
+    return count;
+  }
+
+ private:
+  std::filesystem::path path_;
+  std::string data_;
+  size_t offset_ = 0;
+};
+
+void CheckLittleEndian() {
+  const uint16_t probe = 1;
+  uint8_t first = 0;
+  std::memcpy(&first, &probe, 1);
+  G3AR_CHECK_ARG(first == 1, "COLMAP binary files are little-endian; this machine is not");
+}
+
+}  // namespace
+
+void WriteColmapBinaryModel(const std::filesystem::path& folder, const std::vector<Camera>& cameras,
+                            const std::vector<ColmapImage>& images) {
+  CheckLittleEndian();
+  std::filesystem::create_directories(folder);
+  {
+    Writer out(folder / "cameras.bin");
+    out.Put<uint64_t>(cameras.size());
+    for (const Camera& camera : cameras) {
+      camera.Check();
+      const Camera c = camera.WithConvention(PixelConvention::kHalfCenters);
+      out.Put<uint32_t>(c.camera_id + 1);
+      if (c.HasDistortion()) {
+        out.Put<int32_t>(4);  // OPENCV
+        out.Put<uint64_t>(c.width);
+        out.Put<uint64_t>(c.height);
+        for (double p : {c.fx, c.fy, c.cx, c.cy, c.k1, c.k2, 0.0, 0.0}) out.Put<double>(p);
+      } else {
+        out.Put<int32_t>(1);  // PINHOLE
+        out.Put<uint64_t>(c.width);
+        out.Put<uint64_t>(c.height);
+        for (double p : {c.fx, c.fy, c.cx, c.cy}) out.Put<double>(p);
+      }
+    }
+  }
+  {
+    Writer out(folder / "images.bin");
+    out.Put<uint64_t>(images.size());
+    for (const ColmapImage& image : images) {
+      G3AR_CHECK_ARG(image.name.find('\0') == std::string::npos, "image name holds a NUL: '{}'", image.name);
+      out.Put<uint32_t>(image.image_id + 1);
+      const Eigen::Vector4d q = QuaternionToWxyz(image.cam_from_world.rotation);
+      for (int k = 0; k < 4; ++k) out.Put<double>(q[k]);
+      for (int k = 0; k < 3; ++k) out.Put<double>(image.cam_from_world.translation[k]);
+      out.Put<uint32_t>(image.camera_id + 1);
+      out.PutString(image.name);
+      out.Put<uint64_t>(0);  // no 2-D points
+    }
+  }
+  Writer out(folder / "points3D.bin");
+  out.Put<uint64_t>(0);
+}
+
+ColmapModel ReadColmapBinaryModel(const std::filesystem::path& folder) {
+  CheckLittleEndian();
+  ColmapModel model;
+  {
+    Reader in(folder / "cameras.bin");
+    const uint64_t count = in.Count("cameras", 24);
+    for (uint64_t k = 0; k < count; ++k) {
+      const uint32_t id = in.Get<uint32_t>("camera_id");
+      const int32_t kind = in.Get<int32_t>("model");
+      const uint64_t width = in.Get<uint64_t>("width"), height = in.Get<uint64_t>("height");
+      // Parameter counts of the models read here.
+      int num_params = 0;
+      switch (kind) {
+        case 0: num_params = 3; break;  // SIMPLE_PINHOLE f cx cy
+        case 1: num_params = 4; break;  // PINHOLE fx fy cx cy
+        case 2: num_params = 4; break;  // SIMPLE_RADIAL f cx cy k
+        case 3: num_params = 5; break;  // RADIAL f cx cy k1 k2
+        case 4: num_params = 8; break;  // OPENCV fx fy cx cy k1 k2 p1 p2
+        default:
+          G3AR_CHECK_ARG(false, "{}: camera {} has model {}, which g3ar does not read", (folder / "cameras.bin").string(),
+                         id, kind);
+      }
+      std::vector<double> p(num_params);
+      for (double& value : p) value = in.Get<double>("params");
+      Camera camera;
+      camera.camera_id = id - 1;
+      camera.width = static_cast<int>(width);
+      camera.height = static_cast<int>(height);
+      camera.convention = PixelConvention::kHalfCenters;
+      if (kind == 1 || kind == 4) {
+        camera.fx = p[0];
+        camera.fy = p[1];
+        camera.cx = p[2];
+        camera.cy = p[3];
+        if (kind == 4) {
+          camera.k1 = p[4];
+          camera.k2 = p[5];
+        }
+      } else {
+        camera.fx = camera.fy = p[0];
+        camera.cx = p[1];
+        camera.cy = p[2];
+        if (kind >= 2) camera.k1 = p[3];
+        if (kind == 3) camera.k2 = p[4];
+      }
+      model.cameras.push_back(camera.WithConvention(PixelConvention::kIntegerCenters));
+    }
+  }
+  {
+    Reader in(folder / "images.bin");
+    const uint64_t count = in.Count("images", 64);
+    for (uint64_t k = 0; k < count; ++k) {
+      ColmapImage image;
+      image.image_id = in.Get<uint32_t>("image_id") - 1;
+      Eigen::Vector4d q;
+      for (int c = 0; c < 4; ++c) q[c] = in.Get<double>("quaternion");
+      Eigen::Vector3d t;
+      for (int c = 0; c < 3; ++c) t[c] = in.Get<double>("translation");
+      image.cam_from_world = Rigid3d(QuaternionFromWxyz(q), t);
+      image.camera_id = in.Get<uint32_t>("camera_id") - 1;
+      image.name = in.GetString("name");
+      const uint64_t points = in.Count("points2D", 24);
+      in.Skip(points * 24, "points2D");
+      model.images.push_back(image);
+    }
+  }
+  Reader in(folder / "points3D.bin");
+  model.num_points = in.Get<uint64_t>("points");
+  return model;
+}
+
+}  // namespace g3ar

@@ -1,0 +1,54 @@
+"""g3ar's COLMAP models read by the real COLMAP (pycolmap from PyPI): every camera and pose agree."""
+import numpy as np
+import pytest
+
+import g3ar
+
+pycolmap = pytest.importorskip("pycolmap")
+
+
+def model(rng):
+    cameras = [g3ar.Camera.from_field_of_view(1800, 1350, 70.0), g3ar.Camera.from_field_of_view(1620, 1215, 66.0)]
+    cameras[0].camera_id, cameras[1].camera_id = 0, 1
+    cameras[1].k1, cameras[1].k2 = -0.025, 0.003
+    images = []
+    for i in range(6):
+        image = g3ar.ColmapImage()
+        image.image_id, image.camera_id, image.name = i, 1 if i == 5 else 0, f"IMG_{i:04d}.jpg"
+        q = rng.normal(size=4)
+        image.cam_from_world = g3ar.Rigid3d.from_quat_wxyz(q / np.linalg.norm(q), rng.normal(scale=40.0, size=3))
+        images.append(image)
+    return cameras, images
+
+
+def pose_matrix(image):
+    pose = image.cam_from_world
+    pose = pose() if callable(pose) else pose
+    return np.asarray(pose.matrix())
+
+
+@pytest.mark.parametrize("kind", ["text", "binary"])
+def test_pycolmap_reads_g3ar_models(tmp_path, rng, kind):
+    cameras, images = model(rng)
+    write = g3ar.write_colmap_text_model if kind == "text" else g3ar.write_colmap_binary_model
+    write(tmp_path / kind, cameras, images)
+    reconstruction = pycolmap.Reconstruction(str(tmp_path / kind))
+    assert len(reconstruction.cameras) == 2 and len(reconstruction.images) == 6
+    for camera in cameras:
+        theirs = reconstruction.cameras[camera.camera_id + 1]
+        assert (theirs.width, theirs.height) == (camera.width, camera.height)
+        expected = [camera.fx, camera.fy, camera.cx + 0.5, camera.cy + 0.5]  # COLMAP's pixel centres
+        if camera.k1 != 0:
+            assert theirs.model_name == "OPENCV"
+            expected += [camera.k1, camera.k2, 0.0, 0.0]
+        else:
+            assert theirs.model_name == "PINHOLE"
+        np.testing.assert_allclose(theirs.params, expected, rtol=1e-14, atol=1e-12)
+    for image in images:
+        theirs = reconstruction.images[image.image_id + 1]
+        assert theirs.name == image.name and theirs.camera_id == image.camera_id + 1
+        np.testing.assert_allclose(pose_matrix(theirs), image.cam_from_world.matrix3x4(), atol=1e-12)
+    if kind == "binary":
+        cams, imgs, points = g3ar.read_colmap_binary_model(tmp_path / kind)
+        assert points == 0 and [c.fx for c in cams] == [c.fx for c in cameras]
+        assert [i.name for i in imgs] == [i.name for i in images]
