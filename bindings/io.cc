@@ -1,5 +1,6 @@
 #include "g3ar/io/colmap_binary.h"
 #include "g3ar/io/colmap_text.h"
+#include "g3ar/io/exports.h"
 #include "g3ar/io/ply.h"
 #include "helpers.h"
 
@@ -13,6 +14,30 @@ void BindIo(py::module_& m) {
       .def_readwrite("name", &ColmapImage::name)
       .def_readwrite("cam_from_world", &ColmapImage::cam_from_world);
   MakeDataclass(image);
+  py::class_<PointCloudExportOptions> cloud_options(m, "PointCloudExportOptions");
+  cloud_options.def(py::init<>())
+      .def_readwrite("min_confidence", &PointCloudExportOptions::min_confidence)
+      .def_readwrite("voxel_size", &PointCloudExportOptions::voxel_size)
+      .def_readwrite("component", &PointCloudExportOptions::component)
+      .def("check", &PointCloudExportOptions::Check);
+  MakeDataclass(cloud_options);
+  m.def(
+      "export_point_cloud",
+      [](const Reconstruction& reconstruction, const PointCloudExportOptions& options) {
+        const PointCloud cloud = ExportPointCloud(reconstruction, options);
+        Eigen::Matrix<float, Eigen::Dynamic, 3, Eigen::RowMajor> points(cloud.points.size(), 3);
+        Eigen::Matrix<uint8_t, Eigen::Dynamic, 3, Eigen::RowMajor> colors(cloud.points.size(), 3);
+        for (size_t k = 0; k < cloud.points.size(); ++k) {
+          points.row(k) = cloud.points[k].transpose();
+          colors.row(k) = cloud.colors[k].transpose();
+        }
+        Eigen::VectorXf confidence = Eigen::Map<const Eigen::VectorXf>(cloud.confidence.data(), cloud.confidence.size());
+        return py::make_tuple(points, colors, confidence);
+      },
+      py::arg("reconstruction"), py::arg_v("options", PointCloudExportOptions(), "PointCloudExportOptions()"),
+      "(points, colors, confidence) filtered by confidence and component, optionally one per voxel");
+  m.def("write_nerfstudio_transforms", &WriteNerfstudioTransforms, py::arg("json_path"), py::arg("reconstruction"),
+        py::arg("images"), py::arg("component") = 0);
   m.def("write_colmap_text_model", &WriteColmapTextModel, py::arg("folder"), py::arg("cameras"), py::arg("images"));
   m.def("write_colmap_binary_model", &WriteColmapBinaryModel, py::arg("folder"), py::arg("cameras"),
         py::arg("images"));

@@ -17,6 +17,7 @@ foreach(stage core features backbone graph chunking merge io eval synth)
   g3ar_add_test_suite(${stage})
 endforeach()
 target_link_libraries(g3ar_test_synth PRIVATE opencv_features2d opencv_calib3d opencv_imgproc)
+target_link_libraries(g3ar_test_io PRIVATE nlohmann_json::nlohmann_json)
 # The features suite also tests the internal nearest-neighbour kernels directly.
 target_include_directories(g3ar_test_features PRIVATE ${PROJECT_SOURCE_DIR}/libg3ar/src)
 

@@ -52,3 +52,28 @@ def test_pycolmap_reads_g3ar_models(tmp_path, rng, kind):
         cams, imgs, points = g3ar.read_colmap_binary_model(tmp_path / kind)
         assert points == 0 and [c.fx for c in cams] == [c.fx for c in cameras]
         assert [i.name for i in imgs] == [i.name for i in images]
+
+
+def test_point_cloud_and_nerfstudio_exports(tmp_path, rng):
+    import json
+    reconstruction = g3ar.Reconstruction()
+    reconstruction.points = np.array([[0.1, 0.1, 0.1], [0.3, 0.3, 0.3], [5.0, 5.0, 5.0]], dtype=np.float32)
+    reconstruction.colors = np.array([[10, 20, 30], [20, 40, 60], [1, 2, 3]], dtype=np.uint8)
+    reconstruction.point_confidence = np.array([0.9, 0.2, 0.8], dtype=np.float32)
+    reconstruction.point_component = [0, 0, 0]
+    points, colors, confidence = g3ar.export_point_cloud(
+        reconstruction, g3ar.PointCloudExportOptions(min_confidence=0.1, voxel_size=1.0))
+    assert points.shape == (2, 3) and colors[0].tolist() == [15, 30, 45] and confidence[0] == pytest.approx(0.9)
+    images = g3ar.ImageCollection.from_images(
+        [g3ar.ImageInfo(name="a.jpg", sequence_id=0, frame=0)], ["f"], tmp_path / "images")
+    image = g3ar.RegisteredImage()
+    image.image_id = 0
+    image.camera = g3ar.Camera.from_field_of_view(640, 480, 60.0)
+    q = rng.normal(size=4)
+    image.cam_from_world = g3ar.Rigid3d.from_quat_wxyz(q / np.linalg.norm(q), rng.normal(size=3))
+    reconstruction.images = [image]
+    g3ar.write_nerfstudio_transforms(tmp_path / "transforms.json", reconstruction, images)
+    frame = json.loads((tmp_path / "transforms.json").read_text())["frames"][0]
+    assert frame["file_path"] == "images/a.jpg"
+    opencv_world_from_cam = np.array(frame["transform_matrix"]) @ np.diag([1.0, -1.0, -1.0, 1.0])
+    np.testing.assert_allclose(np.linalg.inv(opencv_world_from_cam), image.cam_from_world.matrix(), atol=1e-9)

@@ -1,4 +1,5 @@
 target_sources(g3ar PRIVATE
   colmap_binary.cc
   colmap_text.cc
+  exports.cc
   ply.cc)

@@ -1,0 +1,33 @@
+// Exports of a Reconstruction for other tools: the point cloud as PLY (confidence filter, voxel
+// downsampling) and nerfstudio's transforms.json (3DGS / NeRF training).
+#pragma once
+
+#include <filesystem>
+#include <optional>
+
+#include "g3ar/core/image_collection.h"
+#include "g3ar/core/reconstruction.h"
+#include "g3ar/io/ply.h"
+
+namespace g3ar {
+
+struct PointCloudExportOptions {
+  float min_confidence = 0.0f;  // keep points with normalised confidence >= this
+  double voxel_size = 0.0;      // > 0: one point per occupied voxel (world units), else all points
+  // Only this component's points (several components have unrelated frames); unset: component 0.
+  std::optional<uint32_t> component;
+  void Check() const;
+};
+
+// The reconstruction's points, filtered, and per voxel averaged (position, colour) with the
+// highest confidence kept.
+PointCloud ExportPointCloud(const Reconstruction& reconstruction, const PointCloudExportOptions& options = {});
+
+// nerfstudio transforms.json for one component: camera_model OPENCV, per frame file_path (images
+// folder relative to the json file's folder), transform_matrix (camera-to-world, OpenGL axes: the
+// y and z axes of OpenCV's camera flipped), fl_x fl_y cx cy (COLMAP's pixel-centre convention)
+// w h k1 k2 p1 p2. Throws std::invalid_argument for a component with no images.
+void WriteNerfstudioTransforms(const std::filesystem::path& json_path, const Reconstruction& reconstruction,
+                               const ImageCollection& images, uint32_t component = 0);
+
+}  // namespace g3ar

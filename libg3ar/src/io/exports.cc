@@ -1,0 +1,112 @@
+#include "g3ar/io/exports.h"
+
+#include <cmath>
+#include <fstream>
+#include <unordered_map>
+
+#include <nlohmann/json.hpp>
+
+#include "g3ar/core/error.h"
+
+namespace g3ar {
+namespace fs = std::filesystem;
+
+void PointCloudExportOptions::Check() const {
+  G3AR_CHECK_ARG(std::isfinite(min_confidence) && min_confidence >= 0 && min_confidence <= 1,
+                 "min_confidence must be in [0, 1], got {}", min_confidence);
+  G3AR_CHECK_ARG(std::isfinite(voxel_size) && voxel_size >= 0, "voxel_size must be >= 0, got {}", voxel_size);
+}
+
+PointCloud ExportPointCloud(const Reconstruction& reconstruction, const PointCloudExportOptions& options) {
+  options.Check();
+  const size_t n = reconstruction.NumPoints();
+  const uint32_t component = options.component.value_or(0);
+  const bool has_colors = static_cast<size_t>(reconstruction.colors.rows()) == n;
+  const bool has_confidence = static_cast<size_t>(reconstruction.point_confidence.size()) == n;
+  const bool has_component = reconstruction.point_component.size() == n;
+  struct Voxel {
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    Eigen::Vector3d color = Eigen::Vector3d::Zero();
+    float confidence = 0;
+    size_t count = 0;
+  };
+  std::unordered_map<uint64_t, size_t> voxel_of;
+  std::vector<Voxel> voxels;
+  PointCloud cloud;
+  for (size_t k = 0; k < n; ++k) {
+    if (has_component && reconstruction.point_component[k] != component) continue;
+    const float confidence = has_confidence ? reconstruction.point_confidence[k] : 1.0f;
+    if (confidence < options.min_confidence) continue;
+    const Eigen::Vector3f p = reconstruction.points.row(k).transpose();
+    if (!p.allFinite()) continue;
+    const Eigen::Matrix<uint8_t, 3, 1> color =
+        has_colors ? Eigen::Matrix<uint8_t, 3, 1>(reconstruction.colors.row(k).transpose())
+                   : Eigen::Matrix<uint8_t, 3, 1>::Zero();
+    if (options.voxel_size <= 0) {
+      cloud.points.push_back(p);
+      cloud.colors.push_back(color);
+      if (has_confidence) cloud.confidence.push_back(confidence);
+      continue;
+    }
+    // 21 bits per axis around the origin: +-2^20 voxels.
+    const Eigen::Vector3d cell = (p.cast<double>() / options.voxel_size).array().floor();
+    G3AR_CHECK_ARG((cell.array().abs() < (1 << 20)).all(), "point {} lies too far out for voxel size {}", k,
+                   options.voxel_size);
+    const auto index = [&](int axis) { return static_cast<uint64_t>(static_cast<int64_t>(cell[axis]) + (1 << 20)); };
+    const uint64_t key = (index(0) << 42) | (index(1) << 21) | index(2);
+    const auto [it, inserted] = voxel_of.emplace(key, voxels.size());
+    if (inserted) voxels.emplace_back();
+    Voxel& voxel = voxels[it->second];
+    voxel.sum += p.cast<double>();
+    voxel.color += color.cast<double>();
+    voxel.confidence = std::max(voxel.confidence, confidence);
+    ++voxel.count;
+  }
+  for (const Voxel& voxel : voxels) {
+    cloud.points.push_back((voxel.sum / static_cast<double>(voxel.count)).cast<float>());
+    cloud.colors.push_back((voxel.color / static_cast<double>(voxel.count)).array().round().cast<uint8_t>());
+    if (has_confidence) cloud.confidence.push_back(voxel.confidence);
+  }
+  return cloud;
+}
+
+void WriteNerfstudioTransforms(const fs::path& json_path, const Reconstruction& reconstruction,
+                               const ImageCollection& images, uint32_t component) {
+  nlohmann::ordered_json json;
+  json["camera_model"] = "OPENCV";
+  nlohmann::ordered_json frames = nlohmann::ordered_json::array();
+  const fs::path base = json_path.parent_path().empty() ? fs::current_path() : fs::absolute(json_path.parent_path());
+  for (const RegisteredImage& image : reconstruction.images) {
+    if (image.component != component) continue;
+    const Camera camera = image.camera.WithConvention(PixelConvention::kHalfCenters);
+    // OpenCV camera (x right, y down, z forward) -> OpenGL camera (x right, y up, z back).
+    Eigen::Matrix4d world_from_cam = image.cam_from_world.Inverse().ToMatrix();
+    world_from_cam.col(1) *= -1.0;
+    world_from_cam.col(2) *= -1.0;
+    nlohmann::ordered_json frame;
+    frame["file_path"] = fs::relative(fs::absolute(images.ImagePath(image.image_id)), base).generic_string();
+    nlohmann::ordered_json matrix = nlohmann::ordered_json::array();
+    for (int r = 0; r < 4; ++r) {
+      matrix.push_back({world_from_cam(r, 0), world_from_cam(r, 1), world_from_cam(r, 2), world_from_cam(r, 3)});
+    }
+    frame["transform_matrix"] = matrix;
+    frame["fl_x"] = camera.fx;
+    frame["fl_y"] = camera.fy;
+    frame["cx"] = camera.cx;
+    frame["cy"] = camera.cy;
+    frame["w"] = camera.width;
+    frame["h"] = camera.height;
+    frame["k1"] = camera.k1;
+    frame["k2"] = camera.k2;
+    frame["p1"] = 0.0;
+    frame["p2"] = 0.0;
+    frames.push_back(frame);
+  }
+  G3AR_CHECK_ARG(!frames.empty(), "component {} has no registered images to export", component);
+  json["frames"] = frames;
+  std::ofstream out(json_path);
+  out << json.dump(2) << "\n";
+  if (!out) G3AR_THROW_RUNTIME("writing {} failed", json_path.string());
+}
+
+}  // namespace g3ar
