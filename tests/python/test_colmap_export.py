@@ -77,3 +77,31 @@ def test_point_cloud_and_nerfstudio_exports(tmp_path, rng):
     assert frame["file_path"] == "images/a.jpg"
     opencv_world_from_cam = np.array(frame["transform_matrix"]) @ np.diag([1.0, -1.0, -1.0, 1.0])
     np.testing.assert_allclose(np.linalg.inv(opencv_world_from_cam), image.cam_from_world.matrix(), atol=1e-9)
+
+
+def test_georeference_a_synthetic_survey(tmp_path, rng):
+    import g3ar.synth
+    survey = g3ar.synth.make_scene("tiny", seed=3)
+    images = survey.collection()
+    truth = survey.ground_truth(images)
+    world_from_true = g3ar.Sim3d(0.02, g3ar.Rigid3d.from_quat_wxyz([0.9, 0.1, -0.3, 0.2], np.zeros(3)).rotation,
+                                 np.array([3.0, -1.0, 2.0]))
+    reconstruction = g3ar.Reconstruction()
+    registered = []
+    for t in truth:
+        r = g3ar.RegisteredImage()
+        r.image_id, r.camera = t.image_id, t.camera
+        r.cam_from_world = world_from_true.transform_camera_pose(t.cam_from_world)
+        registered.append(r)
+    reconstruction.images = registered
+    fits = g3ar.georeference(reconstruction, images)
+    assert len(fits) == 1 and fits[0].num_images == len(images)
+    # The survey's world is ENU at its own origin, in metres: carry the true centres into the
+    # georeferenced frame and compare (the GPS the fit used is metres noisy, the fit averages it).
+    enu = g3ar.EnuFrame(fits[0].origin)
+    errors = []
+    for image, t in zip(reconstruction.images, truth):
+        geodetic = survey.enu.geodetic_from_enu(t.projection_center())
+        errors.append(np.linalg.norm(image.projection_center() - enu.enu_from_geodetic(geodetic)))
+    assert np.median(errors) < 2.0 and fits[0].median_error_m < 10.0
+    assert fits[0].enu_from_world.scale == pytest.approx(50.0, rel=0.02)
