@@ -37,6 +37,10 @@ void BindIo(py::module_& m) {
       },
       py::arg("reconstruction"), py::arg_v("options", PointCloudExportOptions(), "PointCloudExportOptions()"),
       "(points, colors, confidence) filtered by confidence and component, optionally one per voxel");
+  py::enum_<ColmapFormat>(m, "ColmapFormat").value("text", ColmapFormat::kText).value("binary", ColmapFormat::kBinary);
+  m.def("export_colmap_model", &ExportColmapModel, py::arg("folder"), py::arg("reconstruction"), py::arg("images"),
+        py::arg("format"), py::arg("component") = 0,
+        "One component as a COLMAP text or binary model (identical intrinsics share a camera).");
   m.def("write_nerfstudio_transforms", &WriteNerfstudioTransforms, py::arg("json_path"), py::arg("reconstruction"),
         py::arg("images"), py::arg("component") = 0);
   py::class_<GeoreferenceOptions> geo_options(m, "GeoreferenceOptions");

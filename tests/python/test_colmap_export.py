@@ -105,3 +105,14 @@ def test_georeference_a_synthetic_survey(tmp_path, rng):
         errors.append(np.linalg.norm(image.projection_center() - enu.enu_from_geodetic(geodetic)))
     assert np.median(errors) < 2.0 and fits[0].median_error_m < 10.0
     assert fits[0].enu_from_world.scale == pytest.approx(50.0, rel=0.02)
+    # The georeferenced reconstruction as COLMAP models, read back by COLMAP itself.
+    for kind in ("text", "binary"):
+        g3ar.export_colmap_model(tmp_path / kind, reconstruction, images, getattr(g3ar.ColmapFormat, kind))
+        theirs = pycolmap.Reconstruction(str(tmp_path / kind))
+        assert len(theirs.cameras) == 1 and len(theirs.images) == len(images)  # one shared camera
+        camera = reconstruction.images[0].camera
+        np.testing.assert_allclose(theirs.cameras[1].params, [camera.fx, camera.fy, camera.cx + 0.5, camera.cy + 0.5])
+        for image in reconstruction.images:
+            mine = theirs.images[image.image_id + 1]
+            assert mine.name == images.image(image.image_id).name
+            np.testing.assert_allclose(pose_matrix(mine), image.cam_from_world.matrix3x4(), atol=1e-9)

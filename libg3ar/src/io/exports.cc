@@ -1,5 +1,6 @@
 #include "g3ar/io/exports.h"
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <unordered_map>
@@ -7,6 +8,8 @@
 #include <nlohmann/json.hpp>
 
 #include "g3ar/core/error.h"
+#include "g3ar/io/colmap_binary.h"
+#include "g3ar/io/colmap_text.h"
 
 namespace g3ar {
 namespace fs = std::filesystem;
@@ -68,6 +71,38 @@ PointCloud ExportPointCloud(const Reconstruction& reconstruction, const PointClo
     if (has_confidence) cloud.confidence.push_back(voxel.confidence);
   }
   return cloud;
+}
+
+void ExportColmapModel(const fs::path& folder, const Reconstruction& reconstruction, const ImageCollection& images,
+                       ColmapFormat format, uint32_t component) {
+  std::vector<Camera> cameras;
+  std::vector<ColmapImage> colmap_images;
+  for (const RegisteredImage& image : reconstruction.images) {
+    if (image.component != component) continue;
+    const Camera camera = image.camera.WithConvention(PixelConvention::kIntegerCenters);
+    const auto same = [&](const Camera& c) {
+      return c.width == camera.width && c.height == camera.height && c.fx == camera.fx && c.fy == camera.fy &&
+             c.cx == camera.cx && c.cy == camera.cy && c.k1 == camera.k1 && c.k2 == camera.k2;
+    };
+    auto it = std::find_if(cameras.begin(), cameras.end(), same);
+    if (it == cameras.end()) {
+      cameras.push_back(camera);
+      cameras.back().camera_id = static_cast<camera_t>(cameras.size() - 1);
+      it = cameras.end() - 1;
+    }
+    ColmapImage colmap_image;
+    colmap_image.image_id = image.image_id;
+    colmap_image.camera_id = it->camera_id;
+    colmap_image.name = images.Image(image.image_id).name;
+    colmap_image.cam_from_world = image.cam_from_world;
+    colmap_images.push_back(colmap_image);
+  }
+  G3AR_CHECK_ARG(!colmap_images.empty(), "component {} has no registered images to export", component);
+  if (format == ColmapFormat::kText) {
+    WriteColmapTextModel(folder, cameras, colmap_images);
+  } else {
+    WriteColmapBinaryModel(folder, cameras, colmap_images);
+  }
 }
 
 void WriteNerfstudioTransforms(const fs::path& json_path, const Reconstruction& reconstruction,

@@ -23,6 +23,14 @@ struct PointCloudExportOptions {
 // highest confidence kept.
 PointCloud ExportPointCloud(const Reconstruction& reconstruction, const PointCloudExportOptions& options = {});
 
+enum class ColmapFormat { kText, kBinary };
+
+// One component as a COLMAP model in `folder`: identical intrinsics share a camera (ids in order
+// of first use), image ids and names from the collection, poses as registered. Throws
+// std::invalid_argument for a component with no images.
+void ExportColmapModel(const std::filesystem::path& folder, const Reconstruction& reconstruction,
+                       const ImageCollection& images, ColmapFormat format, uint32_t component = 0);
+
 // nerfstudio transforms.json for one component: camera_model OPENCV, per frame file_path (images
 // folder relative to the json file's folder), transform_matrix (camera-to-world, OpenGL axes: the
 // y and z axes of OpenCV's camera flipped), fl_x fl_y cx cy (COLMAP's pixel-centre convention)
