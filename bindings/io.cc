@@ -6,6 +6,21 @@
 #include "helpers.h"
 
 namespace g3ar::bindings {
+namespace {
+
+// (points (N, 3) float32, colors (N, 3) uint8, confidence (N,) or empty) of a cloud.
+py::tuple CloudArrays(const PointCloud& cloud) {
+  Eigen::Matrix<float, Eigen::Dynamic, 3, Eigen::RowMajor> points(cloud.points.size(), 3);
+  Eigen::Matrix<uint8_t, Eigen::Dynamic, 3, Eigen::RowMajor> colors(cloud.points.size(), 3);
+  for (size_t k = 0; k < cloud.points.size(); ++k) {
+    points.row(k) = cloud.points[k].transpose();
+    colors.row(k) = cloud.colors[k].transpose();
+  }
+  Eigen::VectorXf confidence = Eigen::Map<const Eigen::VectorXf>(cloud.confidence.data(), cloud.confidence.size());
+  return py::make_tuple(points, colors, confidence);
+}
+
+}  // namespace
 
 void BindIo(py::module_& m) {
   py::class_<ColmapImage> image(m, "ColmapImage", "One image of a COLMAP model (g3ar ids; written 1-based).");
@@ -25,15 +40,7 @@ void BindIo(py::module_& m) {
   m.def(
       "export_point_cloud",
       [](const Reconstruction& reconstruction, const PointCloudExportOptions& options) {
-        const PointCloud cloud = ExportPointCloud(reconstruction, options);
-        Eigen::Matrix<float, Eigen::Dynamic, 3, Eigen::RowMajor> points(cloud.points.size(), 3);
-        Eigen::Matrix<uint8_t, Eigen::Dynamic, 3, Eigen::RowMajor> colors(cloud.points.size(), 3);
-        for (size_t k = 0; k < cloud.points.size(); ++k) {
-          points.row(k) = cloud.points[k].transpose();
-          colors.row(k) = cloud.colors[k].transpose();
-        }
-        Eigen::VectorXf confidence = Eigen::Map<const Eigen::VectorXf>(cloud.confidence.data(), cloud.confidence.size());
-        return py::make_tuple(points, colors, confidence);
+        return CloudArrays(ExportPointCloud(reconstruction, options));
       },
       py::arg("reconstruction"), py::arg_v("options", PointCloudExportOptions(), "PointCloudExportOptions()"),
       "(points, colors, confidence) filtered by confidence and component, optionally one per voxel");
@@ -78,15 +85,7 @@ void BindIo(py::module_& m) {
       py::arg("folder"), "(cameras, images, number of points) of a COLMAP binary model");
   m.def("read_ply",
         [](const std::filesystem::path& path) {
-          const PointCloud cloud = ReadPly(path);
-          Eigen::Matrix<float, Eigen::Dynamic, 3, Eigen::RowMajor> points(cloud.points.size(), 3);
-          Eigen::Matrix<uint8_t, Eigen::Dynamic, 3, Eigen::RowMajor> colors(cloud.points.size(), 3);
-          for (size_t k = 0; k < cloud.points.size(); ++k) {
-            points.row(k) = cloud.points[k].transpose();
-            colors.row(k) = cloud.colors[k].transpose();
-          }
-          Eigen::VectorXf confidence = Eigen::Map<const Eigen::VectorXf>(cloud.confidence.data(), cloud.confidence.size());
-          return py::make_tuple(points, colors, confidence);
+          return CloudArrays(ReadPly(path));
         },
         py::arg("path"), "(points (N, 3) float32, colors (N, 3) uint8, confidence (N,) or empty)");
   m.def("write_ply",
