@@ -628,8 +628,6 @@ class Mapper {
     for (size_t k = 0; k < order.size() && variable.size() < static_cast<size_t>(options_.local_ba_images); ++k) {
       variable.push_back(static_cast<uint32_t>(order[k]));
     }
-    std::vector<uint8_t> is_variable(images_.size(), 0);
-    for (uint32_t i : variable) is_variable[i] = 1;
     // The points the new image sees (each once): they tie it to its neighbours.
     std::vector<size_t> point_tracks;
     for (uint32_t k = 0; k < track_of_[image].size(); ++k) {
@@ -685,7 +683,8 @@ class Mapper {
   }
 
   MapperResult Finish() {
-    for (size_t i = 0; i < images_.size(); ++i) {
+    // Why images stayed out (their pairs, R: registered partner), for diagnosis.
+    for (size_t i = 0; i < images_.size() && LogEnabled(LogLevel::kDebug); ++i) {
       if (!registered_[i]) {
         size_t tracks = 0;
         for (int32_t t : track_of_[i]) tracks += t >= 0 ? 1 : 0;
