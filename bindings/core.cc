@@ -297,6 +297,9 @@ void BindReconstruction(py::module_& m) {
       .def_property_readonly("num_points", &Reconstruction::NumPoints)
       .def("find_image", &Reconstruction::FindImage, py::arg("image_id"),
            py::return_value_policy::reference_internal)
+      .def("check", &Reconstruction::Check)
+      .def("save", &Reconstruction::Save, py::arg("path"))
+      .def_static("load", &Reconstruction::Load, py::arg("path"), "Reads a reconstruction.g3r file.")
       .def("projection_centers",
            [](const Reconstruction& r) {
              Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor> centers(r.images.size(), 3);

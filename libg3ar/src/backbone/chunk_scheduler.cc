@@ -1,7 +1,5 @@
 #include "g3ar/backbone/chunk_scheduler.h"
 
-#include <sys/resource.h>
-
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -13,18 +11,9 @@
 #include "g3ar/core/error.h"
 #include "g3ar/core/logging.h"
 #include "g3ar/core/progress.h"
+#include "g3ar/core/threading.h"
 
 namespace g3ar {
-namespace {
-
-size_t PeakResidentBytes() {
-  rusage usage{};
-  getrusage(RUSAGE_SELF, &usage);
-  return static_cast<size_t>(usage.ru_maxrss) * 1024;  // Linux reports kilobytes
-}
-
-}  // namespace
-
 std::vector<std::vector<size_t>> AssignLongestProcessingTime(const std::vector<double>& costs, size_t bins) {
   G3AR_CHECK_ARG(bins >= 1, "LPT assignment needs at least one bin");
   std::vector<size_t> order(costs.size());
@@ -54,7 +43,8 @@ ChunkScheduler::ChunkScheduler(std::vector<Backbone*> devices, const ChunkSchedu
 }
 
 ChunkRunResult ChunkScheduler::Run(const ImageCollection& images, const std::vector<Chunk>& chunks,
-                                   const std::function<void(const ChunkPrediction&)>& on_prediction) const {
+                                   const std::function<void(const ChunkPrediction&)>& on_prediction,
+                                   const ChunkRunControl& control) const {
   CheckChunks(chunks);
   const auto start = std::chrono::steady_clock::now();
   std::vector<double> costs;
@@ -73,6 +63,10 @@ ChunkRunResult ChunkScheduler::Run(const ImageCollection& images, const std::vec
       record.chunk_id = chunk.chunk_id;
       record.num_images = chunk.members.size();
       record.device = device;
+      if (control.cancel != nullptr && control.cancel->load()) {
+        record.error = "cancelled";
+        continue;
+      }
       for (int attempt = 1; attempt <= options_.max_attempts && !record.succeeded; ++attempt) {
         record.attempts = attempt;
         const auto chunk_start = std::chrono::steady_clock::now();
@@ -85,7 +79,7 @@ ChunkRunResult ChunkScheduler::Run(const ImageCollection& images, const std::vec
             std::lock_guard<std::mutex> lock(callback_mutex);
             on_prediction(prediction);
           }
-          predictions[index] = std::move(prediction);
+          if (control.keep_predictions) predictions[index] = std::move(prediction);
         } catch (const std::exception& e) {
           record.error = e.what();
           LogWarning("chunk {} on device {} ({}), attempt {} of {}: {}", chunk.chunk_id, device, backbone.Name(),
@@ -106,8 +100,10 @@ ChunkRunResult ChunkScheduler::Run(const ImageCollection& images, const std::vec
   }
   progress.Finish();
   for (size_t k = 0; k < chunks.size(); ++k) {
-    if (predictions[k]) {
-      result.predictions.push_back(std::move(*predictions[k]));
+    if (predictions[k]) result.predictions.push_back(std::move(*predictions[k]));
+    if (result.records[k].succeeded) continue;
+    if (result.records[k].attempts == 0) {
+      result.cancelled.push_back(chunks[k].chunk_id);
     } else {
       result.failed.push_back(chunks[k].chunk_id);
     }

@@ -1,5 +1,7 @@
 #include "g3ar/core/threading.h"
 
+#include <sys/resource.h>
+
 #include <algorithm>
 #include <atomic>
 #include <exception>
@@ -43,6 +45,12 @@ void ParallelFor(size_t count, int num_threads, const std::function<void(size_t)
   worker();
   for (std::thread& thread : pool) thread.join();
   if (error) std::rethrow_exception(error);
+}
+
+size_t PeakResidentBytes() {
+  rusage usage{};
+  getrusage(RUSAGE_SELF, &usage);
+  return static_cast<size_t>(usage.ru_maxrss) * 1024;  // Linux reports kilobytes
 }
 
 }  // namespace g3ar

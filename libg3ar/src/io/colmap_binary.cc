@@ -133,42 +133,10 @@ ColmapModel ReadColmapBinaryModel(const std::filesystem::path& folder) {
       const uint32_t id = in.Get<uint32_t>("camera_id");
       const int32_t kind = in.Get<int32_t>("model");
       const uint64_t width = in.Get<uint64_t>("width"), height = in.Get<uint64_t>("height");
-      // Parameter counts of the models read here.
-      int num_params = 0;
-      switch (kind) {
-        case 0: num_params = 3; break;  // SIMPLE_PINHOLE f cx cy
-        case 1: num_params = 4; break;  // PINHOLE fx fy cx cy
-        case 2: num_params = 4; break;  // SIMPLE_RADIAL f cx cy k
-        case 3: num_params = 5; break;  // RADIAL f cx cy k1 k2
-        case 4: num_params = 8; break;  // OPENCV fx fy cx cy k1 k2 p1 p2
-        default:
-          G3AR_CHECK_ARG(false, "{}: camera {} has model {}, which g3ar does not read", (folder / "cameras.bin").string(),
-                         id, kind);
-      }
+      const int num_params = ColmapModelNumParams(kind, (folder / "cameras.bin").string());
       std::vector<double> p(num_params);
       for (double& value : p) value = in.Get<double>("params");
-      Camera camera;
-      camera.camera_id = id - 1;
-      camera.width = static_cast<int>(width);
-      camera.height = static_cast<int>(height);
-      camera.convention = PixelConvention::kHalfCenters;
-      if (kind == 1 || kind == 4) {
-        camera.fx = p[0];
-        camera.fy = p[1];
-        camera.cx = p[2];
-        camera.cy = p[3];
-        if (kind == 4) {
-          camera.k1 = p[4];
-          camera.k2 = p[5];
-        }
-      } else {
-        camera.fx = camera.fy = p[0];
-        camera.cx = p[1];
-        camera.cy = p[2];
-        if (kind >= 2) camera.k1 = p[3];
-        if (kind == 3) camera.k2 = p[4];
-      }
-      model.cameras.push_back(camera.WithConvention(PixelConvention::kIntegerCenters));
+      model.cameras.push_back(CameraFromColmap(id, kind, static_cast<int>(width), static_cast<int>(height), p));
     }
   }
   {

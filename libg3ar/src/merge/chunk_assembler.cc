@@ -345,7 +345,6 @@ AssemblyResult ChunkAssembler::Compose(const std::vector<Chunk>& chunks, const C
   for (const auto& entry : candidates) image_ids.push_back(entry.first);
   std::sort(image_ids.begin(), image_ids.end());
 
-  std::vector<std::pair<uint32_t, const ImagePrediction*>> image_sources;
   reconstruction.images.reserve(image_ids.size());
   for (image_t image_id : image_ids) {
     const std::vector<uint32_t>& list = candidates[image_id];
@@ -377,7 +376,6 @@ AssemblyResult ChunkAssembler::Compose(const std::vector<Chunk>& chunks, const C
       image.camera.cy = prediction->K(1, 2) * map.scale_y + map.offset_y;
       reconstruction.images.push_back(image);
       reconstruction.components[image.component].num_images += 1;
-      image_sources.emplace_back(k, prediction);
       if (rank > 0) ++result.images_from_fallback_chunk;
       placed = true;
     }
@@ -389,58 +387,74 @@ AssemblyResult ChunkAssembler::Compose(const std::vector<Chunk>& chunks, const C
   }
 
   if (options_.merge_points) {
-    const int stride = options_.point_stride;
-    const float min_confidence = static_cast<float>(options_.min_point_confidence);
-    std::vector<float> xyz, confidence;
-    std::vector<uint8_t> rgb;
-    for (size_t i = 0; i < image_sources.size(); ++i) {
-      const auto [k, prediction] = image_sources[i];
-      const RegisteredImage& image = reconstruction.images[i];
-      const ChunkPrediction& chunk_prediction = *prediction_of[k];
-      const Sim3d& world_from_chunk = *result.world_from_chunk[k];
-      const Unprojector unproject(*prediction);
-      const auto emit = [&](const Eigen::Vector3d& in_chunk, float c, const uint8_t* color) {
-        const Eigen::Vector3d world = world_from_chunk * in_chunk;
-        xyz.insert(xyz.end(), {static_cast<float>(world.x()), static_cast<float>(world.y()),
-                               static_cast<float>(world.z())});
-        confidence.push_back(c);
-        if (color != nullptr) {
-          rgb.insert(rgb.end(), color, color + 3);
-        } else {
-          rgb.insert(rgb.end(), {0, 0, 0});
-        }
-        reconstruction.point_image.push_back(image.image_id);
-        reconstruction.point_component.push_back(image.component);
-      };
-      if (prediction->IsDense()) {
-        const bool has_color = prediction->colors.rows() > 0;
-        for (int v = 0; v < chunk_prediction.height; v += stride) {
-          for (int u = 0; u < chunk_prediction.width; u += stride) {
-            if (!prediction->valid(v, u)) continue;
-            const float c = prediction->confidence_normalized(v, u);
-            if (c < min_confidence) continue;
-            const Eigen::Index pixel = static_cast<Eigen::Index>(v) * chunk_prediction.width + u;
-            emit(unproject(u, v, prediction->depth(v, u)), c,
-                 has_color ? prediction->colors.row(pixel).data() : nullptr);
-          }
-        }
-      } else {
-        for (const KeypointSample& sample : prediction->keypoints) {
-          if (sample.confidence < min_confidence) continue;
-          emit(unproject(sample.u, sample.v, sample.depth), sample.confidence, nullptr);
-        }
+    for (uint32_t k = 0; k < num_chunks; ++k) {
+      if (prediction_of[k] != nullptr && result.world_from_chunk[k].has_value()) {
+        AppendPoints(&reconstruction, *prediction_of[k], *result.world_from_chunk[k], options_.point_stride);
       }
     }
-    const Eigen::Index n = static_cast<Eigen::Index>(confidence.size());
-    reconstruction.points =
-        Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, 3, Eigen::RowMajor>>(xyz.data(), n, 3);
-    reconstruction.colors =
-        Eigen::Map<const Eigen::Matrix<uint8_t, Eigen::Dynamic, 3, Eigen::RowMajor>>(rgb.data(), n,
-                                                                                     3);
-    reconstruction.point_confidence = Eigen::Map<const Eigen::VectorXf>(confidence.data(), n);
   }
   result.alignments = std::move(alignments);
   return result;
+}
+
+void ChunkAssembler::AppendPoints(Reconstruction* reconstruction, const ChunkPrediction& prediction,
+                                  const Sim3d& world_from_chunk, int stride) const {
+  G3AR_CHECK_ARG(stride >= 1, "AppendPoints: stride must be >= 1, got {}", stride);
+  const float min_confidence = static_cast<float>(options_.min_point_confidence);
+  std::vector<float> xyz, confidence;
+  std::vector<uint8_t> rgb;
+  std::vector<image_t> point_image;
+  std::vector<uint32_t> point_component;
+  for (const RegisteredImage& image : reconstruction->images) {
+    if (image.source_chunk != prediction.chunk_id) continue;
+    const ImagePrediction* source = prediction.FindImage(image.image_id);
+    if (source == nullptr || !source->registered) continue;
+    const Unprojector unproject(*source);
+    const auto emit = [&](const Eigen::Vector3d& in_chunk, float c, const uint8_t* color) {
+      const Eigen::Vector3d world = world_from_chunk * in_chunk;
+      xyz.insert(xyz.end(), {static_cast<float>(world.x()), static_cast<float>(world.y()),
+                             static_cast<float>(world.z())});
+      confidence.push_back(c);
+      if (color != nullptr) {
+        rgb.insert(rgb.end(), color, color + 3);
+      } else {
+        rgb.insert(rgb.end(), {0, 0, 0});
+      }
+      point_image.push_back(image.image_id);
+      point_component.push_back(image.component);
+    };
+    if (source->IsDense()) {
+      const bool has_color = source->colors.rows() > 0;
+      for (int v = 0; v < prediction.height; v += stride) {
+        for (int u = 0; u < prediction.width; u += stride) {
+          if (!source->valid(v, u)) continue;
+          const float c = source->confidence_normalized(v, u);
+          if (c < min_confidence) continue;
+          const Eigen::Index pixel = static_cast<Eigen::Index>(v) * prediction.width + u;
+          emit(unproject(u, v, source->depth(v, u)), c, has_color ? source->colors.row(pixel).data() : nullptr);
+        }
+      }
+    } else {
+      for (const KeypointSample& sample : source->keypoints) {
+        if (sample.confidence < min_confidence) continue;
+        emit(unproject(sample.u, sample.v, sample.depth), sample.confidence, nullptr);
+      }
+    }
+  }
+  const Eigen::Index old_size = static_cast<Eigen::Index>(reconstruction->NumPoints());
+  const Eigen::Index added = static_cast<Eigen::Index>(confidence.size());
+  if (added == 0) return;
+  reconstruction->points.conservativeResize(old_size + added, 3);
+  reconstruction->colors.conservativeResize(old_size + added, 3);
+  reconstruction->point_confidence.conservativeResize(old_size + added);
+  reconstruction->points.bottomRows(added) =
+      Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, 3, Eigen::RowMajor>>(xyz.data(), added, 3);
+  reconstruction->colors.bottomRows(added) =
+      Eigen::Map<const Eigen::Matrix<uint8_t, Eigen::Dynamic, 3, Eigen::RowMajor>>(rgb.data(), added, 3);
+  reconstruction->point_confidence.tail(added) = Eigen::Map<const Eigen::VectorXf>(confidence.data(), added);
+  reconstruction->point_image.insert(reconstruction->point_image.end(), point_image.begin(), point_image.end());
+  reconstruction->point_component.insert(reconstruction->point_component.end(), point_component.begin(),
+                                         point_component.end());
 }
 
 AssemblyResult ChunkAssembler::Assemble(const std::vector<Chunk>& chunks, const ChunkGraph& graph,

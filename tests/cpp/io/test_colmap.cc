@@ -10,30 +10,38 @@
 using namespace g3ar;
 namespace fs = std::filesystem;
 
-TEST_CASE("a COLMAP binary model round-trips every camera and pose") {
-  std::mt19937_64 rng(3);
-  std::vector<Camera> cameras = {Camera::FromFieldOfView(1800, 1350, 70.0), Camera::FromFieldOfView(1620, 1215, 66.0)};
-  cameras[0].camera_id = 0;
-  cameras[1].camera_id = 1;
-  cameras[1].k1 = -0.025;
-  cameras[1].k2 = 0.003;
-  cameras[1].fy = cameras[1].fx * 1.001;
+namespace {
+
+struct TestModel {
+  std::vector<Camera> cameras;
   std::vector<ColmapImage> images;
+};
+
+TestModel MakeTestModel() {
+  std::mt19937_64 rng(3);
+  TestModel model;
+  model.cameras = {Camera::FromFieldOfView(1800, 1350, 70.0), Camera::FromFieldOfView(1620, 1215, 66.0)};
+  model.cameras[0].camera_id = 0;
+  model.cameras[1].camera_id = 1;
+  model.cameras[1].k1 = -0.025;
+  model.cameras[1].k2 = 0.003;
+  model.cameras[1].fy = model.cameras[1].fx * 1.001;
   for (image_t i = 0; i < 5; ++i) {
     ColmapImage image;
     image.image_id = 10 + i;
     image.camera_id = i == 4 ? 1 : 0;
     image.name = "flight/IMG_" + std::to_string(i) + ".jpg";
     image.cam_from_world = Rigid3d(testing::RandomRotation(rng), Eigen::Vector3d::Random() * 50.0);
-    images.push_back(image);
+    model.images.push_back(image);
   }
-  const fs::path folder = testing::FreshTempDir("colmap_binary");
-  WriteColmapBinaryModel(folder, cameras, images);
-  const ColmapModel model = ReadColmapBinaryModel(folder);
-  REQUIRE(model.cameras.size() == 2);
+  return model;
+}
+
+void RequireSameModel(const TestModel& written, const ColmapModel& model) {
+  REQUIRE(model.cameras.size() == written.cameras.size());
   REQUIRE(model.num_points == 0);
-  for (size_t c = 0; c < 2; ++c) {
-    const Camera &a = cameras[c], &b = model.cameras[c];
+  for (size_t c = 0; c < written.cameras.size(); ++c) {
+    const Camera &a = written.cameras[c], &b = model.cameras[c];
     REQUIRE(b.camera_id == a.camera_id);
     REQUIRE(b.width == a.width);
     REQUIRE(b.height == a.height);
@@ -45,15 +53,49 @@ TEST_CASE("a COLMAP binary model round-trips every camera and pose") {
     REQUIRE(b.k1 == a.k1);
     REQUIRE(b.k2 == a.k2);
   }
-  REQUIRE(model.images.size() == images.size());
-  for (size_t k = 0; k < images.size(); ++k) {
-    const ColmapImage &a = images[k], &b = model.images[k];
+  REQUIRE(model.images.size() == written.images.size());
+  for (size_t k = 0; k < written.images.size(); ++k) {
+    const ColmapImage &a = written.images[k], &b = model.images[k];
     REQUIRE(b.image_id == a.image_id);
     REQUIRE(b.camera_id == a.camera_id);
     REQUIRE(b.name == a.name);
     REQUIRE(testing::RotationErrorDeg(b.cam_from_world.rotation, a.cam_from_world.rotation) < 1e-9);
     REQUIRE((b.cam_from_world.translation - a.cam_from_world.translation).norm() < 1e-12);
   }
+}
+
+}  // namespace
+
+TEST_CASE("a COLMAP text model round-trips every camera and pose; bad lines are named") {
+  const TestModel written = MakeTestModel();
+  const fs::path folder = testing::FreshTempDir("colmap_text");
+  WriteColmapTextModel(folder, written.cameras, written.images);
+  RequireSameModel(written, ReadColmapTextModel(folder));
+  // Images listed without their POINTS2D lines (as some tools write them) read the same.
+  {
+    std::ifstream in(folder / "images.txt");
+    std::string line, compact;
+    while (std::getline(in, line)) {
+      if (!line.empty()) compact += line + "\n";
+    }
+    in.close();
+    std::ofstream(folder / "images.txt") << compact;
+  }
+  RequireSameModel(written, ReadColmapTextModel(folder));
+  std::ofstream(folder / "cameras.txt") << "# header\n1 PINHOLE 640 480 500 500 320\n";
+  REQUIRE_THROWS_WITH(ReadColmapTextModel(folder), Catch::Contains("cameras.txt:2"));
+  std::ofstream(folder / "cameras.txt") << "1 FISHEYE 640 480 500 320 240 0.1\n";
+  REQUIRE_THROWS_WITH(ReadColmapTextModel(folder), Catch::Contains("FISHEYE"));
+  std::ofstream(folder / "cameras.txt") << "1 SIMPLE_RADIAL 640 480 500 320 240 0.1\n";
+  std::ofstream(folder / "images.txt") << "1 1 0 0 0 0 0 0\n";
+  REQUIRE_THROWS_WITH(ReadColmapTextModel(folder), Catch::Contains("images.txt:1"));
+}
+
+TEST_CASE("a COLMAP binary model round-trips every camera and pose") {
+  const TestModel written = MakeTestModel();
+  const fs::path folder = testing::FreshTempDir("colmap_binary");
+  WriteColmapBinaryModel(folder, written.cameras, written.images);
+  RequireSameModel(written, ReadColmapBinaryModel(folder));
   // Truncated images.bin: an error naming the file.
   fs::resize_file(folder / "images.bin", fs::file_size(folder / "images.bin") - 9);
   REQUIRE_THROWS_WITH(ReadColmapBinaryModel(folder), Catch::Contains("images.bin"));

@@ -5,6 +5,7 @@
 // then reported as failed; the run goes on and nothing else is lost.
 #pragma once
 
+#include <atomic>
 #include <functional>
 #include <string>
 #include <vector>
@@ -37,7 +38,18 @@ struct ChunkRunResult {
   std::vector<ChunkPrediction> predictions;  // of the chunks that succeeded, in chunk order
   std::vector<ChunkRunRecord> records;       // one per chunk, in chunk order
   std::vector<chunk_t> failed;
+  std::vector<chunk_t> cancelled;            // not started because the run was cancelled
   double seconds = 0;
+};
+
+// How a run may be steered from outside.
+struct ChunkRunControl {
+  // When it becomes true, no further chunk starts (those running finish); the chunks not run
+  // are listed in ChunkRunResult::cancelled. A Ctrl-C handler sets it.
+  const std::atomic<bool>* cancel = nullptr;
+  // false: predictions reach only on_prediction (streamed to disk), so a run over thousands of
+  // images does not hold them all; ChunkRunResult::predictions stays empty.
+  bool keep_predictions = true;
 };
 
 class ChunkScheduler {
@@ -48,7 +60,8 @@ class ChunkScheduler {
   // `on_prediction` (optional) is called once per finished chunk, from the device's thread
   // (one call at a time), e.g. to save it as soon as it exists.
   ChunkRunResult Run(const ImageCollection& images, const std::vector<Chunk>& chunks,
-                     const std::function<void(const ChunkPrediction&)>& on_prediction = {}) const;
+                     const std::function<void(const ChunkPrediction&)>& on_prediction = {},
+                     const ChunkRunControl& control = {}) const;
 
   size_t NumDevices() const { return devices_.size(); }
 

@@ -3,6 +3,7 @@
 // related); poses and points are only comparable within one component.
 #pragma once
 
+#include <filesystem>
 #include <optional>
 #include <vector>
 
@@ -44,6 +45,12 @@ struct Reconstruction {
   size_t NumImages() const { return images.size(); }
   size_t NumPoints() const { return static_cast<size_t>(points.rows()); }
   const RegisteredImage* FindImage(image_t image_id) const;
+  // Consistent sizes (one colour, confidence, image and component per point), images sorted by
+  // id, finite poses, components that exist; throws std::invalid_argument naming the problem.
+  void Check() const;
+  // Binary round trip of every field (docs/formats.md, "reconstruction.g3r").
+  void Save(const std::filesystem::path& path) const;
+  static Reconstruction Load(const std::filesystem::path& path);
 };
 
 }  // namespace g3ar

@@ -13,4 +13,7 @@ int ResolveNumThreads(int requested);
 // Calls body(i) for i in [0, count) on up to num_threads threads (dynamic scheduling).
 void ParallelFor(size_t count, int num_threads, const std::function<void(size_t)>& body);
 
+// The process's peak resident memory so far (the high-water mark, bytes).
+size_t PeakResidentBytes();
+
 }  // namespace g3ar

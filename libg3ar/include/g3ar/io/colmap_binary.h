@@ -16,12 +16,6 @@ namespace g3ar {
 void WriteColmapBinaryModel(const std::filesystem::path& folder, const std::vector<Camera>& cameras,
                             const std::vector<ColmapImage>& images);
 
-struct ColmapModel {
-  std::vector<Camera> cameras;  // g3ar ids (COLMAP id - 1), integer-centre convention
-  std::vector<ColmapImage> images;
-  size_t num_points = 0;
-};
-
 // Reads cameras.bin and images.bin (PINHOLE, SIMPLE_PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV) and
 // counts the points of points3D.bin. Throws std::invalid_argument on a truncated file or an
 // unsupported camera model, naming the file.

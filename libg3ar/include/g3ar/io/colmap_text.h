@@ -25,4 +25,21 @@ struct ColmapImage {
 void WriteColmapTextModel(const std::filesystem::path& folder, const std::vector<Camera>& cameras,
                           const std::vector<ColmapImage>& images);
 
+struct ColmapModel {
+  std::vector<Camera> cameras;  // g3ar ids (COLMAP id - 1), integer-centre convention
+  std::vector<ColmapImage> images;
+  size_t num_points = 0;
+};
+
+// Reads cameras.txt and images.txt of `folder` (SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL,
+// OPENCV cameras); points3D.txt is optional and only counted. Throws naming the file and line
+// of anything it cannot read.
+ColmapModel ReadColmapTextModel(const std::filesystem::path& folder);
+
+// The parameter count of a COLMAP camera model id this reader knows (0-4); throws otherwise.
+int ColmapModelNumParams(int model, const std::string& source);
+// A camera from a COLMAP model id, size and parameters (1-based id), converted to g3ar's ids and
+// integer-centre convention.
+Camera CameraFromColmap(uint32_t colmap_id, int model, int width, int height, const std::vector<double>& params);
+
 }  // namespace g3ar

@@ -119,6 +119,15 @@ class ChunkAssembler {
   EdgeAlignment AlignPair(const ChunkPrediction& child, const ChunkPrediction& parent,
                           const std::vector<image_t>& shared_images) const;
 
+
+  // Adds to the cloud the points of the images `prediction` placed (source_chunk is its chunk):
+  // every `stride`-th pixel of a dense image (a sparse one: its keypoints) with normalised
+  // confidence >= min_point_confidence, in the world frame. Compose calls it per chunk; a caller
+  // that streams predictions from disk (the pipeline) composes without points and calls it once
+  // per loaded chunk.
+  void AppendPoints(Reconstruction* reconstruction, const ChunkPrediction& prediction,
+                    const Sim3d& world_from_chunk, int stride) const;
+
  private:
   ChunkAssemblerOptions options_;
 };
