@@ -38,6 +38,8 @@ find_library(G3AR_METIS_LIBRARY metis REQUIRED)
 find_package(Ceres 2 REQUIRED)
 # EXIF/XMP of the photos (GPS, focal length, attitude).
 find_package(exiv2 REQUIRED)
+# The g3ar command line (header-only, used inside the library only).
+find_package(CLI11 2 REQUIRED)
 
 add_subdirectory(libg3ar)
 

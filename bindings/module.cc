@@ -14,6 +14,7 @@ void BindMerge(py::module_& m);
 void BindIo(py::module_& m);
 void BindEval(py::module_& m);
 void BindSynth(py::module_& m);
+void BindPipeline(py::module_& m);
 }  // namespace g3ar::bindings
 
 PYBIND11_MODULE(_core, m) {
@@ -28,4 +29,5 @@ PYBIND11_MODULE(_core, m) {
   g3ar::bindings::BindIo(m);
   g3ar::bindings::BindEval(m);
   g3ar::bindings::BindSynth(m);
+  g3ar::bindings::BindPipeline(m);  // nests the options of every stage
 }

@@ -5,7 +5,7 @@ include(CMakePackageConfigHelpers)
 add_library(g3ar)
 add_library(g3ar::g3ar ALIAS g3ar)
 
-set(G3AR_STAGES core features retrieval backbone graph chunking merge io eval synth)
+set(G3AR_STAGES core features retrieval backbone graph chunking merge io eval synth pipeline)
 foreach(stage IN LISTS G3AR_STAGES)
   add_subdirectory(src/${stage})
 endforeach()
@@ -17,7 +17,7 @@ target_link_libraries(g3ar
   PUBLIC Eigen3::Eigen fmt::fmt Threads::Threads
   PRIVATE nlohmann_json::nlohmann_json opencv_core opencv_imgcodecs opencv_imgproc
           opencv_features2d opencv_calib3d
-          ${G3AR_METIS_LIBRARY} Ceres::ceres exiv2lib)
+          ${G3AR_METIS_LIBRARY} Ceres::ceres exiv2lib $<BUILD_INTERFACE:CLI11::CLI11>)
 target_include_directories(g3ar SYSTEM PRIVATE ${G3AR_METIS_INCLUDE_DIR})
 target_compile_features(g3ar PUBLIC cxx_std_17)
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
@@ -70,5 +70,9 @@ endif()
 # The g3ar command.
 add_executable(g3ar_cli src/exe/g3ar.cc)
 target_link_libraries(g3ar_cli PRIVATE g3ar::g3ar)
+if(G3AR_WITH_TORCH)
+  target_link_libraries(g3ar_cli PRIVATE g3ar::g3ar_torch)
+  target_compile_definitions(g3ar_cli PRIVATE G3AR_CLI_WITH_TORCH)
+endif()
 set_target_properties(g3ar_cli PROPERTIES OUTPUT_NAME g3ar RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bin)
 install(TARGETS g3ar_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT devel)

@@ -60,4 +60,8 @@ class TorchScriptBackbone : public Backbone {
   std::unique_ptr<Impl> impl_;
 };
 
+// Makes `torchscript:FILE` a backbone spec of the pipeline (pipeline/pipeline.h), on the device
+// PipelineOptions::backbone.device names.
+void RegisterTorchScriptBackbone();
+
 }  // namespace g3ar

@@ -4,6 +4,7 @@
 
 #include "g3ar/core/error.h"
 #include "g3ar/core/logging.h"
+#include "g3ar/pipeline/pipeline.h"
 #include "torch_support.h"
 
 namespace g3ar {
@@ -183,6 +184,15 @@ ChunkPrediction TorchScriptBackbone::Predict(const ImageCollection& images, cons
   }
   prediction.Check();
   return prediction;
+}
+
+void RegisterTorchScriptBackbone() {
+  RegisterBackbone("torchscript", [](const std::string& argument, const BackboneContext& context) {
+    TorchScriptBackboneOptions options;
+    options.model_path = argument;
+    options.device = context.options.backbone.device;
+    return std::unique_ptr<Backbone>(std::make_unique<TorchScriptBackbone>(options));
+  });
 }
 
 }  // namespace g3ar

@@ -1,0 +1,149 @@
+#include "merge_report.h"
+
+#include <fstream>
+
+#include <nlohmann/json.hpp>
+
+#include "g3ar/core/error.h"
+
+namespace g3ar {
+namespace {
+
+nlohmann::json Sim3Json(const Sim3d& sim3) {
+  const Eigen::Quaterniond& q = sim3.rotation;
+  return {{"scale", sim3.scale},
+          {"rotation_wxyz", {q.w(), q.x(), q.y(), q.z()}},
+          {"translation", {sim3.translation.x(), sim3.translation.y(), sim3.translation.z()}}};
+}
+
+Sim3d Sim3FromJson(const nlohmann::json& json) {
+  const auto q = json.at("rotation_wxyz").get<std::vector<double>>();
+  const auto t = json.at("translation").get<std::vector<double>>();
+  G3AR_CHECK_ARG(q.size() == 4 && t.size() == 3, "merge.json: a Sim(3) needs 4 rotation and 3 translation values");
+  return Sim3d(json.at("scale").get<double>(), Eigen::Quaterniond(q[0], q[1], q[2], q[3]), {t[0], t[1], t[2]});
+}
+
+AlignmentStatus AlignmentStatusFromName(const std::string& name) {
+  for (AlignmentStatus status : {AlignmentStatus::kAligned, AlignmentStatus::kMissingPrediction,
+                                 AlignmentStatus::kTooFewPoints, AlignmentStatus::kSolverFailed,
+                                 AlignmentStatus::kHighResidual}) {
+    if (name == AlignmentStatusName(status)) return status;
+  }
+  G3AR_CHECK_ARG(false, "merge.json: unknown alignment status '{}'", name);
+  return AlignmentStatus::kAligned;
+}
+
+}  // namespace
+
+void WriteMergeReport(const std::filesystem::path& path, const MergeResult& merge) {
+  nlohmann::json alignments = nlohmann::json::array();
+  for (const EdgeAlignment& a : merge.alignments) {
+    const Sim3SolverStats& s = a.stats;
+    alignments.push_back({{"parent_chunk", a.parent_chunk},
+                          {"child_chunk", a.child_chunk},
+                          {"graph_edge", a.graph_edge},
+                          {"shared_images", a.shared_images},
+                          {"correspondences", a.correspondences},
+                          {"parent_from_child", Sim3Json(a.parent_from_child)},
+                          {"relative_residual", std::isfinite(a.relative_residual) ? a.relative_residual : -1.0},
+                          {"status", AlignmentStatusName(a.status)},
+                          {"message", a.message},
+                          {"stats",
+                           {{"iterations", s.iterations},
+                            {"converged", s.converged},
+                            {"points_given", s.points_given},
+                            {"points_used", s.points_used},
+                            {"inlier_fraction", s.inlier_fraction},
+                            {"rms_residual", s.rms_residual},
+                            {"median_residual", s.median_residual},
+                            {"final_cost", s.final_cost}}}});
+  }
+  nlohmann::json rejected = nlohmann::json::array();
+  for (const auto& [chunk, reason] : merge.rejected_predictions) rejected.push_back({{"chunk", chunk}, {"reason", reason}});
+  nlohmann::json georeference = nlohmann::json::array();
+  for (const GeoreferenceResult& g : merge.georeference) {
+    georeference.push_back({{"component", g.component},
+                            {"origin_lat_lon_alt", {g.origin.x(), g.origin.y(), g.origin.z()}},
+                            {"enu_from_world", Sim3Json(g.enu_from_world)},
+                            {"num_images", g.num_images},
+                            {"mean_error_m", g.mean_error_m},
+                            {"median_error_m", g.median_error_m},
+                            {"max_error_m", g.max_error_m}});
+  }
+  nlohmann::json components = nlohmann::json::array();
+  for (const ReconstructionComponent& c : merge.reconstruction.components) {
+    components.push_back({{"reference_chunk", c.reference_chunk}, {"chunks", c.chunks}, {"num_images", c.num_images}});
+  }
+  const nlohmann::json json = {{"num_images", merge.num_images},
+                               {"registered", merge.reconstruction.NumImages()},
+                               {"points", merge.reconstruction.NumPoints()},
+                               {"point_stride", merge.point_stride},
+                               {"components", components},
+                               {"alignments", alignments},
+                               {"missing_chunks", merge.missing_chunks},
+                               {"rejected_predictions", rejected},
+                               {"unplaced_images", merge.unplaced_images},
+                               {"georeference", georeference}};
+  std::ofstream out(path);
+  out << json.dump(2) << "\n";
+  if (!out) G3AR_THROW_RUNTIME("writing {} failed", path.string());
+}
+
+void ReadMergeReport(const std::filesystem::path& path, MergeResult* merge) {
+  std::ifstream in(path);
+  G3AR_CHECK_ARG(in.good(), "cannot read {}", path.string());
+  nlohmann::json json;
+  try {
+    json = nlohmann::json::parse(in);
+    merge->num_images = json.at("num_images").get<size_t>();
+    merge->point_stride = json.at("point_stride").get<int>();
+    merge->alignments.clear();
+    for (const nlohmann::json& a : json.at("alignments")) {
+      EdgeAlignment alignment;
+      alignment.parent_chunk = a.at("parent_chunk").get<chunk_t>();
+      alignment.child_chunk = a.at("child_chunk").get<chunk_t>();
+      alignment.graph_edge = a.at("graph_edge").get<int>();
+      alignment.shared_images = a.at("shared_images").get<size_t>();
+      alignment.correspondences = a.at("correspondences").get<size_t>();
+      alignment.parent_from_child = Sim3FromJson(a.at("parent_from_child"));
+      const double residual = a.at("relative_residual").get<double>();
+      alignment.relative_residual = residual < 0 ? INFINITY : residual;
+      alignment.status = AlignmentStatusFromName(a.at("status").get<std::string>());
+      alignment.message = a.at("message").get<std::string>();
+      const nlohmann::json& s = a.at("stats");
+      alignment.stats.iterations = s.at("iterations").get<int>();
+      alignment.stats.converged = s.at("converged").get<bool>();
+      alignment.stats.points_given = s.at("points_given").get<size_t>();
+      alignment.stats.points_used = s.at("points_used").get<size_t>();
+      alignment.stats.inlier_fraction = s.at("inlier_fraction").get<double>();
+      alignment.stats.rms_residual = s.at("rms_residual").get<double>();
+      alignment.stats.median_residual = s.at("median_residual").get<double>();
+      alignment.stats.final_cost = s.at("final_cost").get<double>();
+      merge->alignments.push_back(std::move(alignment));
+    }
+    merge->missing_chunks = json.at("missing_chunks").get<std::vector<chunk_t>>();
+    merge->rejected_predictions.clear();
+    for (const nlohmann::json& r : json.at("rejected_predictions")) {
+      merge->rejected_predictions.emplace_back(r.at("chunk").get<chunk_t>(), r.at("reason").get<std::string>());
+    }
+    merge->unplaced_images = json.at("unplaced_images").get<std::vector<image_t>>();
+    merge->georeference.clear();
+    for (const nlohmann::json& g : json.at("georeference")) {
+      GeoreferenceResult result;
+      result.component = g.at("component").get<uint32_t>();
+      const auto origin = g.at("origin_lat_lon_alt").get<std::vector<double>>();
+      G3AR_CHECK_ARG(origin.size() == 3, "origin needs 3 values");
+      result.origin = {origin[0], origin[1], origin[2]};
+      result.enu_from_world = Sim3FromJson(g.at("enu_from_world"));
+      result.num_images = g.at("num_images").get<size_t>();
+      result.mean_error_m = g.at("mean_error_m").get<double>();
+      result.median_error_m = g.at("median_error_m").get<double>();
+      result.max_error_m = g.at("max_error_m").get<double>();
+      merge->georeference.push_back(result);
+    }
+  } catch (const nlohmann::json::exception& error) {
+    G3AR_CHECK_ARG(false, "{} is not a merge report g3ar reads ({}); rerun `g3ar merge`", path.string(), error.what());
+  }
+}
+
+}  // namespace g3ar

@@ -1,0 +1,769 @@
+#include "g3ar/pipeline/pipeline.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <mutex>
+#include <set>
+#include <sstream>
+#include <thread>
+#include <unordered_map>
+
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include "g3ar/backbone/classical_backbone.h"
+#include "g3ar/core/enum_names.h"
+#include "g3ar/core/error.h"
+#include "g3ar/core/logging.h"
+#include "g3ar/core/progress.h"
+#include "g3ar/core/threading.h"
+#include "g3ar/io/colmap_text.h"
+#include "g3ar/io/exports.h"
+#include "g3ar/io/ply.h"
+#include "g3ar/merge/chunk_graph.h"
+#include "g3ar/synth/simulated_backbone.h"
+#include "g3ar/synth/survey.h"
+#include "merge_report.h"
+#include "stage_options.h"
+
+namespace g3ar {
+namespace fs = std::filesystem;
+namespace {
+
+constexpr const char* kFormatVersion = "g3ar-workspace 1";
+
+double Since(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+std::string ReadText(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  G3AR_CHECK_ARG(in.good(), "cannot read {}", path.string());
+  std::ostringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+
+// The registry of backbone kinds.
+std::mutex& RegistryMutex() {
+  static std::mutex mutex;
+  return mutex;
+}
+std::map<std::string, BackboneFactory>& Registry();
+
+std::unique_ptr<Backbone> MakeClassical(const std::string& argument, const BackboneContext& context) {
+  G3AR_CHECK_ARG(argument.empty(), "backbone 'classical' takes no argument, got 'classical:{}'", argument);
+  return std::make_unique<ClassicalBackbone>(context.features, context.matcher, context.graph,
+                                             context.options.backbone.classical);
+}
+
+// The survey behind a synthetic dataset, from the preset and seed `g3ar synth` recorded in
+// gt/survey.json; one per (preset, seed) while a backbone uses it.
+std::shared_ptr<const SyntheticSurvey> SurveyOfDataset(const fs::path& dataset, const ImageCollection& images) {
+  const fs::path path = dataset / "gt" / "survey.json";
+  G3AR_CHECK_ARG(fs::exists(path), "backbone 'simulated' needs a synthetic dataset: {} is missing (make one with "
+                                   "`g3ar synth`)", path.string());
+  const nlohmann::json json = nlohmann::json::parse(ReadText(path));
+  const std::string preset = json.at("preset").get<std::string>();
+  const uint64_t seed = json.at("seed").get<uint64_t>();
+  static std::mutex mutex;
+  static std::map<std::pair<std::string, uint64_t>, std::weak_ptr<const SyntheticSurvey>> cache;
+  std::lock_guard<std::mutex> lock(mutex);
+  std::shared_ptr<const SyntheticSurvey> survey = cache[{preset, seed}].lock();
+  if (!survey) {
+    survey = std::make_shared<const SyntheticSurvey>(SyntheticSurvey::Make(SurveyOptions::Preset(preset, seed)));
+    cache[{preset, seed}] = survey;
+  }
+  for (const ImageInfo& image : images.images()) {
+    G3AR_CHECK_ARG(survey->FindImage(image.name).has_value(),
+                   "backbone 'simulated': image {} is not part of the '{}' survey (seed {}) that {} names", image.name,
+                   preset, seed, path.string());
+  }
+  return survey;
+}
+
+std::unique_ptr<Backbone> MakeSimulated(const std::string& argument, const BackboneContext& context) {
+  SimulatedBackboneOptions options = SimulatedBackboneOptions::Preset(argument.empty() ? "pi3" : argument);
+  options.seed = context.options.backbone.simulated_seed;
+  return std::make_unique<SimulatedBackbone>(SurveyOfDataset(context.dataset, context.images), options);
+}
+
+std::map<std::string, BackboneFactory>& Registry() {
+  static std::map<std::string, BackboneFactory> registry = {{"classical", &MakeClassical},
+                                                            {"simulated", &MakeSimulated}};
+  return registry;
+}
+
+// Keeps the rasters of `keep` only (the images a chunk shares along its tree edges): the rest of a
+// dense prediction is not needed to align it.
+void KeepRastersOf(ChunkPrediction* prediction, const std::set<image_t>& keep) {
+  for (ImagePrediction& image : prediction->images) {
+    if (keep.count(image.image_id)) continue;
+    image.depth = FloatRaster();
+    image.confidence = FloatRaster();
+    image.confidence_normalized = FloatRaster();
+    image.valid = MaskRaster();
+    image.points = PointRaster();
+    image.colors = ColorRaster();
+    image.keypoints.clear();
+    image.keypoints.shrink_to_fit();
+  }
+}
+
+// Points the cloud would get from one image at stride 1.
+size_t PointBudgetOf(const ImagePrediction& image, const ChunkPrediction& chunk) {
+  return image.IsDense() ? static_cast<size_t>(chunk.height) * chunk.width : image.keypoints.size();
+}
+
+}  // namespace
+
+void RegisterBackbone(const std::string& kind, BackboneFactory factory) {
+  G3AR_CHECK_ARG(!kind.empty() && kind.find(':') == std::string::npos, "backbone kind '{}' must be a word", kind);
+  G3AR_CHECK_ARG(static_cast<bool>(factory), "backbone kind '{}': empty factory", kind);
+  std::lock_guard<std::mutex> lock(RegistryMutex());
+  Registry()[kind] = std::move(factory);
+}
+
+std::vector<std::string> RegisteredBackbones() {
+  std::lock_guard<std::mutex> lock(RegistryMutex());
+  std::vector<std::string> kinds;
+  for (const auto& entry : Registry()) kinds.push_back(entry.first);
+  return kinds;
+}
+
+uint32_t MergeResult::LargestComponent() const {
+  uint32_t best = 0;
+  for (uint32_t c = 0; c < reconstruction.components.size(); ++c) {
+    if (reconstruction.components[c].num_images > reconstruction.components[best].num_images) best = c;
+  }
+  return best;
+}
+
+const char* ExportFormatName(ExportFormat format) {
+  switch (format) {
+    case ExportFormat::kColmapText:
+      return "colmap-text";
+    case ExportFormat::kColmapBinary:
+      return "colmap-binary";
+    case ExportFormat::kPly:
+      return "ply";
+    case ExportFormat::kNerfstudio:
+      return "nerfstudio";
+  }
+  return "unknown";
+}
+
+ExportFormat ExportFormatFromName(const std::string& name) {
+  return EnumFromName(name,
+                      std::array{ExportFormat::kColmapText, ExportFormat::kColmapBinary, ExportFormat::kPly,
+                                 ExportFormat::kNerfstudio},
+                      &ExportFormatName, "export format");
+}
+
+EvaluationResult EvaluateAgainstGroundTruth(const Reconstruction& reconstruction, const ImageCollection& images,
+                                            const fs::path& gt_folder) {
+  const ColmapModel model = ReadColmapTextModel(gt_folder);
+  std::unordered_map<camera_t, const Camera*> cameras;
+  for (const Camera& camera : model.cameras) cameras[camera.camera_id] = &camera;
+  EvaluationResult result;
+  std::vector<RegisteredImage> reference;
+  for (const ColmapImage& image : model.images) {
+    const std::optional<image_t> id = images.FindImage(image.name);
+    if (!id) {
+      ++result.reference_unmatched;
+      continue;
+    }
+    RegisteredImage entry;
+    entry.image_id = *id;
+    entry.cam_from_world = image.cam_from_world;
+    const auto camera = cameras.find(image.camera_id);
+    if (camera != cameras.end()) entry.camera = *camera->second;
+    reference.push_back(entry);
+  }
+  G3AR_CHECK_ARG(!reference.empty(), "{}: none of its {} images is in the collection ({} images)", gt_folder.string(),
+                 model.images.size(), images.NumImages());
+  result.poses = EvaluatePoses(reconstruction, reference);
+  Eigen::Vector3d low = Eigen::Vector3d::Constant(INFINITY), high = -low;
+  for (const RegisteredImage& image : reference) {
+    low = low.cwiseMin(image.ProjectionCenter());
+    high = high.cwiseMax(image.ProjectionCenter());
+  }
+  result.extent = (high - low).norm();
+  result.ate_relative = result.extent > 0 ? result.poses.ate_rmse / result.extent : 0.0;
+
+  const fs::path ply = gt_folder / "points.ply";
+  if (fs::exists(ply) && reconstruction.NumPoints() > 0) {
+    // Each component's points go to the reference frame with that component's pose alignment;
+    // both clouds are thinned to at most kMaxPoints (uniform stride) to bound the cost.
+    constexpr size_t kMaxPoints = 300000;
+    std::map<uint32_t, Sim3d> alignment(result.poses.component_alignments.begin(),
+                                        result.poses.component_alignments.end());
+    std::vector<Eigen::Vector3d> estimated;
+    for (size_t k = 0; k < reconstruction.NumPoints(); ++k) {
+      const auto it = alignment.find(reconstruction.point_component[k]);
+      if (it == alignment.end()) continue;
+      estimated.push_back(it->second * reconstruction.points.row(k).transpose().cast<double>());
+    }
+    const PointCloud truth = ReadPly(ply);
+    const auto thin = [&](size_t count, const auto& get) {
+      const size_t stride = std::max<size_t>(1, (count + kMaxPoints - 1) / kMaxPoints);
+      Points3d points((count + stride - 1) / stride, 3);
+      for (size_t k = 0, row = 0; k < count; k += stride, ++row) points.row(row) = get(k).transpose();
+      return points;
+    };
+    if (!estimated.empty() && !truth.points.empty()) {
+      const Points3d estimate_points = thin(estimated.size(), [&](size_t k) { return estimated[k]; });
+      const Points3d truth_points =
+          thin(truth.points.size(), [&](size_t k) { return Eigen::Vector3d(truth.points[k].cast<double>()); });
+      result.chamfer = ComputeChamferL1(estimate_points, truth_points);
+    }
+  }
+  return result;
+}
+
+struct Pipeline::State {
+  std::optional<ImageCollection> images;
+  std::string images_fingerprint;
+  std::unique_ptr<SiftMatcher> matcher;
+  std::unique_ptr<FeatureStore> store;
+  std::optional<GraphBuildResult> graph;
+  std::string graph_fingerprint;
+  std::optional<ChunkPlan> plan;
+  std::string plan_fingerprint;
+  std::optional<MergeResult> merge;
+  std::string merge_fingerprint;
+};
+
+Pipeline::Pipeline(fs::path workspace, fs::path dataset, PipelineOptions options)
+    : workspace_(std::move(workspace)), options_(std::move(options)), state_(std::make_unique<State>()) {
+  options_.Check();
+  G3AR_CHECK_ARG(fs::is_directory(dataset), "dataset {} is not a folder", dataset.string());
+  dataset_ = fs::absolute(dataset).lexically_normal();
+  nlohmann::json settings = {{"format", kFormatVersion},
+                             {"dataset", dataset_.string()},
+                             {"options", nlohmann::json::parse(options_.ToJson())}};
+  std::ofstream(workspace_.SettingsPath()) << settings.dump(2) << "\n";
+}
+
+Pipeline Pipeline::Open(fs::path workspace) {
+  const fs::path settings_path = workspace / "workspace.json";
+  G3AR_CHECK_ARG(fs::exists(settings_path), "{} is not a g3ar workspace (no workspace.json; `g3ar run DATASET "
+                                            "--workspace {}` makes one)", workspace.string(), workspace.string());
+  nlohmann::json settings;
+  try {
+    settings = nlohmann::json::parse(ReadText(settings_path));
+  } catch (const nlohmann::json::exception& error) {
+    G3AR_CHECK_ARG(false, "{} is not valid JSON ({})", settings_path.string(), error.what());
+  }
+  G3AR_CHECK_ARG(settings.value("format", "") == kFormatVersion, "{}: format '{}', this g3ar reads '{}'",
+                 settings_path.string(), settings.value("format", ""), kFormatVersion);
+  return Pipeline(std::move(workspace), settings.at("dataset").get<std::string>(),
+                  PipelineOptions::FromJson(settings.at("options").dump()));
+}
+
+Pipeline::~Pipeline() = default;
+Pipeline::Pipeline(Pipeline&&) noexcept = default;
+Pipeline& Pipeline::operator=(Pipeline&&) noexcept = default;
+
+void Pipeline::RecordStage(Stage stage, bool reused, double seconds) {
+  StageRun run;
+  run.stage = stage;
+  run.reused = reused;
+  run.seconds = seconds;
+  run.peak_rss_bytes = PeakResidentBytes();
+  const auto record = workspace_.ReadRecord(stage);
+  run.recorded_seconds = record ? record->seconds : seconds;
+  stage_runs_.push_back(run);
+}
+
+const ImageCollection& Pipeline::Images() {
+  if (state_->images) return *state_->images;
+  const auto start = std::chrono::steady_clock::now();
+  ImageCollection images = ImageCollection::FromDataset(dataset_, options_.images);
+  G3AR_CHECK_ARG(images.NumImages() > 0, "dataset {} holds no images", dataset_.string());
+  const fs::path folder = workspace_.StageFolder(Stage::kImages);
+  fs::create_directories(folder);
+  const fs::path manifest = folder / "manifest.csv";
+  const fs::path fresh = folder / "manifest.csv.partial";
+  images.WriteManifest(fresh);
+  const std::string content = ReadText(fresh);
+  const std::string fingerprint =
+      Fingerprint({kFormatVersion, dataset_.string(), StageOptionsJson(options_, Stage::kImages), content});
+  const auto record = workspace_.ReadRecord(Stage::kImages);
+  const bool reused = record && record->fingerprint == fingerprint && fs::exists(manifest);
+  fs::rename(fresh, manifest);
+  if (!reused) {
+    workspace_.WriteRecord(Stage::kImages, {fingerprint, Since(start), PeakResidentBytes(), NowUtc()});
+  }
+  LogInfo("images: {} in {} flights from {}", images.NumImages(), images.NumSequences(), dataset_.string());
+  state_->images = std::move(images);
+  state_->images_fingerprint = fingerprint;
+  RecordStage(Stage::kImages, reused, Since(start));
+  return *state_->images;
+}
+
+const GraphBuildResult& Pipeline::Graph() {
+  if (state_->graph) return *state_->graph;
+  const ImageCollection& images = Images();
+  const auto start = std::chrono::steady_clock::now();
+  if (!state_->matcher) {
+    state_->matcher = std::make_unique<SiftMatcher>(options_.features);
+    state_->store = std::make_unique<FeatureStore>(workspace_.FeaturesFolder(), *state_->matcher);
+  }
+  const std::string fingerprint = Fingerprint({state_->images_fingerprint, StageOptionsJson(options_, Stage::kGraph),
+                                               state_->matcher->Key()});
+  const fs::path folder = workspace_.StageFolder(Stage::kGraph);
+  const auto record = workspace_.ReadRecord(Stage::kGraph);
+  const bool reused = record && record->fingerprint == fingerprint && fs::exists(folder / "matches.g3m");
+  if (reused) {
+    state_->graph = LoadGraphBuildResult(folder);
+  } else {
+    workspace_.ForgetRecord(Stage::kGraph);
+    GraphBuilderOptions graph_options = options_.graph;
+    if (graph_options.num_threads == -1) graph_options.num_threads = options_.num_threads;
+    std::unique_ptr<Retriever> retriever;
+    switch (options_.retrieval.method) {
+      case RetrievalMethod::kVlad:
+        retriever = std::make_unique<VladRetriever>(*state_->store, options_.retrieval.vlad);
+        break;
+      case RetrievalMethod::kGps: {
+        size_t without = 0;
+        for (const ImageInfo& image : images.images()) without += !image.gps.has_value();
+        G3AR_CHECK_ARG(without == 0, "retrieval 'gps': {} of {} images have no GPS position (use vlad)", without,
+                       images.NumImages());
+        retriever = std::make_unique<GpsRetriever>(options_.retrieval.gps);
+        break;
+      }
+      case RetrievalMethod::kNone:
+        break;
+    }
+    state_->store->ExtractAll(images, options_.num_threads);
+    state_->graph = BuildProximityGraph(images, *state_->store, *state_->matcher, retriever.get(), graph_options);
+    SaveGraphBuildResult(*state_->graph, folder);
+    workspace_.WriteRecord(Stage::kGraph, {fingerprint, Since(start), PeakResidentBytes(), NowUtc()});
+  }
+  const GraphBuildResult& graph = *state_->graph;
+  LogInfo("graph: {} edges, {} components", graph.graph.NumEdges(), graph.stats.components);
+  state_->graph_fingerprint = fingerprint;
+  RecordStage(Stage::kGraph, reused, Since(start));
+  return graph;
+}
+
+const ChunkPlan& Pipeline::Plan() {
+  if (state_->plan) return *state_->plan;
+  const GraphBuildResult& graph = Graph();
+  const auto start = std::chrono::steady_clock::now();
+  const std::string fingerprint =
+      Fingerprint({state_->graph_fingerprint, StageOptionsJson(options_, Stage::kChunks)});
+  const fs::path path = workspace_.StageFolder(Stage::kChunks) / "plan.g3c";
+  const auto record = workspace_.ReadRecord(Stage::kChunks);
+  const bool reused = record && record->fingerprint == fingerprint && fs::exists(path);
+  if (reused) {
+    state_->plan = ChunkPlan::Load(path);
+  } else {
+    workspace_.ForgetRecord(Stage::kChunks);
+    state_->plan = Chunker(options_.chunking).Plan(graph.graph);
+    state_->plan->Save(path);
+    workspace_.WriteRecord(Stage::kChunks, {fingerprint, Since(start), PeakResidentBytes(), NowUtc()});
+  }
+  LogInfo("chunks: {} for {} images", state_->plan->chunks.size(), state_->plan->num_images);
+  state_->plan_fingerprint = fingerprint;
+  RecordStage(Stage::kChunks, reused, Since(start));
+  return *state_->plan;
+}
+
+std::string Pipeline::InferFingerprint() {
+  Plan();
+  return Fingerprint({state_->plan_fingerprint, StageOptionsJson(options_, Stage::kInfer)});
+}
+
+std::vector<chunk_t> Pipeline::PredictedChunks() { return workspace_.PredictedChunks(InferFingerprint()); }
+
+void Pipeline::UseBackbones(std::vector<Backbone*> backbones) {
+  for (const Backbone* backbone : backbones) G3AR_CHECK_ARG(backbone != nullptr, "UseBackbones: null backbone");
+  external_backbones_ = std::move(backbones);
+}
+
+std::vector<std::unique_ptr<Backbone>> Pipeline::MakeBackbones(size_t count) {
+  const std::string kind = options_.backbone.Kind();
+  BackboneFactory factory;
+  {
+    std::lock_guard<std::mutex> lock(RegistryMutex());
+    const auto it = Registry().find(kind);
+    if (it != Registry().end()) factory = it->second;
+  }
+  if (!factory) {
+    std::string known;
+    for (const std::string& name : RegisteredBackbones()) known += (known.empty() ? "" : " | ") + name;
+    G3AR_CHECK_ARG(kind != "torchscript", "backbone '{}': this g3ar was built without libtorch (G3AR_WITH_TORCH)",
+                   options_.backbone.spec);
+    G3AR_CHECK_ARG(kind != "python", "backbone '{}': Python backbones run from `python -m g3ar` or g3ar.Pipeline",
+                   options_.backbone.spec);
+    G3AR_CHECK_ARG(false, "unknown backbone '{}' (known: {})", options_.backbone.spec, known);
+  }
+  std::vector<std::unique_ptr<Backbone>> backbones;
+  for (size_t worker = 0; worker < count; ++worker) {
+    const BackboneContext context{options_, dataset_, *state_->images, *state_->store, *state_->matcher,
+                                  *state_->graph, worker};
+    backbones.push_back(factory(options_.backbone.Argument(), context));
+  }
+  return backbones;
+}
+
+InferenceSummary Pipeline::Infer(const std::vector<chunk_t>& chunk_ids) {
+  const ChunkPlan& plan = Plan();
+  const ImageCollection& images = Images();
+  const auto start = std::chrono::steady_clock::now();
+  const std::string fingerprint = InferFingerprint();
+  InferenceSummary summary;
+  summary.planned = plan.chunks.size();
+  std::vector<chunk_t> requested = chunk_ids;
+  if (requested.empty()) {
+    for (const Chunk& chunk : plan.chunks) requested.push_back(chunk.chunk_id);
+  }
+  std::sort(requested.begin(), requested.end());
+  requested.erase(std::unique(requested.begin(), requested.end()), requested.end());
+  for (chunk_t id : requested) {
+    G3AR_CHECK_ARG(id < plan.chunks.size(), "chunk {} does not exist: the plan has chunks 0-{}", id,
+                   plan.chunks.size() - 1);
+  }
+  summary.requested = requested.size();
+  const std::vector<chunk_t> present = workspace_.PredictedChunks(fingerprint);
+  const std::set<chunk_t> done(present.begin(), present.end());
+  std::vector<Chunk> todo;
+  for (chunk_t id : requested) {
+    if (done.count(id)) {
+      ++summary.reused;
+    } else {
+      todo.push_back(plan.chunks[id]);
+    }
+  }
+  if (!todo.empty()) {
+    std::vector<std::unique_ptr<Backbone>> owned;
+    std::vector<Backbone*> devices = external_backbones_;
+    if (devices.empty()) {
+      const int workers = options_.backbone.num_workers == -1 ? ResolveNumThreads(options_.num_threads)
+                                                              : options_.backbone.num_workers;
+      Graph();  // the classical backbone and the simulated one's survey check read it
+      owned = MakeBackbones(std::min<size_t>(static_cast<size_t>(workers), todo.size()));
+      for (const auto& backbone : owned) devices.push_back(backbone.get());
+    }
+    LogInfo("infer: {} chunks with {} on {} worker(s); {} already predicted", todo.size(), devices.front()->Name(),
+            devices.size(), summary.reused);
+    const ChunkScheduler scheduler(devices, options_.backbone.scheduler);
+    const std::string backbone_name = devices.front()->Name();
+    const auto save = [&](const ChunkPrediction& prediction) {
+      prediction.Save(workspace_.PredictionPath(prediction.chunk_id));
+      PredictionRecord record;
+      record.fingerprint = fingerprint;
+      record.backbone = prediction.backbone.empty() ? backbone_name : prediction.backbone;
+      workspace_.WritePredictionRecord(prediction.chunk_id, record);
+    };
+    ChunkRunControl control;
+    control.cancel = cancel_;
+    control.keep_predictions = false;
+    ChunkRunResult run = scheduler.Run(images, todo, save, control);
+    for (const ChunkRunRecord& run_record : run.records) {
+      if (!run_record.succeeded) continue;
+      auto record = workspace_.ReadPredictionRecord(run_record.chunk_id);
+      if (!record) continue;
+      record->seconds = run_record.seconds;
+      record->attempts = run_record.attempts;
+      record->device = run_record.device;
+      workspace_.WritePredictionRecord(run_record.chunk_id, *record);
+      ++summary.inferred;
+    }
+    summary.failed = run.failed;
+    summary.cancelled = run.cancelled;
+    summary.records = std::move(run.records);
+  }
+  const std::vector<chunk_t> now_present = workspace_.PredictedChunks(fingerprint);
+  const std::set<chunk_t> have(now_present.begin(), now_present.end());
+  for (const Chunk& chunk : plan.chunks) {
+    if (!have.count(chunk.chunk_id)) summary.missing.push_back(chunk.chunk_id);
+  }
+  summary.seconds = Since(start);
+  if (summary.missing.empty()) {
+    // The stage is complete: its time is the sum over the chunks' records when it was spread
+    // over several calls (or machines).
+    const auto record = workspace_.ReadRecord(Stage::kInfer);
+    if (!record || record->fingerprint != fingerprint || summary.inferred > 0) {
+      workspace_.WriteRecord(Stage::kInfer, {fingerprint, summary.seconds, PeakResidentBytes(), NowUtc()});
+    }
+  }
+  if (!summary.failed.empty()) {
+    LogWarning("infer: chunks {} failed; the merge goes on without them (rerun to retry)",
+               fmt::join(summary.failed, ","));
+  }
+  RecordStage(Stage::kInfer, summary.inferred == 0 && summary.failed.empty(), summary.seconds);
+  return summary;
+}
+
+const MergeResult& Pipeline::Merge() {
+  if (state_->merge) return *state_->merge;
+  const ChunkPlan& plan = Plan();
+  const GraphBuildResult& graph = Graph();
+  const ImageCollection& images = Images();
+  const auto start = std::chrono::steady_clock::now();
+  const std::string infer_fingerprint = InferFingerprint();
+  const std::vector<chunk_t> present = workspace_.PredictedChunks(infer_fingerprint);
+  // The predictions present, with their files' sizes and times: a prediction copied in from
+  // another machine, or replaced, redoes the merge.
+  std::string predictions;
+  for (chunk_t id : present) {
+    const fs::path path = workspace_.PredictionPath(id);
+    predictions += fmt::format("{}:{}:{};", id, fs::file_size(path),
+                               fs::last_write_time(path).time_since_epoch().count());
+  }
+  const std::string fingerprint =
+      Fingerprint({infer_fingerprint, StageOptionsJson(options_, Stage::kMerge), predictions});
+  const fs::path folder = workspace_.StageFolder(Stage::kMerge);
+  const auto record = workspace_.ReadRecord(Stage::kMerge);
+  const bool reused = record && record->fingerprint == fingerprint && fs::exists(workspace_.ReconstructionPath()) &&
+                      fs::exists(folder / "merge.json");
+  if (reused) {
+    MergeResult merge;
+    merge.reconstruction = Reconstruction::Load(workspace_.ReconstructionPath());
+    ReadMergeReport(folder / "merge.json", &merge);
+    state_->merge = std::move(merge);
+  } else {
+    workspace_.ForgetRecord(Stage::kMerge);
+    G3AR_CHECK_ARG(!present.empty(), "merge: no chunk has a prediction in {} (run `g3ar infer` first)",
+                   workspace_.StageFolder(Stage::kInfer).string());
+    MergeResult merge;
+    merge.num_images = images.NumImages();
+    const ChunkGraph chunk_graph(plan.chunks, graph.graph);
+    const AlignmentForest forest = BuildAlignmentForest(chunk_graph, options_.merge.topology);
+
+    // Pass 1: every prediction without its rasters (poses, intrinsics, registration), checked.
+    std::vector<ChunkPrediction> light;
+    std::set<chunk_t> usable;
+    size_t point_budget = 0;
+    {
+      ProgressReporter progress("read predictions", present.size());
+      for (chunk_t id : present) {
+        try {
+          ChunkPrediction prediction = ChunkPrediction::Load(workspace_.PredictionPath(id));
+          G3AR_CHECK_ARG(prediction.chunk_id == id, "the file holds chunk {}", prediction.chunk_id);
+          prediction.Check();
+          CheckPredictionForChunk(prediction, plan.chunks[id]);
+          for (const ImagePrediction& image : prediction.images) {
+            if (image.registered) point_budget += PointBudgetOf(image, prediction);
+          }
+          KeepRastersOf(&prediction, {});
+          light.push_back(std::move(prediction));
+          usable.insert(id);
+        } catch (const std::exception& error) {
+          merge.rejected_predictions.emplace_back(id, error.what());
+          LogWarning("merge: prediction of chunk {} set aside: {}", id, error.what());
+        }
+        progress.Advance();
+      }
+      progress.Finish();
+    }
+    for (const Chunk& chunk : plan.chunks) {
+      if (!usable.count(chunk.chunk_id)) merge.missing_chunks.push_back(chunk.chunk_id);
+    }
+    if (!merge.missing_chunks.empty()) {
+      LogWarning("merge: {} of {} chunks have no usable prediction ({}); their images are placed only where "
+                 "other chunks hold them", merge.missing_chunks.size(), plan.chunks.size(),
+                 fmt::join(merge.missing_chunks, ","));
+    }
+
+    // Pass 2: the tree edges' alignments, each chunk loaded with the rasters of the images it
+    // shares along its tree edges; parents stay cached while their children are aligned.
+    ChunkAssemblerOptions assembler_options = options_.merge.assembler;
+    if (assembler_options.num_threads == -1) assembler_options.num_threads = options_.num_threads;
+    const ChunkAssembler assembler(assembler_options);
+    std::vector<std::set<image_t>> shared(plan.chunks.size());
+    std::vector<uint32_t> children;
+    for (uint32_t chunk : forest.order) {
+      if (forest.parent[chunk] < 0) continue;
+      children.push_back(chunk);
+      const ChunkGraphEdge& edge = chunk_graph.edges()[forest.parent_edge[chunk]];
+      shared[chunk].insert(edge.shared_images.begin(), edge.shared_images.end());
+      shared[forest.parent[chunk]].insert(edge.shared_images.begin(), edge.shared_images.end());
+    }
+    std::map<chunk_t, std::shared_ptr<const ChunkPrediction>> cache;
+    std::vector<chunk_t> cache_order;
+    const auto load = [&](uint32_t index) -> std::shared_ptr<const ChunkPrediction> {
+      const chunk_t id = chunk_graph.chunk_ids()[index];
+      if (!usable.count(id)) return nullptr;
+      auto it = cache.find(id);
+      if (it != cache.end()) return it->second;
+      auto prediction = std::make_shared<ChunkPrediction>(ChunkPrediction::Load(workspace_.PredictionPath(id)));
+      KeepRastersOf(prediction.get(), shared[index]);
+      if (cache_order.size() >= 3) {
+        cache.erase(cache_order.front());
+        cache_order.erase(cache_order.begin());
+      }
+      cache[id] = prediction;
+      cache_order.push_back(id);
+      return prediction;
+    };
+    std::vector<EdgeAlignment> alignments;
+    {
+      ProgressReporter progress("align chunks", children.size());
+      for (uint32_t child_index : children) {
+        const uint32_t parent_index = static_cast<uint32_t>(forest.parent[child_index]);
+        const ChunkGraphEdge& edge = chunk_graph.edges()[forest.parent_edge[child_index]];
+        const auto parent = load(parent_index);
+        const auto child = load(child_index);
+        EdgeAlignment alignment;
+        if (child && parent) {
+          alignment = assembler.AlignPair(*child, *parent, edge.shared_images);
+        } else {
+          alignment.parent_chunk = chunk_graph.chunk_ids()[parent_index];
+          alignment.child_chunk = chunk_graph.chunk_ids()[child_index];
+          alignment.shared_images = edge.shared_images.size();
+          alignment.status = AlignmentStatus::kMissingPrediction;
+          alignment.message =
+              fmt::format("no prediction for chunk {}", child ? alignment.parent_chunk : alignment.child_chunk);
+        }
+        alignment.graph_edge = forest.parent_edge[child_index];
+        alignments.push_back(std::move(alignment));
+        progress.Advance();
+      }
+      progress.Finish();
+    }
+    cache.clear();
+
+    // Pass 3: cameras along the trees, then each placed chunk's points, one chunk at a time.
+    ChunkAssemblerOptions compose_options = assembler_options;
+    compose_options.merge_points = false;
+    AssemblyResult assembly =
+        ChunkAssembler(compose_options).Compose(plan.chunks, chunk_graph, forest, light, std::move(alignments));
+    light.clear();
+    merge.reconstruction = std::move(assembly.reconstruction);
+    merge.alignments = std::move(assembly.alignments);
+    merge.unplaced_images = std::move(assembly.unplaced_images);
+    int stride = assembler_options.point_stride;
+    while (point_budget / (static_cast<size_t>(stride) * stride) > options_.merge.max_points) ++stride;
+    merge.point_stride = stride;
+    if (assembler_options.merge_points) {
+      ProgressReporter progress("merge points", plan.chunks.size());
+      for (uint32_t k = 0; k < plan.chunks.size(); ++k) {
+        const chunk_t id = chunk_graph.chunk_ids()[k];
+        if (usable.count(id) && assembly.world_from_chunk[k].has_value()) {
+          const ChunkPrediction prediction = ChunkPrediction::Load(workspace_.PredictionPath(id));
+          assembler.AppendPoints(&merge.reconstruction, prediction, *assembly.world_from_chunk[k], stride);
+        }
+        progress.Advance();
+      }
+      progress.Finish();
+    }
+    if (options_.merge.georeference) {
+      merge.georeference = Georeference(&merge.reconstruction, images, options_.merge.georeference_options);
+    }
+    merge.reconstruction.Save(workspace_.ReconstructionPath());
+    WriteMergeReport(folder / "merge.json", merge);
+    workspace_.WriteRecord(Stage::kMerge, {fingerprint, Since(start), PeakResidentBytes(), NowUtc()});
+    state_->merge = std::move(merge);
+  }
+  const MergeResult& merge = *state_->merge;
+  LogInfo("merge: {} of {} images registered in {} components, {} points", merge.reconstruction.NumImages(),
+          images.NumImages(), merge.reconstruction.components.size(), merge.reconstruction.NumPoints());
+  state_->merge_fingerprint = fingerprint;
+  RecordStage(Stage::kMerge, reused, Since(start));
+  return merge;
+}
+
+void Pipeline::Forget(Stage stage) {
+  for (int s = static_cast<int>(stage); s < kNumStages; ++s) workspace_.ForgetRecord(static_cast<Stage>(s));
+  if (stage <= Stage::kImages) state_->images.reset();
+  if (stage <= Stage::kGraph) state_->graph.reset();
+  if (stage <= Stage::kChunks) state_->plan.reset();
+  state_->merge.reset();
+}
+
+std::vector<StageRun> Pipeline::Run(std::optional<Stage> from) {
+  if (from) Forget(*from);
+  const size_t first = stage_runs_.size();
+  Images();
+  Graph();
+  Plan();
+  const InferenceSummary inference = Infer();
+  if (!Cancelled() && inference.cancelled.empty()) Merge();
+  return std::vector<StageRun>(stage_runs_.begin() + static_cast<std::ptrdiff_t>(first), stage_runs_.end());
+}
+
+fs::path Pipeline::Export(ExportFormat format, const fs::path& out, std::optional<uint32_t> component,
+                          const PointExportOptions& points) {
+  const MergeResult& merge = Merge();
+  const ImageCollection& images = Images();
+  const uint32_t chosen = component.value_or(merge.LargestComponent());
+  G3AR_CHECK_ARG(chosen < merge.reconstruction.components.size(), "component {} does not exist (the model has {})",
+                 chosen, merge.reconstruction.components.size());
+  switch (format) {
+    case ExportFormat::kColmapText:
+    case ExportFormat::kColmapBinary:
+      ExportColmapModel(out, merge.reconstruction, images,
+                        format == ExportFormat::kColmapText ? ColmapFormat::kText : ColmapFormat::kBinary, chosen);
+      break;
+    case ExportFormat::kPly: {
+      PointCloudExportOptions options;
+      options.min_confidence = points.min_confidence;
+      options.voxel_size = points.voxel_size;
+      options.component = chosen;
+      if (out.has_parent_path()) fs::create_directories(out.parent_path());
+      WritePly(out, ExportPointCloud(merge.reconstruction, options));
+      break;
+    }
+    case ExportFormat::kNerfstudio:
+      if (out.has_parent_path()) fs::create_directories(out.parent_path());
+      WriteNerfstudioTransforms(out, merge.reconstruction, images, chosen);
+      break;
+  }
+  return out;
+}
+
+EvaluationResult Pipeline::Evaluate(const fs::path& gt_folder) {
+  const EvaluationResult result = EvaluateAgainstGroundTruth(Merge().reconstruction, Images(), gt_folder);
+  nlohmann::json json = nlohmann::json::parse(PoseEvaluationToJson(result.poses, result.chamfer));
+  json["ground_truth"] = fs::absolute(gt_folder).lexically_normal().string();
+  json["extent"] = result.extent;
+  json["ate_relative"] = result.ate_relative;
+  json["reference_unmatched"] = result.reference_unmatched;
+  fs::create_directories(workspace_.EvalFolder());
+  std::ofstream(workspace_.EvalFolder() / "metrics.json") << json.dump(2) << "\n";
+  return result;
+}
+
+std::string Pipeline::WriteSummary() const {
+  nlohmann::json stages = nlohmann::json::array();
+  size_t peak = 0;
+  for (const StageRun& run : stage_runs_) {
+    stages.push_back({{"stage", StageName(run.stage)},
+                      {"reused", run.reused},
+                      {"seconds", run.seconds},
+                      {"recorded_seconds", run.recorded_seconds},
+                      {"peak_rss_bytes", run.peak_rss_bytes}});
+    peak = std::max(peak, run.peak_rss_bytes);
+  }
+  nlohmann::json json = {{"dataset", dataset_.string()}, {"workspace", fs::absolute(workspace_.root()).string()},
+                         {"backbone", options_.backbone.spec}, {"preset", options_.preset},
+                         {"stages", stages}, {"peak_rss_bytes", peak}};
+  if (state_->images) json["images"] = state_->images->NumImages();
+  if (state_->graph) {
+    json["graph_edges"] = state_->graph->graph.NumEdges();
+    json["graph_components"] = state_->graph->stats.components;
+  }
+  if (state_->plan) json["chunks"] = state_->plan->chunks.size();
+  if (state_->merge) {
+    const MergeResult& merge = *state_->merge;
+    json["registered"] = merge.reconstruction.NumImages();
+    json["components"] = merge.reconstruction.components.size();
+    json["points"] = merge.reconstruction.NumPoints();
+    json["missing_chunks"] = merge.missing_chunks;
+    size_t failed = 0;
+    for (const EdgeAlignment& alignment : merge.alignments) failed += !alignment.ok();
+    json["failed_alignments"] = failed;
+  }
+  const std::string text = json.dump(2);
+  std::ofstream(workspace_.SummaryPath()) << text << "\n";
+  return text;
+}
+
+}  // namespace g3ar

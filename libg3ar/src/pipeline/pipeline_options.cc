@@ -1,0 +1,244 @@
+#include "g3ar/pipeline/pipeline_options.h"
+
+#include <optional>
+
+#include <nlohmann/json.hpp>
+
+#include "g3ar/core/enum_names.h"
+#include "g3ar/core/error.h"
+#include "stage_options.h"
+
+// JSON of every option struct the pipeline nests: field names as in C++, enums by their names.
+// std::optional<double> is null when unset.
+namespace nlohmann {
+template <>
+struct adl_serializer<std::optional<double>> {
+  static void to_json(json& j, const std::optional<double>& value) {
+    if (value) {
+      j = *value;
+    } else {
+      j = nullptr;
+    }
+  }
+  static void from_json(const json& j, std::optional<double>& value) {
+    if (j.is_null()) {
+      value.reset();
+    } else {
+      value = j.get<double>();
+    }
+  }
+};
+}  // namespace nlohmann
+
+namespace g3ar {
+
+#define G3AR_ENUM_JSON(Enum, ToName, FromName)                                         \
+  inline void to_json(nlohmann::json& j, Enum value) { j = ToName(value); }          \
+  inline void from_json(const nlohmann::json& j, Enum& value) { value = FromName(j.get<std::string>()); }
+
+G3AR_ENUM_JSON(RetrievalMethod, RetrievalMethodName, RetrievalMethodFromName)
+G3AR_ENUM_JSON(AlignmentTopology, AlignmentTopologyName, AlignmentTopologyFromName)
+G3AR_ENUM_JSON(RobustKernel, RobustKernelName, RobustKernelFromName)
+#undef G3AR_ENUM_JSON
+
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ImageCollectionOptions, require_files, read_metadata, extensions)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(SiftMatcherOptions, max_image_size, max_features, contrast_threshold,
+                                                ratio, guided_ratio, mutual, root_sift)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(VladOptions, vocabulary_size, descriptors_per_image,
+                                                kmeans_iterations, seed, standardize_per_flight)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GpsRetrieverOptions, max_distance)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RetrievalStageOptions, method, vlad, gps)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RetrievalCandidateOptions, k, keep, ratio)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(VerificationOptions, max_epipolar_error, confidence, max_iterations,
+                                                grid_size, min_weight, min_matches, guided_matching,
+                                                guided_min_inliers, guided_min_inlier_ratio, guided_window,
+                                                guided_distance_quantile, guided_neighbours,
+                                                guided_neighbour_radius)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GraphBuilderOptions, temporal_window, retrieval, propagation,
+                                                reconnect, verification, num_threads)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ChunkerOptions, partition_budget, chunk_budget, metis_seed)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(BundleAdjustmentOptions, loss_scale_px, refine_focal,
+                                                refine_principal_point, refine_distortion, max_iterations,
+                                                function_tolerance, num_threads)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(MapperOptions, min_init_inliers, min_init_angle_deg, max_init_pairs,
+                                                min_pnp_inliers, min_pnp_inlier_ratio, ransac_error_px,
+                                                max_reprojection_error_px, min_triangulation_angle_deg,
+                                                min_image_observations, min_image_inlier_ratio, local_ba_images,
+                                                local_ba_iterations, global_ba_growth, global_ba_iterations,
+                                                global_ba_tolerance, final_ba_iterations, final_ba_tolerance,
+                                                ba_max_points, intermediate_ba_max_points, bundle_adjustment,
+                                                max_models, min_model_fraction, estimate_unknown_focal)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ClassicalBackboneOptions, mapper, default_focal_factor,
+                                                verify_new_pairs, min_common_neighbours, max_new_pairs_per_image,
+                                                bridge_pairs_per_image, verification, confidence_error_px)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ChunkSchedulerOptions, max_attempts)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(BackboneStageOptions, spec, num_workers, device, classical, scheduler,
+                                                simulated_seed)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(Sim3SolverOptions, kernel, delta, max_iterations, tolerance,
+                                                confidence_threshold_ratio, estimate_scale)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ChunkAssemblerOptions, sim3, pixel_stride, min_correspondences,
+                                                max_relative_residual, merge_points, point_stride,
+                                                min_point_confidence, num_threads)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GeoreferenceOptions, huber_m, min_images, min_cross_spread_m)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(MergeStageOptions, topology, assembler, max_points, georeference,
+                                                georeference_options)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(PipelineOptions, preset, images, features, retrieval, graph, chunking,
+                                                backbone, merge, num_threads)
+
+namespace {
+
+// A key the defaults do not have is a typo or an option of another version: say which.
+void CheckKnownKeys(const nlohmann::json& given, const nlohmann::json& known, const std::string& prefix) {
+  if (!given.is_object() || !known.is_object()) return;
+  for (const auto& [key, value] : given.items()) {
+    const auto it = known.find(key);
+    G3AR_CHECK_ARG(it != known.end(), "unknown pipeline option '{}{}'", prefix, key);
+    CheckKnownKeys(value, *it, prefix + key + ".");
+  }
+}
+
+}  // namespace
+
+const char* RetrievalMethodName(RetrievalMethod method) {
+  switch (method) {
+    case RetrievalMethod::kVlad:
+      return "vlad";
+    case RetrievalMethod::kGps:
+      return "gps";
+    case RetrievalMethod::kNone:
+      return "none";
+  }
+  return "unknown";
+}
+
+RetrievalMethod RetrievalMethodFromName(const std::string& name) {
+  return EnumFromName(name, std::array{RetrievalMethod::kVlad, RetrievalMethod::kGps, RetrievalMethod::kNone},
+                      &RetrievalMethodName, "retrieval method");
+}
+
+void RetrievalStageOptions::Check() const {
+  vlad.Check();
+  gps.Check();
+}
+
+std::string BackboneStageOptions::Kind() const { return spec.substr(0, spec.find(':')); }
+
+std::string BackboneStageOptions::Argument() const {
+  const size_t colon = spec.find(':');
+  return colon == std::string::npos ? std::string() : spec.substr(colon + 1);
+}
+
+void BackboneStageOptions::Check() const {
+  G3AR_CHECK_ARG(!spec.empty(), "backbone: the spec is empty (classical | simulated[:FAMILY] | torchscript:FILE | "
+                                "python:MODULE.CLASS)");
+  const std::string kind = Kind();
+  G3AR_CHECK_ARG((kind != "torchscript" && kind != "python") || !Argument().empty(),
+                 "backbone '{}' needs its argument ({}:{})", spec, kind, kind == "python" ? "MODULE.CLASS" : "FILE");
+  G3AR_CHECK_ARG(num_workers == -1 || num_workers >= 1, "backbone.num_workers must be -1 or >= 1, got {}",
+                 num_workers);
+  classical.Check();
+  scheduler.Check();
+}
+
+void MergeStageOptions::Check() const {
+  assembler.Check();
+  georeference_options.Check();
+  G3AR_CHECK_ARG(max_points >= 1, "merge.max_points must be >= 1");
+}
+
+std::vector<std::string> PipelineOptions::PresetNames() { return {"fast", "paper", "wide-retrieval"}; }
+
+PipelineOptions PipelineOptions::Preset(const std::string& name) {
+  PipelineOptions options;
+  options.preset = name;
+  if (name == "paper") return options;
+  if (name == "wide-retrieval") {
+    options.graph = GraphBuilderOptions::Preset("wide");
+    return options;
+  }
+  if (name == "fast") {
+    options.features.max_image_size = 1200;
+    options.features.max_features = 2048;
+    options.graph.retrieval = {30, 5, 3};
+    options.graph.temporal_window = 2;
+    MapperOptions& mapper = options.backbone.classical.mapper;
+    mapper.local_ba_iterations = 3;
+    mapper.global_ba_iterations = 5;
+    mapper.final_ba_iterations = 20;
+    mapper.ba_max_points = 8000;
+    mapper.intermediate_ba_max_points = 3000;
+    options.merge.assembler.point_stride = 4;
+    return options;
+  }
+  std::string known;
+  for (const std::string& preset : PresetNames()) known += (known.empty() ? "" : " | ") + preset;
+  G3AR_CHECK_ARG(false, "unknown pipeline preset '{}' ({})", name, known);
+  return options;
+}
+
+void PipelineOptions::Check() const {
+  images.Check();
+  features.Check();
+  retrieval.Check();
+  graph.Check();
+  chunking.Check();
+  backbone.Check();
+  merge.Check();
+  G3AR_CHECK_ARG(num_threads == -1 || num_threads >= 1, "num_threads must be -1 or >= 1, got {}", num_threads);
+}
+
+std::string PipelineOptions::ToJson(int indent) const { return nlohmann::json(*this).dump(indent); }
+
+PipelineOptions PipelineOptions::FromJson(const std::string& text) {
+  nlohmann::json json;
+  try {
+    json = nlohmann::json::parse(text);
+  } catch (const nlohmann::json::exception& error) {
+    G3AR_CHECK_ARG(false, "pipeline options: not valid JSON ({})", error.what());
+  }
+  G3AR_CHECK_ARG(json.is_object(), "pipeline options: expected a JSON object");
+  CheckKnownKeys(json, nlohmann::json(PipelineOptions()), "");
+  PipelineOptions options;
+  try {
+    options = json.get<PipelineOptions>();
+  } catch (const nlohmann::json::exception& error) {
+    G3AR_CHECK_ARG(false, "pipeline options: {}", error.what());
+  }
+  options.Check();
+  return options;
+}
+
+std::string StageOptionsJson(const PipelineOptions& options, Stage stage) {
+  nlohmann::json json;
+  switch (stage) {
+    case Stage::kImages:
+      json = options.images;
+      break;
+    case Stage::kGraph: {
+      GraphBuilderOptions graph = options.graph;
+      graph.num_threads = -1;
+      json = {{"features", options.features}, {"retrieval", options.retrieval}, {"graph", graph}};
+      break;
+    }
+    case Stage::kChunks:
+      json = options.chunking;
+      break;
+    case Stage::kInfer: {
+      const BackboneStageOptions& backbone = options.backbone;
+      json = {{"spec", backbone.spec}};
+      if (backbone.Kind() == "classical") json["classical"] = backbone.classical;
+      if (backbone.Kind() == "simulated") json["simulated_seed"] = backbone.simulated_seed;
+      if (backbone.Kind() == "torchscript") json["device"] = backbone.device;  // precision may differ
+      break;
+    }
+    case Stage::kMerge: {
+      MergeStageOptions merge = options.merge;
+      merge.assembler.num_threads = -1;
+      json = merge;
+      break;
+    }
+  }
+  return json.dump();
+}
+
+}  // namespace g3ar

@@ -1,0 +1,174 @@
+#include "g3ar/pipeline/workspace.h"
+
+#include <unistd.h>
+
+#include <array>
+#include <chrono>
+#include <fstream>
+#include <sstream>
+
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include "g3ar/core/enum_names.h"
+#include "g3ar/core/error.h"
+#include "g3ar/core/image_collection.h"
+
+namespace g3ar {
+namespace fs = std::filesystem;
+namespace {
+
+constexpr const char* kStageFolders[kNumStages] = {"images", "graph", "chunks", "predictions", "merge"};
+
+std::optional<nlohmann::json> ReadJsonFile(const fs::path& path) {
+  if (!fs::exists(path)) return std::nullopt;
+  std::ifstream in(path);
+  try {
+    return nlohmann::json::parse(in);
+  } catch (const nlohmann::json::exception& error) {
+    G3AR_CHECK_ARG(false, "{} is not valid JSON ({}); delete it to redo the stage", path.string(), error.what());
+  }
+  return std::nullopt;
+}
+
+// Written next to the target and renamed over it: a crash never leaves half a file.
+void WriteJsonFile(const fs::path& path, const nlohmann::json& json) {
+  fs::create_directories(path.parent_path());
+  const fs::path partial = path.string() + ".partial";
+  {
+    std::ofstream out(partial);
+    out << json.dump(2) << "\n";
+    if (!out) G3AR_THROW_RUNTIME("writing {} failed", partial.string());
+  }
+  fs::rename(partial, path);
+}
+
+std::string HostName() {
+  std::array<char, 256> name{};
+  if (gethostname(name.data(), name.size() - 1) != 0) return "unknown";
+  return name.data();
+}
+
+}  // namespace
+
+const char* StageName(Stage stage) {
+  switch (stage) {
+    case Stage::kImages:
+      return "images";
+    case Stage::kGraph:
+      return "graph";
+    case Stage::kChunks:
+      return "chunk";
+    case Stage::kInfer:
+      return "infer";
+    case Stage::kMerge:
+      return "merge";
+  }
+  return "unknown";
+}
+
+Stage StageFromName(const std::string& name) {
+  return EnumFromName(name, std::array{Stage::kImages, Stage::kGraph, Stage::kChunks, Stage::kInfer, Stage::kMerge},
+                      &StageName, "stage");
+}
+
+Workspace::Workspace(fs::path root) : root_(std::move(root)) {
+  G3AR_CHECK_ARG(!root_.empty(), "workspace: the folder is empty");
+  G3AR_CHECK_ARG(!fs::exists(root_) || fs::is_directory(root_), "workspace {} exists and is not a folder",
+                 root_.string());
+  fs::create_directories(root_);
+}
+
+fs::path Workspace::StageFolder(Stage stage) const { return root_ / kStageFolders[static_cast<int>(stage)]; }
+
+fs::path Workspace::PredictionPath(chunk_t chunk_id) const {
+  return StageFolder(Stage::kInfer) / fmt::format("chunk_{:05d}.g3p", chunk_id);
+}
+
+std::optional<StageRecord> Workspace::ReadRecord(Stage stage) const {
+  const auto json = ReadJsonFile(StageFolder(stage) / "stage.json");
+  if (!json) return std::nullopt;
+  StageRecord record;
+  record.fingerprint = json->value("fingerprint", "");
+  record.seconds = json->value("seconds", 0.0);
+  record.peak_rss_bytes = json->value("peak_rss_bytes", size_t{0});
+  record.finished_at = json->value("finished_at", "");
+  return record;
+}
+
+void Workspace::WriteRecord(Stage stage, const StageRecord& record) const {
+  WriteJsonFile(StageFolder(stage) / "stage.json", {{"stage", StageName(stage)},
+                                                    {"fingerprint", record.fingerprint},
+                                                    {"seconds", record.seconds},
+                                                    {"peak_rss_bytes", record.peak_rss_bytes},
+                                                    {"finished_at", record.finished_at}});
+}
+
+void Workspace::ForgetRecord(Stage stage) const {
+  fs::remove(StageFolder(stage) / "stage.json");
+  if (stage != Stage::kInfer || !fs::exists(StageFolder(stage))) return;
+  for (const fs::directory_entry& entry : fs::directory_iterator(StageFolder(stage))) {
+    if (entry.path().extension() == ".json") fs::remove(entry.path());
+  }
+}
+
+std::optional<PredictionRecord> Workspace::ReadPredictionRecord(chunk_t chunk_id) const {
+  fs::path path = PredictionPath(chunk_id);
+  const auto json = ReadJsonFile(path.replace_extension(".json"));
+  if (!json) return std::nullopt;
+  PredictionRecord record;
+  record.fingerprint = json->value("fingerprint", "");
+  record.seconds = json->value("seconds", 0.0);
+  record.attempts = json->value("attempts", 0);
+  record.device = json->value("device", size_t{0});
+  record.backbone = json->value("backbone", "");
+  record.host = json->value("host", "");
+  return record;
+}
+
+void Workspace::WritePredictionRecord(chunk_t chunk_id, const PredictionRecord& record) const {
+  fs::path path = PredictionPath(chunk_id);
+  WriteJsonFile(path.replace_extension(".json"), {{"chunk", chunk_id},
+                                                  {"fingerprint", record.fingerprint},
+                                                  {"seconds", record.seconds},
+                                                  {"attempts", record.attempts},
+                                                  {"device", record.device},
+                                                  {"backbone", record.backbone},
+                                                  {"host", record.host.empty() ? HostName() : record.host}});
+}
+
+std::vector<chunk_t> Workspace::PredictedChunks(const std::string& fingerprint) const {
+  std::vector<chunk_t> chunks;
+  const fs::path folder = StageFolder(Stage::kInfer);
+  if (!fs::exists(folder)) return chunks;
+  for (const fs::directory_entry& entry : fs::directory_iterator(folder)) {
+    const std::string name = entry.path().filename().string();
+    unsigned id = 0;
+    if (entry.path().extension() != ".g3p" || std::sscanf(name.c_str(), "chunk_%u.g3p", &id) != 1) continue;
+    const auto record = ReadPredictionRecord(static_cast<chunk_t>(id));
+    if (record && record->fingerprint == fingerprint) chunks.push_back(static_cast<chunk_t>(id));
+  }
+  std::sort(chunks.begin(), chunks.end());
+  return chunks;
+}
+
+std::string Fingerprint(const std::vector<std::string>& parts) {
+  uint64_t hash = 14695981039346656037ull;
+  const auto mix = [&](unsigned char byte) {
+    hash ^= byte;
+    hash *= 1099511628211ull;
+  };
+  for (const std::string& part : parts) {
+    for (unsigned char byte : part) mix(byte);
+    mix(0xff);  // separator: ("ab", "c") and ("a", "bc") differ
+  }
+  return fmt::format("{:016x}", hash);
+}
+
+std::string NowUtc() {
+  const double seconds =
+      std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+  return FormatDateTime(std::floor(seconds));
+}
+
+}  // namespace g3ar

@@ -1,0 +1,62 @@
+"""``python -m g3ar``: the g3ar command, with the same subcommands and options as the native
+executable (both run the library's command line), plus backbones written in Python::
+
+    python -m g3ar run data/tiny --workspace ws --backbone python:g3ar.backbones.VGGT
+
+``python:MODULE.NAME`` names a Backbone subclass or any callable returning a Backbone (the
+factories ``g3ar.backbones.VGGT``, ``Pi3``, ``DA3``). With several workers and as many CUDA
+devices, a callable taking ``device`` gets ``cuda:0``, ``cuda:1``, ... .
+"""
+import importlib
+import inspect
+import sys
+
+from . import _core
+
+# Python backbones must outlive the C++ run that uses them.
+_alive = []
+
+
+def _device_count() -> int:
+    try:
+        import torch
+    except ImportError:
+        return 0
+    return torch.cuda.device_count() if torch.cuda.is_available() else 0
+
+
+def make_backbones(spec: str, workers: int):
+    """The backbones of ``python:MODULE.NAME``, one per worker."""
+    target = spec.split(":", 1)[1] if ":" in spec else ""
+    module_name, _, name = target.rpartition(".")
+    if not module_name or not name:
+        raise ValueError(f"backbone '{spec}': expected python:MODULE.NAME, e.g. python:g3ar.backbones.VGGT")
+    try:
+        factory = getattr(importlib.import_module(module_name), name)
+    except (ImportError, AttributeError) as error:
+        raise ValueError(f"backbone '{spec}': {error}") from error
+    takes_device = "device" in inspect.signature(factory).parameters
+    spread = takes_device and workers > 1 and _device_count() >= workers
+    backbones = []
+    for worker in range(workers):
+        backbone = factory(device=f"cuda:{worker}") if spread else factory()
+        if not isinstance(backbone, _core.Backbone):
+            raise TypeError(f"backbone '{spec}' made a {type(backbone).__name__}, not a g3ar.Backbone")
+        backbones.append(backbone)
+    _alive.extend(backbones)
+    return backbones
+
+
+def _report(args):
+    from .report import main as report_main
+
+    return report_main(args)
+
+
+def main(argv=None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    return _core.run_command_line(args, make_backbones, _report, "python -m g3ar")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

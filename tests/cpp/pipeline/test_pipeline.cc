@@ -1,0 +1,330 @@
+// The pipeline: options round-trip through JSON, workspace records, reconstruction files, and
+// end to end on the tiny synthetic survey with the simulated backbone: stage reuse, an inference
+// cancelled after two chunks and resumed (no chunk predicted twice, the same result as one
+// uninterrupted run), a subset of chunks, and the merge reporting missing chunks.
+#include <atomic>
+#include <fstream>
+#include <map>
+#include <memory>
+#include <mutex>
+
+#include <catch2/catch.hpp>
+
+#include "g3ar/io/colmap_text.h"
+#include "g3ar/pipeline/command_line.h"
+#include "g3ar/pipeline/pipeline.h"
+#include "g3ar/synth/simulated_backbone.h"
+#include "g3ar/synth/survey.h"
+#include "test_utils.h"
+
+using namespace g3ar;
+namespace fs = std::filesystem;
+
+TEST_CASE("pipeline options round-trip through JSON; presets differ; typos are named") {
+  PipelineOptions options = PipelineOptions::Preset("wide-retrieval");
+  REQUIRE(options.graph.retrieval.k == 300);
+  REQUIRE(options.graph.retrieval.keep == 40);
+  options.backbone.spec = "simulated:vggt";
+  options.backbone.classical.mapper.min_init_inliers = 77;
+  options.graph.verification.min_weight = 42.0;
+  options.merge.topology = AlignmentTopology::kTemporalChain;
+  options.merge.assembler.sim3.kernel = RobustKernel::kCauchy;
+  options.retrieval.method = RetrievalMethod::kGps;
+  options.images.extensions = {".jpg"};
+  const std::string json = options.ToJson();
+  const PipelineOptions back = PipelineOptions::FromJson(json);
+  REQUIRE(back.ToJson() == json);
+  REQUIRE(back.backbone.spec == "simulated:vggt");
+  REQUIRE(back.backbone.Kind() == "simulated");
+  REQUIRE(back.backbone.Argument() == "vggt");
+  REQUIRE(back.backbone.classical.mapper.min_init_inliers == 77);
+  REQUIRE(back.graph.verification.min_weight == 42.0);
+  REQUIRE(back.merge.topology == AlignmentTopology::kTemporalChain);
+  REQUIRE(back.merge.assembler.sim3.kernel == RobustKernel::kCauchy);
+  REQUIRE(back.retrieval.method == RetrievalMethod::kGps);
+  REQUIRE(back.images.extensions == std::vector<std::string>{".jpg"});
+  // Fields left out keep their defaults; an unset optional stays unset.
+  const PipelineOptions partial = PipelineOptions::FromJson(R"({"chunking": {"partition_budget": 40}})");
+  REQUIRE(partial.chunking.partition_budget == 40);
+  REQUIRE(partial.chunking.chunk_budget == 95);
+  REQUIRE_FALSE(partial.graph.verification.min_weight.has_value());
+  REQUIRE(PipelineOptions::Preset("fast").features.max_image_size < PipelineOptions::Preset("paper").features.max_image_size);
+  REQUIRE_THROWS_WITH(PipelineOptions::FromJson(R"({"graph": {"retrieval": {"kk": 3}}})"),
+                      Catch::Contains("graph.retrieval.kk"));
+  REQUIRE_THROWS_WITH(PipelineOptions::FromJson(R"({"chunking": {"partition_budget": "many"}})"),
+                      Catch::Contains("pipeline options"));
+  REQUIRE_THROWS_WITH(PipelineOptions::FromJson("{not json"), Catch::Contains("not valid JSON"));
+  REQUIRE_THROWS_WITH(PipelineOptions::FromJson(R"({"merge": {"topology": "ring"}})"), Catch::Contains("ring"));
+  REQUIRE_THROWS_WITH(PipelineOptions::Preset("slow"), Catch::Contains("fast | paper | wide-retrieval"));
+  PipelineOptions bad;
+  bad.backbone.spec = "torchscript";
+  REQUIRE_THROWS_WITH(bad.Check(), Catch::Contains("torchscript:FILE"));
+}
+
+TEST_CASE("fingerprints, stage records and prediction sidecars") {
+  REQUIRE(Fingerprint({"ab", "c"}) != Fingerprint({"a", "bc"}));
+  REQUIRE(Fingerprint({"ab", "c"}) == Fingerprint({"ab", "c"}));
+  REQUIRE(Fingerprint({"x"}).size() == 16);
+  const Workspace workspace(testing::FreshTempDir("workspace_records"));
+  REQUIRE_FALSE(workspace.ReadRecord(Stage::kGraph).has_value());
+  workspace.WriteRecord(Stage::kGraph, {"00ff", 12.5, 1234, "2026-01-01T00:00:00Z"});
+  const StageRecord record = *workspace.ReadRecord(Stage::kGraph);
+  REQUIRE(record.fingerprint == "00ff");
+  REQUIRE(record.seconds == 12.5);
+  REQUIRE(record.peak_rss_bytes == 1234);
+  REQUIRE(record.finished_at == "2026-01-01T00:00:00Z");
+  // Only predictions whose sidecar carries the fingerprint count.
+  fs::create_directories(workspace.StageFolder(Stage::kInfer));
+  for (chunk_t id : {3u, 1u, 7u}) {
+    std::ofstream(workspace.PredictionPath(id)) << "x";
+    PredictionRecord sidecar;
+    sidecar.fingerprint = id == 7 ? "old" : "new";
+    sidecar.seconds = id;
+    workspace.WritePredictionRecord(id, sidecar);
+  }
+  std::ofstream(workspace.PredictionPath(9)) << "no sidecar";
+  REQUIRE(workspace.PredictedChunks("new") == std::vector<chunk_t>{1, 3});
+  REQUIRE(workspace.PredictedChunks("old") == std::vector<chunk_t>{7});
+  REQUIRE(workspace.ReadPredictionRecord(3)->seconds == 3.0);
+  workspace.ForgetRecord(Stage::kInfer);
+  REQUIRE(workspace.PredictedChunks("new").empty());
+  REQUIRE(StageFromName("chunk") == Stage::kChunks);
+  REQUIRE_THROWS_WITH(StageFromName("render"), Catch::Contains("images | graph | chunk | infer | merge"));
+}
+
+TEST_CASE("a reconstruction file round-trips every field and rejects damage") {
+  std::mt19937_64 rng(5);
+  Reconstruction model;
+  for (image_t id : {2u, 5u, 9u}) {
+    RegisteredImage image;
+    image.image_id = id;
+    image.camera = Camera::FromFieldOfView(640, 480, 60.0 + id);
+    image.camera.camera_id = id;
+    image.camera.k1 = 0.01 * id;
+    image.camera.convention = id == 5 ? PixelConvention::kHalfCenters : PixelConvention::kIntegerCenters;
+    image.cam_from_world = Rigid3d(testing::RandomRotation(rng), Eigen::Vector3d::Random());
+    image.source_chunk = id / 3;
+    image.component = id == 9 ? 1 : 0;
+    model.images.push_back(image);
+  }
+  model.components = {{0, {0, 1}, 2}, {3, {3}, 1}};
+  model.points = decltype(model.points)::Random(4, 3);
+  model.colors.resize(4, 3);
+  model.colors << 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12;
+  model.point_confidence = Eigen::VectorXf::Random(4);
+  model.point_image = {2, 2, 5, 9};
+  model.point_component = {0, 0, 0, 1};
+  const fs::path path = testing::FreshTempDir("reconstruction_file") / "model.g3r";
+  model.Save(path);
+  const Reconstruction back = Reconstruction::Load(path);
+  REQUIRE(back.images.size() == 3);
+  for (size_t k = 0; k < 3; ++k) {
+    const RegisteredImage &a = model.images[k], &b = back.images[k];
+    REQUIRE(b.image_id == a.image_id);
+    REQUIRE(b.camera.camera_id == a.camera.camera_id);
+    REQUIRE(b.camera.width == a.camera.width);
+    REQUIRE(b.camera.height == a.camera.height);
+    REQUIRE(b.camera.K() == a.camera.K());
+    REQUIRE(b.camera.k1 == a.camera.k1);
+    REQUIRE(b.camera.k2 == a.camera.k2);
+    REQUIRE(b.camera.convention == a.camera.convention);
+    REQUIRE(b.cam_from_world.rotation.coeffs() == a.cam_from_world.rotation.coeffs());
+    REQUIRE(b.cam_from_world.translation == a.cam_from_world.translation);
+    REQUIRE(b.source_chunk == a.source_chunk);
+    REQUIRE(b.component == a.component);
+  }
+  REQUIRE(back.components.size() == 2);
+  REQUIRE(back.components[1].reference_chunk == 3);
+  REQUIRE(back.components[0].chunks == std::vector<chunk_t>{0, 1});
+  REQUIRE(back.components[0].num_images == 2);
+  REQUIRE(back.points == model.points);
+  REQUIRE(back.colors == model.colors);
+  REQUIRE(back.point_confidence == model.point_confidence);
+  REQUIRE(back.point_image == model.point_image);
+  REQUIRE(back.point_component == model.point_component);
+  // A model whose arrays disagree is refused before it is written; a damaged file is named.
+  Reconstruction broken = model;
+  broken.point_image.pop_back();
+  REQUIRE_THROWS_WITH(broken.Save(path), Catch::Contains("4 points but"));
+  fs::resize_file(path, fs::file_size(path) - 5);
+  REQUIRE_THROWS_WITH(Reconstruction::Load(path), Catch::Contains("model.g3r"));
+}
+
+TEST_CASE("chunk lists parse ids and ranges") {
+  REQUIRE(ParseChunkList("3,7-9") == std::vector<uint32_t>{3, 7, 8, 9});
+  REQUIRE(ParseChunkList("0") == std::vector<uint32_t>{0});
+  REQUIRE_THROWS_WITH(ParseChunkList("3,x"), Catch::Contains("'x'"));
+  REQUIRE_THROWS_WITH(ParseChunkList("9-7"), Catch::Contains("9-7"));
+  REQUIRE_THROWS_WITH(ParseChunkList("1,,2"), Catch::Contains("empty entry"));
+}
+
+namespace {
+
+// The tiny survey, rendered once for the tests below.
+const fs::path& TinyDataset() {
+  static const fs::path root = [] {
+    const fs::path folder = testing::FreshTempDir("pipeline_tiny");
+    SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1)).WriteDataset(folder);
+    return folder;
+  }();
+  return root;
+}
+
+PipelineOptions SimulatedOptions() {
+  PipelineOptions options = PipelineOptions::Preset("fast");
+  options.backbone.spec = "simulated:pi3";
+  options.chunking.partition_budget = 18;  // several chunks of the 67 images
+  options.chunking.chunk_budget = 26;
+  options.merge.assembler.point_stride = 8;
+  return options;
+}
+
+// A workspace whose features, graph and plan exist (built once, then copied: a copied workspace
+// reuses them, as on another machine).
+fs::path PreparedWorkspace(const std::string& name) {
+  static const fs::path prepared = [] {
+    const fs::path folder = testing::FreshTempDir("pipeline_prepared");
+    Pipeline(folder, TinyDataset(), SimulatedOptions()).Plan();
+    return folder;
+  }();
+  const fs::path folder = testing::FreshTempDir(name);
+  fs::copy(prepared, folder, fs::copy_options::recursive | fs::copy_options::overwrite_existing);
+  return folder;
+}
+
+// Wraps the simulated backbone: counts predictions per chunk and sets `cancel` after `stop_after`.
+class CountingBackbone : public Backbone {
+ public:
+  CountingBackbone(std::unique_ptr<Backbone> inner, std::atomic<bool>* cancel, int stop_after)
+      : inner_(std::move(inner)), cancel_(cancel), stop_after_(stop_after) {}
+  std::string Name() const override { return inner_->Name(); }
+  ChunkPrediction Predict(const ImageCollection& images, const Chunk& chunk) override {
+    ChunkPrediction prediction = inner_->Predict(images, chunk);
+    std::lock_guard<std::mutex> lock(mutex_);
+    ++calls[chunk.chunk_id];
+    if (cancel_ != nullptr && ++done_ == stop_after_) cancel_->store(true);
+    return prediction;
+  }
+  std::map<chunk_t, int> calls;
+
+ private:
+  std::unique_ptr<Backbone> inner_;
+  std::atomic<bool>* cancel_;
+  int stop_after_;
+  int done_ = 0;
+  std::mutex mutex_;
+};
+
+std::unique_ptr<Backbone> Simulated() {
+  return std::make_unique<SimulatedBackbone>(
+      std::make_shared<const SyntheticSurvey>(SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1))),
+      SimulatedBackboneOptions::Preset("pi3"));
+}
+
+void RequireSameReconstruction(const Reconstruction& a, const Reconstruction& b) {
+  REQUIRE(a.images.size() == b.images.size());
+  for (size_t k = 0; k < a.images.size(); ++k) {
+    REQUIRE(a.images[k].image_id == b.images[k].image_id);
+    REQUIRE(a.images[k].source_chunk == b.images[k].source_chunk);
+    REQUIRE((a.images[k].cam_from_world.translation - b.images[k].cam_from_world.translation).norm() < 1e-9);
+    REQUIRE(a.images[k].cam_from_world.rotation.angularDistance(b.images[k].cam_from_world.rotation) < 1e-9);
+  }
+  REQUIRE(a.NumPoints() == b.NumPoints());
+  REQUIRE((a.points - b.points).cwiseAbs().maxCoeff() < 1e-4f);
+}
+
+}  // namespace
+
+TEST_CASE("end to end on tiny: stages are reused, an interrupted inference resumes to the same result") {
+  const fs::path dataset = TinyDataset();
+  const PipelineOptions options = SimulatedOptions();
+
+  // One uninterrupted run: the reference.
+  const fs::path straight_ws = PreparedWorkspace("pipeline_straight");
+  Pipeline straight(straight_ws, dataset, options);
+  const std::vector<StageRun> first = straight.Run();
+  REQUIRE(first.size() == 5);
+  for (size_t s = 0; s < 5; ++s) REQUIRE(first[s].reused == (s < 3));  // features, graph, plan copied
+  const size_t num_chunks = straight.Plan().chunks.size();
+  REQUIRE(num_chunks >= 4);
+  const Reconstruction& reference = straight.Merge().reconstruction;
+  REQUIRE(reference.NumImages() == 67);
+  REQUIRE(straight.Merge().missing_chunks.empty());
+  const std::vector<RegisteredImage> truth =
+      SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1)).GroundTruth(straight.Images());
+  const PoseEvaluation evaluation = EvaluatePoses(reference, truth);
+  REQUIRE(evaluation.coverage == 1.0);
+  REQUIRE(evaluation.num_components == 1);
+  REQUIRE(evaluation.ate_rmse < 1.0);  // metres, over a 240 m scene
+
+  // A second pipeline on the same workspace reuses every stage.
+  Pipeline again = Pipeline::Open(straight_ws);
+  for (const StageRun& run : again.Run()) REQUIRE(run.reused);
+  RequireSameReconstruction(again.Merge().reconstruction, reference);
+
+  // Interrupted after two chunks: they are kept, the others are reported as cancelled.
+  const fs::path resumed_ws = PreparedWorkspace("pipeline_resumed");
+  std::atomic<bool> cancel{false};
+  CountingBackbone interrupted(Simulated(), &cancel, 2);
+  {
+    Pipeline pipeline(resumed_ws, dataset, options);
+    pipeline.UseBackbones({&interrupted});
+    pipeline.SetCancelFlag(&cancel);
+    pipeline.Run();
+    REQUIRE(pipeline.Cancelled());
+    REQUIRE(pipeline.PredictedChunks().size() == 2);
+    REQUIRE_FALSE(fs::exists(pipeline.workspace().ReconstructionPath()));
+  }
+  REQUIRE(interrupted.calls.size() == 2);
+  // The rerun predicts only the rest, and the result equals the uninterrupted one.
+  CountingBackbone rest(Simulated(), nullptr, 0);
+  Pipeline resumed = Pipeline::Open(resumed_ws);
+  resumed.UseBackbones({&rest});
+  const std::vector<StageRun> second = resumed.Run();
+  for (size_t s = 0; s < 3; ++s) REQUIRE(second[s].reused);
+  REQUIRE(rest.calls.size() == num_chunks - 2);
+  for (const auto& [chunk, count] : rest.calls) {
+    REQUIRE(count == 1);
+    REQUIRE(interrupted.calls.count(chunk) == 0);
+  }
+  RequireSameReconstruction(resumed.Merge().reconstruction, reference);
+
+  // --from infer forgets the predictions (and the merge); the plan stays.
+  resumed.Forget(Stage::kInfer);
+  REQUIRE(resumed.PredictedChunks().empty());
+  REQUIRE_FALSE(resumed.workspace().ReadRecord(Stage::kMerge).has_value());
+  REQUIRE(resumed.workspace().ReadRecord(Stage::kChunks).has_value());
+}
+
+TEST_CASE("a subset of chunks, a merge that reports the missing ones, and clear errors") {
+  const fs::path workspace = PreparedWorkspace("pipeline_subset");
+  Pipeline pipeline(workspace, TinyDataset(), SimulatedOptions());
+  const size_t num_chunks = pipeline.Plan().chunks.size();
+  REQUIRE_THROWS_WITH(pipeline.Infer({static_cast<chunk_t>(num_chunks)}), Catch::Contains("does not exist"));
+  const InferenceSummary summary = pipeline.Infer({0, 1});
+  REQUIRE(summary.inferred == 2);
+  REQUIRE(summary.missing.size() == num_chunks - 2);
+  // Asking again predicts nothing.
+  REQUIRE(pipeline.Infer({1}).reused == 1);
+  const MergeResult& merge = pipeline.Merge();
+  REQUIRE(merge.missing_chunks.size() == num_chunks - 2);
+  REQUIRE(merge.reconstruction.NumImages() > 0);
+  REQUIRE(merge.reconstruction.NumImages() < 67);
+  for (const RegisteredImage& image : merge.reconstruction.images) REQUIRE(image.source_chunk <= 1);
+  // A damaged prediction file is set aside with its reason, not a crash.
+  Pipeline reopened = Pipeline::Open(workspace);
+  fs::resize_file(reopened.workspace().PredictionPath(1), 100);
+  const MergeResult& damaged = reopened.Merge();
+  REQUIRE(damaged.rejected_predictions.size() == 1);
+  REQUIRE(damaged.rejected_predictions[0].first == 1);
+  REQUIRE(damaged.missing_chunks.size() == num_chunks - 1);
+  // Exports write what they name.
+  const fs::path colmap = reopened.Export(ExportFormat::kColmapText, workspace / "out" / "colmap");
+  REQUIRE(ReadColmapTextModel(colmap).images.size() == damaged.reconstruction.components[0].num_images);
+  REQUIRE_THROWS_WITH(reopened.Export(ExportFormat::kPly, workspace / "x.ply", 7), Catch::Contains("component 7"));
+  REQUIRE_THROWS_WITH(Pipeline::Open(workspace / "nowhere"), Catch::Contains("not a g3ar workspace"));
+  PipelineOptions unknown = SimulatedOptions();
+  unknown.backbone.spec = "nerf";
+  Pipeline wrong(PreparedWorkspace("pipeline_unknown"), TinyDataset(), unknown);
+  REQUIRE_THROWS_WITH(wrong.Infer(), Catch::Contains("unknown backbone 'nerf'"));
+}
