@@ -207,13 +207,23 @@ void BindBackbone(py::module_& m) {
       .def_readonly("predictions", &ChunkRunResult::predictions)
       .def_readonly("records", &ChunkRunResult::records)
       .def_readonly("failed", &ChunkRunResult::failed)
+      .def_readonly("cancelled", &ChunkRunResult::cancelled)
       .def_readonly("seconds", &ChunkRunResult::seconds);
   py::class_<ChunkScheduler>(m, "ChunkScheduler",
                              "Runs chunks on several devices (one backbone each): LPT by image count, one retry.")
       .def(py::init<std::vector<Backbone*>, const ChunkSchedulerOptions&>(), py::arg("backbones"),
            py::arg_v("options", ChunkSchedulerOptions(), "ChunkSchedulerOptions()"), py::keep_alive<1, 2>())
-      .def("run", &ChunkScheduler::Run, py::arg("images"), py::arg("chunks"), py::arg_v("on_prediction", nullptr, "None"),
-           py::call_guard<py::gil_scoped_release>())
+      .def(
+          "run",
+          [](const ChunkScheduler& scheduler, const ImageCollection& images, const std::vector<Chunk>& chunks,
+             const std::function<void(const ChunkPrediction&)>& on_prediction, bool keep_predictions) {
+            ChunkRunControl control;
+            control.keep_predictions = keep_predictions;
+            return scheduler.Run(images, chunks, on_prediction, control);
+          },
+          py::arg("images"), py::arg("chunks"), py::arg_v("on_prediction", nullptr, "None"),
+          py::arg("keep_predictions") = true, py::call_guard<py::gil_scoped_release>(),
+          "keep_predictions=False: predictions reach only on_prediction (the result holds none).")
       .def_property_readonly("num_devices", &ChunkScheduler::NumDevices);
 }
 

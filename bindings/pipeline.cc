@@ -95,7 +95,7 @@ void BindPipeline(py::module_& m) {
       .def_readwrite("backbone", &PipelineOptions::backbone)
       .def_readwrite("merge", &PipelineOptions::merge)
       .def_readwrite("num_threads", &PipelineOptions::num_threads)
-      .def_static("from_preset", &PipelineOptions::Preset, py::arg("name"))
+      .def_static("preset_options", &PipelineOptions::Preset, py::arg("name"))
       .def_static("preset_names", &PipelineOptions::PresetNames)
       .def("to_json", &PipelineOptions::ToJson, py::arg("indent") = 2)
       .def_static("from_json", &PipelineOptions::FromJson, py::arg("json"))
@@ -153,7 +153,7 @@ void BindPipeline(py::module_& m) {
 
   py::class_<Pipeline>(m, "Pipeline",
                        "Images to a registered reconstruction, stage by stage, in a resumable workspace.\n\n"
-                       "    p = g3ar.Pipeline('ws', 'data/tiny', g3ar.PipelineOptions.from_preset('paper'))\n"
+                       "    p = g3ar.Pipeline('ws', 'data/tiny', g3ar.PipelineOptions.preset_options('paper'))\n"
                        "    p.run()\n"
                        "    p.merge().reconstruction.points   # (N, 3) numpy array")
       .def(py::init<std::filesystem::path, std::filesystem::path, PipelineOptions>(), py::arg("workspace"),

@@ -21,6 +21,8 @@ from ._core import *  # noqa: F401,F403
 
 _core._route_logs_to_python()
 
+from . import synth  # noqa: E402  (g3ar.synth.make_scene, simulated_backbone)
+
 try:
     __version__ = version("g3ar")
 except PackageNotFoundError:  # running from a source tree

@@ -9,6 +9,7 @@ devices, a callable taking ``device`` gets ``cuda:0``, ``cuda:1``, ... .
 """
 import importlib
 import inspect
+import logging
 import sys
 
 from . import _core
@@ -55,6 +56,10 @@ def _report(args):
 
 def main(argv=None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
+    # The library's messages arrive through logging (logger "g3ar"): shown as the native command shows them.
+    logging.basicConfig(stream=sys.stderr, level=logging.DEBUG, format="[g3ar %(levelname)s] %(message)s")
+    for level in (logging.DEBUG, logging.INFO, logging.WARNING, logging.ERROR):
+        logging.addLevelName(level, logging.getLevelName(level).lower())
     return _core.run_command_line(args, make_backbones, _report, "python -m g3ar")
 
 

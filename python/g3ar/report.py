@@ -222,12 +222,13 @@ def write_report(workspace, out=None) -> Path:
                  ("failed alignments", sum(a["status"] != "aligned" for a in data.merge["alignments"]))]
     if data.metrics:
         m = data.metrics
-        rows += [("coverage", f'{100 * m.get("coverage", 0):.1f}%'),
-                 ("ATE RMSE", f'{m.get("ate_rmse", 0):.4g} ({100 * m.get("ate_relative", 0):.3f}% of the extent)'),
+        rows += [("coverage", f'{100 * m["coverage"]:.1f}% ({m["num_registered"]} of {m["num_reference"]})'),
+                 ("ATE RMSE", f'{m["ate"]["rmse"]:.4g} ({100 * m.get("ate_relative", 0):.3f}% of the '
+                              f'{m.get("extent", 0):.4g} extent)'),
                  ("rotation error mean / max (deg)",
-                  f'{m.get("rotation_error_mean_deg", 0):.3f} / {m.get("rotation_error_max_deg", 0):.3f}')]
-        if "chamfer_l1" in m:
-            rows.append(("Chamfer-L1", f'{m["chamfer_l1"]:.4g}'))
+                  f'{m["rotation_error_deg"]["mean"]:.3f} / {m["rotation_error_deg"]["max"]:.3f}')]
+        if "chamfer" in m:
+            rows.append(("Chamfer-L1", f'{m["chamfer"]["chamfer_l1"]:.4g}'))
     table = "\n".join(f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(str(v))}</td></tr>" for k, v in rows)
     body = "\n".join(
         f'<h2>{html.escape(title)}</h2>\n<img alt="{html.escape(title)}" src="data:image/png;base64,'

@@ -12,5 +12,9 @@ int main(int argc, char** argv) {
 #ifdef G3AR_CLI_WITH_TORCH
   g3ar::RegisterTorchScriptBackbone();
 #endif
-  return g3ar::RunCommandLine(std::vector<std::string>(argv + 1, argv + argc));
+  g3ar::CommandLineHooks hooks;
+#ifdef G3AR_REPORT_PYTHON
+  hooks.report_python = G3AR_REPORT_PYTHON;  // the build's venv, which has the g3ar package
+#endif
+  return g3ar::RunCommandLine(std::vector<std::string>(argv + 1, argv + argc), hooks);
 }

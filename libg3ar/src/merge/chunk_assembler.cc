@@ -2,7 +2,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <unordered_map>
+#include <unordered_set>
 
 #include "g3ar/core/error.h"
 #include "g3ar/core/logging.h"
@@ -405,6 +407,7 @@ void ChunkAssembler::AppendPoints(Reconstruction* reconstruction, const ChunkPre
   std::vector<uint8_t> rgb;
   std::vector<image_t> point_image;
   std::vector<uint32_t> point_component;
+  std::unordered_set<uint64_t> seen_sparse;
   for (const RegisteredImage& image : reconstruction->images) {
     if (image.source_chunk != prediction.chunk_id) continue;
     const ImagePrediction* source = prediction.FindImage(image.image_id);
@@ -435,9 +438,20 @@ void ChunkAssembler::AppendPoints(Reconstruction* reconstruction, const ChunkPre
         }
       }
     } else {
+      // A sparse backbone's track is seen by several images of the chunk, each sample giving the
+      // same triangulated point: emit it once.
       for (const KeypointSample& sample : source->keypoints) {
         if (sample.confidence < min_confidence) continue;
-        emit(unproject(sample.u, sample.v, sample.depth), sample.confidence, nullptr);
+        const Eigen::Vector3d point = unproject(sample.u, sample.v, sample.depth);
+        const Eigen::Vector3f rounded = point.cast<float>();
+        uint64_t key = 1469598103934665603ull;
+        for (int axis = 0; axis < 3; ++axis) {
+          uint32_t bits = 0;
+          std::memcpy(&bits, &rounded[axis], sizeof(bits));
+          key = (key ^ bits) * 1099511628211ull;
+        }
+        if (!seen_sparse.insert(key).second) continue;
+        emit(point, sample.confidence, nullptr);
       }
     }
   }

@@ -146,8 +146,10 @@ int Info(const fs::path& workspace) {
 
 int RunReport(const std::vector<std::string>& args, const CommandLineHooks& hooks) {
   if (hooks.report) return hooks.report(args);
-  const char* python = std::getenv("G3AR_PYTHON");
-  const std::string interpreter = python != nullptr && *python != '\0' ? python : "python3";
+  const char* python = std::getenv("G3AR_REPORT_PYTHON");
+  const std::string interpreter = python != nullptr && *python != '\0' ? python
+                                  : !hooks.report_python.empty()      ? hooks.report_python
+                                                                       : "python3";
   std::vector<std::string> command = {interpreter, "-m", "g3ar", "report"};
   command.insert(command.end(), args.begin(), args.end());
   std::vector<char*> argv;
@@ -164,7 +166,7 @@ int RunReport(const std::vector<std::string>& args, const CommandLineHooks& hook
   waitpid(child, &status, 0);
   const int code = WIFEXITED(status) ? WEXITSTATUS(status) : 1;
   G3AR_CHECK_ARG(code != 127, "report: {} was not found; the report is drawn by the Python package (pip install g3ar "
-                              "matplotlib) and G3AR_PYTHON names its interpreter", interpreter);
+                              "matplotlib) and G3AR_REPORT_PYTHON names its interpreter", interpreter);
   return code;
 }
 
@@ -250,8 +252,8 @@ int RunCommandLine(const std::vector<std::string>& args, const CommandLineHooks&
   run->add_option("--workspace,-w", workspace, "workspace folder (created)")->required();
   run->add_option("--backbone", backbone,
                   "classical | simulated[:vggt|pi3|da3|exact] | torchscript:FILE | python:MODULE.CLASS "
-                  "(default: classical, or the workspace's)");
-  run->add_option("--preset", preset, "fast | paper | wide-retrieval");
+                  "(default: the options', classical)");
+  run->add_option("--preset", preset, "fast | paper | wide-retrieval (default: the workspace's options, else paper)");
   run->add_option("--options", options_file, "a JSON file of pipeline options (fields it omits keep their defaults)")
       ->check(CLI::ExistingFile);
   run->add_option("--from", from, "redo this stage and those after it: images | graph | chunk | infer | merge");
@@ -311,6 +313,17 @@ int RunCommandLine(const std::vector<std::string>& args, const CommandLineHooks&
   CLI::App* info = app.add_subcommand("info", "version, presets and backbones; a workspace's stages");
   info->add_option("workspace", workspace, "workspace folder (optional)");
 
+  std::string known;
+  bool is_command = false;
+  for (const CLI::App* command : app.get_subcommands([](const CLI::App*) { return true; })) {
+    known += (known.empty() ? "" : " | ") + command->get_name();
+    is_command |= !args.empty() && args[0] == command->get_name();
+  }
+  if (!args.empty() && !args[0].empty() && args[0][0] != '-' && !is_command) {
+    std::fprintf(stderr, "%s: error: unknown command '%s' (%s)\n", hooks.program.c_str(), args[0].c_str(),
+                 known.c_str());
+    return 2;
+  }
   std::vector<const char*> argv = {hooks.program.c_str()};
   for (const std::string& arg : args) argv.push_back(arg.c_str());
   try {
@@ -344,20 +357,20 @@ int RunCommandLine(const std::vector<std::string>& args, const CommandLineHooks&
       if (workers > 0) options->backbone.num_workers = workers;
     };
     if (run->parsed()) {
+      // Options: --options FILE, else --preset, else the workspace's own (a rerun keeps them),
+      // else the paper preset; --backbone overrides the spec.
       PipelineOptions options;
       if (!options_file.empty()) {
         std::ifstream in(options_file);
         std::stringstream text;
         text << in.rdbuf();
         options = PipelineOptions::FromJson(text.str());
+      } else if (run->count("--preset") == 0 && fs::exists(workspace / "workspace.json")) {
+        options = Pipeline::Open(workspace).options();
       } else {
         options = PipelineOptions::Preset(preset);
       }
-      if (!backbone.empty()) {
-        options.backbone.spec = backbone;
-      } else if (fs::exists(workspace / "workspace.json")) {
-        options.backbone.spec = Pipeline::Open(workspace).options().backbone.spec;
-      }
+      if (!backbone.empty()) options.backbone.spec = backbone;
       apply_flags(&options);
       options.Check();
       Pipeline pipeline(workspace, dataset, options);
@@ -451,8 +464,11 @@ int RunCommandLine(const std::vector<std::string>& args, const CommandLineHooks&
       return 0;
     }
   } catch (const std::exception& error) {
+    // One line: a Python exception's text carries its traceback after the first line.
+    std::string message = error.what();
+    message = message.substr(0, message.find('\n'));
     std::fflush(stdout);
-    std::fprintf(stderr, "%s: error: %s\n", hooks.program.c_str(), error.what());
+    std::fprintf(stderr, "%s: error: %s\n", hooks.program.c_str(), message.c_str());
     return 1;
   }
   return 2;

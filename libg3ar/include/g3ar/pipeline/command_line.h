@@ -25,9 +25,10 @@ struct CommandLineHooks {
   // kept alive by the caller. Empty: such specs are an error.
   std::function<std::vector<Backbone*>(const std::string& spec, size_t workers)> make_backbones;
   // Writes the HTML report for `report`'s arguments and returns an exit code. Empty: the native
-  // command runs `$G3AR_PYTHON -m g3ar report ...` (python3 by default), since the figures are
-  // drawn with matplotlib.
+  // command runs `PYTHON -m g3ar report ...`, since the figures are drawn with matplotlib;
+  // PYTHON is $G3AR_REPORT_PYTHON, else report_python, else python3.
   std::function<int(const std::vector<std::string>& args)> report;
+  std::string report_python;
   std::string program = "g3ar";  // the name usage lines show
 };
 

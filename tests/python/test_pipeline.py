@@ -1,0 +1,206 @@
+"""The pipeline end to end on the tiny synthetic survey, through its three front doors: the native
+`g3ar` command, `python -m g3ar` (with a Python backbone) and g3ar.Pipeline; exports read back by
+pycolmap and g3ar, the HTML report, resuming a partial inference, and one-line errors."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import g3ar
+
+ROOT = Path(__file__).resolve().parents[2]
+NATIVE = ROOT / "build" / "cpp" / "bin" / "g3ar"
+
+
+def native():
+    if not NATIVE.exists():
+        pytest.skip(f"{NATIVE} is not built (scripts/build.sh)")
+    return str(NATIVE)
+
+
+def run(command, **kwargs):
+    env = dict(os.environ, G3AR_REPORT_PYTHON=sys.executable, PYTHONPATH=kwargs.pop("pythonpath", ""))
+    return subprocess.run([str(part) for part in command], capture_output=True, text=True, env=env, **kwargs)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    dataset = tmp_path_factory.mktemp("tiny")
+    g3ar.synth.make_scene("tiny", seed=1, out=dataset)
+    return dataset
+
+
+@pytest.fixture(scope="module")
+def classical_run(tiny, tmp_path_factory):
+    """`g3ar run` with the classical backbone (the README's main job, on tiny)."""
+    workspace = tmp_path_factory.mktemp("ws") / "classical"
+    result = run([native(), "run", tiny, "--workspace", workspace, "--backbone", "classical"])
+    assert result.returncode == 0, result.stderr
+    return workspace, result
+
+
+def test_run_registers_every_image_and_reports(classical_run):
+    workspace, result = classical_run
+    assert "registered 67 of 67 images (100.0%) in 1 component(s)" in result.stdout
+    for stage in ["images", "graph", "chunk", "infer", "merge"]:
+        assert any(line.startswith(stage) and " ran " in line for line in result.stdout.splitlines()), stage
+    metrics = json.loads((workspace / "eval" / "metrics.json").read_text())
+    assert metrics["coverage"] == 1.0
+    assert metrics["ate"]["rmse"] < 0.5         # metres; the scene spans ~240 m
+    assert metrics["ate_relative"] < 0.002
+    summary = json.loads((workspace / "summary.json").read_text())
+    assert summary["registered"] == 67 and summary["components"] == 1
+    assert [s["stage"] for s in summary["stages"]] == ["images", "graph", "chunk", "infer", "merge"]
+    # A rerun reuses every stage.
+    again = run([native(), "run", summary["dataset"], "--workspace", workspace])
+    assert again.returncode == 0, again.stderr
+    assert sum(" reused " in line for line in again.stdout.splitlines()) == 5
+
+
+def test_exports_load_back(classical_run, tmp_path):
+    pycolmap = pytest.importorskip("pycolmap")
+    workspace, _ = classical_run
+    model = g3ar.Pipeline.open(workspace).merge().reconstruction
+    images = {image.image_id: image for image in model.images}
+    names = {}
+    for row, line in enumerate((workspace / "images" / "manifest.csv").read_text().splitlines()[1:]):
+        names[line.split(",")[0]] = row
+    for fmt in ["colmap-text", "colmap-binary"]:
+        out = tmp_path / fmt
+        result = run([native(), "export", workspace, "--format", fmt, "--out", out])
+        assert result.returncode == 0, result.stderr
+        theirs = pycolmap.Reconstruction(str(out))
+        assert len(theirs.images) == len(images) == 67
+        for image in theirs.images.values():
+            ours = images[names[image.name]]
+            camera = theirs.cameras[image.camera_id]
+            np.testing.assert_allclose(camera.params[:4], [ours.camera.fx, ours.camera.fy, ours.camera.cx + 0.5,
+                                                           ours.camera.cy + 0.5], rtol=1e-12)
+            pose = image.cam_from_world() if callable(image.cam_from_world) else image.cam_from_world
+            np.testing.assert_allclose(np.asarray(pose.matrix()), ours.cam_from_world.matrix3x4(), atol=1e-9)
+    ply = tmp_path / "cloud.ply"
+    result = run([native(), "export", workspace, "--format", "ply", "--out", ply, "--voxel", "2.0"])
+    assert result.returncode == 0, result.stderr
+    points, colors, confidence = g3ar.read_ply(ply)
+    full, _, _ = g3ar.export_point_cloud(model)
+    assert 0 < len(points) < len(full) == model.num_points
+    assert colors.shape == points.shape and len(confidence) == len(points)
+    transforms = json.loads((workspace / "exports" / "transforms.json").read_text())
+    assert len(transforms["frames"]) == 67
+
+
+def test_report_has_its_figures(classical_run):
+    workspace, _ = classical_run
+    result = run([native(), "report", workspace])
+    assert result.returncode == 0, result.stderr
+    page = (workspace / "report" / "index.html").read_text()
+    for figure in ["positions", "graph", "partition", "tree", "timings"]:
+        assert (workspace / "report" / f"{figure}.png").stat().st_size > 1000
+    assert page.count("<img") >= 5
+    assert "coverage" in page and "ATE RMSE" in page
+
+
+def test_python_pipeline_exposes_every_stage(classical_run):
+    workspace, _ = classical_run
+    pipeline = g3ar.Pipeline.open(workspace)
+    assert pipeline.images().num_images == 67
+    graph = pipeline.graph()
+    assert graph.graph.num_edges > 100
+    plan = pipeline.plan()
+    assert pipeline.predicted_chunks() == [chunk.chunk_id for chunk in plan.chunks]
+    prediction = pipeline.prediction(0)
+    assert prediction.num_registered > 60 and prediction.images[0].num_keypoints > 100  # sparse: classical
+    merge = pipeline.merge()
+    points = merge.reconstruction.points
+    assert isinstance(points, np.ndarray) and points.shape[1] == 3 and points.shape[0] > 1000
+    assert all(run.reused for run in pipeline.stage_runs)
+    assert merge.georeference[0].num_images == 67   # GPS in the manifest: local ENU, metres
+
+
+BACKBONE_MODULE = '''
+import g3ar
+
+class TinySimulated(g3ar.Backbone):
+    """A Python backbone (the simulator underneath): exercises python:MODULE.CLASS."""
+    def __init__(self):
+        super().__init__()
+        survey = g3ar.synth.make_scene("tiny", seed=1)
+        self.inner = g3ar.synth.simulated_backbone(survey, "pi3")
+        self.calls = 0
+    def name(self):
+        return "python-simulated"
+    def predict(self, images, chunk):
+        self.calls += 1
+        return self.inner.predict(images, chunk)
+'''
+
+
+def test_python_m_g3ar_with_a_python_backbone_and_partial_inference(classical_run, tiny, tmp_path):
+    workspace = tmp_path / "ws"
+    shutil.copytree(classical_run[0], workspace)  # features and graph are reused
+    (tmp_path / "tiny_backbone.py").write_text(BACKBONE_MODULE)
+    options = tmp_path / "options.json"
+    options.write_text(json.dumps({"chunking": {"partition_budget": 20, "chunk_budget": 28},
+                                   "backbone": {"spec": "python:tiny_backbone.TinySimulated"}}))
+    python_m = [sys.executable, "-m", "g3ar"]
+    # Prepare the plan, predict chunks 0-1 only, then the rest with `run`.
+    result = run(python_m + ["run", tiny, "--workspace", workspace, "--options", options, "--no-export", "--from",
+                             "chunk"], pythonpath=str(tmp_path), timeout=600)
+    assert result.returncode == 0, result.stderr
+    assert "0 missing" in result.stdout
+    chunks = sorted(workspace.glob("predictions/chunk_*.g3p"))
+    assert len(chunks) >= 3
+    first = {path.name: path.stat().st_mtime_ns for path in chunks[:2]}
+    for path in chunks[2:]:
+        path.unlink()
+    partial = run(python_m + ["infer", workspace, "--chunks", "0-1"], pythonpath=str(tmp_path))
+    assert partial.returncode == 0, partial.stderr
+    assert "0 of 2 requested chunks predicted now, 2 already present" in partial.stdout
+    merged = run(python_m + ["merge", workspace], pythonpath=str(tmp_path))
+    assert merged.returncode == 0, merged.stderr
+    assert f"({len(chunks) - 2} missing)" in merged.stdout
+    rest = run(python_m + ["infer", workspace], pythonpath=str(tmp_path))
+    assert rest.returncode == 0, rest.stderr
+    assert f"{len(chunks) - 2} of {len(chunks)} requested chunks predicted now, 2 already present" in rest.stdout
+    assert {p: (workspace / "predictions" / p).stat().st_mtime_ns for p in first} == first  # not redone
+    assert "with python-simulated" in rest.stderr  # the log line of the inference
+    sidecar = json.loads((workspace / "predictions" / chunks[0].with_suffix(".json").name).read_text())
+    assert sidecar["backbone"] == "simulated-pi3" and sidecar["host"]  # as the prediction names itself
+    final = run(python_m + ["merge", workspace], pythonpath=str(tmp_path))
+    assert "registered 67 of 67" in final.stdout and "(0 missing)" in final.stdout
+
+
+def test_errors_are_one_line_with_a_nonzero_code(classical_run, tiny, tmp_path):
+    workspace, _ = classical_run
+    cases = [
+        ([native(), "export", workspace, "--format", "obj", "--out", tmp_path / "x"], 1, "unknown export format 'obj'"),
+        ([native(), "run", tmp_path / "missing", "--workspace", tmp_path / "w"], 2, "missing"),
+        ([native(), "merge", tmp_path], 1, "not a g3ar workspace"),
+        ([native(), "infer", workspace, "--chunks", "7"], 1, "chunk 7 does not exist"),
+        ([native(), "run", tiny, "--workspace", tmp_path / "w2", "--backbone", "python:x.Y"], 1,
+         "python -m g3ar"),
+        ([native(), "frobnicate"], 2, "frobnicate"),
+    ]
+    for command, code, text in cases:
+        result = run(command)
+        assert result.returncode == code, (command, result.stderr)
+        lines = result.stderr.strip().splitlines()  # progress messages may come first
+        errors = [line for line in lines if "error:" in line]
+        assert errors == [lines[-1]] and text in lines[-1], (command, result.stderr)
+
+
+def test_pipeline_options_are_dataclasses_with_presets():
+    options = g3ar.PipelineOptions.preset_options("wide-retrieval")
+    assert options.graph.retrieval.k == 300
+    options.mergefrom({"backbone": {"spec": "simulated:vggt"}, "chunking": {"partition_budget": 40}})
+    back = g3ar.PipelineOptions.from_json(options.to_json())
+    assert back.todict() == options.todict()
+    with pytest.raises(ValueError, match="kk"):
+        g3ar.PipelineOptions.from_json('{"graph": {"retrieval": {"kk": 1}}}')
+    assert g3ar.parse_chunk_list("3,7-9") == [3, 7, 8, 9]
+    assert {"classical", "simulated"} <= set(g3ar.registered_backbones())
