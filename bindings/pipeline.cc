@@ -71,6 +71,8 @@ void BindPipeline(py::module_& m) {
       .def_readwrite("classical", &BackboneStageOptions::classical)
       .def_readwrite("scheduler", &BackboneStageOptions::scheduler)
       .def_readwrite("simulated_seed", &BackboneStageOptions::simulated_seed)
+      .def_readwrite("rescue", &BackboneStageOptions::rescue)
+      .def_readwrite("rescue_anchors", &BackboneStageOptions::rescue_anchors)
       .def("check", &BackboneStageOptions::Check);
   MakeDataclass(backbone);
   py::class_<MergeStageOptions> merge(m, "MergeStageOptions");
@@ -121,6 +123,8 @@ void BindPipeline(py::module_& m) {
       .def_readonly("cancelled", &InferenceSummary::cancelled)
       .def_readonly("missing", &InferenceSummary::missing)
       .def_readonly("records", &InferenceSummary::records)
+      .def_readonly("rescue_chunks", &InferenceSummary::rescue_chunks)
+      .def_readonly("rescue_images", &InferenceSummary::rescue_images)
       .def_readonly("seconds", &InferenceSummary::seconds)
       .def("__repr__", [](const InferenceSummary& s) {
         return fmt::format("InferenceSummary(inferred={}, reused={}, failed={}, missing={})", s.inferred, s.reused,
@@ -132,6 +136,7 @@ void BindPipeline(py::module_& m) {
       .def_readonly("missing_chunks", &MergeResult::missing_chunks)
       .def_readonly("rejected_predictions", &MergeResult::rejected_predictions)
       .def_readonly("unplaced_images", &MergeResult::unplaced_images)
+      .def_readonly("rescue_chunks", &MergeResult::rescue_chunks)
       .def_readonly("georeference", &MergeResult::georeference)
       .def_readonly("point_stride", &MergeResult::point_stride)
       .def_readonly("num_images", &MergeResult::num_images)
@@ -150,6 +155,8 @@ void BindPipeline(py::module_& m) {
   m.def("evaluate_against_ground_truth", &EvaluateAgainstGroundTruth, py::arg("reconstruction"), py::arg("images"),
         py::arg("gt_folder"), py::call_guard<py::gil_scoped_release>());
   m.def("registered_backbones", &RegisteredBackbones);
+  m.def("plan_rescue_chunks", &PlanRescueChunks, py::arg("images"), py::arg("graph"), py::arg("registered"),
+        py::arg("anchors_per_image") = 3, py::arg("chunk_budget") = 95, py::arg("first_id") = 0);
 
   py::class_<Pipeline>(m, "Pipeline",
                        "Images to a registered reconstruction, stage by stage, in a resumable workspace.\n\n"

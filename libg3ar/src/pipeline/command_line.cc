@@ -65,6 +65,10 @@ void PrintInference(const InferenceSummary& summary) {
   if (!summary.missing.empty()) {
     std::printf("; %zu of %zu planned chunks still missing", summary.missing.size(), summary.planned);
   }
+  if (!summary.rescue_chunks.empty()) {
+    std::printf("; %zu rescue chunks for %zu images no prediction registered", summary.rescue_chunks.size(),
+                summary.rescue_images);
+  }
   std::printf("\n");
 }
 
@@ -92,11 +96,12 @@ void PrintSummary(const Pipeline& pipeline, const MergeResult* merge, double sec
     size_t failed = 0, chunks = merge->missing_chunks.size();
     for (const EdgeAlignment& alignment : merge->alignments) failed += !alignment.ok();
     for (const ReconstructionComponent& c : model.components) chunks += c.chunks.size();
-    std::printf("registered %zu of %zu images (%.1f%%) in %zu component(s); %zu chunks (%zu missing), %zu of %zu "
-                "alignments failed; %zu points\n",
+    std::printf("registered %zu of %zu images (%.1f%%) in %zu component(s); %zu chunks (%zu missing, %zu rescue), "
+                "%zu of %zu alignments failed; %zu points\n",
                 model.NumImages(), merge->num_images,
                 merge->num_images ? 100.0 * model.NumImages() / merge->num_images : 0.0, model.components.size(),
-                chunks, merge->missing_chunks.size(), failed, merge->alignments.size(), model.NumPoints());
+                chunks, merge->missing_chunks.size(), merge->rescue_chunks.size(), failed, merge->alignments.size(),
+                model.NumPoints());
     for (const GeoreferenceResult& g : merge->georeference) {
       std::printf("georeferenced component %u to local ENU (origin %.7f, %.7f, %.1f m): %zu GPS images, camera-to-GPS "
                   "%.2f m median\n",

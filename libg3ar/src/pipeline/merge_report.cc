@@ -81,6 +81,7 @@ void WriteMergeReport(const std::filesystem::path& path, const MergeResult& merg
                                {"components", components},
                                {"alignments", alignments},
                                {"missing_chunks", merge.missing_chunks},
+                               {"rescue_chunks", merge.rescue_chunks},
                                {"rejected_predictions", rejected},
                                {"unplaced_images", merge.unplaced_images},
                                {"georeference", georeference}};
@@ -122,6 +123,7 @@ void ReadMergeReport(const std::filesystem::path& path, MergeResult* merge) {
       merge->alignments.push_back(std::move(alignment));
     }
     merge->missing_chunks = json.at("missing_chunks").get<std::vector<chunk_t>>();
+    merge->rescue_chunks = json.at("rescue_chunks").get<std::vector<chunk_t>>();
     merge->rejected_predictions.clear();
     for (const nlohmann::json& r : json.at("rejected_predictions")) {
       merge->rejected_predictions.emplace_back(r.at("chunk").get<chunk_t>(), r.at("reason").get<std::string>());

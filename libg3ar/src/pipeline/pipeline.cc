@@ -16,6 +16,7 @@
 #include "g3ar/backbone/classical_backbone.h"
 #include "g3ar/core/enum_names.h"
 #include "g3ar/core/error.h"
+#include "g3ar/core/geodesy.h"
 #include "g3ar/core/logging.h"
 #include "g3ar/core/progress.h"
 #include "g3ar/core/threading.h"
@@ -412,6 +413,137 @@ std::vector<std::unique_ptr<Backbone>> Pipeline::MakeBackbones(size_t count) {
   return backbones;
 }
 
+std::vector<Chunk> PlanRescueChunks(const ImageCollection& images, const GraphBuildResult& graph,
+                                    const std::vector<uint8_t>& registered, int anchors_per_image,
+                                    int chunk_budget, chunk_t first_id) {
+  const size_t n = images.NumImages();
+  G3AR_CHECK_ARG(registered.size() == n && graph.graph.NumImages() == n,
+                 "rescue: {} registration flags and a graph of {} images for {} images", registered.size(),
+                 graph.graph.NumImages(), n);
+  G3AR_CHECK_ARG(anchors_per_image >= 1 && chunk_budget >= 2, "rescue: anchors_per_image {} and chunk_budget {}",
+                 anchors_per_image, chunk_budget);
+  // Anchors of each unregistered image, strongest first: graph edges, sub-threshold pairs, GPS.
+  std::vector<std::vector<image_t>> anchors(n);
+  std::vector<std::vector<std::pair<double, image_t>>> weak(n);
+  for (const PairAttempt& attempt : graph.attempts) {
+    if (attempt.num_inliers == 0 || graph.graph.FindEdge(attempt.image_id1, attempt.image_id2) >= 0) continue;
+    weak[attempt.image_id1].emplace_back(attempt.num_inliers, attempt.image_id2);
+    weak[attempt.image_id2].emplace_back(attempt.num_inliers, attempt.image_id1);
+  }
+  std::optional<EnuFrame> enu;
+  if (std::any_of(images.images().begin(), images.images().end(), [](const ImageInfo& i) { return i.gps.has_value(); })) {
+    enu.emplace(EnuOriginOf(images));
+  }
+  const auto position = [&](image_t id) {
+    const GpsPosition& gps = *images.Image(id).gps;
+    return enu->EnuFromGeodetic({gps.latitude, gps.longitude, gps.altitude});
+  };
+  std::vector<image_t> lost;
+  for (image_t id = 0; id < n; ++id) {
+    if (registered[id]) continue;
+    std::vector<std::pair<double, image_t>> ranked;
+    for (uint32_t e : graph.graph.IncidentEdges(id)) {
+      const ProximityEdge& edge = graph.graph.edges()[e];
+      const image_t other = edge.image_id1 == id ? edge.image_id2 : edge.image_id1;
+      if (registered[other]) ranked.emplace_back(edge.weight, other);
+    }
+    std::sort(ranked.rbegin(), ranked.rend());
+    std::vector<std::pair<double, image_t>> sub = weak[id];
+    std::sort(sub.rbegin(), sub.rend());
+    for (const auto& [score, other] : sub) {
+      if (registered[other]) ranked.emplace_back(score, other);
+    }
+    if (enu && images.Image(id).gps) {
+      std::vector<std::pair<double, image_t>> near;
+      for (image_t other = 0; other < n; ++other) {
+        if (registered[other] && images.Image(other).gps) near.emplace_back((position(other) - position(id)).norm(), other);
+      }
+      std::sort(near.begin(), near.end());
+      for (const auto& [distance, other] : near) ranked.emplace_back(-distance, other);
+    }
+    for (const auto& [score, other] : ranked) {
+      if (static_cast<int>(anchors[id].size()) >= anchors_per_image) break;
+      if (std::find(anchors[id].begin(), anchors[id].end(), other) == anchors[id].end()) anchors[id].push_back(other);
+    }
+    if (!anchors[id].empty()) lost.push_back(id);
+  }
+  // Groups: unregistered images that graph edges connect stay together.
+  std::vector<int> group(n, -1);
+  std::vector<std::vector<image_t>> groups;
+  for (image_t seed : lost) {
+    if (group[seed] >= 0) continue;
+    group[seed] = static_cast<int>(groups.size());
+    groups.push_back({seed});
+    for (size_t head = 0; head < groups.back().size(); ++head) {
+      const image_t id = groups.back()[head];
+      for (uint32_t e : graph.graph.IncidentEdges(id)) {
+        const ProximityEdge& edge = graph.graph.edges()[e];
+        const image_t other = edge.image_id1 == id ? edge.image_id2 : edge.image_id1;
+        if (!registered[other] && !anchors[other].empty() && group[other] < 0) {
+          group[other] = group[seed];
+          groups.back().push_back(other);
+        }
+      }
+    }
+  }
+  std::vector<Chunk> chunks;
+  const size_t piece = static_cast<size_t>(std::max(1, chunk_budget / (1 + anchors_per_image)));
+  for (std::vector<image_t>& members : groups) {
+    std::sort(members.begin(), members.end());
+    for (size_t begin = 0; begin < members.size(); begin += piece) {
+      Chunk chunk;
+      chunk.chunk_id = first_id + static_cast<chunk_t>(chunks.size());
+      chunk.core_images.assign(members.begin() + begin, members.begin() + std::min(members.size(), begin + piece));
+      chunk.members = chunk.core_images;
+      for (size_t rank = 0; rank < static_cast<size_t>(anchors_per_image); ++rank) {
+        for (image_t id : chunk.core_images) {
+          if (rank < anchors[id].size() && static_cast<int>(chunk.members.size()) < chunk_budget &&
+              std::find(chunk.members.begin(), chunk.members.end(), anchors[id][rank]) == chunk.members.end()) {
+            chunk.members.push_back(anchors[id][rank]);
+          }
+        }
+      }
+      chunks.push_back(std::move(chunk));
+    }
+  }
+  return chunks;
+}
+
+namespace {
+
+void WriteRescuePlan(const fs::path& path, const std::string& fingerprint, const std::vector<Chunk>& chunks) {
+  nlohmann::json list = nlohmann::json::array();
+  for (const Chunk& chunk : chunks) {
+    list.push_back({{"chunk", chunk.chunk_id}, {"core_images", chunk.core_images}, {"members", chunk.members}});
+  }
+  fs::create_directories(path.parent_path());
+  std::ofstream(path) << nlohmann::json({{"fingerprint", fingerprint}, {"chunks", list}}).dump(2) << "\n";
+}
+
+}  // namespace
+
+std::optional<std::vector<Chunk>> Pipeline::RescueChunks(const std::string& fingerprint) const {
+  const fs::path path = workspace_.RescuePlanPath();
+  if (!fs::exists(path)) return std::nullopt;
+  try {
+    const nlohmann::json json = nlohmann::json::parse(ReadText(path));
+    if (json.at("fingerprint").get<std::string>() != fingerprint) return std::nullopt;
+    std::vector<Chunk> chunks;
+    for (const nlohmann::json& entry : json.at("chunks")) {
+      Chunk chunk;
+      chunk.chunk_id = entry.at("chunk").get<chunk_t>();
+      chunk.core_images = entry.at("core_images").get<std::vector<image_t>>();
+      chunk.members = entry.at("members").get<std::vector<image_t>>();
+      chunk.Check();
+      chunks.push_back(std::move(chunk));
+    }
+    return chunks;
+  } catch (const std::exception& error) {
+    LogWarning("{} is not a rescue plan g3ar reads ({}); planning it again", path.string(), error.what());
+    return std::nullopt;
+  }
+}
+
 InferenceSummary Pipeline::Infer(const std::vector<chunk_t>& chunk_ids) {
   const ChunkPlan& plan = Plan();
   const ImageCollection& images = Images();
@@ -430,19 +562,22 @@ InferenceSummary Pipeline::Infer(const std::vector<chunk_t>& chunk_ids) {
                    plan.chunks.size() - 1);
   }
   summary.requested = requested.size();
-  const std::vector<chunk_t> present = workspace_.PredictedChunks(fingerprint);
-  const std::set<chunk_t> done(present.begin(), present.end());
-  std::vector<Chunk> todo;
-  for (chunk_t id : requested) {
-    if (done.count(id)) {
-      ++summary.reused;
-    } else {
-      todo.push_back(plan.chunks[id]);
+
+  // Predicts `chunks` that have no valid prediction yet, saving each as it finishes.
+  std::vector<std::unique_ptr<Backbone>> owned;
+  std::vector<Backbone*> devices = external_backbones_;
+  const auto predict = [&](const std::vector<Chunk>& chunks) {
+    const std::vector<chunk_t> present = workspace_.PredictedChunks(fingerprint);
+    const std::set<chunk_t> done(present.begin(), present.end());
+    std::vector<Chunk> todo;
+    for (const Chunk& chunk : chunks) {
+      if (done.count(chunk.chunk_id)) {
+        ++summary.reused;
+      } else {
+        todo.push_back(chunk);
+      }
     }
-  }
-  if (!todo.empty()) {
-    std::vector<std::unique_ptr<Backbone>> owned;
-    std::vector<Backbone*> devices = external_backbones_;
+    if (todo.empty()) return;
     if (devices.empty()) {
       const int workers = options_.backbone.num_workers == -1 ? ResolveNumThreads(options_.num_threads)
                                                               : options_.backbone.num_workers;
@@ -459,6 +594,9 @@ InferenceSummary Pipeline::Infer(const std::vector<chunk_t>& chunk_ids) {
       PredictionRecord record;
       record.fingerprint = fingerprint;
       record.backbone = prediction.backbone.empty() ? backbone_name : prediction.backbone;
+      for (const ImagePrediction& image : prediction.images) {
+        if (image.registered) record.registered.push_back(image.image_id);
+      }
       workspace_.WritePredictionRecord(prediction.chunk_id, record);
     };
     ChunkRunControl control;
@@ -475,19 +613,51 @@ InferenceSummary Pipeline::Infer(const std::vector<chunk_t>& chunk_ids) {
       workspace_.WritePredictionRecord(run_record.chunk_id, *record);
       ++summary.inferred;
     }
-    summary.failed = run.failed;
-    summary.cancelled = run.cancelled;
-    summary.records = std::move(run.records);
+    summary.failed.insert(summary.failed.end(), run.failed.begin(), run.failed.end());
+    summary.cancelled.insert(summary.cancelled.end(), run.cancelled.begin(), run.cancelled.end());
+    summary.records.insert(summary.records.end(), run.records.begin(), run.records.end());
+  };
+  std::vector<Chunk> requested_chunks;
+  for (chunk_t id : requested) requested_chunks.push_back(plan.chunks[id]);
+  predict(requested_chunks);
+
+  // Rescue, after a pass over the whole plan: the images no prediction registered.
+  if (chunk_ids.empty() && options_.backbone.rescue && !Cancelled() && summary.cancelled.empty()) {
+    std::optional<std::vector<Chunk>> rescue = RescueChunks(fingerprint);
+    if (!rescue) {
+      std::vector<uint8_t> registered(images.NumImages(), 0);
+      for (chunk_t id : workspace_.PredictedChunks(fingerprint)) {
+        if (id >= plan.chunks.size()) continue;
+        const auto record = workspace_.ReadPredictionRecord(id);
+        for (image_t image : record->registered) {
+          if (image < registered.size()) registered[image] = 1;
+        }
+      }
+      rescue = PlanRescueChunks(images, Graph(), registered, options_.backbone.rescue_anchors,
+                                options_.chunking.chunk_budget, static_cast<chunk_t>(plan.chunks.size()));
+      WriteRescuePlan(workspace_.RescuePlanPath(), fingerprint, *rescue);
+      if (!rescue->empty()) {
+        size_t lost = 0;
+        for (const Chunk& chunk : *rescue) lost += chunk.core_images.size();
+        LogInfo("infer: {} images no prediction registered; {} rescue chunks with registered neighbours", lost,
+                rescue->size());
+      }
+    }
+    for (const Chunk& chunk : *rescue) {
+      summary.rescue_chunks.push_back(chunk.chunk_id);
+      summary.rescue_images += chunk.core_images.size();
+    }
+    predict(*rescue);
   }
+
   const std::vector<chunk_t> now_present = workspace_.PredictedChunks(fingerprint);
   const std::set<chunk_t> have(now_present.begin(), now_present.end());
   for (const Chunk& chunk : plan.chunks) {
     if (!have.count(chunk.chunk_id)) summary.missing.push_back(chunk.chunk_id);
   }
   summary.seconds = Since(start);
-  if (summary.missing.empty()) {
-    // The stage is complete: its time is the sum over the chunks' records when it was spread
-    // over several calls (or machines).
+  if (summary.missing.empty() || (chunk_ids.empty() && summary.cancelled.empty())) {
+    // Every planned chunk was predicted or tried: the stage is done.
     const auto record = workspace_.ReadRecord(Stage::kInfer);
     if (!record || record->fingerprint != fingerprint || summary.inferred > 0) {
       workspace_.WriteRecord(Stage::kInfer, {fingerprint, summary.seconds, PeakResidentBytes(), NowUtc()});
@@ -534,8 +704,63 @@ const MergeResult& Pipeline::Merge() {
                    workspace_.StageFolder(Stage::kInfer).string());
     MergeResult merge;
     merge.num_images = images.NumImages();
-    const ChunkGraph chunk_graph(plan.chunks, graph.graph);
-    const AlignmentForest forest = BuildAlignmentForest(chunk_graph, options_.merge.topology);
+    // The planned chunks and the rescue chunks; a rescued image's core moves to its rescue chunk
+    // (so its pose comes from there, the planned chunk having not registered it).
+    std::vector<Chunk> chunks = plan.chunks;
+    const size_t num_planned = chunks.size();
+    {
+      std::vector<int> core_of(images.NumImages(), -1);
+      for (const Chunk& chunk : chunks) {
+        for (image_t image : chunk.core_images) core_of[image] = static_cast<int>(chunk.chunk_id);
+      }
+      const std::set<chunk_t> available(present.begin(), present.end());
+      for (Chunk rescue : RescueChunks(infer_fingerprint).value_or(std::vector<Chunk>())) {
+        if (!available.count(rescue.chunk_id)) continue;
+        std::vector<image_t> core;
+        for (image_t image : rescue.core_images) {
+          std::vector<image_t>& planned_core = chunks[core_of[image]].core_images;
+          if (planned_core.size() <= 1) continue;  // a chunk keeps at least one core image
+          planned_core.erase(std::find(planned_core.begin(), planned_core.end(), image));
+          core.push_back(image);
+        }
+        if (core.empty()) continue;
+        rescue.core_images = core;
+        for (image_t image : core) core_of[image] = static_cast<int>(chunks.size());
+        merge.rescue_chunks.push_back(rescue.chunk_id);
+        chunks.push_back(std::move(rescue));
+      }
+    }
+    std::map<chunk_t, size_t> index_of;
+    for (size_t k = 0; k < chunks.size(); ++k) index_of[chunks[k].chunk_id] = k;
+    const ChunkGraph chunk_graph(chunks, graph.graph);
+    AlignmentForest forest;
+    if (chunks.size() == num_planned) {
+      forest = BuildAlignmentForest(chunk_graph, options_.merge.topology);
+    } else {
+      // The planned chunks' forest as the topology builds it, each rescue chunk a leaf hanging
+      // from the predicted planned chunk it shares most with (highest eta).
+      const std::vector<Chunk> planned(chunks.begin(), chunks.begin() + static_cast<std::ptrdiff_t>(num_planned));
+      const AlignmentForest planned_forest =
+          BuildAlignmentForest(ChunkGraph(planned, graph.graph), options_.merge.topology);
+      std::vector<uint32_t> edges;
+      for (uint32_t k = 0; k < num_planned; ++k) {
+        if (planned_forest.parent[k] >= 0) {
+          edges.push_back(static_cast<uint32_t>(chunk_graph.FindEdge(k, static_cast<uint32_t>(planned_forest.parent[k]))));
+        }
+      }
+      const std::set<chunk_t> available(present.begin(), present.end());
+      for (uint32_t k = static_cast<uint32_t>(num_planned); k < chunks.size(); ++k) {
+        int best = -1;
+        for (uint32_t e : chunk_graph.IncidentEdges(k)) {
+          const ChunkGraphEdge& edge = chunk_graph.edges()[e];
+          const uint32_t other = edge.chunk_index1 == k ? edge.chunk_index2 : edge.chunk_index1;
+          if (other >= num_planned || !available.count(chunks[other].chunk_id)) continue;
+          if (best < 0 || edge.eta > chunk_graph.edges()[best].eta) best = static_cast<int>(e);
+        }
+        if (best >= 0) edges.push_back(static_cast<uint32_t>(best));
+      }
+      forest = RootForestAtCenters(chunk_graph, edges);
+    }
 
     // Pass 1: every prediction without its rasters (poses, intrinsics, registration), checked.
     std::vector<ChunkPrediction> light;
@@ -548,7 +773,8 @@ const MergeResult& Pipeline::Merge() {
           ChunkPrediction prediction = ChunkPrediction::Load(workspace_.PredictionPath(id));
           G3AR_CHECK_ARG(prediction.chunk_id == id, "the file holds chunk {}", prediction.chunk_id);
           prediction.Check();
-          CheckPredictionForChunk(prediction, plan.chunks[id]);
+          G3AR_CHECK_ARG(index_of.count(id), "chunk {} is neither planned nor a rescue chunk", id);
+          CheckPredictionForChunk(prediction, chunks[index_of[id]]);
           for (const ImagePrediction& image : prediction.images) {
             if (image.registered) point_budget += PointBudgetOf(image, prediction);
           }
@@ -563,12 +789,12 @@ const MergeResult& Pipeline::Merge() {
       }
       progress.Finish();
     }
-    for (const Chunk& chunk : plan.chunks) {
+    for (const Chunk& chunk : chunks) {
       if (!usable.count(chunk.chunk_id)) merge.missing_chunks.push_back(chunk.chunk_id);
     }
     if (!merge.missing_chunks.empty()) {
       LogWarning("merge: {} of {} chunks have no usable prediction ({}); their images are placed only where "
-                 "other chunks hold them", merge.missing_chunks.size(), plan.chunks.size(),
+                 "other chunks hold them", merge.missing_chunks.size(), chunks.size(),
                  fmt::join(merge.missing_chunks, ","));
     }
 
@@ -577,7 +803,7 @@ const MergeResult& Pipeline::Merge() {
     ChunkAssemblerOptions assembler_options = options_.merge.assembler;
     if (assembler_options.num_threads == -1) assembler_options.num_threads = options_.num_threads;
     const ChunkAssembler assembler(assembler_options);
-    std::vector<std::set<image_t>> shared(plan.chunks.size());
+    std::vector<std::set<image_t>> shared(chunks.size());
     std::vector<uint32_t> children;
     for (uint32_t chunk : forest.order) {
       if (forest.parent[chunk] < 0) continue;
@@ -634,7 +860,7 @@ const MergeResult& Pipeline::Merge() {
     ChunkAssemblerOptions compose_options = assembler_options;
     compose_options.merge_points = false;
     AssemblyResult assembly =
-        ChunkAssembler(compose_options).Compose(plan.chunks, chunk_graph, forest, light, std::move(alignments));
+        ChunkAssembler(compose_options).Compose(chunks, chunk_graph, forest, light, std::move(alignments));
     light.clear();
     merge.reconstruction = std::move(assembly.reconstruction);
     merge.alignments = std::move(assembly.alignments);
@@ -643,8 +869,8 @@ const MergeResult& Pipeline::Merge() {
     while (point_budget / (static_cast<size_t>(stride) * stride) > options_.merge.max_points) ++stride;
     merge.point_stride = stride;
     if (assembler_options.merge_points) {
-      ProgressReporter progress("merge points", plan.chunks.size());
-      for (uint32_t k = 0; k < plan.chunks.size(); ++k) {
+      ProgressReporter progress("merge points", chunks.size());
+      for (uint32_t k = 0; k < chunks.size(); ++k) {
         const chunk_t id = chunk_graph.chunk_ids()[k];
         if (usable.count(id) && assembly.world_from_chunk[k].has_value()) {
           const ChunkPrediction prediction = ChunkPrediction::Load(workspace_.PredictionPath(id));

@@ -73,7 +73,7 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ClassicalBackboneOptions, mapper
                                                 bridge_pairs_per_image, verification, confidence_error_px)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ChunkSchedulerOptions, max_attempts)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(BackboneStageOptions, spec, num_workers, device, classical, scheduler,
-                                                simulated_seed)
+                                                simulated_seed, rescue, rescue_anchors)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(Sim3SolverOptions, kernel, delta, max_iterations, tolerance,
                                                 confidence_threshold_ratio, estimate_scale)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ChunkAssemblerOptions, sim3, pixel_stride, min_correspondences,
@@ -136,6 +136,7 @@ void BackboneStageOptions::Check() const {
                  "backbone '{}' needs its argument ({}:{})", spec, kind, kind == "python" ? "MODULE.CLASS" : "FILE");
   G3AR_CHECK_ARG(num_workers == -1 || num_workers >= 1, "backbone.num_workers must be -1 or >= 1, got {}",
                  num_workers);
+  G3AR_CHECK_ARG(rescue_anchors >= 1, "backbone.rescue_anchors must be >= 1, got {}", rescue_anchors);
   classical.Check();
   scheduler.Check();
 }
@@ -225,7 +226,7 @@ std::string StageOptionsJson(const PipelineOptions& options, Stage stage) {
       break;
     case Stage::kInfer: {
       const BackboneStageOptions& backbone = options.backbone;
-      json = {{"spec", backbone.spec}};
+      json = {{"spec", backbone.spec}, {"rescue", backbone.rescue}, {"rescue_anchors", backbone.rescue_anchors}};
       if (backbone.Kind() == "classical") json["classical"] = backbone.classical;
       if (backbone.Kind() == "simulated") json["simulated_seed"] = backbone.simulated_seed;
       if (backbone.Kind() == "torchscript") json["device"] = backbone.device;  // precision may differ

@@ -2,7 +2,10 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <array>
+#include <cmath>
+#include <cstdio>
 #include <chrono>
 #include <fstream>
 #include <sstream>
@@ -108,7 +111,7 @@ void Workspace::ForgetRecord(Stage stage) const {
   fs::remove(StageFolder(stage) / "stage.json");
   if (stage != Stage::kInfer || !fs::exists(StageFolder(stage))) return;
   for (const fs::directory_entry& entry : fs::directory_iterator(StageFolder(stage))) {
-    if (entry.path().extension() == ".json") fs::remove(entry.path());
+    if (entry.path().extension() == ".json") fs::remove(entry.path());  // sidecars and rescue.json
   }
 }
 
@@ -123,6 +126,7 @@ std::optional<PredictionRecord> Workspace::ReadPredictionRecord(chunk_t chunk_id
   record.device = json->value("device", size_t{0});
   record.backbone = json->value("backbone", "");
   record.host = json->value("host", "");
+  record.registered = json->value("registered", std::vector<image_t>());
   return record;
 }
 
@@ -134,7 +138,8 @@ void Workspace::WritePredictionRecord(chunk_t chunk_id, const PredictionRecord& 
                                                   {"attempts", record.attempts},
                                                   {"device", record.device},
                                                   {"backbone", record.backbone},
-                                                  {"host", record.host.empty() ? HostName() : record.host}});
+                                                  {"host", record.host.empty() ? HostName() : record.host},
+                                                  {"registered", record.registered}});
 }
 
 std::vector<chunk_t> Workspace::PredictedChunks(const std::string& fingerprint) const {

@@ -7,6 +7,8 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <set>
+#include <stdexcept>
 
 #include <catch2/catch.hpp>
 
@@ -327,4 +329,95 @@ TEST_CASE("a subset of chunks, a merge that reports the missing ones, and clear 
   unknown.backbone.spec = "nerf";
   Pipeline wrong(PreparedWorkspace("pipeline_unknown"), TinyDataset(), unknown);
   REQUIRE_THROWS_WITH(wrong.Infer(), Catch::Contains("unknown backbone 'nerf'"));
+}
+
+TEST_CASE("rescue chunks: unregistered images grouped by graph edges, anchors by edges, weak pairs, then GPS") {
+  // Ten images on a line 10 m apart (GPS); 2, 3 and 7 are unregistered; 9 has no link at all.
+  std::vector<ImageInfo> infos(10);
+  for (image_t i = 0; i < 10; ++i) {
+    infos[i].image_id = i;
+    infos[i].name = "img" + std::to_string(i) + ".jpg";
+    infos[i].sequence_id = 0;
+    infos[i].frame = static_cast<int>(i);
+    infos[i].gps = GpsPosition{47.0 + i * 10.0 / 111195.0, 8.0, 400.0};
+  }
+  const ImageCollection images = ImageCollection::FromImages(infos, {"f"});
+  GraphBuildResult graph;
+  graph.graph = ProximityGraph(10);
+  const auto edge = [&](image_t a, image_t b, double weight) {
+    graph.graph.AddEdge({a, b, EdgeKind::kTemporal, static_cast<uint32_t>(weight), 1.0, weight});
+  };
+  edge(2, 3, 500);  // the two unregistered neighbours: one group
+  edge(1, 2, 300);
+  edge(3, 4, 400);
+  edge(2, 5, 100);
+  edge(6, 7, 50);
+  PairAttempt weak;
+  weak.image_id1 = 7;
+  weak.image_id2 = 8;
+  weak.num_inliers = 40;  // below tau: no edge, still an anchor candidate
+  graph.attempts.push_back(weak);
+  std::vector<uint8_t> registered(10, 1);
+  registered[2] = registered[3] = registered[7] = 0;
+  const std::vector<Chunk> chunks = PlanRescueChunks(images, graph, registered, 2, 95, 20);
+  REQUIRE(chunks.size() == 2);
+  REQUIRE(chunks[0].chunk_id == 20);
+  REQUIRE(chunks[0].core_images == std::vector<image_t>{2, 3});
+  // Rank 0 anchors of 2 and 3 (1 and 4), then rank 1 (5 for 2; 3's second is GPS-nearest 5, taken).
+  REQUIRE(chunks[0].members == std::vector<image_t>{2, 3, 1, 4, 5});
+  REQUIRE(chunks[1].chunk_id == 21);
+  REQUIRE(chunks[1].core_images == std::vector<image_t>{7});
+  REQUIRE(chunks[1].members == std::vector<image_t>{7, 6, 8});  // edge, then the weak pair
+  // Without GPS an image with no edge and no pair has no anchor: left out.
+  std::vector<ImageInfo> no_gps = infos;
+  for (ImageInfo& info : no_gps) info.gps.reset();
+  registered.assign(10, 1);
+  registered[9] = 0;
+  REQUIRE(PlanRescueChunks(ImageCollection::FromImages(no_gps, {"f"}), graph, registered, 2, 95, 0).empty());
+  REQUIRE(PlanRescueChunks(images, graph, registered, 2, 95, 0).front().members == std::vector<image_t>{9, 8, 7});
+}
+
+namespace {
+
+// Fails every prediction of the chunks it is told to (a chunk that cannot be predicted).
+class FailingBackbone : public Backbone {
+ public:
+  FailingBackbone(std::unique_ptr<Backbone> inner, std::set<chunk_t> failing)
+      : inner_(std::move(inner)), failing_(std::move(failing)) {}
+  std::string Name() const override { return inner_->Name(); }
+  ChunkPrediction Predict(const ImageCollection& images, const Chunk& chunk) override {
+    if (failing_.count(chunk.chunk_id)) throw std::runtime_error("out of memory (test)");
+    return inner_->Predict(images, chunk);
+  }
+
+ private:
+  std::unique_ptr<Backbone> inner_;
+  std::set<chunk_t> failing_;
+};
+
+}  // namespace
+
+TEST_CASE("the images a failed chunk leaves behind are rescued and merged") {
+  Pipeline pipeline(PreparedWorkspace("pipeline_rescue"), TinyDataset(), SimulatedOptions());
+  FailingBackbone backbone(Simulated(), {0});
+  pipeline.UseBackbones({&backbone});
+  const InferenceSummary summary = pipeline.Infer();
+  REQUIRE(summary.failed == std::vector<chunk_t>{0});
+  REQUIRE_FALSE(summary.rescue_chunks.empty());
+  REQUIRE(summary.rescue_chunks.front() == pipeline.Plan().chunks.size());
+  REQUIRE(summary.rescue_images > 0);
+  const MergeResult& merge = pipeline.Merge();
+  REQUIRE(merge.rescue_chunks == summary.rescue_chunks);
+  REQUIRE(merge.reconstruction.NumImages() == 67);  // chunk 0's images come from the rescue chunks
+  REQUIRE(merge.reconstruction.components.size() == 1);
+  const PoseEvaluation evaluation =
+      EvaluatePoses(merge.reconstruction, SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1)).GroundTruth(pipeline.Images()));
+  REQUIRE(evaluation.ate_rmse < 1.0);
+  // Without rescue the same failure leaves those images out.
+  PipelineOptions no_rescue = SimulatedOptions();
+  no_rescue.backbone.rescue = false;
+  Pipeline plain(PreparedWorkspace("pipeline_no_rescue"), TinyDataset(), no_rescue);
+  plain.UseBackbones({&backbone});
+  REQUIRE(plain.Infer().rescue_chunks.empty());
+  REQUIRE(plain.Merge().reconstruction.NumImages() < 67);
 }

@@ -73,6 +73,8 @@ struct InferenceSummary {
   std::vector<chunk_t> cancelled;  // not started: the run was cancelled
   std::vector<chunk_t> missing;    // planned chunks still without a prediction
   std::vector<ChunkRunRecord> records;  // this call's chunks
+  std::vector<chunk_t> rescue_chunks;   // of the current inference (PlanRescueChunks)
+  size_t rescue_images = 0;             // images those chunks were planned for
   double seconds = 0;
 };
 
@@ -84,6 +86,7 @@ struct MergeResult {
   std::vector<chunk_t> missing_chunks;    // planned chunks without a usable prediction
   std::vector<std::pair<chunk_t, std::string>> rejected_predictions;
   std::vector<image_t> unplaced_images;   // images no aligned chunk registered
+  std::vector<chunk_t> rescue_chunks;     // rescue chunks that took part (ids after the plan's)
   std::vector<GeoreferenceResult> georeference;
   int point_stride = 0;                   // the stride the cloud was merged with
   size_t num_images = 0;                  // in the collection
@@ -99,6 +102,16 @@ struct PointExportOptions {
   float min_confidence = 0.0f;  // normalised confidence a point needs
   double voxel_size = 0.0;      // world units (metres when georeferenced); 0: every point
 };
+
+// Rescue chunks for the images no prediction registered (`registered[image]` is 0): the groups of
+// such images that graph edges connect, each with up to `anchors_per_image` registered images per
+// image (its strongest graph edges, then its strongest sub-threshold pairs in graph.attempts, then
+// the nearest by GPS), members in that order (the group's images first), at most `chunk_budget`
+// per chunk (bigger groups are split); ids from `first_id`. An image without any anchor is left
+// out (nothing could place it). Cores are the group's images.
+std::vector<Chunk> PlanRescueChunks(const ImageCollection& images, const GraphBuildResult& graph,
+                                    const std::vector<uint8_t>& registered, int anchors_per_image,
+                                    int chunk_budget, chunk_t first_id);
 
 // Evaluation against a ground-truth folder (a COLMAP text model, optionally points.ply).
 struct EvaluationResult {
@@ -171,6 +184,8 @@ class Pipeline {
   void RecordStage(Stage stage, bool reused, double seconds);
   std::string InferFingerprint();
   std::vector<std::unique_ptr<Backbone>> MakeBackbones(size_t count);
+  // The rescue chunks recorded for `fingerprint` (predictions/rescue.json), if any.
+  std::optional<std::vector<Chunk>> RescueChunks(const std::string& fingerprint) const;
 
   Workspace workspace_;
   std::filesystem::path dataset_;

@@ -51,6 +51,12 @@ struct BackboneStageOptions {
   ClassicalBackboneOptions classical;
   ChunkSchedulerOptions scheduler;
   uint64_t simulated_seed = 0;  // noise seed of the simulated backbone
+  // Rescue: once every planned chunk is predicted, the images no prediction registered (their
+  // chunk failed, or the backbone left them out) are predicted again in rescue chunks, each with
+  // up to rescue_anchors registered neighbours per image (graph edges, then sub-threshold pairs,
+  // then GPS), so the merge can align them (pipeline.h, PlanRescueChunks).
+  bool rescue = true;
+  int rescue_anchors = 3;
   // The spec's kind: the text before the first ':' ("classical", "simulated", ...).
   std::string Kind() const;
   // The text after the first ':' (empty when none).

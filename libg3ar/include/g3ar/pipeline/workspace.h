@@ -44,6 +44,7 @@ struct PredictionRecord {
   size_t device = 0;
   std::string backbone;
   std::string host;         // the machine that predicted it
+  std::vector<image_t> registered;  // the images the prediction registered
 };
 
 class Workspace {
@@ -56,6 +57,8 @@ class Workspace {
   std::filesystem::path SettingsPath() const { return root_ / "workspace.json"; }
   std::filesystem::path FeaturesFolder() const { return root_ / "features"; }
   std::filesystem::path PredictionPath(chunk_t chunk_id) const;
+  // The rescue chunks of the current inference (predictions/rescue.json).
+  std::filesystem::path RescuePlanPath() const { return StageFolder(Stage::kInfer) / "rescue.json"; }
   std::filesystem::path ReconstructionPath() const { return StageFolder(Stage::kMerge) / "reconstruction.g3r"; }
   std::filesystem::path ExportsFolder() const { return root_ / "exports"; }
   std::filesystem::path EvalFolder() const { return root_ / "eval"; }
