@@ -114,6 +114,7 @@ void BindFeatures(py::module_& m) {
       .def_readwrite("reconnect", &GraphBuilderOptions::reconnect)
       .def_readwrite("verification", &GraphBuilderOptions::verification)
       .def_readwrite("num_threads", &GraphBuilderOptions::num_threads)
+      .def_readwrite("feature_memory_mb", &GraphBuilderOptions::feature_memory_mb)
       .def_static("preset", &GraphBuilderOptions::Preset, py::arg("name"), "paper | wide");
   MakeDataclass(builder);
   py::class_<GraphStats>(m, "GraphStats")

@@ -1,5 +1,15 @@
 #include "g3ar/graph/graph_builder.h"
 
+#include <unordered_map>
+
+#include <memory>
+
+#include <numeric>
+
+#include <mutex>
+
+#include <list>
+
 #include <algorithm>
 #include <chrono>
 #include <map>
@@ -13,6 +23,54 @@
 
 namespace g3ar {
 namespace {
+
+// The features of the images being verified, loaded from the store on demand and kept while they
+// fit the budget (least recently used leave first): a survey of thousands of images does not hold
+// all its descriptors at once.
+class FeatureCache {
+ public:
+  FeatureCache(const FeatureStore& store, const ImageCollection& images, size_t budget_bytes)
+      : store_(store), images_(images), budget_(budget_bytes) {}
+
+  std::shared_ptr<const ImageFeatures> Get(image_t image_id) {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      const auto it = entries_.find(image_id);
+      if (it != entries_.end()) {
+        recent_.splice(recent_.begin(), recent_, it->second.second);
+        return it->second.first;
+      }
+    }
+    auto features = std::make_shared<const ImageFeatures>(store_.Get(images_, image_id));
+    const size_t bytes = Bytes(*features);
+    std::lock_guard<std::mutex> lock(mutex_);
+    const auto it = entries_.find(image_id);
+    if (it != entries_.end()) return it->second.first;  // another thread loaded it meanwhile
+    recent_.push_front(image_id);
+    entries_.emplace(image_id, std::make_pair(features, recent_.begin()));
+    bytes_ += bytes;
+    while (bytes_ > budget_ && recent_.size() > 1) {
+      const image_t oldest = recent_.back();
+      bytes_ -= Bytes(*entries_.at(oldest).first);
+      entries_.erase(oldest);
+      recent_.pop_back();
+    }
+    return features;
+  }
+
+ private:
+  static size_t Bytes(const ImageFeatures& f) {
+    return sizeof(float) * static_cast<size_t>(f.keypoints.size() + f.scales.size() + f.descriptors.size());
+  }
+
+  const FeatureStore& store_;
+  const ImageCollection& images_;
+  const size_t budget_;
+  std::mutex mutex_;
+  std::list<image_t> recent_;
+  std::unordered_map<image_t, std::pair<std::shared_ptr<const ImageFeatures>, std::list<image_t>::iterator>> entries_;
+  size_t bytes_ = 0;
+};
 
 double Seconds(std::chrono::steady_clock::time_point start) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
@@ -39,6 +97,7 @@ GraphBuilderOptions GraphBuilderOptions::Preset(const std::string& name) {
 
 void GraphBuilderOptions::Check() const {
   G3AR_CHECK_ARG(temporal_window >= 0, "temporal_window must be >= 0, got {}", temporal_window);
+  G3AR_CHECK_ARG(feature_memory_mb >= 1, "feature_memory_mb must be >= 1, got {}", feature_memory_mb);
   retrieval.Check();
   verification.Check();
 }
@@ -97,9 +156,7 @@ GraphBuildResult BuildProximityGraph(const ImageCollection& images, const Featur
 
   auto start = std::chrono::steady_clock::now();
   store.ExtractAll(images, options.num_threads);
-  // Held in memory while verifying: about features x descriptor size x 4 bytes per image.
-  std::vector<ImageFeatures> features(n);
-  ParallelFor(n, options.num_threads, [&](size_t i) { features[i] = store.Get(images, static_cast<image_t>(i)); });
+  FeatureCache features(store, images, static_cast<size_t>(options.feature_memory_mb) << 20);
   stats.feature_seconds = Seconds(start);
   start = std::chrono::steady_clock::now();
 
@@ -114,11 +171,19 @@ GraphBuildResult BuildProximityGraph(const ImageCollection& images, const Featur
     }
     for (const CandidatePair& p : fresh) ++stats.proposed[static_cast<int>(p.kind)];
     std::vector<VerificationResult> results(fresh.size());
+    // Verified in order of the smaller image id, so that the cache holds an image while its pairs
+    // are verified; results keep the proposal order.
+    std::vector<size_t> order(fresh.size());
+    std::iota(order.begin(), order.end(), 0);
+    const auto key = [&](size_t k) { return PairKey(std::min(fresh[k].image_id1, fresh[k].image_id2),
+                                                    std::max(fresh[k].image_id1, fresh[k].image_id2)); };
+    std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return key(a) < key(b); });
     ProgressReporter progress(label, fresh.size());
-    ParallelFor(fresh.size(), options.num_threads, [&](size_t k) {
-      const ImageFeatures& a = features[fresh[k].image_id1];
-      const ImageFeatures& b = features[fresh[k].image_id2];
-      results[k] = VerifyPair(a, b, matcher, options.verification);
+    ParallelFor(fresh.size(), options.num_threads, [&](size_t j) {
+      const size_t k = order[j];
+      const std::shared_ptr<const ImageFeatures> a = features.Get(fresh[k].image_id1);
+      const std::shared_ptr<const ImageFeatures> b = features.Get(fresh[k].image_id2);
+      results[k] = VerifyPair(*a, *b, matcher, options.verification);
       progress.Advance();
     });
     progress.Finish();

@@ -426,7 +426,7 @@ std::vector<Chunk> PlanRescueChunks(const ImageCollection& images, const GraphBu
   std::vector<std::vector<image_t>> anchors(n);
   std::vector<std::vector<std::pair<double, image_t>>> weak(n);
   for (const PairAttempt& attempt : graph.attempts) {
-    if (attempt.num_inliers == 0 || graph.graph.FindEdge(attempt.image_id1, attempt.image_id2) >= 0) continue;
+    if (attempt.num_inliers == 0 || graph.graph.FindEdge(attempt.image_id1, attempt.image_id2).has_value()) continue;
     weak[attempt.image_id1].emplace_back(attempt.num_inliers, attempt.image_id2);
     weak[attempt.image_id2].emplace_back(attempt.num_inliers, attempt.image_id1);
   }

@@ -55,7 +55,7 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(VerificationOptions, max_epipola
                                                 guided_distance_quantile, guided_neighbours,
                                                 guided_neighbour_radius)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GraphBuilderOptions, temporal_window, retrieval, propagation,
-                                                reconnect, verification, num_threads)
+                                                reconnect, verification, num_threads, feature_memory_mb)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ChunkerOptions, partition_budget, chunk_budget, metis_seed)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(BundleAdjustmentOptions, loss_scale_px, refine_focal,
                                                 refine_principal_point, refine_distortion, max_iterations,
@@ -218,6 +218,7 @@ std::string StageOptionsJson(const PipelineOptions& options, Stage stage) {
     case Stage::kGraph: {
       GraphBuilderOptions graph = options.graph;
       graph.num_threads = -1;
+      graph.feature_memory_mb = GraphBuilderOptions().feature_memory_mb;
       json = {{"features", options.features}, {"retrieval", options.retrieval}, {"graph", graph}};
       break;
     }

@@ -198,4 +198,18 @@ TEST_CASE("on the tiny survey the graph links the overlapping pairs and no blind
   REQUIRE(result.stats.verified[static_cast<int>(EdgeKind::kTemporal)] > 0);
   REQUIRE(result.stats.verified[static_cast<int>(EdgeKind::kRetrieval)] > 0);
   REQUIRE(result.inlier_matches.size() == graph.NumEdges());
+
+  // With room for only one image's features in memory the graph is the same, pair for pair.
+  GraphBuilderOptions small_cache;
+  small_cache.feature_memory_mb = 1;
+  const GraphBuildResult again = BuildProximityGraph(images, store, matcher, &retriever, small_cache);
+  REQUIRE(again.attempts.size() == result.attempts.size());
+  for (size_t k = 0; k < result.attempts.size(); ++k) {
+    REQUIRE(again.attempts[k].image_id1 == result.attempts[k].image_id1);
+    REQUIRE(again.attempts[k].image_id2 == result.attempts[k].image_id2);
+    REQUIRE(again.attempts[k].num_inliers == result.attempts[k].num_inliers);
+    REQUIRE(again.attempts[k].weight == result.attempts[k].weight);
+  }
+  REQUIRE(again.graph.NumEdges() == graph.NumEdges());
+  REQUIRE(again.inlier_matches == result.inlier_matches);
 }

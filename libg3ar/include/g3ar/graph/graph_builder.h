@@ -38,6 +38,9 @@ struct GraphBuilderOptions {
   bool reconnect = false;
   VerificationOptions verification;
   int num_threads = -1;
+  // Features held in memory while verifying (MiB; least recently used leave first). Pairs are
+  // verified in image order, so a budget below the whole survey's features costs little.
+  int feature_memory_mb = 1536;
   // "paper" (retrieval 50 / 5 / 3) or "wide" (300 / 40 / 10).
   static GraphBuilderOptions Preset(const std::string& name);
   void Check() const;
