@@ -12,7 +12,7 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 case="${1:?usage: bench_pipeline.sh seneca|large|tiny [WORKDIR] [g3ar run options...]}"
 work="${2:-${TMPDIR:-/tmp}/g3ar_bench_pipeline}"
 shift $(( $# >= 2 ? 2 : 1 ))
-g3ar="$root/build/cpp/bin/g3ar"
+g3ar="${G3AR_BIN:-$root/build/cpp/bin/g3ar}"  # G3AR_BIN: another build of the command
 python="$root/.venv/bin/python"
 [[ -x "$g3ar" ]] || { echo "bench_pipeline: build first (scripts/build.sh)" >&2; exit 2; }
 mkdir -p "$work"

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The main job: build g3ar, generate the `small` synthetic survey (three flights, 570 images, exact
+# The main job: build g3ar, generate the `small` synthetic survey (three flights, 411 images, exact
 # ground truth), reconstruct it with the classical backbone (no model weights) and print the
 # summary: images registered, stage times and memory, ATE / Chamfer / coverage against the ground
 # truth, and where the outputs are. Extra arguments go to `g3ar run` (e.g. --preset fast).

@@ -204,3 +204,38 @@ def test_pipeline_options_are_dataclasses_with_presets():
         g3ar.PipelineOptions.from_json('{"graph": {"retrieval": {"kk": 1}}}')
     assert g3ar.parse_chunk_list("3,7-9") == [3, 7, 8, 9]
     assert {"classical", "simulated"} <= set(g3ar.registered_backbones())
+
+
+def test_native_run_with_a_torchscript_backbone(classical_run, tiny, tmp_path):
+    """--backbone torchscript:FILE on a file g3ar.export wrote (a stand-in with VGGT's outputs)."""
+    torch = pytest.importorskip("torch")
+    import g3ar.export
+
+    if "torchscript" not in run([native(), "info"]).stdout:
+        pytest.skip("this g3ar was built without libtorch")
+
+    class PlaneStandIn(torch.nn.Module):
+        """VGGT's raw outputs for views on a line looking at a plane 2 units away."""
+
+        def forward(self, images: torch.Tensor):
+            s, _, h, w = images.shape
+            pose = torch.zeros(1, s, 9)
+            pose[0, :, 0] = torch.arange(s, dtype=torch.float32) * 0.05
+            pose[0, :, 6] = 1.0  # identity quaternion (xyzw)
+            pose[0, :, 7] = 1.0  # field of view, height (radians)
+            pose[0, :, 8] = 1.2  # field of view, width
+            return {"pose_enc": pose, "depth": 2 * torch.ones(1, s, h, w, 1), "depth_conf": 2 * torch.ones(1, s, h, w)}
+
+    model = tmp_path / "plane.pt"
+    g3ar.export.export(g3ar.export.VGGTContract(PlaneStandIn()), model, method="script")
+    workspace = tmp_path / "ws"
+    shutil.copytree(classical_run[0], workspace)
+    result = run([native(), "run", tiny, "--workspace", workspace, "--backbone", f"torchscript:{model}",
+                  "--no-export"])
+    assert result.returncode == 0, result.stderr
+    assert any(line.startswith("infer") and " ran " in line for line in result.stdout.splitlines())
+    sidecar = json.loads(next(workspace.glob("predictions/chunk_*.json")).read_text())
+    assert sidecar["backbone"] == "vggt"
+    prediction = g3ar.Pipeline.open(workspace).prediction(0)
+    assert prediction.width == 518 and prediction.images[0].is_dense
+    np.testing.assert_allclose(prediction.images[0].depth, 2.0)

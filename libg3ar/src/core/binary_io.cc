@@ -1,8 +1,8 @@
 #include "g3ar/core/binary_io.h"
 
 #include <array>
+#include <cstring>
 #include <fstream>
-#include <sstream>
 
 namespace g3ar {
 namespace fs = std::filesystem;
@@ -10,25 +10,47 @@ namespace fs = std::filesystem;
 namespace {
 
 constexpr size_t kMagicSize = 8;
+constexpr bool kLittleEndian = __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__;
 constexpr size_t kHeaderSize = kMagicSize + sizeof(uint32_t) + sizeof(uint64_t) + sizeof(uint32_t);
 
-std::array<uint32_t, 256> MakeCrcTable() {
-  std::array<uint32_t, 256> table{};
+// Slicing-by-8 tables of the reflected CRC-32 (polynomial 0xEDB88320): table[0] is the byte
+// table, table[k][n] the CRC of byte n followed by k zero bytes. Eight bytes per step run about
+// five times faster than one (predictions are hundreds of megabytes).
+using CrcTables = std::array<std::array<uint32_t, 256>, 8>;
+
+CrcTables MakeCrcTables() {
+  CrcTables tables{};
   for (uint32_t n = 0; n < 256; ++n) {
     uint32_t c = n;
     for (int k = 0; k < 8; ++k) c = (c & 1) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
-    table[n] = c;
+    tables[0][n] = c;
   }
-  return table;
+  for (size_t k = 1; k < 8; ++k) {
+    for (uint32_t n = 0; n < 256; ++n) tables[k][n] = (tables[k - 1][n] >> 8) ^ tables[0][tables[k - 1][n] & 0xFFu];
+  }
+  return tables;
 }
 
 }  // namespace
 
 uint32_t Crc32(const void* data, size_t size) {
-  static const std::array<uint32_t, 256> table = MakeCrcTable();
+  static const CrcTables t = MakeCrcTables();
   uint32_t crc = 0xFFFFFFFFu;
   const auto* bytes = static_cast<const unsigned char*>(data);
-  for (size_t i = 0; i < size; ++i) crc = table[(crc ^ bytes[i]) & 0xFFu] ^ (crc >> 8);
+  size_t i = 0;
+  for (; i + 8 <= size; i += 8) {
+    uint32_t low = 0, high = 0;
+    std::memcpy(&low, bytes + i, 4);
+    std::memcpy(&high, bytes + i + 4, 4);
+    if constexpr (!kLittleEndian) {
+      low = __builtin_bswap32(low);
+      high = __builtin_bswap32(high);
+    }
+    low ^= crc;
+    crc = t[7][low & 0xFFu] ^ t[6][(low >> 8) & 0xFFu] ^ t[5][(low >> 16) & 0xFFu] ^ t[4][low >> 24] ^
+          t[3][high & 0xFFu] ^ t[2][(high >> 8) & 0xFFu] ^ t[1][(high >> 16) & 0xFFu] ^ t[0][high >> 24];
+  }
+  for (; i < size; ++i) crc = t[0][(crc ^ bytes[i]) & 0xFFu] ^ (crc >> 8);
   return crc ^ 0xFFFFFFFFu;
 }
 
@@ -83,11 +105,12 @@ void WriteBinaryFile(const fs::path& path, const char* magic, uint32_t version,
 
 std::string ReadBinaryFile(const fs::path& path, const char* magic, uint32_t max_version,
                            uint32_t* version) {
-  std::ifstream stream(path, std::ios::binary);
+  std::ifstream stream(path, std::ios::binary | std::ios::ate);
   G3AR_CHECK_ARG(stream.good(), "cannot open {}", path.string());
-  std::ostringstream buffer;
-  buffer << stream.rdbuf();
-  const std::string bytes = buffer.str();
+  std::string bytes(static_cast<size_t>(stream.tellg()), '\0');
+  stream.seekg(0);
+  stream.read(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+  G3AR_CHECK_ARG(stream.good() || stream.eof(), "reading {} failed", path.string());
   G3AR_CHECK_ARG(bytes.size() >= kHeaderSize,
                  "{}: truncated file ({} bytes, smaller than the {}-byte header)", path.string(),
                  bytes.size(), kHeaderSize);
@@ -105,10 +128,9 @@ std::string ReadBinaryFile(const fs::path& path, const char* magic, uint32_t max
   G3AR_CHECK_ARG(bytes.size() - kHeaderSize == payload_size,
                  "{}: truncated or padded file: header announces {} payload bytes, file holds {}",
                  path.string(), payload_size, bytes.size() - kHeaderSize);
-  std::string payload = bytes.substr(kHeaderSize);
-  G3AR_CHECK_ARG(Crc32(payload.data(), payload.size()) == crc,
-                 "{}: corrupt file (CRC-32 mismatch)", path.string());
-  return payload;
+  bytes.erase(0, kHeaderSize);  // the payload, without another copy
+  G3AR_CHECK_ARG(Crc32(bytes.data(), bytes.size()) == crc, "{}: corrupt file (CRC-32 mismatch)", path.string());
+  return bytes;
 }
 
 }  // namespace g3ar

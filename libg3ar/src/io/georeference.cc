@@ -99,7 +99,14 @@ std::vector<GeoreferenceResult> Georeference(Reconstruction* reconstruction, con
     solver_options.delta = options.huber_m;
     solver_options.max_iterations = 50;
     solver_options.confidence_threshold_ratio = 0.0;
-    const Sim3Result fit = Sim3Solver(solver_options).Solve(source, target, Eigen::VectorXd());
+    Sim3Result fit;
+    try {
+      fit = Sim3Solver(solver_options).Solve(source, target, Eigen::VectorXd());
+    } catch (const std::invalid_argument& error) {
+      // The reconstructed centres themselves are degenerate (a backbone that put them on a line).
+      LogWarning("georeference: component {} not georeferenced: {}", component, error.what());
+      continue;
+    }
     GeoreferenceResult result;
     result.component = component;
     result.origin = origin;

@@ -400,7 +400,7 @@ AssemblyResult ChunkAssembler::Compose(const std::vector<Chunk>& chunks, const C
 }
 
 void ChunkAssembler::AppendPoints(Reconstruction* reconstruction, const ChunkPrediction& prediction,
-                                  const Sim3d& world_from_chunk, int stride) const {
+                                  const Sim3d& world_from_chunk, int stride, const SparseColor& sparse_color) const {
   G3AR_CHECK_ARG(stride >= 1, "AppendPoints: stride must be >= 1, got {}", stride);
   const float min_confidence = static_cast<float>(options_.min_point_confidence);
   std::vector<float> xyz, confidence;
@@ -451,7 +451,9 @@ void ChunkAssembler::AppendPoints(Reconstruction* reconstruction, const ChunkPre
           key = (key ^ bits) * 1099511628211ull;
         }
         if (!seen_sparse.insert(key).second) continue;
-        emit(point, sample.confidence, nullptr);
+        std::optional<Eigen::Matrix<uint8_t, 3, 1>> color;
+        if (sparse_color) color = sparse_color(image.image_id, source->to_original.Apply({sample.u, sample.v}));
+        emit(point, sample.confidence, color ? color->data() : nullptr);
       }
     }
   }

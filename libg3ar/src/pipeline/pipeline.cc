@@ -12,6 +12,7 @@
 
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
 
 #include "g3ar/backbone/classical_backbone.h"
 #include "g3ar/core/enum_names.h"
@@ -111,6 +112,26 @@ void KeepRastersOf(ChunkPrediction* prediction, const std::set<image_t>& keep) {
     image.keypoints.clear();
     image.keypoints.shrink_to_fit();
   }
+}
+
+// Colours of a sparse backbone's points from the photos (a dense backbone carries its own): each
+// image is decoded once at a quarter of its size (JPEG decoders do that cheaply), the one being
+// sampled kept.
+ChunkAssembler::SparseColor SparseColorFromImages(const ImageCollection& images) {
+  auto current = std::make_shared<std::pair<image_t, cv::Mat>>(kInvalidImageId, cv::Mat());
+  return [&images, current](image_t image_id, const Eigen::Vector2d& pixel) -> std::optional<Eigen::Matrix<uint8_t, 3, 1>> {
+    constexpr double kReduction = 4.0;
+    if (current->first != image_id) {
+      current->first = image_id;
+      current->second = cv::imread(images.ImagePath(image_id).string(), cv::IMREAD_REDUCED_COLOR_4);
+    }
+    const cv::Mat& bgr = current->second;
+    const int x = static_cast<int>(std::lround(pixel.x() / kReduction));
+    const int y = static_cast<int>(std::lround(pixel.y() / kReduction));
+    if (bgr.empty() || x < 0 || y < 0 || x >= bgr.cols || y >= bgr.rows) return std::nullopt;
+    const cv::Vec3b value = bgr.at<cv::Vec3b>(y, x);
+    return Eigen::Matrix<uint8_t, 3, 1>(value[2], value[1], value[0]);
+  };
 }
 
 // Points the cloud would get from one image at stride 1.
@@ -874,7 +895,8 @@ const MergeResult& Pipeline::Merge() {
         const chunk_t id = chunk_graph.chunk_ids()[k];
         if (usable.count(id) && assembly.world_from_chunk[k].has_value()) {
           const ChunkPrediction prediction = ChunkPrediction::Load(workspace_.PredictionPath(id));
-          assembler.AppendPoints(&merge.reconstruction, prediction, *assembly.world_from_chunk[k], stride);
+          assembler.AppendPoints(&merge.reconstruction, prediction, *assembly.world_from_chunk[k], stride,
+                                 SparseColorFromImages(images));
         }
         progress.Advance();
       }

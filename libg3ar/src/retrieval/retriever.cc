@@ -121,23 +121,45 @@ VladRetriever::VladRetriever(const FeatureStore& store, const VladOptions& optio
 std::vector<std::vector<ScoredImage>> VladRetriever::Retrieve(const ImageCollection& images, int top_k,
                                                               int exclude_temporal_window) const {
   const size_t n = images.NumImages();
-  std::vector<ImageFeatures> features(n);
-  ParallelFor(n, -1, [&](size_t i) { features[i] = store_.Get(images, static_cast<image_t>(i)); });
+  // Features are streamed from the store twice (a vocabulary sample, then the VLAD vectors), in
+  // batches, so a survey of thousands of images never holds all its descriptors.
+  constexpr size_t kBatch = 64;
+  std::vector<ImageFeatures> batch;
+  const auto load_batch = [&](size_t begin) {
+    batch.assign(std::min(kBatch, n - begin), ImageFeatures());
+    ParallelFor(batch.size(), -1, [&](size_t k) { batch[k] = store_.Get(images, static_cast<image_t>(begin + k)); });
+  };
   int dim = 0;
-  for (const ImageFeatures& f : features) dim = std::max(dim, static_cast<int>(f.descriptors.cols()));
-  G3AR_CHECK_ARG(dim > 0, "VLAD retrieval: no image has features");
-  // Vocabulary: k-means on a deterministic sample of every image's descriptors.
+  std::vector<int> image_dim(n, 0);
+  // Vocabulary: k-means on a deterministic sample of every image's descriptors (in image order).
   SeededRandom rng(options_.seed + 1);
   std::vector<float> sample;
-  int rows = 0;
-  for (const ImageFeatures& f : features) {
-    if (f.descriptors.cols() != dim) continue;
-    for (int k = 0; k < options_.descriptors_per_image && f.size() > 0; ++k) {
-      const Eigen::Index r = static_cast<Eigen::Index>(rng.Index(f.size()));
-      sample.insert(sample.end(), f.descriptors.row(r).data(), f.descriptors.row(r).data() + dim);
-      ++rows;
+  std::vector<std::pair<size_t, int>> sample_rows;  // (start in `sample`, descriptor size)
+  for (size_t begin = 0; begin < n; begin += kBatch) {
+    load_batch(begin);
+    for (size_t k = 0; k < batch.size(); ++k) {
+      const ImageFeatures& f = batch[k];
+      image_dim[begin + k] = static_cast<int>(f.descriptors.cols());
+      dim = std::max(dim, image_dim[begin + k]);
+      for (int d = 0; d < options_.descriptors_per_image && f.size() > 0; ++d) {
+        const Eigen::Index r = static_cast<Eigen::Index>(rng.Index(f.size()));
+        sample_rows.emplace_back(sample.size(), image_dim[begin + k]);
+        sample.insert(sample.end(), f.descriptors.row(r).data(), f.descriptors.row(r).data() + f.descriptors.cols());
+      }
     }
   }
+  batch.clear();
+  G3AR_CHECK_ARG(dim > 0, "VLAD retrieval: no image has features");
+  // Only descriptors of the common size enter the vocabulary.
+  std::vector<float> kept;
+  int rows = 0;
+  for (const auto& [start, size] : sample_rows) {
+    if (size != dim) continue;
+    kept.insert(kept.end(), sample.begin() + static_cast<std::ptrdiff_t>(start),
+                sample.begin() + static_cast<std::ptrdiff_t>(start + size));
+    ++rows;
+  }
+  sample = std::move(kept);
   const int words = std::min(options_.vocabulary_size, std::max(2, rows / 4));
   G3AR_CHECK_ARG(rows >= words, "VLAD retrieval: {} descriptors are too few for a vocabulary", rows);
   cv::Mat data(rows, dim, CV_32F, sample.data());
@@ -150,8 +172,9 @@ std::vector<std::vector<ScoredImage>> VladRetriever::Retrieve(const ImageCollect
   // VLAD per image.
   Eigen::MatrixXd vlad = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(words) * dim, n);
   ParallelFor(n, -1, [&](size_t i) {
-    const ImageFeatures& f = features[i];
-    if (f.size() == 0 || f.descriptors.cols() != dim) return;
+    if (image_dim[i] != dim) return;
+    const ImageFeatures f = store_.Get(images, static_cast<image_t>(i));
+    if (f.size() == 0) return;
     Eigen::MatrixXf residuals = Eigen::MatrixXf::Zero(dim, words);
     const Eigen::MatrixXf similarity = vocabulary * f.descriptors.transpose();  // words x N
     for (Eigen::Index k = 0; k < similarity.cols(); ++k) {

@@ -91,3 +91,15 @@ TEST_CASE("a straight strip is not georeferenced (rotation about it is open); no
   REQUIRE(Georeference(&scene.reconstruction, no_gps).empty());
   REQUIRE_THROWS_AS(EnuOriginOf(no_gps), std::invalid_argument);
 }
+
+TEST_CASE("a component whose reconstructed centres lie on a line is left as it is, not an error") {
+  GeoScene scene = MakeGeoScene(false, 8);  // GPS spread in two directions
+  for (size_t k = 0; k < scene.reconstruction.images.size(); ++k) {
+    // A backbone that put every camera on one line.
+    scene.reconstruction.images[k].cam_from_world = Rigid3d(Eigen::Quaterniond::Identity(),
+                                                            Eigen::Vector3d(-static_cast<double>(k), 0, 0));
+  }
+  const Rigid3d before = scene.reconstruction.images[3].cam_from_world;
+  REQUIRE(Georeference(&scene.reconstruction, scene.images).empty());
+  REQUIRE(scene.reconstruction.images[3].cam_from_world.translation == before.translation);
+}

@@ -7,6 +7,8 @@
 // dropped silently.
 #pragma once
 
+#include <functional>
+
 #include <optional>
 #include <string>
 #include <vector>
@@ -125,8 +127,12 @@ class ChunkAssembler {
   // confidence >= min_point_confidence, in the world frame. Compose calls it per chunk; a caller
   // that streams predictions from disk (the pipeline) composes without points and calls it once
   // per loaded chunk.
+  // `sparse_color` (optional) colours a sparse sample from its image: (image id, pixel of the
+  // original image) -> RGB, or nullopt when it has none (the point stays black).
+  using SparseColor =
+      std::function<std::optional<Eigen::Matrix<uint8_t, 3, 1>>(image_t, const Eigen::Vector2d& original_pixel)>;
   void AppendPoints(Reconstruction* reconstruction, const ChunkPrediction& prediction,
-                    const Sim3d& world_from_chunk, int stride) const;
+                    const Sim3d& world_from_chunk, int stride, const SparseColor& sparse_color = {}) const;
 
  private:
   ChunkAssemblerOptions options_;
