@@ -119,7 +119,9 @@ TEST_CASE("assembler recovers every chunk transform of a 50-chunk random tree to
     REQUIRE(image.source_chunk == 100 + image.image_id / 4);
   }
   REQUIRE(result.images_from_fallback_chunk == 0);
-  REQUIRE(result.reconstruction.NumPoints() == 200 * 200);
+  // Sparse samples: each chunk's 4 core images see the same 200 landmarks, which enter the cloud
+  // once per chunk (not once per view).
+  REQUIRE(result.reconstruction.NumPoints() == 50 * 200);
 }
 
 TEST_CASE("a missing prediction is reported and splits the tree, nothing else is lost") {
