@@ -152,7 +152,7 @@ def test_python_m_g3ar_with_a_python_backbone_and_partial_inference(classical_ru
     result = run(python_m + ["run", tiny, "--workspace", workspace, "--options", options, "--no-export", "--from",
                              "chunk"], pythonpath=str(tmp_path), timeout=600)
     assert result.returncode == 0, result.stderr
-    assert "0 missing" in result.stdout
+    assert "(0 missing, 0 rescue)" in result.stdout
     chunks = sorted(workspace.glob("predictions/chunk_*.g3p"))
     assert len(chunks) >= 3
     first = {path.name: path.stat().st_mtime_ns for path in chunks[:2]}
@@ -163,7 +163,7 @@ def test_python_m_g3ar_with_a_python_backbone_and_partial_inference(classical_ru
     assert "0 of 2 requested chunks predicted now, 2 already present" in partial.stdout
     merged = run(python_m + ["merge", workspace], pythonpath=str(tmp_path))
     assert merged.returncode == 0, merged.stderr
-    assert f"({len(chunks) - 2} missing)" in merged.stdout
+    assert f"({len(chunks) - 2} missing, 0 rescue)" in merged.stdout
     rest = run(python_m + ["infer", workspace], pythonpath=str(tmp_path))
     assert rest.returncode == 0, rest.stderr
     assert f"{len(chunks) - 2} of {len(chunks)} requested chunks predicted now, 2 already present" in rest.stdout
@@ -172,7 +172,7 @@ def test_python_m_g3ar_with_a_python_backbone_and_partial_inference(classical_ru
     sidecar = json.loads((workspace / "predictions" / chunks[0].with_suffix(".json").name).read_text())
     assert sidecar["backbone"] == "simulated-pi3" and sidecar["host"]  # as the prediction names itself
     final = run(python_m + ["merge", workspace], pythonpath=str(tmp_path))
-    assert "registered 67 of 67" in final.stdout and "(0 missing)" in final.stdout
+    assert "registered 67 of 67" in final.stdout and "(0 missing, 0 rescue)" in final.stdout
 
 
 def test_errors_are_one_line_with_a_nonzero_code(classical_run, tiny, tmp_path):
