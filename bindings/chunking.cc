@@ -55,9 +55,29 @@ void BindChunking(py::module_& m) {
       .def_readwrite("chunk_size", &SequentialChunkerOptions::chunk_size)
       .def_readwrite("overlap", &SequentialChunkerOptions::overlap);
   MakeDataclass(sequential);
-  m.def("sequential_chunks", &SequentialChunks, py::arg("num_images"),
-        py::arg_v("options", SequentialChunkerOptions(), "SequentialChunkerOptions()"),
+  m.def("sequential_chunks", py::overload_cast<size_t, const SequentialChunkerOptions&>(&SequentialChunks),
+        py::arg("num_images"), py::arg_v("options", SequentialChunkerOptions(), "SequentialChunkerOptions()"),
         "VGGT-Long style chunks over image order (fixed size and overlap).");
+  m.def("sequential_chunks",
+        py::overload_cast<const std::vector<image_t>&, const SequentialChunkerOptions&>(&SequentialChunks),
+        py::arg("order"), py::arg_v("options", SequentialChunkerOptions(), "SequentialChunkerOptions()"),
+        "The same windows over a given image order (a permutation of 0..n-1).");
+  m.def(
+      "similarity_order",
+      [](const std::vector<std::vector<std::pair<image_t, double>>>& neighbours) {
+        std::vector<std::vector<ScoredImage>> scored(neighbours.size());
+        for (size_t i = 0; i < neighbours.size(); ++i) {
+          for (const auto& [image, score] : neighbours[i]) scored[i].push_back({image, score});
+        }
+        return SimilarityOrder(scored);
+      },
+      py::arg("neighbours"),
+      "MERG3R-style greedy Hamiltonian path: neighbours[i] = [(image_id, score), ...] best first.");
+  py::enum_<ChunkingMethod> method(m, "ChunkingMethod");
+  method.value("graph", ChunkingMethod::kGraph)
+      .value("sequential", ChunkingMethod::kSequential)
+      .value("similarity", ChunkingMethod::kSimilarity);
+  AcceptStringNames(method, &ChunkingMethodFromName, &ChunkingMethodName);
 }
 
 }  // namespace g3ar::bindings

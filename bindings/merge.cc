@@ -99,7 +99,8 @@ void BindChunkGraph(py::module_& m) {
   py::enum_<AlignmentTopology> topology(m, "AlignmentTopology");
   topology.value("mst", AlignmentTopology::kMaximumSpanningTree)
       .value("temporal_chain", AlignmentTopology::kTemporalChain)
-      .value("similarity_path", AlignmentTopology::kSimilarityPath);
+      .value("similarity_path", AlignmentTopology::kSimilarityPath)
+      .value("chunk_chain", AlignmentTopology::kChunkOrderChain);
   AcceptStringNames(topology, &AlignmentTopologyFromName, &AlignmentTopologyName);
 
   py::class_<AlignmentForest>(m, "AlignmentForest", "Rooted spanning forest: which alignments, in which order.")
@@ -118,6 +119,44 @@ void BindChunkGraph(py::module_& m) {
 }
 
 void BindAssembler(py::module_& m) {
+  py::class_<PoseGraphOptions> pose_graph(m, "PoseGraphOptions",
+                                          "Optional Sim(3) pose-graph refinement over all adjacent chunk pairs.");
+  pose_graph.def(py::init<>())
+      .def_readwrite("enabled", &PoseGraphOptions::enabled)
+      .def_readwrite("max_iterations", &PoseGraphOptions::max_iterations)
+      .def_readwrite("huber", &PoseGraphOptions::huber)
+      .def_readwrite("rotation_weight", &PoseGraphOptions::rotation_weight)
+      .def_readwrite("translation_weight", &PoseGraphOptions::translation_weight)
+      .def_readwrite("scale_weight", &PoseGraphOptions::scale_weight)
+      .def("check", &PoseGraphOptions::Check);
+  MakeDataclass(pose_graph);
+  py::class_<PoseGraphSummary>(m, "PoseGraphSummary")
+      .def_readonly("nodes", &PoseGraphSummary::nodes)
+      .def_readonly("fixed_nodes", &PoseGraphSummary::fixed_nodes)
+      .def_readonly("edges", &PoseGraphSummary::edges)
+      .def_readonly("iterations", &PoseGraphSummary::iterations)
+      .def_readonly("initial_cost", &PoseGraphSummary::initial_cost)
+      .def_readonly("final_cost", &PoseGraphSummary::final_cost)
+      .def_readonly("converged", &PoseGraphSummary::converged);
+  py::class_<PoseGraphEdge> pose_edge(m, "PoseGraphEdge");
+  pose_edge.def(py::init<>())
+      .def_readwrite("parent", &PoseGraphEdge::parent)
+      .def_readwrite("child", &PoseGraphEdge::child)
+      .def_readwrite("parent_from_child", &PoseGraphEdge::parent_from_child)
+      .def_readwrite("child_extent", &PoseGraphEdge::child_extent)
+      .def_readwrite("weight", &PoseGraphEdge::weight);
+  MakeDataclass(pose_edge);
+  m.def(
+      "refine_pose_graph",
+      [](const std::vector<PoseGraphEdge>& edges, const std::vector<uint8_t>& fixed, std::vector<Sim3d> poses,
+         const PoseGraphOptions& options) {
+        const PoseGraphSummary summary = RefinePoseGraph(edges, fixed, &poses, options);
+        return std::make_pair(poses, summary);
+      },
+      py::arg("edges"), py::arg("fixed"), py::arg("world_from_node"),
+      py::arg_v("options", PoseGraphOptions(), "PoseGraphOptions()"),
+      "Levenberg-Marquardt over a Sim(3) pose graph; returns (refined poses, summary).");
+
   py::class_<ChunkAssemblerOptions> options(m, "ChunkAssemblerOptions");
   options.def(py::init<>())
       .def_readwrite("sim3", &ChunkAssemblerOptions::sim3)
@@ -128,6 +167,7 @@ void BindAssembler(py::module_& m) {
       .def_readwrite("point_stride", &ChunkAssemblerOptions::point_stride)
       .def_readwrite("min_point_confidence", &ChunkAssemblerOptions::min_point_confidence)
       .def_readwrite("num_threads", &ChunkAssemblerOptions::num_threads)
+      .def_readwrite("pose_graph", &ChunkAssemblerOptions::pose_graph)
       .def("check", &ChunkAssemblerOptions::Check);
   MakeDataclass(options);
 
@@ -162,6 +202,8 @@ void BindAssembler(py::module_& m) {
       .def_readonly("rejected_predictions", &AssemblyResult::rejected_predictions)
       .def_readonly("unplaced_images", &AssemblyResult::unplaced_images)
       .def_readonly("images_from_fallback_chunk", &AssemblyResult::images_from_fallback_chunk)
+      .def_readonly("loop_alignments", &AssemblyResult::loop_alignments)
+      .def_readonly("pose_graph", &AssemblyResult::pose_graph)
       .def_property_readonly("num_failed_alignments", &AssemblyResult::NumFailedAlignments)
       .def("__repr__", [](const AssemblyResult& r) {
         return "AssemblyResult(images=" + std::to_string(r.reconstruction.NumImages()) +
@@ -185,7 +227,11 @@ void BindAssembler(py::module_& m) {
       .def("align_edges", &ChunkAssembler::AlignEdges, py::arg("graph"), py::arg("forest"),
            py::arg("predictions"), py::call_guard<py::gil_scoped_release>())
       .def("compose", &ChunkAssembler::Compose, py::arg("chunks"), py::arg("graph"), py::arg("forest"),
-           py::arg("predictions"), py::arg("alignments"), py::call_guard<py::gil_scoped_release>())
+           py::arg("predictions"), py::arg("alignments"), py::arg("loop_alignments") = std::vector<EdgeAlignment>(),
+           py::call_guard<py::gil_scoped_release>())
+      .def("align_loop_edges", &ChunkAssembler::AlignLoopEdges, py::arg("graph"), py::arg("forest"),
+           py::arg("predictions"), py::call_guard<py::gil_scoped_release>())
+      .def_static("loop_edges", &ChunkAssembler::LoopEdges, py::arg("graph"), py::arg("forest"))
       .def("find_correspondences", &ChunkAssembler::FindCorrespondences, py::arg("child"), py::arg("parent"),
            py::arg("shared_images"))
       .def("align_pair", &ChunkAssembler::AlignPair, py::arg("child"), py::arg("parent"),

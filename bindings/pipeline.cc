@@ -62,6 +62,14 @@ void BindPipeline(py::module_& m) {
       .def_readwrite("gps", &RetrievalStageOptions::gps)
       .def("check", &RetrievalStageOptions::Check);
   MakeDataclass(retrieval);
+  py::class_<ChunkingStageOptions, ChunkerOptions> chunking(m, "ChunkingStageOptions",
+                                                           "The graph chunker's budgets, or a baseline chunking.");
+  chunking.def(py::init<>())
+      .def_readwrite("method", &ChunkingStageOptions::method, "graph | sequential | similarity")
+      .def_readwrite("overlap", &ChunkingStageOptions::overlap)
+      .def_readwrite("similarity_neighbours", &ChunkingStageOptions::similarity_neighbours)
+      .def("check", &ChunkingStageOptions::Check);
+  MakeDataclass(chunking);
   py::class_<BackboneStageOptions> backbone(m, "BackboneStageOptions");
   backbone.def(py::init<>())
       .def_readwrite("spec", &BackboneStageOptions::spec,
@@ -133,6 +141,8 @@ void BindPipeline(py::module_& m) {
   py::class_<MergeResult>(m, "MergeResult", "The merge stage's result: the reconstruction and what happened.")
       .def_readonly("reconstruction", &MergeResult::reconstruction)
       .def_readonly("alignments", &MergeResult::alignments)
+      .def_readonly("loop_alignments", &MergeResult::loop_alignments)
+      .def_readonly("pose_graph", &MergeResult::pose_graph)
       .def_readonly("missing_chunks", &MergeResult::missing_chunks)
       .def_readonly("rejected_predictions", &MergeResult::rejected_predictions)
       .def_readonly("unplaced_images", &MergeResult::unplaced_images)

@@ -2,12 +2,15 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numeric>
+#include <queue>
 #include <unordered_map>
 
 #include <metis.h>
 
 #include "g3ar/core/binary_io.h"
+#include "g3ar/core/enum_names.h"
 #include "g3ar/core/error.h"
 #include "g3ar/core/logging.h"
 
@@ -247,8 +250,23 @@ ChunkPlan Chunker::Plan(const ProximityGraph& graph) const {
 }
 
 ChunkPlan SequentialChunks(size_t num_images, const SequentialChunkerOptions& options) {
+  std::vector<image_t> order(num_images);
+  std::iota(order.begin(), order.end(), 0);
+  return SequentialChunks(order, options);
+}
+
+ChunkPlan SequentialChunks(const std::vector<image_t>& order, const SequentialChunkerOptions& options) {
   options.Check();
+  const size_t num_images = order.size();
   G3AR_CHECK_ARG(num_images > 0, "sequential chunks of an empty collection");
+  {
+    std::vector<uint8_t> seen(num_images, 0);
+    for (image_t image : order) {
+      G3AR_CHECK_ARG(image < num_images && !seen[image], "sequential chunks: the order is not a permutation of "
+                                                         "0..{} (image {})", num_images - 1, image);
+      seen[image] = 1;
+    }
+  }
   ChunkPlan plan;
   plan.num_images = num_images;
   const size_t step = static_cast<size_t>(options.chunk_size - options.overlap);
@@ -258,8 +276,8 @@ ChunkPlan SequentialChunks(size_t num_images, const SequentialChunkerOptions& op
     const bool last = start + options.chunk_size >= num_images;
     const size_t core_end = last ? num_images : start + step;
     const size_t member_end = std::min(num_images, start + options.chunk_size);
-    for (size_t i = start; i < core_end; ++i) chunk.core_images.push_back(static_cast<image_t>(i));
-    for (size_t i = start; i < member_end; ++i) chunk.members.push_back(static_cast<image_t>(i));
+    for (size_t i = start; i < core_end; ++i) chunk.core_images.push_back(order[i]);
+    for (size_t i = start; i < member_end; ++i) chunk.members.push_back(order[i]);
     ChunkStats stats;
     stats.method = PartitionMethod::kSequential;
     stats.expanded = chunk.members.size() - chunk.core_images.size();
@@ -269,6 +287,91 @@ ChunkPlan SequentialChunks(size_t num_images, const SequentialChunkerOptions& op
   }
   plan.Check();
   return plan;
+}
+
+std::vector<image_t> SimilarityOrder(const std::vector<std::vector<ScoredImage>>& neighbours) {
+  const size_t n = neighbours.size();
+  G3AR_CHECK_ARG(n > 0, "similarity order of an empty collection");
+  // Symmetric lists, best first (score, then lower id); a pair listed both ways keeps its best.
+  std::vector<std::unordered_map<image_t, double>> links(n);
+  for (size_t i = 0; i < n; ++i) {
+    for (const ScoredImage& scored : neighbours[i]) {
+      G3AR_CHECK_ARG(scored.image_id < n, "similarity order: image {} lists image {} of {}", i, scored.image_id, n);
+      G3AR_CHECK_ARG(std::isfinite(scored.score), "similarity order: image {} scores image {} as {}", i,
+                     scored.image_id, scored.score);
+      if (scored.image_id == i) continue;
+      for (const auto& [a, b] : {std::pair<size_t, image_t>(i, scored.image_id),
+                                 std::pair<size_t, image_t>(scored.image_id, static_cast<image_t>(i))}) {
+        auto [it, inserted] = links[a].emplace(b, scored.score);
+        if (!inserted) it->second = std::max(it->second, scored.score);
+      }
+    }
+  }
+  std::vector<std::vector<ScoredImage>> sorted(n);
+  for (size_t i = 0; i < n; ++i) {
+    for (const auto& [image, score] : links[i]) sorted[i].push_back({image, score});
+    std::sort(sorted[i].begin(), sorted[i].end(), [](const ScoredImage& a, const ScoredImage& b) {
+      return a.score != b.score ? a.score > b.score : a.image_id < b.image_id;
+    });
+  }
+  image_t start = 0;
+  double lowest = std::numeric_limits<double>::infinity();
+  for (size_t i = 0; i < n; ++i) {
+    const double best = sorted[i].empty() ? -std::numeric_limits<double>::infinity() : sorted[i].front().score;
+    if (best < lowest) {
+      lowest = best;
+      start = static_cast<image_t>(i);
+    }
+  }
+  // Frontier of links from visited images: (score, -id) max-heap, stale entries skipped.
+  using Entry = std::pair<double, int64_t>;
+  std::priority_queue<Entry> frontier;
+  std::vector<uint8_t> visited(n, 0);
+  std::vector<size_t> cursor(n, 0);  // first possibly unvisited entry of each sorted list
+  std::vector<image_t> order;
+  order.reserve(n);
+  image_t next_unlinked = 0;
+  image_t current = start;
+  while (true) {
+    visited[current] = 1;
+    order.push_back(current);
+    if (order.size() == n) break;
+    for (const ScoredImage& scored : sorted[current]) {
+      if (!visited[scored.image_id]) frontier.emplace(scored.score, -static_cast<int64_t>(scored.image_id));
+    }
+    size_t& k = cursor[current];
+    while (k < sorted[current].size() && visited[sorted[current][k].image_id]) ++k;
+    if (k < sorted[current].size()) {
+      current = sorted[current][k].image_id;
+      continue;
+    }
+    while (!frontier.empty() && visited[-frontier.top().second]) frontier.pop();
+    if (!frontier.empty()) {
+      current = static_cast<image_t>(-frontier.top().second);
+      frontier.pop();
+      continue;
+    }
+    while (visited[next_unlinked]) ++next_unlinked;
+    current = next_unlinked;
+  }
+  return order;
+}
+
+const char* ChunkingMethodName(ChunkingMethod method) {
+  switch (method) {
+    case ChunkingMethod::kGraph:
+      return "graph";
+    case ChunkingMethod::kSequential:
+      return "sequential";
+    case ChunkingMethod::kSimilarity:
+      return "similarity";
+  }
+  return "unknown";
+}
+
+ChunkingMethod ChunkingMethodFromName(const std::string& name) {
+  return EnumFromName(name, std::array{ChunkingMethod::kGraph, ChunkingMethod::kSequential, ChunkingMethod::kSimilarity},
+                      &ChunkingMethodName, "chunking method");
 }
 
 }  // namespace g3ar

@@ -94,6 +94,7 @@ const char* AlignmentStatusName(AlignmentStatus status) {
 
 void ChunkAssemblerOptions::Check() const {
   sim3.Check();
+  pose_graph.Check();
   G3AR_CHECK_ARG(pixel_stride >= 1, "ChunkAssemblerOptions.pixel_stride must be >= 1, got {}",
                  pixel_stride);
   G3AR_CHECK_ARG(min_correspondences >= 3,
@@ -212,8 +213,8 @@ EdgeAlignment ChunkAssembler::AlignPair(const ChunkPrediction& child,
   return alignment;
 }
 
-std::vector<EdgeAlignment> ChunkAssembler::AlignEdges(
-    const ChunkGraph& graph, const AlignmentForest& forest,
+std::vector<EdgeAlignment> ChunkAssembler::AlignIndexedEdges(
+    const ChunkGraph& graph, const std::vector<std::array<uint32_t, 3>>& edges,
     const std::vector<ChunkPrediction>& predictions) const {
   std::unordered_map<chunk_t, const ChunkPrediction*> by_id;
   for (const ChunkPrediction& prediction : predictions) by_id[prediction.chunk_id] = &prediction;
@@ -221,17 +222,11 @@ std::vector<EdgeAlignment> ChunkAssembler::AlignEdges(
     const auto it = by_id.find(graph.chunk_ids()[chunk_index]);
     return it == by_id.end() ? nullptr : it->second;
   };
-
-  std::vector<uint32_t> children;
-  for (uint32_t chunk : forest.order) {
-    if (forest.parent[chunk] >= 0) children.push_back(chunk);
-  }
-  std::vector<EdgeAlignment> alignments(children.size());
-  ProgressReporter progress("align chunks", children.size());
-  ParallelFor(children.size(), options_.num_threads, [&](size_t k) {
-    const uint32_t child_index = children[k];
-    const uint32_t parent_index = static_cast<uint32_t>(forest.parent[child_index]);
-    const ChunkGraphEdge& edge = graph.edges()[forest.parent_edge[child_index]];
+  std::vector<EdgeAlignment> alignments(edges.size());
+  ProgressReporter progress("align chunks", edges.size());
+  ParallelFor(edges.size(), options_.num_threads, [&](size_t k) {
+    const auto [parent_index, child_index, graph_edge] = edges[k];
+    const ChunkGraphEdge& edge = graph.edges()[graph_edge];
     const ChunkPrediction* child = find(child_index);
     const ChunkPrediction* parent = find(parent_index);
     EdgeAlignment& alignment = alignments[k];
@@ -246,17 +241,115 @@ std::vector<EdgeAlignment> ChunkAssembler::AlignEdges(
                                       child == nullptr ? alignment.child_chunk
                                                        : alignment.parent_chunk);
     }
-    alignment.graph_edge = forest.parent_edge[child_index];
+    alignment.graph_edge = static_cast<int>(graph_edge);
     progress.Advance();
   });
   progress.Finish();
   return alignments;
 }
 
+std::vector<EdgeAlignment> ChunkAssembler::AlignEdges(
+    const ChunkGraph& graph, const AlignmentForest& forest,
+    const std::vector<ChunkPrediction>& predictions) const {
+  std::vector<std::array<uint32_t, 3>> edges;
+  for (uint32_t chunk : forest.order) {
+    if (forest.parent[chunk] >= 0) {
+      edges.push_back({static_cast<uint32_t>(forest.parent[chunk]), chunk,
+                       static_cast<uint32_t>(forest.parent_edge[chunk])});
+    }
+  }
+  return AlignIndexedEdges(graph, edges, predictions);
+}
+
+std::vector<EdgeAlignment> ChunkAssembler::AlignLoopEdges(
+    const ChunkGraph& graph, const AlignmentForest& forest,
+    const std::vector<ChunkPrediction>& predictions) const {
+  std::vector<std::array<uint32_t, 3>> edges;
+  for (uint32_t e : LoopEdges(graph, forest)) {
+    edges.push_back({graph.edges()[e].chunk_index1, graph.edges()[e].chunk_index2, e});
+  }
+  return AlignIndexedEdges(graph, edges, predictions);
+}
+
+std::vector<uint32_t> ChunkAssembler::LoopEdges(const ChunkGraph& graph, const AlignmentForest& forest) {
+  std::vector<uint8_t> in_tree(graph.edges().size(), 0);
+  for (int e : forest.parent_edge) {
+    if (e >= 0) in_tree[e] = 1;
+  }
+  std::vector<uint32_t> loops;
+  for (uint32_t e = 0; e < graph.edges().size(); ++e) {
+    const ChunkGraphEdge& edge = graph.edges()[e];
+    if (!in_tree[e] && forest.component[edge.chunk_index1] == forest.component[edge.chunk_index2]) {
+      loops.push_back(e);
+    }
+  }
+  return loops;
+}
+
+void ChunkAssembler::RefineChunkPoses(const ChunkGraph& graph, const std::vector<EdgeAlignment>& tree_alignments,
+                                      std::vector<EdgeAlignment> loop_alignments,
+                                      const std::vector<const ChunkPrediction*>& prediction_of,
+                                      AssemblyResult* result) const {
+  const size_t num_chunks = graph.NumChunks();
+  // The extent of a chunk's frame: RMS distance of its registered cameras from their centroid.
+  const auto extent_of = [&](uint32_t chunk) {
+    const ChunkPrediction* prediction = prediction_of[chunk];
+    std::vector<Eigen::Vector3d> centres;
+    for (const ImagePrediction& image : prediction->images) {
+      if (image.registered) centres.push_back(image.cam_from_chunk.Inverse().translation);
+    }
+    if (centres.size() < 2) return 1.0;
+    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+    for (const Eigen::Vector3d& c : centres) mean += c;
+    mean /= static_cast<double>(centres.size());
+    double sum = 0;
+    for (const Eigen::Vector3d& c : centres) sum += (c - mean).squaredNorm();
+    const double extent = std::sqrt(sum / static_cast<double>(centres.size()));
+    return extent > 0 && std::isfinite(extent) ? extent : 1.0;
+  };
+  std::vector<PoseGraphEdge> edges;
+  size_t loops_used = 0;
+  const auto add = [&](const EdgeAlignment& alignment, bool loop) {
+    if (!alignment.ok() || alignment.graph_edge < 0) return;
+    const ChunkGraphEdge& edge = graph.edges()[alignment.graph_edge];
+    uint32_t parent = edge.chunk_index1, child = edge.chunk_index2;
+    if (graph.chunk_ids()[parent] != alignment.parent_chunk) std::swap(parent, child);
+    if (!result->world_from_chunk[parent] || !result->world_from_chunk[child] ||
+        result->chunk_component[parent] != result->chunk_component[child]) {
+      return;
+    }
+    edges.push_back({parent, child, alignment.parent_from_child, extent_of(child), 1.0});
+    loops_used += loop;
+  };
+  for (const EdgeAlignment& alignment : tree_alignments) add(alignment, false);
+  for (const EdgeAlignment& alignment : loop_alignments) add(alignment, true);
+  std::vector<Sim3d> poses(num_chunks);
+  std::vector<uint8_t> fixed(num_chunks, 1);
+  for (uint32_t k = 0; k < num_chunks; ++k) {
+    if (result->world_from_chunk[k]) poses[k] = *result->world_from_chunk[k];
+  }
+  std::unordered_set<chunk_t> references;
+  for (const ReconstructionComponent& component : result->reconstruction.components) {
+    references.insert(component.reference_chunk);
+  }
+  for (uint32_t k = 0; k < num_chunks; ++k) {
+    fixed[k] = !result->world_from_chunk[k] || references.count(graph.chunk_ids()[k]) > 0;
+  }
+  PoseGraphSummary summary = RefinePoseGraph(edges, fixed, &poses, options_.pose_graph);
+  for (uint32_t k = 0; k < num_chunks; ++k) {
+    if (result->world_from_chunk[k]) result->world_from_chunk[k] = poses[k];
+  }
+  LogInfo("pose graph: {} chunks, {} edges ({} loop edges), cost {:.4g} -> {:.4g} in {} iterations", num_chunks,
+          summary.edges, loops_used, summary.initial_cost, summary.final_cost, summary.iterations);
+  result->loop_alignments = std::move(loop_alignments);
+  result->pose_graph = summary;
+}
+
 AssemblyResult ChunkAssembler::Compose(const std::vector<Chunk>& chunks, const ChunkGraph& graph,
                                        const AlignmentForest& forest,
                                        const std::vector<ChunkPrediction>& predictions,
-                                       std::vector<EdgeAlignment> alignments) const {
+                                       std::vector<EdgeAlignment> alignments,
+                                       std::vector<EdgeAlignment> loop_alignments) const {
   const size_t num_chunks = graph.NumChunks();
   G3AR_CHECK_ARG(chunks.size() == num_chunks && forest.parent.size() == num_chunks,
                  "assembler: {} chunks, a chunk graph of {} and a forest of {} do not match",
@@ -330,6 +423,8 @@ AssemblyResult ChunkAssembler::Compose(const std::vector<Chunk>& chunks, const C
     reconstruction.components[result.chunk_component[chunk]].chunks.push_back(
         chunks[chunk].chunk_id);
   }
+
+  if (options_.pose_graph.enabled) RefineChunkPoses(graph, alignments, std::move(loop_alignments), prediction_of, &result);
 
   // Cameras: from the core chunk, else from another chunk that placed the image.
   std::unordered_map<image_t, std::vector<uint32_t>> candidates;
@@ -487,14 +582,17 @@ AssemblyResult ChunkAssembler::Assemble(const std::vector<Chunk>& chunks, const 
       LogWarning("prediction of chunk {} set aside: {}", predictions[k].chunk_id, error.what());
     }
   }
-  if (rejected.empty()) {
-    return Compose(chunks, graph, forest, predictions, AlignEdges(graph, forest, predictions));
-  }
+  const auto compose = [&](const std::vector<ChunkPrediction>& checked) {
+    std::vector<EdgeAlignment> loops;
+    if (options_.pose_graph.enabled) loops = AlignLoopEdges(graph, forest, checked);
+    return Compose(chunks, graph, forest, checked, AlignEdges(graph, forest, checked), std::move(loops));
+  };
+  if (rejected.empty()) return compose(predictions);
   std::vector<ChunkPrediction> valid;
   for (size_t k = 0; k < predictions.size(); ++k) {
     if (usable[k]) valid.push_back(predictions[k]);
   }
-  AssemblyResult result = Compose(chunks, graph, forest, valid, AlignEdges(graph, forest, valid));
+  AssemblyResult result = compose(valid);
   result.rejected_predictions = std::move(rejected);
   return result;
 }

@@ -58,11 +58,11 @@ std::vector<uint32_t> MaximumSpanningForestEdges(const ChunkGraph& graph) {
   return selected;
 }
 
-std::vector<uint32_t> TemporalChainEdges(const ChunkGraph& graph) {
+// Each chunk to the latest earlier chunk (by `position`) it overlaps.
+std::vector<uint32_t> ChainEdges(const ChunkGraph& graph, const std::vector<double>& position) {
   const size_t n = graph.NumChunks();
   std::vector<uint32_t> order(n);
   std::iota(order.begin(), order.end(), 0);
-  const auto& position = graph.temporal_positions();
   std::stable_sort(order.begin(), order.end(),
                    [&](uint32_t a, uint32_t b) { return position[a] < position[b]; });
   std::vector<size_t> rank(n);
@@ -82,6 +82,16 @@ std::vector<uint32_t> TemporalChainEdges(const ChunkGraph& graph) {
     if (best_edge >= 0) selected.push_back(static_cast<uint32_t>(best_edge));
   }
   return selected;
+}
+
+std::vector<uint32_t> TemporalChainEdges(const ChunkGraph& graph) {
+  return ChainEdges(graph, graph.temporal_positions());
+}
+
+std::vector<uint32_t> ChunkOrderChainEdges(const ChunkGraph& graph) {
+  std::vector<double> position(graph.NumChunks());
+  std::iota(position.begin(), position.end(), 0.0);
+  return ChainEdges(graph, position);
 }
 
 std::vector<uint32_t> SimilarityPathEdges(const ChunkGraph& graph) {
@@ -234,6 +244,8 @@ const char* AlignmentTopologyName(AlignmentTopology topology) {
       return "temporal_chain";
     case AlignmentTopology::kSimilarityPath:
       return "similarity_path";
+    case AlignmentTopology::kChunkOrderChain:
+      return "chunk_chain";
   }
   return "unknown";
 }
@@ -242,7 +254,8 @@ AlignmentTopology AlignmentTopologyFromName(const std::string& name) {
   return EnumFromName(name,
                       std::array{AlignmentTopology::kMaximumSpanningTree,
                                  AlignmentTopology::kTemporalChain,
-                                 AlignmentTopology::kSimilarityPath},
+                                 AlignmentTopology::kSimilarityPath,
+                                 AlignmentTopology::kChunkOrderChain},
                       &AlignmentTopologyName, "alignment topology");
 }
 
@@ -344,6 +357,8 @@ AlignmentForest BuildAlignmentForest(const ChunkGraph& graph, AlignmentTopology 
       return RootForestAtCenters(graph, TemporalChainEdges(graph));
     case AlignmentTopology::kSimilarityPath:
       return RootForestAtCenters(graph, SimilarityPathEdges(graph));
+    case AlignmentTopology::kChunkOrderChain:
+      return RootForestAtCenters(graph, ChunkOrderChainEdges(graph));
   }
   G3AR_CHECK_ARG(false, "unknown alignment topology");
   return {};

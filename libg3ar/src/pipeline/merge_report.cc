@@ -33,11 +33,9 @@ AlignmentStatus AlignmentStatusFromName(const std::string& name) {
   return AlignmentStatus::kAligned;
 }
 
-}  // namespace
-
-void WriteMergeReport(const std::filesystem::path& path, const MergeResult& merge) {
+nlohmann::json AlignmentsJson(const std::vector<EdgeAlignment>& list) {
   nlohmann::json alignments = nlohmann::json::array();
-  for (const EdgeAlignment& a : merge.alignments) {
+  for (const EdgeAlignment& a : list) {
     const Sim3SolverStats& s = a.stats;
     alignments.push_back({{"parent_chunk", a.parent_chunk},
                           {"child_chunk", a.child_chunk},
@@ -58,6 +56,40 @@ void WriteMergeReport(const std::filesystem::path& path, const MergeResult& merg
                             {"median_residual", s.median_residual},
                             {"final_cost", s.final_cost}}}});
   }
+  return alignments;
+}
+
+std::vector<EdgeAlignment> AlignmentsFromJson(const nlohmann::json& json) {
+  std::vector<EdgeAlignment> list;
+  for (const nlohmann::json& a : json) {
+    EdgeAlignment alignment;
+    alignment.parent_chunk = a.at("parent_chunk").get<chunk_t>();
+    alignment.child_chunk = a.at("child_chunk").get<chunk_t>();
+    alignment.graph_edge = a.at("graph_edge").get<int>();
+    alignment.shared_images = a.at("shared_images").get<size_t>();
+    alignment.correspondences = a.at("correspondences").get<size_t>();
+    alignment.parent_from_child = Sim3FromJson(a.at("parent_from_child"));
+    const double residual = a.at("relative_residual").get<double>();
+    alignment.relative_residual = residual < 0 ? INFINITY : residual;
+    alignment.status = AlignmentStatusFromName(a.at("status").get<std::string>());
+    alignment.message = a.at("message").get<std::string>();
+    const nlohmann::json& s = a.at("stats");
+    alignment.stats.iterations = s.at("iterations").get<int>();
+    alignment.stats.converged = s.at("converged").get<bool>();
+    alignment.stats.points_given = s.at("points_given").get<size_t>();
+    alignment.stats.points_used = s.at("points_used").get<size_t>();
+    alignment.stats.inlier_fraction = s.at("inlier_fraction").get<double>();
+    alignment.stats.rms_residual = s.at("rms_residual").get<double>();
+    alignment.stats.median_residual = s.at("median_residual").get<double>();
+    alignment.stats.final_cost = s.at("final_cost").get<double>();
+    list.push_back(std::move(alignment));
+  }
+  return list;
+}
+
+}  // namespace
+
+void WriteMergeReport(const std::filesystem::path& path, const MergeResult& merge) {
   nlohmann::json rejected = nlohmann::json::array();
   for (const auto& [chunk, reason] : merge.rejected_predictions) rejected.push_back({{"chunk", chunk}, {"reason", reason}});
   nlohmann::json georeference = nlohmann::json::array();
@@ -74,12 +106,20 @@ void WriteMergeReport(const std::filesystem::path& path, const MergeResult& merg
   for (const ReconstructionComponent& c : merge.reconstruction.components) {
     components.push_back({{"reference_chunk", c.reference_chunk}, {"chunks", c.chunks}, {"num_images", c.num_images}});
   }
+  nlohmann::json pose_graph = nullptr;
+  if (merge.pose_graph) {
+    const PoseGraphSummary& p = *merge.pose_graph;
+    pose_graph = {{"nodes", p.nodes}, {"fixed_nodes", p.fixed_nodes}, {"edges", p.edges}, {"iterations", p.iterations},
+                  {"initial_cost", p.initial_cost}, {"final_cost", p.final_cost}, {"converged", p.converged}};
+  }
   const nlohmann::json json = {{"num_images", merge.num_images},
                                {"registered", merge.reconstruction.NumImages()},
                                {"points", merge.reconstruction.NumPoints()},
                                {"point_stride", merge.point_stride},
                                {"components", components},
-                               {"alignments", alignments},
+                               {"alignments", AlignmentsJson(merge.alignments)},
+                               {"loop_alignments", AlignmentsJson(merge.loop_alignments)},
+                               {"pose_graph", pose_graph},
                                {"missing_chunks", merge.missing_chunks},
                                {"rescue_chunks", merge.rescue_chunks},
                                {"rejected_predictions", rejected},
@@ -98,29 +138,21 @@ void ReadMergeReport(const std::filesystem::path& path, MergeResult* merge) {
     json = nlohmann::json::parse(in);
     merge->num_images = json.at("num_images").get<size_t>();
     merge->point_stride = json.at("point_stride").get<int>();
-    merge->alignments.clear();
-    for (const nlohmann::json& a : json.at("alignments")) {
-      EdgeAlignment alignment;
-      alignment.parent_chunk = a.at("parent_chunk").get<chunk_t>();
-      alignment.child_chunk = a.at("child_chunk").get<chunk_t>();
-      alignment.graph_edge = a.at("graph_edge").get<int>();
-      alignment.shared_images = a.at("shared_images").get<size_t>();
-      alignment.correspondences = a.at("correspondences").get<size_t>();
-      alignment.parent_from_child = Sim3FromJson(a.at("parent_from_child"));
-      const double residual = a.at("relative_residual").get<double>();
-      alignment.relative_residual = residual < 0 ? INFINITY : residual;
-      alignment.status = AlignmentStatusFromName(a.at("status").get<std::string>());
-      alignment.message = a.at("message").get<std::string>();
-      const nlohmann::json& s = a.at("stats");
-      alignment.stats.iterations = s.at("iterations").get<int>();
-      alignment.stats.converged = s.at("converged").get<bool>();
-      alignment.stats.points_given = s.at("points_given").get<size_t>();
-      alignment.stats.points_used = s.at("points_used").get<size_t>();
-      alignment.stats.inlier_fraction = s.at("inlier_fraction").get<double>();
-      alignment.stats.rms_residual = s.at("rms_residual").get<double>();
-      alignment.stats.median_residual = s.at("median_residual").get<double>();
-      alignment.stats.final_cost = s.at("final_cost").get<double>();
-      merge->alignments.push_back(std::move(alignment));
+    merge->alignments = AlignmentsFromJson(json.at("alignments"));
+    merge->loop_alignments.clear();
+    if (json.contains("loop_alignments")) merge->loop_alignments = AlignmentsFromJson(json.at("loop_alignments"));
+    merge->pose_graph.reset();
+    if (json.contains("pose_graph") && !json.at("pose_graph").is_null()) {
+      const nlohmann::json& p = json.at("pose_graph");
+      PoseGraphSummary summary;
+      summary.nodes = p.at("nodes").get<size_t>();
+      summary.fixed_nodes = p.at("fixed_nodes").get<size_t>();
+      summary.edges = p.at("edges").get<size_t>();
+      summary.iterations = p.at("iterations").get<int>();
+      summary.initial_cost = p.at("initial_cost").get<double>();
+      summary.final_cost = p.at("final_cost").get<double>();
+      summary.converged = p.at("converged").get<bool>();
+      merge->pose_graph = summary;
     }
     merge->missing_chunks = json.at("missing_chunks").get<std::vector<chunk_t>>();
     merge->rescue_chunks = json.at("rescue_chunks").get<std::vector<chunk_t>>();

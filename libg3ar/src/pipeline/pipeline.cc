@@ -1,6 +1,7 @@
 #include "g3ar/pipeline/pipeline.h"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <fstream>
@@ -326,6 +327,28 @@ const ImageCollection& Pipeline::Images() {
   return *state_->images;
 }
 
+std::unique_ptr<Retriever> Pipeline::MakeRetriever() {
+  if (!state_->matcher) {
+    state_->matcher = std::make_unique<SiftMatcher>(options_.features);
+    state_->store = std::make_unique<FeatureStore>(workspace_.FeaturesFolder(), *state_->matcher);
+  }
+  switch (options_.retrieval.method) {
+    case RetrievalMethod::kVlad:
+      return std::make_unique<VladRetriever>(*state_->store, options_.retrieval.vlad);
+    case RetrievalMethod::kGps: {
+      const ImageCollection& images = Images();
+      size_t without = 0;
+      for (const ImageInfo& image : images.images()) without += !image.gps.has_value();
+      G3AR_CHECK_ARG(without == 0, "retrieval 'gps': {} of {} images have no GPS position (use vlad)", without,
+                     images.NumImages());
+      return std::make_unique<GpsRetriever>(options_.retrieval.gps);
+    }
+    case RetrievalMethod::kNone:
+      break;
+  }
+  return nullptr;
+}
+
 const GraphBuildResult& Pipeline::Graph() {
   if (state_->graph) return *state_->graph;
   const ImageCollection& images = Images();
@@ -341,26 +364,19 @@ const GraphBuildResult& Pipeline::Graph() {
   const bool reused = record && record->fingerprint == fingerprint && fs::exists(folder / "matches.g3m");
   if (reused) {
     state_->graph = LoadGraphBuildResult(folder);
+  } else if (options_.chunking.method != ChunkingMethod::kGraph) {
+    // The baselines' chunkings use no proximity graph: an empty one (no features, no pairs).
+    workspace_.ForgetRecord(Stage::kGraph);
+    GraphBuildResult empty;
+    empty.graph = ProximityGraph(images.NumImages());
+    state_->graph = std::move(empty);
+    SaveGraphBuildResult(*state_->graph, folder);
+    workspace_.WriteRecord(Stage::kGraph, {fingerprint, Since(start), PeakResidentBytes(), NowUtc()});
   } else {
     workspace_.ForgetRecord(Stage::kGraph);
     GraphBuilderOptions graph_options = options_.graph;
     if (graph_options.num_threads == -1) graph_options.num_threads = options_.num_threads;
-    std::unique_ptr<Retriever> retriever;
-    switch (options_.retrieval.method) {
-      case RetrievalMethod::kVlad:
-        retriever = std::make_unique<VladRetriever>(*state_->store, options_.retrieval.vlad);
-        break;
-      case RetrievalMethod::kGps: {
-        size_t without = 0;
-        for (const ImageInfo& image : images.images()) without += !image.gps.has_value();
-        G3AR_CHECK_ARG(without == 0, "retrieval 'gps': {} of {} images have no GPS position (use vlad)", without,
-                       images.NumImages());
-        retriever = std::make_unique<GpsRetriever>(options_.retrieval.gps);
-        break;
-      }
-      case RetrievalMethod::kNone:
-        break;
-    }
+    const std::unique_ptr<Retriever> retriever = MakeRetriever();
     state_->store->ExtractAll(images, options_.num_threads);
     state_->graph = BuildProximityGraph(images, *state_->store, *state_->matcher, retriever.get(), graph_options);
     SaveGraphBuildResult(*state_->graph, folder);
@@ -386,7 +402,29 @@ const ChunkPlan& Pipeline::Plan() {
     state_->plan = ChunkPlan::Load(path);
   } else {
     workspace_.ForgetRecord(Stage::kChunks);
-    state_->plan = Chunker(options_.chunking).Plan(graph.graph);
+    const ChunkingStageOptions& chunking = options_.chunking;
+    SequentialChunkerOptions windows;
+    windows.chunk_size = chunking.chunk_budget;
+    windows.overlap = chunking.overlap;
+    switch (chunking.method) {
+      case ChunkingMethod::kGraph:
+        state_->plan = Chunker(chunking).Plan(graph.graph);
+        break;
+      case ChunkingMethod::kSequential:
+        state_->plan = SequentialChunks(Images().NumImages(), windows);
+        break;
+      case ChunkingMethod::kSimilarity: {
+        const std::unique_ptr<Retriever> retriever = MakeRetriever();
+        G3AR_CHECK_ARG(retriever != nullptr, "chunking 'similarity' needs a global descriptor: retrieval.method is "
+                                             "'none' (use vlad or gps)");
+        const ImageCollection& images = Images();
+        if (options_.retrieval.method == RetrievalMethod::kVlad) state_->store->ExtractAll(images, options_.num_threads);
+        const std::vector<image_t> order =
+            SimilarityOrder(retriever->Retrieve(images, chunking.similarity_neighbours, 0));
+        state_->plan = SequentialChunks(order, windows);
+        break;
+      }
+    }
     state_->plan->Save(path);
     workspace_.WriteRecord(Stage::kChunks, {fingerprint, Since(start), PeakResidentBytes(), NowUtc()});
   }
@@ -833,6 +871,15 @@ const MergeResult& Pipeline::Merge() {
       shared[chunk].insert(edge.shared_images.begin(), edge.shared_images.end());
       shared[forest.parent[chunk]].insert(edge.shared_images.begin(), edge.shared_images.end());
     }
+    // Pose-graph refinement: every other adjacent pair in a tree is aligned too (loop edges).
+    std::vector<uint32_t> loop_edges;
+    if (assembler_options.pose_graph.enabled) loop_edges = ChunkAssembler::LoopEdges(chunk_graph, forest);
+    for (uint32_t e : loop_edges) {
+      const ChunkGraphEdge& edge = chunk_graph.edges()[e];
+      for (uint32_t end : {edge.chunk_index1, edge.chunk_index2}) {
+        shared[end].insert(edge.shared_images.begin(), edge.shared_images.end());
+      }
+    }
     std::map<chunk_t, std::shared_ptr<const ChunkPrediction>> cache;
     std::vector<chunk_t> cache_order;
     const auto load = [&](uint32_t index) -> std::shared_ptr<const ChunkPrediction> {
@@ -850,12 +897,20 @@ const MergeResult& Pipeline::Merge() {
       cache_order.push_back(id);
       return prediction;
     };
-    std::vector<EdgeAlignment> alignments;
+    std::vector<EdgeAlignment> alignments, loop_alignments;
     {
-      ProgressReporter progress("align chunks", children.size());
+      // (parent index, child index, chunk-graph edge): the tree's edges, then the loop edges.
+      std::vector<std::array<uint32_t, 3>> to_align;
       for (uint32_t child_index : children) {
-        const uint32_t parent_index = static_cast<uint32_t>(forest.parent[child_index]);
-        const ChunkGraphEdge& edge = chunk_graph.edges()[forest.parent_edge[child_index]];
+        to_align.push_back({static_cast<uint32_t>(forest.parent[child_index]), child_index,
+                            static_cast<uint32_t>(forest.parent_edge[child_index])});
+      }
+      for (uint32_t e : loop_edges) {
+        to_align.push_back({chunk_graph.edges()[e].chunk_index1, chunk_graph.edges()[e].chunk_index2, e});
+      }
+      ProgressReporter progress("align chunks", to_align.size());
+      for (const auto& [parent_index, child_index, edge_index] : to_align) {
+        const ChunkGraphEdge& edge = chunk_graph.edges()[edge_index];
         const auto parent = load(parent_index);
         const auto child = load(child_index);
         EdgeAlignment alignment;
@@ -869,8 +924,8 @@ const MergeResult& Pipeline::Merge() {
           alignment.message =
               fmt::format("no prediction for chunk {}", child ? alignment.parent_chunk : alignment.child_chunk);
         }
-        alignment.graph_edge = forest.parent_edge[child_index];
-        alignments.push_back(std::move(alignment));
+        alignment.graph_edge = static_cast<int>(edge_index);
+        (alignments.size() < children.size() ? alignments : loop_alignments).push_back(std::move(alignment));
         progress.Advance();
       }
       progress.Finish();
@@ -881,10 +936,13 @@ const MergeResult& Pipeline::Merge() {
     ChunkAssemblerOptions compose_options = assembler_options;
     compose_options.merge_points = false;
     AssemblyResult assembly =
-        ChunkAssembler(compose_options).Compose(chunks, chunk_graph, forest, light, std::move(alignments));
+        ChunkAssembler(compose_options)
+            .Compose(chunks, chunk_graph, forest, light, std::move(alignments), std::move(loop_alignments));
     light.clear();
     merge.reconstruction = std::move(assembly.reconstruction);
     merge.alignments = std::move(assembly.alignments);
+    merge.loop_alignments = std::move(assembly.loop_alignments);
+    merge.pose_graph = assembly.pose_graph;
     merge.unplaced_images = std::move(assembly.unplaced_images);
     int stride = assembler_options.point_stride;
     while (point_budget / (static_cast<size_t>(stride) * stride) > options_.merge.max_points) ++stride;

@@ -39,6 +39,7 @@ namespace g3ar {
 G3AR_ENUM_JSON(RetrievalMethod, RetrievalMethodName, RetrievalMethodFromName)
 G3AR_ENUM_JSON(AlignmentTopology, AlignmentTopologyName, AlignmentTopologyFromName)
 G3AR_ENUM_JSON(RobustKernel, RobustKernelName, RobustKernelFromName)
+G3AR_ENUM_JSON(ChunkingMethod, ChunkingMethodName, ChunkingMethodFromName)
 #undef G3AR_ENUM_JSON
 
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ImageCollectionOptions, require_files, read_metadata, extensions)
@@ -56,7 +57,8 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(VerificationOptions, max_epipola
                                                 guided_neighbour_radius)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GraphBuilderOptions, temporal_window, retrieval, propagation,
                                                 reconnect, verification, num_threads, feature_memory_mb)
-NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ChunkerOptions, partition_budget, chunk_budget, metis_seed)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ChunkingStageOptions, partition_budget, chunk_budget, metis_seed,
+                                                method, overlap, similarity_neighbours)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(BundleAdjustmentOptions, loss_scale_px, refine_focal,
                                                 refine_principal_point, refine_distortion, max_iterations,
                                                 function_tolerance, num_threads)
@@ -76,9 +78,11 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(BackboneStageOptions, spec, num_
                                                 simulated_seed, rescue, rescue_anchors)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(Sim3SolverOptions, kernel, delta, max_iterations, tolerance,
                                                 confidence_threshold_ratio, estimate_scale)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(PoseGraphOptions, enabled, max_iterations, huber, rotation_weight,
+                                                translation_weight, scale_weight)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ChunkAssemblerOptions, sim3, pixel_stride, min_correspondences,
                                                 max_relative_residual, merge_points, point_stride,
-                                                min_point_confidence, num_threads)
+                                                min_point_confidence, num_threads, pose_graph)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GeoreferenceOptions, huber_m, min_images, min_cross_spread_m)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(MergeStageOptions, topology, assembler, max_points, georeference,
                                                 georeference_options)
@@ -139,6 +143,14 @@ void BackboneStageOptions::Check() const {
   G3AR_CHECK_ARG(rescue_anchors >= 1, "backbone.rescue_anchors must be >= 1, got {}", rescue_anchors);
   classical.Check();
   scheduler.Check();
+}
+
+void ChunkingStageOptions::Check() const {
+  ChunkerOptions::Check();
+  G3AR_CHECK_ARG(method == ChunkingMethod::kGraph || (overlap >= 0 && overlap < chunk_budget),
+                 "chunking.overlap must be in [0, chunk_budget), got {} (chunk_budget {})", overlap, chunk_budget);
+  G3AR_CHECK_ARG(similarity_neighbours >= 1, "chunking.similarity_neighbours must be >= 1, got {}",
+                 similarity_neighbours);
 }
 
 void MergeStageOptions::Check() const {
@@ -216,15 +228,31 @@ std::string StageOptionsJson(const PipelineOptions& options, Stage stage) {
       json = options.images;
       break;
     case Stage::kGraph: {
+      if (options.chunking.method != ChunkingMethod::kGraph) {
+        json = {{"graph", "none"}};  // the baselines' chunkings build no proximity graph
+        break;
+      }
       GraphBuilderOptions graph = options.graph;
       graph.num_threads = -1;
       graph.feature_memory_mb = GraphBuilderOptions().feature_memory_mb;
       json = {{"features", options.features}, {"retrieval", options.retrieval}, {"graph", graph}};
       break;
     }
-    case Stage::kChunks:
-      json = options.chunking;
+    case Stage::kChunks: {
+      const ChunkingStageOptions& chunking = options.chunking;
+      // The graph chunker's fields only, as before the baselines existed (same fingerprints).
+      json = {{"partition_budget", chunking.partition_budget}, {"chunk_budget", chunking.chunk_budget},
+              {"metis_seed", chunking.metis_seed}};
+      if (chunking.method != ChunkingMethod::kGraph) {
+        json = {{"method", chunking.method}, {"chunk_budget", chunking.chunk_budget}, {"overlap", chunking.overlap}};
+      }
+      if (chunking.method == ChunkingMethod::kSimilarity) {
+        json["similarity_neighbours"] = chunking.similarity_neighbours;
+        json["features"] = options.features;
+        json["retrieval"] = options.retrieval;
+      }
       break;
+    }
     case Stage::kInfer: {
       const BackboneStageOptions& backbone = options.backbone;
       json = {{"spec", backbone.spec}, {"rescue", backbone.rescue}, {"rescue_anchors", backbone.rescue_anchors}};

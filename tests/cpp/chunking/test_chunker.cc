@@ -1,3 +1,7 @@
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <random>
 #include <map>
 #include <set>
 
@@ -189,4 +193,62 @@ TEST_CASE("sequential chunks: fixed size and overlap along image order") {
                         plan.chunks[1].members.begin(), plan.chunks[1].members.end(), std::back_inserter(shared));
   REQUIRE(shared.size() == 35);
   REQUIRE_THROWS_WITH(SequentialChunks(10, {10, 10}), Contains("overlap < chunk_size"));
+}
+
+TEST_CASE("sequential chunks over a given order; the order must be a permutation") {
+  std::vector<image_t> order(130);
+  std::iota(order.begin(), order.end(), 0);
+  std::mt19937_64 rng(3);
+  std::shuffle(order.begin(), order.end(), rng);
+  const ChunkPlan plan = SequentialChunks(order, {50, 20});
+  // step 30: windows [0,50) [30,80) [60,110) [90,130) of the order
+  REQUIRE(plan.chunks.size() == 4);
+  REQUIRE(plan.chunks[1].members == std::vector<image_t>(order.begin() + 30, order.begin() + 80));
+  REQUIRE(plan.chunks[1].core_images == std::vector<image_t>(order.begin() + 30, order.begin() + 60));
+  REQUIRE(plan.chunks[3].core_images == std::vector<image_t>(order.begin() + 90, order.end()));
+  std::vector<image_t> with_duplicate = order;
+  with_duplicate[5] = with_duplicate[6];
+  REQUIRE_THROWS_WITH(SequentialChunks(with_duplicate, {50, 20}), Contains("not a permutation"));
+  REQUIRE_THROWS_WITH(SequentialChunks(std::vector<image_t>{0, 1, 7}, {2, 1}), Contains("not a permutation"));
+}
+
+TEST_CASE("similarity order walks a line from its end and jumps between separate groups") {
+  // Images on a line at x_i = i + 0.02 i^2 (spacing grows with i), under shuffled ids; each lists
+  // its 4 nearest by score -distance. The widest gap is at the top end, so the path starts there
+  // and must walk down the line one neighbour at a time.
+  const size_t n = 60;
+  std::vector<image_t> id_of(n);
+  std::iota(id_of.begin(), id_of.end(), 0);
+  std::mt19937_64 rng(11);
+  std::shuffle(id_of.begin(), id_of.end(), rng);
+  std::vector<double> x(n);
+  for (size_t i = 0; i < n; ++i) x[id_of[i]] = i + 0.02 * i * i;
+  const auto neighbours_of = [&](const std::vector<double>& positions, size_t k) {
+    std::vector<std::vector<ScoredImage>> lists(positions.size());
+    for (size_t a = 0; a < positions.size(); ++a) {
+      for (size_t b = 0; b < positions.size(); ++b) {
+        if (a != b) lists[a].push_back({static_cast<image_t>(b), -std::abs(positions[a] - positions[b])});
+      }
+      std::sort(lists[a].begin(), lists[a].end(),
+                [](const ScoredImage& p, const ScoredImage& q) { return p.score > q.score; });
+      lists[a].resize(k);
+    }
+    return lists;
+  };
+  const std::vector<image_t> order = SimilarityOrder(neighbours_of(x, 4));
+  REQUIRE(order.size() == n);
+  for (size_t i = 0; i < n; ++i) REQUIRE(order[i] == id_of[n - 1 - i]);
+
+  // Two groups far apart that no list links: every image once, each group contiguous.
+  std::vector<double> two(40);
+  for (size_t i = 0; i < 40; ++i) two[i] = i < 20 ? i * (1.0 + 0.01 * i) : 1000.0 + i;
+  const std::vector<image_t> jumped = SimilarityOrder(neighbours_of(two, 3));
+  REQUIRE(std::set<image_t>(jumped.begin(), jumped.end()).size() == 40);
+  size_t switches = 0;
+  for (size_t i = 1; i < jumped.size(); ++i) switches += (jumped[i] < 20) != (jumped[i - 1] < 20);
+  REQUIRE(switches == 1);
+  REQUIRE_THROWS_WITH(SimilarityOrder({{{5, 1.0}}}), Contains("lists image 5"));
+  REQUIRE_THROWS_WITH(SimilarityOrder({{{1, NAN}}, {}}), Contains("scores image 1"));
+  REQUIRE(ChunkingMethodFromName("similarity") == ChunkingMethod::kSimilarity);
+  REQUIRE_THROWS_WITH(ChunkingMethodFromName("random"), Contains("graph | sequential | similarity"));
 }

@@ -108,6 +108,19 @@ TEST_CASE("ablation topologies on the same chunks") {
   REQUIRE(AlignmentTopologyFromName("temporal_chain") == AlignmentTopology::kTemporalChain);
 }
 
+TEST_CASE("the chunk-order chain follows the plan's order, not the images' temporal order") {
+  // Plan order 0, 1, 2 over cores at image positions 6.5, 0.5 and 3.5; each pair shares an image.
+  const std::vector<Chunk> chunks = {{0, {6, 7}, {6, 7, 0}}, {1, {0, 1}, {0, 1, 3}}, {2, {3, 4}, {3, 4, 6}}};
+  const ChunkGraph graph(chunks, ProximityGraph(8));
+  REQUIRE(graph.edges().size() == 3);
+  const AlignmentForest temporal = BuildAlignmentForest(graph, AlignmentTopology::kTemporalChain);
+  REQUIRE(EdgePairs(graph, temporal.TreeEdges()) == std::set<std::pair<uint32_t, uint32_t>>{{1, 2}, {0, 2}});
+  const AlignmentForest ordered = BuildAlignmentForest(graph, AlignmentTopology::kChunkOrderChain);
+  REQUIRE(EdgePairs(graph, ordered.TreeEdges()) == std::set<std::pair<uint32_t, uint32_t>>{{0, 1}, {1, 2}});
+  REQUIRE(ordered.roots[0] == 1);
+  REQUIRE(AlignmentTopologyFromName("chunk_chain") == AlignmentTopology::kChunkOrderChain);
+}
+
 TEST_CASE("disconnected chunks form separate trees; bad chunks are rejected") {
   std::vector<Chunk> chunks = {{0, {0, 1}, {0, 1, 2}}, {1, {2, 3}, {2, 3}}, {2, {4, 5}, {4, 5}}};
   ProximityGraph proximity(6);

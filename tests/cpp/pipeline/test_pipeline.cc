@@ -2,6 +2,7 @@
 // end to end on the tiny synthetic survey with the simulated backbone: stage reuse, an inference
 // cancelled after two chunks and resumed (no chunk predicted twice, the same result as one
 // uninterrupted run), a subset of chunks, and the merge reporting missing chunks.
+#include <algorithm>
 #include <atomic>
 #include <fstream>
 #include <map>
@@ -420,4 +421,89 @@ TEST_CASE("the images a failed chunk leaves behind are rescued and merged") {
   plain.UseBackbones({&backbone});
   REQUIRE(plain.Infer().rescue_chunks.empty());
   REQUIRE(plain.Merge().reconstruction.NumImages() < 67);
+}
+
+TEST_CASE("baseline chunkings (sequential, similarity order) and the pose-graph refinement on tiny") {
+  const fs::path dataset = TinyDataset();
+  const std::vector<RegisteredImage> truth = [&] {
+    Pipeline probe(testing::FreshTempDir("pipeline_probe"), dataset, SimulatedOptions());
+    return SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1)).GroundTruth(probe.Images());
+  }();
+
+  SECTION("VGGT-Long style: windows over image order, chained, no graph and no features") {
+    PipelineOptions options = SimulatedOptions();
+    options.chunking.method = ChunkingMethod::kSequential;
+    options.chunking.overlap = 10;
+    options.merge.topology = AlignmentTopology::kChunkOrderChain;
+    options.backbone.rescue = false;
+    const fs::path ws = testing::FreshTempDir("pipeline_sequential");
+    Pipeline pipeline(ws, dataset, options);
+    pipeline.Run();
+    REQUIRE(pipeline.Graph().graph.NumEdges() == 0);
+    REQUIRE(pipeline.Graph().attempts.empty());
+    REQUIRE((!fs::exists(ws / "features") || fs::is_empty(ws / "features")));
+    const ChunkPlan& plan = pipeline.Plan();
+    REQUIRE(plan.chunks.size() == 4);  // windows of 26 every 16 images over 67
+    REQUIRE(plan.chunks[1].members.front() == 16);
+    REQUIRE(plan.chunks[1].members.size() == 26);
+    const MergeResult& merge = pipeline.Merge();
+    REQUIRE(merge.alignments.size() == 3);
+    for (const EdgeAlignment& alignment : merge.alignments) {
+      REQUIRE(std::max(alignment.child_chunk, alignment.parent_chunk) == std::min(alignment.child_chunk, alignment.parent_chunk) + 1);
+    }
+    const PoseEvaluation evaluation = EvaluatePoses(merge.reconstruction, truth);
+    REQUIRE(evaluation.coverage == 1.0);
+    REQUIRE(evaluation.ate_rmse < 2.0);
+    // The graph method's fingerprint differs: switching back rebuilds the graph.
+    PipelineOptions graph_options = options;
+    graph_options.chunking.method = ChunkingMethod::kGraph;
+    Pipeline switched(ws, dataset, graph_options);
+    REQUIRE(switched.Graph().graph.NumEdges() > 0);
+  }
+
+  SECTION("MERG3R style: windows over a similarity order of VLAD descriptors") {
+    PipelineOptions options = SimulatedOptions();
+    options.chunking.method = ChunkingMethod::kSimilarity;
+    options.chunking.overlap = 10;
+    options.merge.topology = AlignmentTopology::kChunkOrderChain;
+    options.backbone.rescue = false;
+    Pipeline pipeline(testing::FreshTempDir("pipeline_similarity"), dataset, options);
+    pipeline.Run();
+    REQUIRE(pipeline.Graph().graph.NumEdges() == 0);
+    const ChunkPlan& plan = pipeline.Plan();
+    REQUIRE(plan.chunks.size() == 4);
+    // The windows follow the similarity path, not image order.
+    bool reordered = false;
+    for (const Chunk& chunk : plan.chunks) {
+      reordered |= !std::is_sorted(chunk.members.begin(), chunk.members.end());
+    }
+    REQUIRE(reordered);
+    const PoseEvaluation evaluation = EvaluatePoses(pipeline.Merge().reconstruction, truth);
+    REQUIRE(evaluation.coverage == 1.0);
+    REQUIRE(evaluation.ate_rmse < 5.0);
+    options.retrieval.method = RetrievalMethod::kNone;
+    REQUIRE_THROWS_WITH(Pipeline(testing::FreshTempDir("pipeline_similarity_none"), dataset, options).Plan(),
+                        Catch::Contains("needs a global descriptor"));
+  }
+
+  SECTION("pose-graph refinement: loop edges aligned, cost reduced, recorded in merge.json") {
+    PipelineOptions options = SimulatedOptions();
+    options.merge.assembler.pose_graph.enabled = true;
+    const fs::path ws = PreparedWorkspace("pipeline_pose_graph");
+    Pipeline pipeline(ws, dataset, options);
+    pipeline.Run();
+    const MergeResult& merge = pipeline.Merge();
+    REQUIRE(merge.pose_graph.has_value());
+    REQUIRE_FALSE(merge.loop_alignments.empty());
+    REQUIRE(merge.pose_graph->edges > merge.alignments.size());
+    REQUIRE(merge.pose_graph->final_cost <= merge.pose_graph->initial_cost);
+    const PoseEvaluation evaluation = EvaluatePoses(merge.reconstruction, truth);
+    REQUIRE(evaluation.coverage == 1.0);
+    REQUIRE(evaluation.ate_rmse < 1.0);
+    Pipeline reopened = Pipeline::Open(ws);
+    const MergeResult& again = reopened.Merge();
+    REQUIRE(again.pose_graph.has_value());
+    REQUIRE(again.pose_graph->edges == merge.pose_graph->edges);
+    REQUIRE(again.loop_alignments.size() == merge.loop_alignments.size());
+  }
 }

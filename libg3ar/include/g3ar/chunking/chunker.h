@@ -3,8 +3,10 @@
 // budget stay whole; components without usable adjacency (all weights zero, or METIS failing) are
 // split sequentially in image order. Each partition then grows by its highest-proximity outside
 // neighbours (max w_ij to the partition) into the chunk C_k of at most b_c images.
-// A sequential chunker (fixed size and overlap along image order, as VGGT-Long chunks a
-// sequence) is provided for comparison.
+// Two baseline chunkings are provided for comparison (the paper's controlled comparison, same
+// chunk budget): sequential windows over image order, as VGGT-Long chunks a sequence, and
+// windows over a similarity order (a greedy Hamiltonian path through the images by
+// global-descriptor similarity), as MERG3R orders an unordered collection.
 #pragma once
 
 #include <filesystem>
@@ -13,6 +15,7 @@
 
 #include "g3ar/chunking/chunk.h"
 #include "g3ar/graph/proximity_graph.h"
+#include "g3ar/retrieval/retriever.h"
 
 namespace g3ar {
 
@@ -70,5 +73,24 @@ struct SequentialChunkerOptions {
 // are [k s, k s + chunk_size) with s = chunk_size - overlap, its core [k s, (k + 1) s) (the last
 // chunk's core runs to the end).
 ChunkPlan SequentialChunks(size_t num_images, const SequentialChunkerOptions& options = {});
+// The same windows over a given order of the images (a permutation of 0..n-1).
+ChunkPlan SequentialChunks(const std::vector<image_t>& order, const SequentialChunkerOptions& options = {});
+
+// A greedy Hamiltonian path through `neighbours.size()` images by similarity: `neighbours[i]`
+// holds image i's retrieved images, best first (Retriever::Retrieve; the lists are made
+// symmetric). The path starts at the image whose best similarity is lowest (an end of the
+// collection), steps to the most similar unvisited image of the current one, and when all of
+// those are visited jumps to the unvisited image most similar to any visited one (the lowest id
+// when none is linked). Ties go to the lower id, so the order is deterministic.
+std::vector<image_t> SimilarityOrder(const std::vector<std::vector<ScoredImage>>& neighbours);
+
+// How the pipeline forms chunks: G3AR's graph chunking, or one of the baselines above.
+enum class ChunkingMethod : uint8_t {
+  kGraph = 0,       // METIS over the verified proximity graph (Chunker)
+  kSequential = 1,  // VGGT-Long style: windows over image order
+  kSimilarity = 2,  // MERG3R style: windows over SimilarityOrder of global descriptors
+};
+const char* ChunkingMethodName(ChunkingMethod method);
+ChunkingMethod ChunkingMethodFromName(const std::string& name);
 
 }  // namespace g3ar

@@ -7,6 +7,7 @@
 // dropped silently.
 #pragma once
 
+#include <array>
 #include <functional>
 
 #include <optional>
@@ -18,6 +19,7 @@
 #include "g3ar/core/reconstruction.h"
 #include "g3ar/core/sim3.h"
 #include "g3ar/merge/chunk_graph.h"
+#include "g3ar/merge/pose_graph.h"
 #include "g3ar/merge/sim3_solver.h"
 
 namespace g3ar {
@@ -39,6 +41,9 @@ struct ChunkAssemblerOptions {
   double min_point_confidence = 0.0;
   // Threads for the per-edge Sim(3) solves (<= 0: all cores).
   int num_threads = -1;
+  // Optional global refinement after the tree composition (an ablation; off by default): the
+  // tree's alignments plus every other adjacent chunk pair's (loop edges) in a Sim(3) pose graph.
+  PoseGraphOptions pose_graph;
   void Check() const;
 };
 
@@ -78,6 +83,9 @@ struct AssemblyResult {
   std::vector<std::pair<chunk_t, std::string>> rejected_predictions;
   std::vector<image_t> unplaced_images;    // member images no available chunk registered
   size_t images_from_fallback_chunk = 0;   // placed by a chunk other than their core chunk
+  // Loop edges' alignments (pose-graph refinement only) and what the refinement did.
+  std::vector<EdgeAlignment> loop_alignments;
+  std::optional<PoseGraphSummary> pose_graph;
 
   size_t NumFailedAlignments() const;
 };
@@ -107,11 +115,21 @@ class ChunkAssembler {
   // Step 1: the Sim(3) of each forest edge (parallel over edges).
   std::vector<EdgeAlignment> AlignEdges(const ChunkGraph& graph, const AlignmentForest& forest,
                                         const std::vector<ChunkPrediction>& predictions) const;
-  // Steps 2-3 on given alignments (one per forest edge, as AlignEdges returns them).
+  // Steps 2-3 on given alignments (one per forest edge, as AlignEdges returns them). With
+  // options().pose_graph.enabled, `loop_alignments` (other chunk-graph edges, LoopEdges) that
+  // aligned join the tree's in a pose graph that refines the chunks' poses before the cameras.
   AssemblyResult Compose(const std::vector<Chunk>& chunks, const ChunkGraph& graph,
                          const AlignmentForest& forest,
                          const std::vector<ChunkPrediction>& predictions,
-                         std::vector<EdgeAlignment> alignments) const;
+                         std::vector<EdgeAlignment> alignments,
+                         std::vector<EdgeAlignment> loop_alignments = {}) const;
+  // The chunk-graph edges outside the forest whose chunks are in the same tree (the pose graph's
+  // loop edges), in index order.
+  static std::vector<uint32_t> LoopEdges(const ChunkGraph& graph, const AlignmentForest& forest);
+
+  // The loop edges' Sim(3)s (LoopEdges), each from chunk_index2 to chunk_index1.
+  std::vector<EdgeAlignment> AlignLoopEdges(const ChunkGraph& graph, const AlignmentForest& forest,
+                                            const std::vector<ChunkPrediction>& predictions) const;
 
   // Shared-image correspondences between two predictions (empty when none are usable).
   ChunkCorrespondences FindCorrespondences(const ChunkPrediction& child,
@@ -135,6 +153,13 @@ class ChunkAssembler {
                     const Sim3d& world_from_chunk, int stride, const SparseColor& sparse_color = {}) const;
 
  private:
+  // Aligns (parent index, child index, chunk-graph edge) triples, in parallel.
+  std::vector<EdgeAlignment> AlignIndexedEdges(const ChunkGraph& graph,
+                                               const std::vector<std::array<uint32_t, 3>>& edges,
+                                               const std::vector<ChunkPrediction>& predictions) const;
+  void RefineChunkPoses(const ChunkGraph& graph, const std::vector<EdgeAlignment>& tree_alignments,
+                        std::vector<EdgeAlignment> loop_alignments,
+                        const std::vector<const ChunkPrediction*>& prediction_of, AssemblyResult* result) const;
   ChunkAssemblerOptions options_;
 };
 

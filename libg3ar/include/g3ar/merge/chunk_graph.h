@@ -2,7 +2,8 @@
 // member sets share images O_kl; eta_kl = |O_kl| * max w_ij over proximity edges between the core
 // partitions P_k and P_l (0 when none). Alignment topologies pick which adjacent pairs get a
 // Sim(3): G3AR's maximum spanning tree, and the two ablations of the paper (temporal chain,
-// similarity Hamiltonian path) on the same chunks.
+// similarity Hamiltonian path) on the same chunks, and the chain along the plan's chunk order that
+// sequence-window baselines use.
 #pragma once
 
 #include <string>
@@ -49,6 +50,9 @@ enum class AlignmentTopology {
   kMaximumSpanningTree,  // G3AR: maximum spanning tree of eta, per component
   kTemporalChain,        // VGGT-Long style: each chunk aligned to its temporal predecessor
   kSimilarityPath,       // MERG3R style: greedy Hamiltonian path by eta
+  // Each chunk aligned to the latest earlier chunk of the plan it overlaps: the chain of windows
+  // over a sequence (sequential chunks over image order, or over a similarity order).
+  kChunkOrderChain,
 };
 const char* AlignmentTopologyName(AlignmentTopology topology);
 AlignmentTopology AlignmentTopologyFromName(const std::string& name);

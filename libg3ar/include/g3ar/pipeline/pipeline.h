@@ -82,6 +82,9 @@ struct InferenceSummary {
 struct MergeResult {
   Reconstruction reconstruction;
   std::vector<EdgeAlignment> alignments;  // one per spanning-forest edge
+  // merge.assembler.pose_graph.enabled: the loop edges' alignments and the refinement's summary.
+  std::vector<EdgeAlignment> loop_alignments;
+  std::optional<PoseGraphSummary> pose_graph;
   std::vector<chunk_t> reference_chunks;  // per component
   std::vector<chunk_t> missing_chunks;    // planned chunks without a usable prediction
   std::vector<std::pair<chunk_t, std::string>> rejected_predictions;
@@ -184,6 +187,8 @@ class Pipeline {
   void RecordStage(Stage stage, bool reused, double seconds);
   std::string InferFingerprint();
   std::vector<std::unique_ptr<Backbone>> MakeBackbones(size_t count);
+  // retrieval.method's retriever over the workspace's feature store (nullptr for 'none').
+  std::unique_ptr<Retriever> MakeRetriever();
   // The rescue chunks recorded for `fingerprint` (predictions/rescue.json), if any.
   std::optional<std::vector<Chunk>> RescueChunks(const std::string& fingerprint) const;
 

@@ -36,6 +36,19 @@ struct RetrievalStageOptions {
   void Check() const;
 };
 
+// The chunk stage: G3AR's graph chunker (ChunkerOptions: b_p, b_c), or a baseline of the paper's
+// controlled comparison with the same chunk budget: `sequential` (VGGT-Long: windows of
+// chunk_budget images over image order, `overlap` shared) or `similarity` (MERG3R: the same
+// windows over a greedy Hamiltonian path by global-descriptor similarity; the descriptor is
+// retrieval.method's, its `similarity_neighbours` nearest per image). The baselines need no
+// proximity graph: the graph stage then extracts and verifies nothing.
+struct ChunkingStageOptions : ChunkerOptions {
+  ChunkingMethod method = ChunkingMethod::kGraph;
+  int overlap = 35;
+  int similarity_neighbours = 30;
+  void Check() const;
+};
+
 struct BackboneStageOptions {
   // Which backbone predicts the chunks:
   //   classical                chunk-local incremental SfM on the CPU (no weights)
@@ -82,7 +95,7 @@ struct PipelineOptions {
   SiftMatcherOptions features;
   RetrievalStageOptions retrieval;
   GraphBuilderOptions graph;
-  ChunkerOptions chunking;
+  ChunkingStageOptions chunking;
   BackboneStageOptions backbone;
   MergeStageOptions merge;
   int num_threads = -1;  // CPU threads of the feature, graph and merge stages (-1: all cores)
