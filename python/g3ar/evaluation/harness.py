@@ -1,0 +1,246 @@
+"""The three suites (synthetic, scaling, real) and their result rows."""
+import json
+import os
+import platform
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Dict, List, Optional
+
+import numpy as np
+
+from .colmap import run_colmap
+from .runner import pipeline_options, run_g3ar
+from .scenes import camera_centres, nested_subset, synthetic_dataset
+from .variants import BY_KEY, VARIANTS
+
+
+@dataclass
+class Settings:
+    quick: bool
+    work: Path          # workspaces and rendered datasets
+    results: Path       # tables, plots and raw rows
+    shared_data: Path   # ../shared/data
+    threads: Optional[int] = None
+    keep_workspaces: bool = False
+    log: object = print
+
+
+# (scene, backbone, groups) per mode. The quick cases shrink the chunk budget so that the 67-image
+# tiny survey still has several chunks; the full cases use the paper's 75 / 95 / 35.
+QUICK_BUDGET = {"chunking": {"partition_budget": 18, "chunk_budget": 26, "overlap": 10}}
+ALL_GROUPS = ("comparison", "topology", "global", "candidates", "temporal_order")
+SYNTHETIC_CASES = {
+    True: [("tiny", "simulated:pi3", ALL_GROUPS), ("tiny", "classical", ("comparison", "topology", "global"))],
+    False: [("small", "simulated:pi3", ALL_GROUPS), ("small", "classical", ALL_GROUPS),
+            ("city", "simulated:pi3", ("comparison", "topology", "global")),
+            ("large", "simulated:pi3", ("comparison",))],
+}
+SCALING = {True: ("tiny", [20, 40, 67]), False: ("large", [500, 1000, 2000, 5000])}
+REAL = {True: "brighton_beach", False: "odm_seneca"}
+
+
+def _save_rows(path: Path, rows: List[Dict], replace: Dict) -> List[Dict]:
+    """Rows of `path`, with those matching every key of `replace` swapped for `rows`."""
+    existing = json.loads(path.read_text()) if path.exists() else []
+    kept = [row for row in existing if any(row.get(k) != v for k, v in replace.items())]
+    merged = kept + rows
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(merged, indent=1, default=float))
+    return merged
+
+
+def _row_from_run(run, **labels) -> Dict:
+    metrics = run.metrics or {}
+    ate = metrics.get("ate", {})
+    row = dict(labels)
+    row.update({
+        "ok": run.ok, "error": run.error, "images": run.images, "registered": run.registered,
+        "coverage": metrics.get("coverage", run.registered / run.images if run.images else 0.0),
+        "components": run.components, "chunks": run.chunks, "registered_partitions": run.largest_component_chunks,
+        "ate_rmse": ate.get("rmse"), "ate_mean": ate.get("mean"), "ate_median": ate.get("median"),
+        "ate_relative": metrics.get("ate_relative"), "rotation_error_deg": metrics.get("rotation_error_deg", {}).get("mean"),
+        "chamfer_l1": metrics.get("chamfer", {}).get("chamfer_l1"), "extent": metrics.get("extent"),
+        "stage_seconds": run.stage_seconds, "stage_reused": run.stage_reused, "total_seconds": run.total_seconds,
+        "wall_seconds": run.wall_seconds, "peak_rss_gib": run.peak_rss_bytes / 2**30,
+        "graph_edges": run.graph_edges, "pairs_verified": run.pairs_verified, "pose_graph": run.pose_graph,
+        "failed_alignments": run.failed_alignments,
+    })
+    return row
+
+
+def _drop_bulk(workspace: Path) -> None:
+    for name in ("predictions", "features", "exports"):
+        shutil.rmtree(workspace / name, ignore_errors=True)
+
+
+def run_synthetic(settings: Settings, only_scenes=None) -> List[Dict]:
+    rows_path = settings.results / "synthetic.json"
+    rows = []
+    for scene, backbone, groups in SYNTHETIC_CASES[settings.quick]:
+        if only_scenes and scene not in only_scenes:
+            continue
+        dataset = synthetic_dataset(scene, settings.work / "data", log=settings.log)
+        case = f"{scene} / {backbone}"
+        folder = settings.work / "synthetic" / f"{scene}-{backbone.replace(':', '-')}"
+        variants = [v for v in VARIANTS if set(v.groups) & set(groups)]
+        needed_by = {v.shares for v in variants if v.shares}
+        case_rows = []
+        for variant in variants:
+            settings.log(f"[synthetic] {case}: {variant.name}")
+            options = pipeline_options("paper", backbone, variant.overrides, QUICK_BUDGET if settings.quick else None)
+            shares = folder / variant.shares if variant.shares else None
+            run = run_g3ar(dataset, folder / variant.key, options, gt=dataset / "gt", shares=shares,
+                           threads=settings.threads, log=settings.log)
+            row = _row_from_run(run, suite="synthetic", case=case, scene=scene, backbone=backbone,
+                                variant=variant.name, key=variant.key,
+                                groups=[g for g in variant.groups if g in groups], note=variant.note,
+                                budget=options["chunking"])
+            case_rows.append(row)
+            settings.log(f"  {_brief(row)}")
+            if not settings.keep_workspaces and variant.key not in needed_by:
+                _drop_bulk(folder / variant.key)
+        if not settings.keep_workspaces:
+            for key in needed_by:
+                _drop_bulk(folder / key)
+        rows = _save_rows(rows_path, case_rows, {"case": case})
+    return rows
+
+
+def _brief(row: Dict) -> str:
+    if not row["ok"]:
+        return f"FAILED: {row['error']}"
+    ate = "-" if row["ate_rmse"] is None else f"{row['ate_rmse']:.3f}"
+    return (f"{row['registered']}/{row['images']} registered, {row['registered_partitions']}/{row['chunks']} partitions, "
+            f"ATE {ate}, {row['total_seconds']:.1f} s, peak {row['peak_rss_gib']:.2f} GiB")
+
+
+def run_scaling(settings: Settings) -> List[Dict]:
+    scene, sizes = SCALING[settings.quick]
+    source = synthetic_dataset(scene, settings.work / "data", log=settings.log)
+    rows = []
+    for count in sizes:
+        settings.log(f"[scaling] {count} images of '{scene}'")
+        dataset = nested_subset(source, count, settings.work / "data" / f"{scene}-{count}")
+        options = pipeline_options("fast", "simulated:pi3", {}, QUICK_BUDGET if settings.quick else None)
+        workspace = settings.work / "scaling" / f"{scene}-{count}"
+        run = run_g3ar(dataset, workspace, options, gt=dataset / "gt", threads=settings.threads, log=settings.log)
+        row = _row_from_run(run, suite="scaling", scene=scene, backbone="simulated:pi3", preset="fast", count=count)
+        settings.log(f"  {_brief(row)}")
+        rows.append(row)
+        if not settings.keep_workspaces:
+            _drop_bulk(workspace)
+    return _save_rows(settings.results / "scaling.json", rows, {"scene": scene})
+
+
+def growth_exponent(counts, seconds) -> Optional[float]:
+    """Slope of log(seconds) against log(count), least squares."""
+    points = [(c, s) for c, s in zip(counts, seconds) if c > 0 and s and s > 0]
+    if len(points) < 2:
+        return None
+    x, y = np.log([p[0] for p in points]), np.log([p[1] for p in points])
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def align_centres(estimate: Dict[str, np.ndarray], reference: Dict[str, np.ndarray]) -> Dict:
+    """ATE of `estimate`'s camera centres against `reference`'s after a least-squares Sim(3)
+    (Umeyama, equal weights) over the images both hold."""
+    from .. import _core
+
+    names = sorted(set(estimate) & set(reference))
+    if len(names) < 3:
+        return {"matched": len(names)}
+    source = np.array([estimate[n] for n in names], dtype=float)
+    target = np.array([reference[n] for n in names], dtype=float)
+    sim3 = _core.solve_sim3_closed_form(source, target)
+    rotation = np.asarray(sim3.rotation)
+    aligned = sim3.scale * source @ rotation.T + np.asarray(sim3.translation)
+    errors = np.linalg.norm(aligned - target, axis=1)
+    extent = float(np.linalg.norm(target.max(axis=0) - target.min(axis=0)))
+    return {"matched": len(names), "rmse": float(np.sqrt(np.mean(errors ** 2))), "mean": float(errors.mean()),
+            "median": float(np.median(errors)), "max": float(errors.max()), "extent": extent}
+
+
+def _gps_centres(dataset: Path) -> Dict[str, np.ndarray]:
+    path = dataset / "colmap_reference" / "gps_enu_reference.txt"
+    centres = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            fields = line.split()
+            if len(fields) == 4 and not line.startswith("#"):
+                centres[fields[0]] = np.array(list(map(float, fields[1:])))
+    return centres
+
+
+def run_real(settings: Settings) -> List[Dict]:
+    name = REAL[settings.quick]
+    dataset = settings.shared_data / name
+    if not (dataset / "images").is_dir():
+        raise FileNotFoundError(f"real data set {dataset} is missing (see ../shared/data/README.md)")
+    folder = settings.work / "real" / name
+    settings.log(f"[real] {name}: g3ar with the classical backbone")
+    options = pipeline_options("paper", "classical", {})
+    run = run_g3ar(dataset, folder / "g3ar", options, gt=dataset / "colmap_reference", threads=settings.threads,
+                   log=settings.log)
+    g3ar_row = _row_from_run(run, suite="real", dataset=name, method="g3ar (classical backbone)", matching="graph",
+                             mapper="g3ar")
+    settings.log(f"  {_brief(g3ar_row)}")
+    g3ar_centres = {}
+    if run.ok:
+        _export_colmap_text(folder / "g3ar", folder / "g3ar_colmap")
+        g3ar_centres = camera_centres(folder / "g3ar_colmap" / "images.txt")
+    gps = _gps_centres(dataset)
+    reference = camera_centres(dataset / "colmap_reference" / "images.txt")
+    g3ar_row["ate_vs_gps"] = align_centres(g3ar_centres, gps)
+    g3ar_row["ate_vs_reference"] = align_centres(g3ar_centres, reference)
+    rows = [g3ar_row]
+    settings.log(f"[real] {name}: COLMAP (pycolmap) incremental and global, spatial and sequential matching")
+    colmap_runs = run_colmap(dataset, folder / "colmap", threads=settings.threads or -1, log=settings.log)
+    for colmap in colmap_runs:
+        centres = {k: np.asarray(v) for k, v in colmap.centres.items()}
+        row = {"suite": "real", "dataset": name, "method": f"COLMAP {colmap.mapper}", "matching": colmap.matching,
+               "mapper": colmap.mapper, "ok": colmap.ok, "error": colmap.error, "images": g3ar_row["images"],
+               "registered": colmap.registered, "models": colmap.models, "stage_seconds": colmap.seconds,
+               "total_seconds": colmap.total_seconds,
+               "ate_vs_gps": align_centres(centres, gps), "ate_vs_reference": align_centres(centres, reference),
+               "g3ar_ate_vs_this": align_centres(g3ar_centres, centres),
+               "runtime_ratio": colmap.total_seconds / g3ar_row["total_seconds"] if g3ar_row["total_seconds"] else None}
+        rows.append(row)
+        settings.log(f"  {colmap.matching} / {colmap.mapper}: {colmap.registered} registered, "
+                     f"{colmap.total_seconds:.1f} s" + (f" (failed: {colmap.error})" if not colmap.ok else ""))
+    if not settings.keep_workspaces:
+        _drop_bulk(folder / "g3ar")
+        for database in (folder / "colmap").glob("*.db"):
+            database.unlink()
+    return _save_rows(settings.results / "real.json", rows, {"dataset": name})
+
+
+def _export_colmap_text(workspace: Path, out: Path) -> None:
+    import subprocess
+    import sys
+
+    command = [os.environ["G3AR_BIN"]] if os.environ.get("G3AR_BIN") else [sys.executable, "-m", "g3ar"]
+    subprocess.run(command + ["export", str(workspace), "--format", "colmap-text", "--out", str(out), "--quiet"],
+                   check=True, capture_output=True)
+
+
+def machine_description() -> Dict:
+    cpu = platform.processor() or ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    memory = 0
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemTotal"):
+                memory = int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "memory_gib": round(memory / 2**30, 1),
+            "system": f"{platform.system()} {platform.release()}", "python": platform.python_version(),
+            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
