@@ -81,6 +81,7 @@ void BindPipeline(py::module_& m) {
       .def_readwrite("simulated_seed", &BackboneStageOptions::simulated_seed)
       .def_readwrite("rescue", &BackboneStageOptions::rescue)
       .def_readwrite("rescue_anchors", &BackboneStageOptions::rescue_anchors)
+      .def_readwrite("rescue_min_component", &BackboneStageOptions::rescue_min_component)
       .def("check", &BackboneStageOptions::Check);
   MakeDataclass(backbone);
   py::class_<MergeStageOptions> merge(m, "MergeStageOptions");

@@ -83,6 +83,18 @@ void BinaryReader::Take(void* out, size_t size, const char* field) {
   offset_ += size;
 }
 
+void WriteTextFile(const fs::path& path, const std::string& text) {
+  if (path.has_parent_path()) fs::create_directories(path.parent_path());
+  const fs::path temporary = path.string() + ".tmp";
+  {
+    std::ofstream stream(temporary, std::ios::binary | std::ios::trunc);
+    if (!stream) G3AR_THROW_RUNTIME("cannot open {} for writing", temporary.string());
+    stream << text;
+    if (!stream) G3AR_THROW_RUNTIME("writing {} failed (disk full?)", temporary.string());
+  }
+  fs::rename(temporary, path);
+}
+
 void WriteBinaryFile(const fs::path& path, const char* magic, uint32_t version,
                      const std::string& payload) {
   G3AR_CHECK_ARG(std::strlen(magic) == kMagicSize, "binary magic must be 8 characters");

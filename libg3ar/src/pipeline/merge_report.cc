@@ -4,6 +4,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "g3ar/core/binary_io.h"
 #include "g3ar/core/error.h"
 
 namespace g3ar {
@@ -125,9 +126,7 @@ void WriteMergeReport(const std::filesystem::path& path, const MergeResult& merg
                                {"rejected_predictions", rejected},
                                {"unplaced_images", merge.unplaced_images},
                                {"georeference", georeference}};
-  std::ofstream out(path);
-  out << json.dump(2) << "\n";
-  if (!out) G3AR_THROW_RUNTIME("writing {} failed", path.string());
+  WriteTextFile(path, json.dump(2) + "\n");
 }
 
 void ReadMergeReport(const std::filesystem::path& path, MergeResult* merge) {

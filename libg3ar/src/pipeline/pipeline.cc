@@ -16,6 +16,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "g3ar/backbone/classical_backbone.h"
+#include "g3ar/core/binary_io.h"
 #include "g3ar/core/enum_names.h"
 #include "g3ar/core/error.h"
 #include "g3ar/core/geodesy.h"
@@ -267,7 +268,7 @@ Pipeline::Pipeline(fs::path workspace, fs::path dataset, PipelineOptions options
   nlohmann::json settings = {{"format", kFormatVersion},
                              {"dataset", dataset_.string()},
                              {"options", nlohmann::json::parse(options_.ToJson())}};
-  std::ofstream(workspace_.SettingsPath()) << settings.dump(2) << "\n";
+  WriteTextFile(workspace_.SettingsPath(), settings.dump(2) + "\n");
 }
 
 Pipeline Pipeline::Open(fs::path workspace) {
@@ -576,7 +577,7 @@ void WriteRescuePlan(const fs::path& path, const std::string& fingerprint, const
     list.push_back({{"chunk", chunk.chunk_id}, {"core_images", chunk.core_images}, {"members", chunk.members}});
   }
   fs::create_directories(path.parent_path());
-  std::ofstream(path) << nlohmann::json({{"fingerprint", fingerprint}, {"chunks", list}}).dump(2) << "\n";
+  WriteTextFile(path, nlohmann::json({{"fingerprint", fingerprint}, {"chunks", list}}).dump(2) + "\n");
 }
 
 }  // namespace
@@ -692,6 +693,24 @@ InferenceSummary Pipeline::Infer(const std::vector<chunk_t>& chunk_ids) {
           if (image < registered.size()) registered[image] = 1;
         }
       }
+      // Images stranded in a graph component too small to align with anything are lost too.
+      std::map<uint32_t, size_t> component_size;
+      for (size_t k = 0; k < plan.chunks.size(); ++k) component_size[plan.stats[k].component] += plan.chunks[k].core_images.size();
+      size_t largest = 0;
+      for (const auto& [component, size] : component_size) largest = std::max(largest, size);
+      const size_t min_component = static_cast<size_t>(options_.backbone.rescue_min_component);
+      size_t stranded = 0;
+      for (size_t k = 0; k < plan.chunks.size(); ++k) {
+        if (largest < min_component || component_size[plan.stats[k].component] >= min_component) continue;
+        for (image_t image : plan.chunks[k].core_images) {
+          stranded += registered[image];
+          registered[image] = 0;
+        }
+      }
+      if (stranded > 0) {
+        LogInfo("infer: {} images are alone in proximity-graph components of fewer than {} images", stranded,
+                min_component);
+      }
       rescue = PlanRescueChunks(images, Graph(), registered, options_.backbone.rescue_anchors,
                                 options_.chunking.chunk_budget, static_cast<chunk_t>(plan.chunks.size()));
       WriteRescuePlan(workspace_.RescuePlanPath(), fingerprint, *rescue);
@@ -766,7 +785,7 @@ const MergeResult& Pipeline::Merge() {
     // The planned chunks and the rescue chunks; a rescued image's core moves to its rescue chunk
     // (so its pose comes from there, the planned chunk having not registered it).
     std::vector<Chunk> chunks = plan.chunks;
-    const size_t num_planned = chunks.size();
+    size_t num_planned = chunks.size();
     {
       std::vector<int> core_of(images.NumImages(), -1);
       for (const Chunk& chunk : chunks) {
@@ -777,9 +796,14 @@ const MergeResult& Pipeline::Merge() {
         if (!available.count(rescue.chunk_id)) continue;
         std::vector<image_t> core;
         for (image_t image : rescue.core_images) {
-          std::vector<image_t>& planned_core = chunks[core_of[image]].core_images;
-          if (planned_core.size() <= 1) continue;  // a chunk keeps at least one core image
-          planned_core.erase(std::find(planned_core.begin(), planned_core.end(), image));
+          const int owner = core_of[image];
+          std::vector<image_t>& owner_core = chunks[owner].core_images;
+          // A chunk keeps at least one core image, except a predicted planned chunk (an image
+          // stranded alone in its own chunk), which is then left out of the merge; a planned
+          // chunk without a prediction stays, to be reported as missing.
+          const bool predicted_plan = static_cast<size_t>(owner) < num_planned && available.count(chunks[owner].chunk_id);
+          if (owner_core.size() <= 1 && !predicted_plan) continue;
+          owner_core.erase(std::find(owner_core.begin(), owner_core.end(), image));
           core.push_back(image);
         }
         if (core.empty()) continue;
@@ -788,6 +812,22 @@ const MergeResult& Pipeline::Merge() {
         merge.rescue_chunks.push_back(rescue.chunk_id);
         chunks.push_back(std::move(rescue));
       }
+    }
+    // Planned chunks whose every core image moved to a rescue chunk take no part in the merge.
+    std::set<chunk_t> superseded;
+    {
+      std::vector<Chunk> kept;
+      size_t kept_planned = 0;
+      for (size_t k = 0; k < chunks.size(); ++k) {
+        if (chunks[k].core_images.empty()) {
+          superseded.insert(chunks[k].chunk_id);
+          continue;
+        }
+        kept_planned += k < num_planned;
+        kept.push_back(std::move(chunks[k]));
+      }
+      chunks = std::move(kept);
+      num_planned = kept_planned;
     }
     std::map<chunk_t, size_t> index_of;
     for (size_t k = 0; k < chunks.size(); ++k) index_of[chunks[k].chunk_id] = k;
@@ -828,6 +868,10 @@ const MergeResult& Pipeline::Merge() {
     {
       ProgressReporter progress("read predictions", present.size());
       for (chunk_t id : present) {
+        if (superseded.count(id)) {
+          progress.Advance();
+          continue;
+        }
         try {
           ChunkPrediction prediction = ChunkPrediction::Load(workspace_.PredictionPath(id));
           G3AR_CHECK_ARG(prediction.chunk_id == id, "the file holds chunk {}", prediction.chunk_id);
@@ -1033,7 +1077,7 @@ EvaluationResult Pipeline::Evaluate(const fs::path& gt_folder) {
   json["ate_relative"] = result.ate_relative;
   json["reference_unmatched"] = result.reference_unmatched;
   fs::create_directories(workspace_.EvalFolder());
-  std::ofstream(workspace_.EvalFolder() / "metrics.json") << json.dump(2) << "\n";
+  WriteTextFile(workspace_.EvalFolder() / "metrics.json", json.dump(2) + "\n");
   return result;
 }
 
@@ -1068,7 +1112,7 @@ std::string Pipeline::WriteSummary() const {
     json["failed_alignments"] = failed;
   }
   const std::string text = json.dump(2);
-  std::ofstream(workspace_.SummaryPath()) << text << "\n";
+  WriteTextFile(workspace_.SummaryPath(), text + "\n");
   return text;
 }
 

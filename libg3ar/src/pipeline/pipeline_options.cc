@@ -75,7 +75,7 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ClassicalBackboneOptions, mapper
                                                 bridge_pairs_per_image, verification, confidence_error_px)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ChunkSchedulerOptions, max_attempts)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(BackboneStageOptions, spec, num_workers, device, classical, scheduler,
-                                                simulated_seed, rescue, rescue_anchors)
+                                                simulated_seed, rescue, rescue_anchors, rescue_min_component)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(Sim3SolverOptions, kernel, delta, max_iterations, tolerance,
                                                 confidence_threshold_ratio, estimate_scale)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(PoseGraphOptions, enabled, max_iterations, huber, rotation_weight,
@@ -141,6 +141,8 @@ void BackboneStageOptions::Check() const {
   G3AR_CHECK_ARG(num_workers == -1 || num_workers >= 1, "backbone.num_workers must be -1 or >= 1, got {}",
                  num_workers);
   G3AR_CHECK_ARG(rescue_anchors >= 1, "backbone.rescue_anchors must be >= 1, got {}", rescue_anchors);
+  G3AR_CHECK_ARG(rescue_min_component >= 1, "backbone.rescue_min_component must be >= 1, got {}",
+                 rescue_min_component);
   classical.Check();
   scheduler.Check();
 }
@@ -256,6 +258,7 @@ std::string StageOptionsJson(const PipelineOptions& options, Stage stage) {
     case Stage::kInfer: {
       const BackboneStageOptions& backbone = options.backbone;
       json = {{"spec", backbone.spec}, {"rescue", backbone.rescue}, {"rescue_anchors", backbone.rescue_anchors}};
+      if (backbone.rescue_min_component != 1) json["rescue_min_component"] = backbone.rescue_min_component;
       if (backbone.Kind() == "classical") json["classical"] = backbone.classical;
       if (backbone.Kind() == "simulated") json["simulated_seed"] = backbone.simulated_seed;
       if (backbone.Kind() == "torchscript") json["device"] = backbone.device;  // precision may differ

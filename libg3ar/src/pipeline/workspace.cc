@@ -13,6 +13,7 @@
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
+#include "g3ar/core/binary_io.h"
 #include "g3ar/core/enum_names.h"
 #include "g3ar/core/error.h"
 #include "g3ar/core/image_collection.h"
@@ -35,16 +36,7 @@ std::optional<nlohmann::json> ReadJsonFile(const fs::path& path) {
 }
 
 // Written next to the target and renamed over it: a crash never leaves half a file.
-void WriteJsonFile(const fs::path& path, const nlohmann::json& json) {
-  fs::create_directories(path.parent_path());
-  const fs::path partial = path.string() + ".partial";
-  {
-    std::ofstream out(partial);
-    out << json.dump(2) << "\n";
-    if (!out) G3AR_THROW_RUNTIME("writing {} failed", partial.string());
-  }
-  fs::rename(partial, path);
-}
+void WriteJsonFile(const fs::path& path, const nlohmann::json& json) { WriteTextFile(path, json.dump(2) + "\n"); }
 
 std::string HostName() {
   std::array<char, 256> name{};

@@ -423,6 +423,51 @@ TEST_CASE("the images a failed chunk leaves behind are rescued and merged") {
   REQUIRE(plain.Merge().reconstruction.NumImages() < 67);
 }
 
+TEST_CASE("an image alone in its graph component is rescued into the main component") {
+  // The prepared graph with every edge and pair attempt of image 5 removed: the chunker gives it a
+  // chunk of its own, which the simulated backbone predicts in a frame aligned to nothing.
+  const fs::path ws = PreparedWorkspace("pipeline_stranded");
+  {
+    GraphBuildResult graph = LoadGraphBuildResult(ws / "graph");
+    GraphBuildResult cut;
+    cut.graph = ProximityGraph(graph.graph.NumImages());
+    for (const ProximityEdge& edge : graph.graph.edges()) {
+      if (edge.image_id1 != 5 && edge.image_id2 != 5) cut.graph.AddEdge(edge);
+    }
+    for (const PairAttempt& attempt : graph.attempts) {
+      if (attempt.image_id1 != 5 && attempt.image_id2 != 5) cut.attempts.push_back(attempt);
+    }
+    cut.inlier_matches = graph.inlier_matches;
+    cut.stats = graph.stats;
+    SaveGraphBuildResult(cut, ws / "graph");  // the stage record (fingerprint) stays: it is reused
+    Workspace(ws).ForgetRecord(Stage::kChunks);
+  }
+  Pipeline pipeline(ws, TinyDataset(), SimulatedOptions());
+  const ChunkPlan& plan = pipeline.Plan();
+  const auto alone = std::find_if(plan.chunks.begin(), plan.chunks.end(),
+                                  [](const Chunk& chunk) { return chunk.core_images == std::vector<image_t>{5}; });
+  REQUIRE(alone != plan.chunks.end());
+  const InferenceSummary summary = pipeline.Infer();
+  REQUIRE(summary.rescue_images == 1);
+  const MergeResult& merge = pipeline.Merge();
+  REQUIRE(merge.rescue_chunks.size() == 1);
+  REQUIRE(merge.reconstruction.NumImages() == 67);
+  REQUIRE(merge.reconstruction.components.size() == 1);  // image 5 joined the others
+  REQUIRE(merge.missing_chunks.empty());
+  for (const ReconstructionComponent& component : merge.reconstruction.components) {
+    REQUIRE(std::find(component.chunks.begin(), component.chunks.end(), alone->chunk_id) == component.chunks.end());
+  }
+  const PoseEvaluation evaluation =
+      EvaluatePoses(merge.reconstruction, SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1)).GroundTruth(pipeline.Images()));
+  REQUIRE(evaluation.ate_rmse < 1.0);
+  // rescue_min_component = 1: the image stays alone in a component of its own.
+  PipelineOptions keep = SimulatedOptions();
+  keep.backbone.rescue_min_component = 1;
+  Pipeline kept(ws, TinyDataset(), keep);
+  kept.Run();  // another infer fingerprint: predicted again
+  REQUIRE(kept.Merge().reconstruction.components.size() == 2);
+}
+
 TEST_CASE("baseline chunkings (sequential, similarity order) and the pose-graph refinement on tiny") {
   const fs::path dataset = TinyDataset();
   const std::vector<RegisteredImage> truth = [&] {

@@ -89,6 +89,10 @@ class BinaryReader {
 };
 
 // `magic` must be exactly 8 characters.
+// Writes `text` to a temporary file beside `path`, then renames it into place: a reader never
+// sees half a file, and a hard link to the old file keeps the old content.
+void WriteTextFile(const std::filesystem::path& path, const std::string& text);
+
 void WriteBinaryFile(const std::filesystem::path& path, const char* magic, uint32_t version,
                      const std::string& payload);
 // Returns the payload; `version` receives the file's version, which must be in

@@ -67,9 +67,13 @@ struct BackboneStageOptions {
   // Rescue: once every planned chunk is predicted, the images no prediction registered (their
   // chunk failed, or the backbone left them out) are predicted again in rescue chunks, each with
   // up to rescue_anchors registered neighbours per image (graph edges, then sub-threshold pairs,
-  // then GPS), so the merge can align them (pipeline.h, PlanRescueChunks).
+  // then GPS), so the merge can align them (pipeline.h, PlanRescueChunks). Images of a proximity
+  // graph component smaller than rescue_min_component count as lost too (while a larger
+  // component exists): their own chunk would place them in a frame of their own, aligned to
+  // nothing. 1 turns that off.
   bool rescue = true;
   int rescue_anchors = 3;
+  int rescue_min_component = 2;
   // The spec's kind: the text before the first ':' ("classical", "simulated", ...).
   std::string Kind() const;
   // The text after the first ':' (empty when none).

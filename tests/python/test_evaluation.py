@@ -1,0 +1,125 @@
+"""The evaluation harness's parts: option overrides, stage sharing, nested subsets, ATE of
+camera centres, the growth exponent, the tables; and one variant pair run end to end on tiny."""
+import json
+import os
+
+import numpy as np
+import pytest
+
+import g3ar
+from g3ar.evaluation import harness, runner, scenes, tables
+from g3ar.evaluation.variants import BY_KEY, VARIANTS
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    dataset = tmp_path_factory.mktemp("tiny")
+    g3ar.synth.make_scene("tiny", seed=1, out=dataset)
+    return dataset
+
+
+def test_every_variant_gives_valid_options_and_shares_an_existing_variant():
+    for variant in VARIANTS:
+        options = runner.pipeline_options("paper", "simulated:pi3", variant.overrides, harness.QUICK_BUDGET)
+        assert options["backbone"]["spec"] == "simulated:pi3"
+        assert options["chunking"]["chunk_budget"] == 26
+        assert variant.shares is None or variant.shares in BY_KEY
+    assert runner.pipeline_options("paper", "classical", BY_KEY["vggt_long"].overrides)["chunking"]["method"] == "sequential"
+    assert runner.pipeline_options("paper", "classical", BY_KEY["g3ar_lm"].overrides)["merge"]["assembler"]["pose_graph"]["enabled"]
+    with pytest.raises(ValueError, match="chunking.methd"):
+        runner.pipeline_options("paper", "classical", {"chunking": {"methd": "sequential"}})
+    with pytest.raises(ValueError, match="unknown chunking method 'random'"):
+        runner.pipeline_options("paper", "classical", {"chunking": {"method": "random"}})
+
+
+def test_linked_workspaces_share_files_without_changing_the_source(tmp_path):
+    source = tmp_path / "a"
+    (source / "graph").mkdir(parents=True)
+    (source / "graph" / "graph.g3g").write_bytes(b"graph")
+    (source / "features" / "sift").mkdir(parents=True)
+    (source / "features" / "sift" / "x.g3f").write_bytes(b"features")
+    (source / "eval").mkdir()
+    (source / "eval" / "metrics.json").write_text("{}")
+    (source / "merge").mkdir()
+    (source / "merge" / "merge.json").write_text("{}")
+    target = tmp_path / "b"
+    runner.link_workspace(source, target)
+    assert os.path.samefile(source / "graph" / "graph.g3g", target / "graph" / "graph.g3g")
+    assert os.path.samefile(source / "features" / "sift" / "x.g3f", target / "features" / "sift" / "x.g3f")
+    assert not (target / "eval").exists()  # results of the source run are not carried over
+    assert not (target / "merge").exists()  # every variant merges on its own
+    # g3ar replaces a file by renaming a new one into place: the source keeps its content.
+    replacement = target / "graph" / "graph.g3g.partial"
+    replacement.write_bytes(b"new graph")
+    os.replace(replacement, target / "graph" / "graph.g3g")
+    assert (source / "graph" / "graph.g3g").read_bytes() == b"graph"
+
+
+def test_nested_subsets_are_nested_and_filter_every_file(tiny, tmp_path):
+    small = scenes.nested_subset(tiny, 20, tmp_path / "s20")
+    large = scenes.nested_subset(tiny, 40, tmp_path / "s40")
+    names = lambda folder: {str(p.relative_to(folder / "images")) for p in (folder / "images").rglob("*.jpg")}  # noqa: E731
+    assert len(names(small)) == 20 and len(names(large)) == 40
+    assert names(small) <= names(large)
+    rows = (small / "metadata.csv").read_text().strip().splitlines()
+    assert len(rows) == 21 and rows[0].startswith("file,")
+    assert set(scenes.camera_centres(small / "gt" / "images.txt")) == names(small)
+    assert json.loads((small / "gt" / "survey.json").read_text())["preset"] == "tiny"
+    collection = g3ar.ImageCollection.from_dataset(str(small))
+    assert collection.num_images == 20
+    with pytest.raises(ValueError, match="fewer than 500"):
+        scenes.nested_subset(tiny, 500, tmp_path / "s500")
+
+
+def test_ate_of_centres_recovers_a_similarity_and_reports_noise(rng):
+    reference = {f"i{k}": rng.normal(scale=50, size=3) for k in range(30)}
+    scale, angle = 0.37, 0.6
+    rotation = np.array([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]])
+    estimate = {k: (rotation @ v) * scale + np.array([3.0, -2.0, 7.0]) for k, v in reference.items()}
+    exact = harness.align_centres(estimate, reference)
+    assert exact["matched"] == 30 and exact["rmse"] < 1e-9
+    noisy = {k: v + rng.normal(scale=0.1 * scale, size=3) for k, v in estimate.items()}
+    noisy["only_here"] = np.zeros(3)
+    result = harness.align_centres(noisy, reference)
+    assert result["matched"] == 30
+    assert 0.08 < result["rmse"] < 0.25  # 0.1 m per axis of noise, in reference units
+    assert harness.align_centres({"a": np.zeros(3)}, reference) == {"matched": 0}
+
+
+def test_growth_exponent_of_a_power_law():
+    counts = [500, 1000, 2000, 5000]
+    assert harness.growth_exponent(counts, [3e-3 * c ** 1.3 for c in counts]) == pytest.approx(1.3, abs=1e-9)
+    assert harness.growth_exponent([10], [1.0]) is None
+
+
+def test_tables_mark_partial_registrations_and_failures():
+    base = {"case": "tiny / simulated:pi3", "images": 67, "budget": {"partition_budget": 18, "chunk_budget": 26,
+                                                                      "overlap": 10}}
+    def row(key, **fields):
+        variant = BY_KEY[key]
+        out = dict(base, key=key, variant=variant.name, groups=list(variant.groups), ok=True, error="",
+                   registered=67, coverage=1.0, components=1, chunks=4, registered_partitions=4, ate_rmse=0.5,
+                   ate_mean=0.4, ate_median=0.3, chamfer_l1=1.0, total_seconds=20.0, peak_rss_gib=0.5,
+                   stage_seconds={"graph": 15.0, "infer": 4.0, "merge": 1.0}, pose_graph=None)
+        out.update(fields)
+        return out
+    text = tables.synthetic_tables([row("g3ar"), row("edges_temporal", registered_partitions=2, components=2),
+                                    row("vggt_long", ok=False, error="chunk 3 | failed")])
+    assert "| Temporal edges only | 2/4 | 100.0% | 0.500\u2020 |" in text
+    assert "| VGGT-Long style (sequential chunks, chain) | failed: chunk 3 / failed |" in text
+    assert "| Temporal + retrieval + propagation edges | 4/4 |" in text  # the G3AR row, relabelled
+
+
+def test_a_baseline_and_g3ar_run_end_to_end_on_tiny(tiny, tmp_path):
+    g3ar_options = runner.pipeline_options("paper", "simulated:pi3", {}, harness.QUICK_BUDGET)
+    full = runner.run_g3ar(tiny, tmp_path / "g3ar", g3ar_options, gt=tiny / "gt")
+    assert full.ok, full.error
+    assert full.registered == 67 and full.chunks >= 4 and full.pairs_verified > 0
+    assert full.metrics["ate"]["rmse"] < 1.0
+    chain = runner.pipeline_options("paper", "simulated:pi3", BY_KEY["topology_temporal"].overrides, harness.QUICK_BUDGET)
+    shared = runner.run_g3ar(tiny, tmp_path / "chain", chain, gt=tiny / "gt", shares=tmp_path / "g3ar")
+    assert shared.ok, shared.error
+    assert shared.stage_reused["graph"] and shared.stage_reused["infer"] and not shared.stage_reused["merge"]
+    assert shared.stage_seconds["graph"] == pytest.approx(full.stage_seconds["graph"])
+    bad = runner.run_g3ar(tiny, tmp_path / "bad", dict(g3ar_options, backbone={"spec": "torchscript:/nonexistent.pt"}))
+    assert not bad.ok and bad.error
