@@ -58,7 +58,7 @@ def main(argv=None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="the smallest cases (tiny survey, brighton_beach): CI")
     parser.add_argument("--suites", default=",".join(SUITES), help="comma-separated: synthetic, scaling, real")
-    parser.add_argument("--scenes", default="", help="synthetic suite: only these scenes (comma-separated)")
+    parser.add_argument("--scenes", default="", help="synthetic suite: only these scenes or scene/backbone cases (comma-separated)")
     root = _repository_root()
     parser.add_argument("--results", type=Path, default=None, help="results folder (default docs/results[/quick])")
     parser.add_argument("--work", type=Path, default=None,
@@ -66,6 +66,10 @@ def main(argv=None) -> int:
     parser.add_argument("--shared-data", type=Path, default=root.parent / "shared" / "data")
     parser.add_argument("--threads", type=int, default=None, help="CPU threads per run (default: all cores)")
     parser.add_argument("--keep-workspaces", action="store_true", help="keep predictions and features of every run")
+    parser.add_argument("--resume", action="store_true",
+                        help="reuse the valid stages of existing workspaces (counted with their recorded times)")
+    parser.add_argument("--reread", action="store_true",
+                        help="rebuild the rows from their workspaces without running anything, then the report")
     parser.add_argument("--report-only", action="store_true", help="rewrite README.md and plots from the raw rows")
     args = parser.parse_args(argv)
     suites = [s for s in args.suites.split(",") if s]
@@ -82,14 +86,21 @@ def main(argv=None) -> int:
         print(f"[{time.perf_counter() - started:7.1f} s] {message}", flush=True)
 
     command = "python -m g3ar.evaluation" + (" --quick" if args.quick else "")
-    if not args.report_only:
+    failures = []
+    if args.reread:
+        from .harness import reread_rows
+
+        for name in ("synthetic.json", "scaling.json", "real.json"):
+            if (results / name).exists():
+                reread_rows(results / name, work, log=log)
+    elif not args.report_only:
         settings = Settings(quick=args.quick, work=work, results=results, shared_data=args.shared_data,
-                            threads=args.threads, keep_workspaces=args.keep_workspaces, log=log)
+                            threads=args.threads, keep_workspaces=args.keep_workspaces, resume=args.resume,
+                            log=log)
         (results / "machine.json").write_text(json.dumps(machine_description(), indent=1))
         mode = "quick" if args.quick else "full"
         log(f"{mode} mode: synthetic {[c[:2] for c in SYNTHETIC_CASES[args.quick]]}, scaling {SCALING[args.quick]}, "
             f"real {REAL[args.quick]}; work folder {work}")
-        failures = []
         for suite in suites:
             try:
                 if suite == "synthetic":
@@ -105,7 +116,7 @@ def main(argv=None) -> int:
             print("\n".join(["evaluation: suites failed:"] + failures), file=sys.stderr)
     print(write_report(results, args.quick, command))
     log(f"tables written to {results / 'README.md'}")
-    return 1 if not args.report_only and failures else 0
+    return 1 if failures else 0
 
 
 if __name__ == "__main__":

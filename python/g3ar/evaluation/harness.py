@@ -24,6 +24,7 @@ class Settings:
     shared_data: Path   # ../shared/data
     threads: Optional[int] = None
     keep_workspaces: bool = False
+    resume: bool = False  # reuse the valid stages of existing workspaces (their recorded times)
     log: object = print
 
 
@@ -56,9 +57,10 @@ def _row_from_run(run, **labels) -> Dict:
     ate = metrics.get("ate", {})
     row = dict(labels)
     row.update({
-        "ok": run.ok, "error": run.error, "images": run.images, "registered": run.registered,
+        "ok": run.ok, "error": run.error, "workspace": run.workspace, "images": run.images, "registered": run.registered,
         "coverage": metrics.get("coverage", run.registered / run.images if run.images else 0.0),
-        "components": run.components, "chunks": run.chunks, "registered_partitions": run.largest_component_chunks,
+        "components": run.components, "chunks": run.partitions or run.chunks, "planned_chunks": run.chunks,
+        "registered_partitions": run.largest_component_chunks, "rescue_chunks": run.rescue_chunks,
         "ate_rmse": ate.get("rmse"), "ate_mean": ate.get("mean"), "ate_median": ate.get("median"),
         "ate_relative": metrics.get("ate_relative"), "rotation_error_deg": metrics.get("rotation_error_deg", {}).get("mean"),
         "chamfer_l1": metrics.get("chamfer", {}).get("chamfer_l1"), "extent": metrics.get("extent"),
@@ -79,11 +81,11 @@ def run_synthetic(settings: Settings, only_scenes=None) -> List[Dict]:
     rows_path = settings.results / "synthetic.json"
     rows = []
     for scene, backbone, groups in SYNTHETIC_CASES[settings.quick]:
-        if only_scenes and scene not in only_scenes:
+        if only_scenes and scene not in only_scenes and f"{scene}/{backbone}" not in only_scenes:
             continue
         dataset = synthetic_dataset(scene, settings.work / "data", log=settings.log)
         case = f"{scene} / {backbone}"
-        folder = settings.work / "synthetic" / f"{scene}-{backbone.replace(':', '-')}"
+        folder = case_folder(settings.work, scene, backbone)
         variants = [v for v in VARIANTS if set(v.groups) & set(groups)]
         needed_by = {v.shares for v in variants if v.shares}
         case_rows = []
@@ -92,20 +94,48 @@ def run_synthetic(settings: Settings, only_scenes=None) -> List[Dict]:
             options = pipeline_options("paper", backbone, variant.overrides, QUICK_BUDGET if settings.quick else None)
             shares = folder / variant.shares if variant.shares else None
             run = run_g3ar(dataset, folder / variant.key, options, gt=dataset / "gt", shares=shares,
-                           threads=settings.threads, log=settings.log)
+                           threads=settings.threads, log=settings.log, resume=settings.resume)
             row = _row_from_run(run, suite="synthetic", case=case, scene=scene, backbone=backbone,
                                 variant=variant.name, key=variant.key,
                                 groups=[g for g in variant.groups if g in groups], note=variant.note,
                                 budget=options["chunking"])
             case_rows.append(row)
             settings.log(f"  {_brief(row)}")
+            rows = _save_rows(rows_path, case_rows, {"case": case})  # kept as it goes
             if not settings.keep_workspaces and variant.key not in needed_by:
                 _drop_bulk(folder / variant.key)
         if not settings.keep_workspaces:
             for key in needed_by:
                 _drop_bulk(folder / key)
-        rows = _save_rows(rows_path, case_rows, {"case": case})
     return rows
+
+
+def case_folder(work: Path, scene: str, backbone: str) -> Path:
+    return Path(work) / "synthetic" / f"{scene}-{backbone.replace(':', '-')}"
+
+
+def reread_rows(path: Path, work: Path, log=print) -> List[Dict]:
+    """The rows of `path` rebuilt from their workspaces (no run), for a change in what is reported."""
+    from .runner import G3arRun, read_workspace
+
+    rows = json.loads(path.read_text()) if path.exists() else []
+    out = []
+    for row in rows:
+        workspace = Path(row.get("workspace") or "")
+        if not row.get("workspace") and row.get("suite") == "synthetic":
+            workspace = case_folder(work, row["scene"], row["backbone"]) / row["key"]
+        if not row.get("ok") or not (workspace / "summary.json").exists():
+            out.append(row)
+            continue
+        run = read_workspace(workspace, G3arRun(workspace=str(workspace), ok=True, wall_seconds=row.get("wall_seconds", 0)))
+        labels = {k: row[k] for k in ("suite", "case", "scene", "backbone", "variant", "key", "groups", "note", "budget",
+                                      "preset", "count", "dataset", "method", "matching", "mapper") if k in row}
+        fresh = _row_from_run(run, **labels)
+        fresh.update({k: v for k, v in row.items() if k not in fresh})
+        out.append(fresh)
+    path.write_text(json.dumps(out, indent=1, default=float))
+    log(f"re-read {len(out)} rows of {path}")
+    return out
 
 
 def _brief(row: Dict) -> str:
@@ -129,9 +159,10 @@ def run_scaling(settings: Settings) -> List[Dict]:
         row = _row_from_run(run, suite="scaling", scene=scene, backbone="simulated:pi3", preset="fast", count=count)
         settings.log(f"  {_brief(row)}")
         rows.append(row)
+        _save_rows(settings.results / "scaling.json", [row], {"scene": scene, "count": count})
         if not settings.keep_workspaces:
             _drop_bulk(workspace)
-    return _save_rows(settings.results / "scaling.json", rows, {"scene": scene})
+    return rows
 
 
 def growth_exponent(counts, seconds) -> Optional[float]:

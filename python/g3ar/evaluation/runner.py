@@ -36,7 +36,8 @@ def pipeline_options(preset: str, backbone: str, overrides: Dict, extra: Optiona
 def link_workspace(source: Path, target: Path) -> None:
     """Starts `target` from `source`'s features and stage results, as hard links (g3ar replaces
     files by renaming new ones into place, so the source is never changed through a link)."""
-    for name in ["features"] + list(_STAGE_FOLDERS.values()):
+    # Not the merge: every variant merges on its own (its merge options or inputs differ).
+    for name in ["features"] + [folder for stage, folder in _STAGE_FOLDERS.items() if stage != "merge"]:
         folder = source / name
         if not folder.is_dir():
             continue
@@ -66,7 +67,9 @@ class G3arRun:
     registered: int = 0
     components: int = 0
     chunks: int = 0
-    largest_component_chunks: int = 0      # "registered partitions"
+    partitions: int = 0                    # planned chunks that took part in the merge
+    largest_component_chunks: int = 0      # of those, in the largest component ("registered partitions")
+    rescue_chunks: int = 0
     failed_alignments: int = 0
     graph_edges: int = 0
     pairs_verified: int = 0
@@ -89,12 +92,14 @@ def _g3ar_command() -> List[str]:
 
 
 def run_g3ar(dataset: Path, workspace: Path, options: Dict, gt: Optional[Path] = None,
-             shares: Optional[Path] = None, threads: Optional[int] = None, log=None) -> G3arRun:
-    """`g3ar run DATASET --workspace WS --options FILE [--gt GT] --no-export` in a fresh process."""
+             shares: Optional[Path] = None, threads: Optional[int] = None, log=None, resume: bool = False) -> G3arRun:
+    """`g3ar run DATASET --workspace WS --options FILE [--gt GT] --no-export` in a fresh process,
+    in a fresh workspace (`resume`: in the existing one, whose valid stages are reused with their
+    recorded times)."""
     workspace = Path(workspace)
-    if workspace.exists():
+    if workspace.exists() and not resume:
         shutil.rmtree(workspace)
-    workspace.mkdir(parents=True)
+    workspace.mkdir(parents=True, exist_ok=True)
     if shares is not None and Path(shares).is_dir():
         link_workspace(Path(shares), workspace)
     options_file = workspace.parent / f"{workspace.name}.options.json"
@@ -140,8 +145,13 @@ def read_workspace(workspace: Path, result: G3arRun) -> G3arRun:
     merge_report = workspace / "merge" / "merge.json"
     if merge_report.exists():
         merge = json.loads(merge_report.read_text())
-        sizes = [len(component["chunks"]) for component in merge["components"]]
-        result.largest_component_chunks = max(sizes) if sizes else 0
+        # Partitions are the planned chunks (rescue chunks, ids after the plan's, count apart); a
+        # planned chunk whose only image moved to a rescue chunk takes no part.
+        planned = [[c for c in component["chunks"] if c < result.chunks] for component in merge["components"]]
+        taking_part = {c for chunks in planned for c in chunks} | {c for c in merge["missing_chunks"] if c < result.chunks}
+        result.partitions = len(taking_part)
+        result.largest_component_chunks = max((len(chunks) for chunks in planned), default=0)
+        result.rescue_chunks = len(merge.get("rescue_chunks", []))
         result.pose_graph = merge.get("pose_graph")
     metrics = workspace / "eval" / "metrics.json"
     if metrics.exists():

@@ -42,7 +42,9 @@ def synthetic_tables(rows: List[Dict]) -> str:
                    f"b_c = {budget.get('chunk_budget')}, window overlap {budget.get('overlap')} (baselines). "
                    "ATE and Chamfer-L1 in metres after Sim(3) alignment to the ground truth; times are the sum of "
                    "the stage times (a stage shared with the G3AR row counts its own time); peak memory is the "
-                   "largest resident set of any stage. Registered partitions: chunks in the largest component. "
+                   "largest resident set of any stage. Registered partitions: planned chunks in the largest "
+                   "component, of those that took part (rescue chunks, which predict again the images no chunk "
+                   "registered or that were alone in their graph component, are counted apart). "
                    "\u2020: the reconstruction has several components (ATE over all of them, each aligned on its "
                    "own), not directly comparable with a full registration.\n")
         groups = []
@@ -59,7 +61,8 @@ def synthetic_tables(rows: List[Dict]) -> str:
                     table_rows.append([label, "failed: " + r["error"].replace("|", "/")[:120]] + ["-"] * 7)
                     continue
                 partial = "\u2020" if r["registered_partitions"] < r["chunks"] or r["components"] > 1 else ""
-                table_rows.append([label, f"{r['registered_partitions']}/{r['chunks']}",
+                rescue = f" (+{r['rescue_chunks']} rescue)" if r.get("rescue_chunks") else ""
+                table_rows.append([label, f"{r['registered_partitions']}/{r['chunks']}{rescue}",
                                    f"{100 * r['coverage']:.1f}%", _number(r["ate_rmse"]) + partial, _number(r["ate_mean"]),
                                    _number(r["ate_median"]), _number(r["chamfer_l1"]), _duration(r["total_seconds"]),
                                    f"{r['peak_rss_gib']:.2f} GiB"])
