@@ -92,7 +92,7 @@ def main(argv=None) -> int:
 
         for name in ("synthetic.json", "scaling.json", "real.json"):
             if (results / name).exists():
-                reread_rows(results / name, work, log=log)
+                reread_rows(results / name, work, log=log, only_scenes=[s for s in args.scenes.split(',') if s] or None)
     elif not args.report_only:
         settings = Settings(quick=args.quick, work=work, results=results, shared_data=args.shared_data,
                             threads=args.threads, keep_workspaces=args.keep_workspaces, resume=args.resume,

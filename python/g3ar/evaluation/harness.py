@@ -61,6 +61,7 @@ def _row_from_run(run, **labels) -> Dict:
         "coverage": metrics.get("coverage", run.registered / run.images if run.images else 0.0),
         "components": run.components, "chunks": run.partitions or run.chunks, "planned_chunks": run.chunks,
         "registered_partitions": run.largest_component_chunks, "rescue_chunks": run.rescue_chunks,
+        "largest_component_images": run.largest_component_images,
         "ate_rmse": ate.get("rmse"), "ate_mean": ate.get("mean"), "ate_median": ate.get("median"),
         "ate_relative": metrics.get("ate_relative"), "rotation_error_deg": metrics.get("rotation_error_deg", {}).get("mean"),
         "chamfer_l1": metrics.get("chamfer", {}).get("chamfer_l1"), "extent": metrics.get("extent"),
@@ -114,7 +115,7 @@ def case_folder(work: Path, scene: str, backbone: str) -> Path:
     return Path(work) / "synthetic" / f"{scene}-{backbone.replace(':', '-')}"
 
 
-def reread_rows(path: Path, work: Path, log=print) -> List[Dict]:
+def reread_rows(path: Path, work: Path, log=print, only_scenes=None) -> List[Dict]:
     """The rows of `path` rebuilt from their workspaces (no run), for a change in what is reported."""
     from .runner import G3arRun, read_workspace
 
@@ -124,7 +125,8 @@ def reread_rows(path: Path, work: Path, log=print) -> List[Dict]:
         workspace = Path(row.get("workspace") or "")
         if not row.get("workspace") and row.get("suite") == "synthetic":
             workspace = case_folder(work, row["scene"], row["backbone"]) / row["key"]
-        if not row.get("ok") or not (workspace / "summary.json").exists():
+        selected = not only_scenes or row.get("scene") in only_scenes or f"{row.get('scene')}/{row.get('backbone')}" in only_scenes
+        if not row.get("ok") or not selected or not (workspace / "summary.json").exists():
             out.append(row)
             continue
         run = read_workspace(workspace, G3arRun(workspace=str(workspace), ok=True, wall_seconds=row.get("wall_seconds", 0)))

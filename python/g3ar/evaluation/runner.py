@@ -70,6 +70,7 @@ class G3arRun:
     partitions: int = 0                    # planned chunks that took part in the merge
     largest_component_chunks: int = 0      # of those, in the largest component ("registered partitions")
     rescue_chunks: int = 0
+    largest_component_images: int = 0
     failed_alignments: int = 0
     graph_edges: int = 0
     pairs_verified: int = 0
@@ -152,6 +153,7 @@ def read_workspace(workspace: Path, result: G3arRun) -> G3arRun:
         result.partitions = len(taking_part)
         result.largest_component_chunks = max((len(chunks) for chunks in planned), default=0)
         result.rescue_chunks = len(merge.get("rescue_chunks", []))
+        result.largest_component_images = max((c["num_images"] for c in merge["components"]), default=0)
         result.pose_graph = merge.get("pose_graph")
     metrics = workspace / "eval" / "metrics.json"
     if metrics.exists():

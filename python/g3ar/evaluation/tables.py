@@ -128,15 +128,18 @@ def real_table(rows: List[Dict]) -> str:
                 continue
             ratio = "1.0x" if r["mapper"] == "g3ar" else (f"{r['runtime_ratio']:.1f}x" if r.get("runtime_ratio") else "-")
             table_rows.append([method, f"{r['registered']}/{r['images']}", _duration(r["total_seconds"]), ratio,
-                               _number(gps.get("rmse"), 2), _number(ref.get("rmse"), 2),
+                               f"{_number(gps.get('rmse'), 2)} / {_number(gps.get('median'), 2)}",
+                               f"{_number(ref.get('rmse'), 2)} / {_number(ref.get('median'), 2)}",
                                "-" if r["mapper"] == "g3ar" else _number(versus.get("rmse"), 2),
                                _stages(r)])
         out.append(f"### {name}\n")
         out.append("Runtime ratio = that method's time / g3ar's (same machine, same run). ATE in metres of camera "
                    "centres after a Sim(3) fit: against the EXIF GPS track (consumer GPS, metres of noise), "
                    "against the COLMAP 3.8 pseudo-reference of ../shared/data, and g3ar's cameras against that "
-                   "row's model.\n")
-        out.append(_table(["Method", "Registered", "Time", "Time / g3ar", "ATE vs GPS", "ATE vs COLMAP 3.8 ref",
+                   "row's model (RMSE). The fit is least squares over every image both hold, so one camera placed "
+                   "far off raises the RMSE and, through the fit, the median.\n")
+        out.append(_table(["Method", "Registered", "Time", "Time / g3ar", "ATE vs GPS (RMSE / median)",
+                           "ATE vs COLMAP 3.8 ref (RMSE / median)",
                            "g3ar ATE vs this model", "Stages"], table_rows) + "\n")
         if g3ar and g3ar["ok"]:
             out.append(f"g3ar peak memory {g3ar['peak_rss_gib']:.2f} GiB; {g3ar['components']} component(s).\n")
@@ -157,16 +160,20 @@ def plots(results: Path, synthetic: List[Dict], scaling: List[Dict], real: List[
     comparison = [r for r in synthetic if "comparison" in r["groups"] and r["ok"] and r["ate_rmse"] is not None]
     if comparison:
         cases = list(dict.fromkeys(r["case"] for r in comparison))
-        figure, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+        figure, axes = plt.subplots(1, 3, figsize=(14, 3.8))
         keys = [v.key for v in VARIANTS if "comparison" in v.groups]
         width = 0.8 / len(keys)
         for k, key in enumerate(keys):
             ates = [next((r["ate_relative"] * 100 for r in comparison if r["case"] == c and r["key"] == key), 0) for c in cases]
             times = [next((r["total_seconds"] for r in comparison if r["case"] == c and r["key"] == key), 0) for c in cases]
+            coverage = [next((100 * r.get("largest_component_images", r["registered"]) / r["images"]
+                              for r in comparison if r["case"] == c and r["key"] == key), 0) for c in cases]
             label = next(v.name for v in VARIANTS if v.key == key)
             axes[0].bar([i + k * width for i in range(len(cases))], ates, width, label=label)
-            axes[1].bar([i + k * width for i in range(len(cases))], times, width, label=label)
-        for axis, title in zip(axes, ("ATE RMSE (% of the scene extent)", "time (s)")):
+            axes[1].bar([i + k * width for i in range(len(cases))], coverage, width, label=label)
+            axes[2].bar([i + k * width for i in range(len(cases))], times, width, label=label)
+        titles = ("ATE RMSE (% of the scene extent)", "in the largest component (% of images)", "time (s)")
+        for axis, title in zip(axes, titles):
             axis.set_xticks([i + 0.4 - width / 2 for i in range(len(cases))])
             axis.set_xticklabels(cases, rotation=15, fontsize=8)
             axis.set_title(title, fontsize=10)
