@@ -103,11 +103,11 @@ def test_tables_mark_partial_registrations_and_failures():
                    stage_seconds={"graph": 15.0, "infer": 4.0, "merge": 1.0}, pose_graph=None)
         out.update(fields)
         return out
-    text = tables.synthetic_tables([row("g3ar"), row("edges_temporal", registered_partitions=2, components=2),
+    text = tables.synthetic_tables([row("g3ar", registered_partitions=3), row("edges_temporal", registered_partitions=2, components=2),
                                     row("vggt_long", ok=False, error="chunk 3 | failed")])
     assert "| Temporal edges only | 2/4 | 100.0% | 0.500\u2020 |" in text
     assert "| VGGT-Long style (sequential chunks, chain) | failed: chunk 3 / failed |" in text
-    assert "| Temporal + retrieval + propagation edges | 4/4 |" in text  # the G3AR row, relabelled
+    assert "| Temporal + retrieval + propagation edges | 3/4 | 100.0% | 0.500 |" in text  # relabelled; one component
 
 
 def test_a_baseline_and_g3ar_run_end_to_end_on_tiny(tiny, tmp_path):

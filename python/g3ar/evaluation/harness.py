@@ -115,11 +115,34 @@ def case_folder(work: Path, scene: str, backbone: str) -> Path:
     return Path(work) / "synthetic" / f"{scene}-{backbone.replace(':', '-')}"
 
 
+def _reread_real(rows: List[Dict], work: Path) -> List[Dict]:
+    """The real suite's ATE columns again from the models its run left (g3ar's COLMAP export and
+    each COLMAP model), against the data set's GPS track and reference."""
+    for row in rows:
+        folder = Path(work) / "real" / row["dataset"]
+        g3ar_images = folder / "g3ar_colmap" / "images.txt"
+        if not g3ar_images.exists():
+            continue
+        g3ar_centres = camera_centres(g3ar_images)
+        if row["mapper"] == "g3ar":
+            continue
+        model = Path(row.get("model_folder") or folder / "colmap" / f"{row['matching']}_{row['mapper']}" / "largest_text")
+        if (model / "images.txt").exists():
+            row["g3ar_ate_vs_this"] = align_centres(camera_centres(model / "images.txt"), g3ar_centres)
+            row["model_folder"] = str(model)
+    return rows
+
+
 def reread_rows(path: Path, work: Path, log=print, only_scenes=None) -> List[Dict]:
     """The rows of `path` rebuilt from their workspaces (no run), for a change in what is reported."""
     from .runner import G3arRun, read_workspace
 
     rows = json.loads(path.read_text()) if path.exists() else []
+    if rows and rows[0].get("suite") == "real":
+        rows = _reread_real(rows, work)
+        path.write_text(json.dumps(rows, indent=1, default=float))
+        log(f"re-read {len(rows)} rows of {path}")
+        return rows
     out = []
     for row in rows:
         workspace = Path(row.get("workspace") or "")
@@ -237,7 +260,9 @@ def run_real(settings: Settings) -> List[Dict]:
                "registered": colmap.registered, "models": colmap.models, "stage_seconds": colmap.seconds,
                "total_seconds": colmap.total_seconds,
                "ate_vs_gps": align_centres(centres, gps), "ate_vs_reference": align_centres(centres, reference),
-               "g3ar_ate_vs_this": align_centres(g3ar_centres, centres),
+               # This model fitted onto g3ar's cameras (georeferenced: metres); COLMAP's own units
+               # are arbitrary.
+               "g3ar_ate_vs_this": align_centres(centres, g3ar_centres), "model_folder": colmap.model_folder,
                "runtime_ratio": colmap.total_seconds / g3ar_row["total_seconds"] if g3ar_row["total_seconds"] else None}
         rows.append(row)
         settings.log(f"  {colmap.matching} / {colmap.mapper}: {colmap.registered} registered, "

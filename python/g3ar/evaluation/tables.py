@@ -47,6 +47,14 @@ def synthetic_tables(rows: List[Dict]) -> str:
                    "registered or that were alone in their graph component, are counted apart). "
                    "\u2020: the reconstruction has several components (ATE over all of them, each aligned on its "
                    "own), not directly comparable with a full registration.\n")
+        resumed = [r for r in case_rows if r["ok"] and r["key"] in ("g3ar", "vggt_long", "merg3r")
+                   and r.get("stage_reused", {}).get("chunk")]
+        if resumed:
+            out.append("These rows were rerun with `--resume`: the stages a row's own earlier run had computed "
+                       "(up to the chunk plan) were reused and count with their recorded times."
+                       + (" The classical backbone reads the features, which the earlier run had deleted, so its "
+                          "inference time here includes extracting them again." if "classical" in case else "")
+                       + "\n")
         groups = []
         for row in case_rows:
             for group in row["groups"]:
@@ -60,7 +68,7 @@ def synthetic_tables(rows: List[Dict]) -> str:
                 if not r["ok"]:
                     table_rows.append([label, "failed: " + r["error"].replace("|", "/")[:120]] + ["-"] * 7)
                     continue
-                partial = "\u2020" if r["registered_partitions"] < r["chunks"] or r["components"] > 1 else ""
+                partial = "\u2020" if r["components"] > 1 else ""
                 rescue = f" (+{r['rescue_chunks']} rescue)" if r.get("rescue_chunks") else ""
                 table_rows.append([label, f"{r['registered_partitions']}/{r['chunks']}{rescue}",
                                    f"{100 * r['coverage']:.1f}%", _number(r["ate_rmse"]) + partial, _number(r["ate_mean"]),
@@ -135,8 +143,8 @@ def real_table(rows: List[Dict]) -> str:
         out.append(f"### {name}\n")
         out.append("Runtime ratio = that method's time / g3ar's (same machine, same run). ATE in metres of camera "
                    "centres after a Sim(3) fit: against the EXIF GPS track (consumer GPS, metres of noise), "
-                   "against the COLMAP 3.8 pseudo-reference of ../shared/data, and g3ar's cameras against that "
-                   "row's model (RMSE). The fit is least squares over every image both hold, so one camera placed "
+                   "against the COLMAP 3.8 pseudo-reference of ../shared/data, and between g3ar's cameras and "
+                   "that row's model (the model fitted onto g3ar's georeferenced cameras, RMSE in metres). The fit is least squares over every image both hold, so one camera placed "
                    "far off raises the RMSE and, through the fit, the median.\n")
         out.append(_table(["Method", "Registered", "Time", "Time / g3ar", "ATE vs GPS (RMSE / median)",
                            "ATE vs COLMAP 3.8 ref (RMSE / median)",
