@@ -103,9 +103,11 @@ def _merge_time(rows, key):
 
 
 def scaling_table(rows: List[Dict]) -> str:
+    failed = sorted([r for r in rows if not r["ok"]], key=lambda r: r["count"])
     rows = sorted([r for r in rows if r["ok"]], key=lambda r: r["count"])
+    failures = "".join(f"\nFailed: {r['count']} images ({r['error']}).\n" for r in failed)
     if not rows:
-        return "No scaling run succeeded.\n"
+        return "No scaling run succeeded.\n" + failures
     table_rows = [[str(r["count"])] + [_duration(r["stage_seconds"].get(s)) for s in STAGE_ORDER] +
                   [_duration(r["total_seconds"]), f"{1000 * r['total_seconds'] / r['count']:.0f} ms",
                    str(r["pairs_verified"]), f"{r['peak_rss_gib']:.2f} GiB", _number(r["ate_rmse"])] for r in rows]
@@ -118,7 +120,7 @@ def scaling_table(rows: List[Dict]) -> str:
                    table_rows) + "\n\n"
     text += (f"Fitted growth exponent of total time against image count: **{_number(exponent, 2)}** "
              f"(without inference: {_number(non_neural, 2)}).\n")
-    return text
+    return text + failures
 
 
 def real_table(rows: List[Dict]) -> str:
