@@ -475,12 +475,18 @@ TEST_CASE("baseline chunkings (sequential, similarity order) and the pose-graph 
     return SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1)).GroundTruth(probe.Images());
   }();
 
-  SECTION("VGGT-Long style: windows over image order, chained, no graph and no features") {
+  // A window baseline as the harness runs it: windows of 26 with 10 shared, chained, no rescue.
+  const auto window_baseline = [](ChunkingMethod method) {
     PipelineOptions options = SimulatedOptions();
-    options.chunking.method = ChunkingMethod::kSequential;
+    options.chunking.method = method;
     options.chunking.overlap = 10;
     options.merge.topology = AlignmentTopology::kChunkOrderChain;
     options.backbone.rescue = false;
+    return options;
+  };
+
+  SECTION("VGGT-Long style: windows over image order, chained, no graph and no features") {
+    PipelineOptions options = window_baseline(ChunkingMethod::kSequential);
     const fs::path ws = testing::FreshTempDir("pipeline_sequential");
     Pipeline pipeline(ws, dataset, options);
     pipeline.Run();
@@ -507,11 +513,7 @@ TEST_CASE("baseline chunkings (sequential, similarity order) and the pose-graph 
   }
 
   SECTION("MERG3R style: windows over a similarity order of VLAD descriptors") {
-    PipelineOptions options = SimulatedOptions();
-    options.chunking.method = ChunkingMethod::kSimilarity;
-    options.chunking.overlap = 10;
-    options.merge.topology = AlignmentTopology::kChunkOrderChain;
-    options.backbone.rescue = false;
+    PipelineOptions options = window_baseline(ChunkingMethod::kSimilarity);
     Pipeline pipeline(testing::FreshTempDir("pipeline_similarity"), dataset, options);
     pipeline.Run();
     REQUIRE(pipeline.Graph().graph.NumEdges() == 0);
