@@ -59,6 +59,7 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="the smallest cases (tiny survey, brighton_beach): CI")
     parser.add_argument("--suites", default=",".join(SUITES), help="comma-separated: synthetic, scaling, real")
     parser.add_argument("--scenes", default="", help="synthetic suite: only these scenes or scene/backbone cases (comma-separated)")
+    parser.add_argument("--counts", default="", help="scaling suite: only these image counts (comma-separated)")
     root = _repository_root()
     parser.add_argument("--results", type=Path, default=None, help="results folder (default docs/results[/quick])")
     parser.add_argument("--work", type=Path, default=None,
@@ -73,6 +74,10 @@ def main(argv=None) -> int:
     parser.add_argument("--report-only", action="store_true", help="rewrite README.md and plots from the raw rows")
     args = parser.parse_args(argv)
     suites = [s for s in args.suites.split(",") if s]
+    try:
+        counts = [int(c) for c in args.counts.split(",") if c.strip()] or None
+    except ValueError:
+        parser.error(f"--counts takes whole numbers, not '{args.counts}'")
     unknown = [s for s in suites if s not in SUITES]
     if unknown:
         parser.error(f"unknown suite(s) {', '.join(unknown)} ({' | '.join(SUITES)})")
@@ -106,7 +111,7 @@ def main(argv=None) -> int:
                 if suite == "synthetic":
                     run_synthetic(settings, [s for s in args.scenes.split(",") if s] or None)
                 elif suite == "scaling":
-                    run_scaling(settings)
+                    run_scaling(settings, counts)
                 else:
                     run_real(settings)
             except Exception as error:  # one suite failing does not lose the others' tables

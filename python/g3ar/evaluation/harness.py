@@ -171,8 +171,15 @@ def _brief(row: Dict) -> str:
             f"ATE {ate}, {row['total_seconds']:.1f} s, peak {row['peak_rss_gib']:.2f} GiB")
 
 
-def run_scaling(settings: Settings) -> List[Dict]:
+def run_scaling(settings: Settings, only_counts=None) -> List[Dict]:
+    """The nested subsets of SCALING (only those of `only_counts` when given); rows of other counts
+    already in scaling.json are kept."""
     scene, sizes = SCALING[settings.quick]
+    if only_counts:
+        unknown = sorted(set(only_counts) - set(sizes))
+        if unknown:
+            raise ValueError(f"no scaling run of {unknown} images (the suite has {sizes})")
+        sizes = [count for count in sizes if count in only_counts]
     source = synthetic_dataset(scene, settings.work / "data", log=settings.log)
     rows = []
     for count in sizes:
