@@ -81,6 +81,7 @@ void BindPipeline(py::module_& m) {
       .def_readwrite("simulated_seed", &BackboneStageOptions::simulated_seed)
       .def_readwrite("rescue", &BackboneStageOptions::rescue)
       .def_readwrite("rescue_anchors", &BackboneStageOptions::rescue_anchors)
+      .def_readwrite("rescue_context", &BackboneStageOptions::rescue_context)
       .def_readwrite("rescue_min_component", &BackboneStageOptions::rescue_min_component)
       .def("check", &BackboneStageOptions::Check);
   MakeDataclass(backbone);
@@ -167,7 +168,8 @@ void BindPipeline(py::module_& m) {
         py::arg("gt_folder"), py::call_guard<py::gil_scoped_release>());
   m.def("registered_backbones", &RegisteredBackbones);
   m.def("plan_rescue_chunks", &PlanRescueChunks, py::arg("images"), py::arg("graph"), py::arg("registered"),
-        py::arg("anchors_per_image") = 3, py::arg("chunk_budget") = 95, py::arg("first_id") = 0);
+        py::arg("anchors_per_image") = 3, py::arg("chunk_budget") = 95, py::arg("first_id") = 0,
+        py::arg("context") = 0);
 
   py::class_<Pipeline>(m, "Pipeline",
                        "Images to a registered reconstruction, stage by stage, in a resumable workspace.\n\n"

@@ -475,13 +475,14 @@ std::vector<std::unique_ptr<Backbone>> Pipeline::MakeBackbones(size_t count) {
 
 std::vector<Chunk> PlanRescueChunks(const ImageCollection& images, const GraphBuildResult& graph,
                                     const std::vector<uint8_t>& registered, int anchors_per_image,
-                                    int chunk_budget, chunk_t first_id) {
+                                    int chunk_budget, chunk_t first_id, int context) {
   const size_t n = images.NumImages();
   G3AR_CHECK_ARG(registered.size() == n && graph.graph.NumImages() == n,
                  "rescue: {} registration flags and a graph of {} images for {} images", registered.size(),
                  graph.graph.NumImages(), n);
-  G3AR_CHECK_ARG(anchors_per_image >= 1 && chunk_budget >= 2, "rescue: anchors_per_image {} and chunk_budget {}",
-                 anchors_per_image, chunk_budget);
+  G3AR_CHECK_ARG(anchors_per_image >= 1 && chunk_budget >= 2 && context >= 0,
+                 "rescue: anchors_per_image {}, chunk_budget {} and context {}", anchors_per_image, chunk_budget,
+                 context);
   // Anchors of each unregistered image, strongest first: graph edges, sub-threshold pairs, GPS.
   std::vector<std::vector<image_t>> anchors(n);
   std::vector<std::vector<std::pair<double, image_t>>> weak(n);
@@ -561,6 +562,23 @@ std::vector<Chunk> PlanRescueChunks(const ImageCollection& images, const GraphBu
               std::find(chunk.members.begin(), chunk.members.end(), anchors[id][rank]) == chunk.members.end()) {
             chunk.members.push_back(anchors[id][rank]);
           }
+        }
+      }
+      // Context: the anchors' registered graph neighbours, strongest edges first.
+      const size_t limit = std::min(static_cast<size_t>(chunk_budget), chunk.members.size() + context);
+      std::vector<std::pair<double, image_t>> around;
+      for (size_t k = chunk.core_images.size(); k < chunk.members.size(); ++k) {
+        for (uint32_t e : graph.graph.IncidentEdges(chunk.members[k])) {
+          const ProximityEdge& edge = graph.graph.edges()[e];
+          const image_t other = edge.image_id1 == chunk.members[k] ? edge.image_id2 : edge.image_id1;
+          if (registered[other]) around.emplace_back(edge.weight, other);
+        }
+      }
+      std::stable_sort(around.begin(), around.end(), [](const auto& a, const auto& b) { return a.first > b.first; });
+      for (const auto& [weight, other] : around) {
+        if (chunk.members.size() >= limit) break;
+        if (std::find(chunk.members.begin(), chunk.members.end(), other) == chunk.members.end()) {
+          chunk.members.push_back(other);
         }
       }
       chunks.push_back(std::move(chunk));
@@ -712,7 +730,8 @@ InferenceSummary Pipeline::Infer(const std::vector<chunk_t>& chunk_ids) {
                 min_component);
       }
       rescue = PlanRescueChunks(images, Graph(), registered, options_.backbone.rescue_anchors,
-                                options_.chunking.chunk_budget, static_cast<chunk_t>(plan.chunks.size()));
+                                options_.chunking.chunk_budget, static_cast<chunk_t>(plan.chunks.size()),
+                                options_.backbone.rescue_context);
       WriteRescuePlan(workspace_.RescuePlanPath(), fingerprint, *rescue);
       if (!rescue->empty()) {
         size_t lost = 0;
@@ -798,11 +817,10 @@ const MergeResult& Pipeline::Merge() {
         for (image_t image : rescue.core_images) {
           const int owner = core_of[image];
           std::vector<image_t>& owner_core = chunks[owner].core_images;
-          // A chunk keeps at least one core image, except a predicted planned chunk (an image
-          // stranded alone in its own chunk), which is then left out of the merge; a planned
-          // chunk without a prediction stays, to be reported as missing.
-          const bool predicted_plan = static_cast<size_t>(owner) < num_planned && available.count(chunks[owner].chunk_id);
-          if (owner_core.size() <= 1 && !predicted_plan) continue;
+          // A planned chunk may lose its last core image (an image stranded alone in its own
+          // chunk, or a one-image chunk that failed): it is then left out of the merge, and
+          // reported as missing when it has no prediction. A rescue chunk keeps its core.
+          if (owner_core.size() <= 1 && static_cast<size_t>(owner) >= num_planned) continue;
           owner_core.erase(std::find(owner_core.begin(), owner_core.end(), image));
           core.push_back(image);
         }
@@ -815,12 +833,16 @@ const MergeResult& Pipeline::Merge() {
     }
     // Planned chunks whose every core image moved to a rescue chunk take no part in the merge.
     std::set<chunk_t> superseded;
+    std::vector<chunk_t> superseded_missing;  // planned, without a prediction
     {
       std::vector<Chunk> kept;
       size_t kept_planned = 0;
       for (size_t k = 0; k < chunks.size(); ++k) {
         if (chunks[k].core_images.empty()) {
           superseded.insert(chunks[k].chunk_id);
+          if (k < num_planned && std::find(present.begin(), present.end(), chunks[k].chunk_id) == present.end()) {
+            superseded_missing.push_back(chunks[k].chunk_id);
+          }
           continue;
         }
         kept_planned += k < num_planned;
@@ -895,9 +917,11 @@ const MergeResult& Pipeline::Merge() {
     for (const Chunk& chunk : chunks) {
       if (!usable.count(chunk.chunk_id)) merge.missing_chunks.push_back(chunk.chunk_id);
     }
+    for (chunk_t id : superseded_missing) merge.missing_chunks.push_back(id);
+    std::sort(merge.missing_chunks.begin(), merge.missing_chunks.end());
     if (!merge.missing_chunks.empty()) {
       LogWarning("merge: {} of {} chunks have no usable prediction ({}); their images are placed only where "
-                 "other chunks hold them", merge.missing_chunks.size(), chunks.size(),
+                 "other chunks hold them", merge.missing_chunks.size(), chunks.size() + superseded_missing.size(),
                  fmt::join(merge.missing_chunks, ","));
     }
 

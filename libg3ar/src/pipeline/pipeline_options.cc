@@ -63,7 +63,8 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(BundleAdjustmentOptions, loss_sc
                                                 refine_principal_point, refine_distortion, max_iterations,
                                                 function_tolerance, num_threads)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(MapperOptions, min_init_inliers, min_init_angle_deg, max_init_pairs,
-                                                min_pnp_inliers, min_pnp_inlier_ratio, ransac_error_px,
+                                                min_pnp_inliers, min_pnp_inlier_ratio, min_two_view_inliers,
+                                                min_two_view_points, ransac_error_px,
                                                 max_reprojection_error_px, min_triangulation_angle_deg,
                                                 min_image_observations, min_image_inlier_ratio, local_ba_images,
                                                 local_ba_iterations, global_ba_growth, global_ba_iterations,
@@ -72,10 +73,12 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(MapperOptions, min_init_inliers,
                                                 max_models, min_model_fraction, estimate_unknown_focal)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ClassicalBackboneOptions, mapper, default_focal_factor,
                                                 verify_new_pairs, min_common_neighbours, max_new_pairs_per_image,
-                                                bridge_pairs_per_image, verification, confidence_error_px)
+                                                bridge_pairs_per_image, weak_image_pairs, weak_pair_min_inliers, verification,
+                                                confidence_error_px)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ChunkSchedulerOptions, max_attempts)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(BackboneStageOptions, spec, num_workers, device, classical, scheduler,
-                                                simulated_seed, rescue, rescue_anchors, rescue_min_component)
+                                                simulated_seed, rescue, rescue_anchors, rescue_min_component,
+                                                rescue_context)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(Sim3SolverOptions, kernel, delta, max_iterations, tolerance,
                                                 confidence_threshold_ratio, estimate_scale)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(PoseGraphOptions, enabled, max_iterations, huber, rotation_weight,
@@ -141,6 +144,7 @@ void BackboneStageOptions::Check() const {
   G3AR_CHECK_ARG(num_workers == -1 || num_workers >= 1, "backbone.num_workers must be -1 or >= 1, got {}",
                  num_workers);
   G3AR_CHECK_ARG(rescue_anchors >= 1, "backbone.rescue_anchors must be >= 1, got {}", rescue_anchors);
+  G3AR_CHECK_ARG(rescue_context >= 0, "backbone.rescue_context must be >= 0, got {}", rescue_context);
   G3AR_CHECK_ARG(rescue_min_component >= 1, "backbone.rescue_min_component must be >= 1, got {}",
                  rescue_min_component);
   classical.Check();
@@ -259,6 +263,7 @@ std::string StageOptionsJson(const PipelineOptions& options, Stage stage) {
       const BackboneStageOptions& backbone = options.backbone;
       json = {{"spec", backbone.spec}, {"rescue", backbone.rescue}, {"rescue_anchors", backbone.rescue_anchors}};
       if (backbone.rescue_min_component != 1) json["rescue_min_component"] = backbone.rescue_min_component;
+      if (backbone.rescue_context != 0) json["rescue_context"] = backbone.rescue_context;
       if (backbone.Kind() == "classical") json["classical"] = backbone.classical;
       if (backbone.Kind() == "simulated") json["simulated_seed"] = backbone.simulated_seed;
       if (backbone.Kind() == "torchscript") json["device"] = backbone.device;  // precision may differ

@@ -232,6 +232,60 @@ TEST_CASE("incremental mapping registers a survey with outliers and an unknown f
   }
 }
 
+TEST_CASE("an image whose matches see few triangulated points registers from its pair") {
+  // A 3 x 4 survey; image 11 is matched to image 10 only, and of their common points only 20 are
+  // matched anywhere else (a strip end: it sees what no other image sees). PnP needs 30 points.
+  const TestScene scene = MakeScene(3, 4, 4000, 21);
+  std::vector<MapperImage> images;
+  std::vector<PairMatches> pairs;
+  Observe(scene, 0.5, 0.0, 22, &images, &pairs);
+  const image_t lone = 11, partner = 10;
+  const auto it = std::find_if(pairs.begin(), pairs.end(),
+                               [&](const PairMatches& p) { return p.image_id1 == partner && p.image_id2 == lone; });
+  REQUIRE(it != pairs.end());
+  REQUIRE(it->matches.size() > 100);
+  std::set<uint32_t> private_keypoints;  // of the partner, matched to the lone image only
+  for (size_t m = 20; m < it->matches.size(); ++m) private_keypoints.insert(it->matches[m].first);
+  std::vector<PairMatches> kept;
+  for (PairMatches& pair : pairs) {
+    const bool with_lone = pair.image_id1 == lone || pair.image_id2 == lone;
+    if (with_lone && !(pair.image_id1 == partner && pair.image_id2 == lone)) continue;
+    if (!with_lone && (pair.image_id1 == partner || pair.image_id2 == partner)) {
+      const bool first = pair.image_id1 == partner;
+      pair.matches.erase(std::remove_if(pair.matches.begin(), pair.matches.end(),
+                                        [&](const auto& m) { return private_keypoints.count(first ? m.first : m.second); }),
+                         pair.matches.end());
+    }
+    kept.push_back(std::move(pair));
+  }
+  const std::vector<MapperCamera> cameras = {{scene.camera, true}};
+  MapperOptions options;
+  options.min_two_view_inliers = 0;
+  const MapperResult without = ReconstructIncrementally(images, cameras, kept, options);
+  REQUIRE_FALSE(without.registered[lone]);
+  REQUIRE(without.NumRegistered() == images.size() - 1);
+  options.min_two_view_points = 21;  // more than it sees: still out
+  options.min_two_view_inliers = 50;
+  REQUIRE_FALSE(ReconstructIncrementally(images, cameras, kept, options).registered[lone]);
+
+  options.min_two_view_points = 6;
+  const MapperResult with = ReconstructIncrementally(images, cameras, kept, options);
+  REQUIRE(with.registered[lone]);
+  REQUIRE(with.NumRegistered() == images.size());
+  const PoseEvaluation evaluation = Evaluate(with.cam_from_world, with.registered, scene.cam_from_world);
+  CAPTURE(evaluation.rotation_error_max_deg, evaluation.ate_rmse);
+  REQUIRE(evaluation.rotation_error_max_deg < 0.5);
+  REQUIRE(evaluation.ate_rmse < 0.01 * 90.0);
+  // Its private points are triangulated once it is placed.
+  size_t seen = 0;
+  for (const MapperPoint& point : with.points) {
+    for (const TrackElement& element : point.observations) seen += element.image_id == lone;
+  }
+  REQUIRE(seen > 50);
+  options.min_two_view_inliers = 7;
+  REQUIRE_THROWS_WITH(ReconstructIncrementally(images, cameras, kept, options), Catch::Contains("min_two_view_inliers"));
+}
+
 TEST_CASE("degenerate chunks give a reported failure: identical views, no matches") {
   TestScene scene = MakeScene(1, 4, 800, 13);
   for (Rigid3d& pose : scene.cam_from_world) pose = scene.cam_from_world[0];  // four identical images
@@ -399,4 +453,80 @@ TEST_CASE("the classical backbone reports a chunk without matches as a failure")
   REQUIRE(bridging.last_report().match_components == 3);
   REQUIRE(bridging.last_report().bridge_pairs >= 2);
   REQUIRE(prediction.NumRegistered() == 3);
+}
+
+TEST_CASE("an image the graph ties only by rejected pairs registers through weak pairs") {
+  const fs::path root = testing::FreshTempDir("classical_weak");
+  const SyntheticSurvey survey = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1));
+  DatasetWriteOptions write;
+  write.point_spacing = 5.0;
+  survey.WriteDataset(root / "ds", write);
+  const ImageCollection images = ImageCollection::FromDataset(root / "ds");
+  const SiftMatcher matcher;
+  const FeatureStore store(root / "features", matcher);
+  const GraphBuildResult full = BuildProximityGraph(images, store, matcher, nullptr);
+  // The same graph with the edges of one image turned down (as if their w_ij fell below tau):
+  // their attempts stay, their edges and inliers go.
+  const image_t weak = 12;
+  GraphBuildResult graph;
+  graph.attempts = full.attempts;
+  graph.graph = ProximityGraph(full.graph.NumImages());
+  for (const ProximityEdge& edge : full.graph.edges()) {
+    if (edge.image_id1 == weak || edge.image_id2 == weak) continue;
+    graph.graph.AddEdge(edge);
+    graph.inlier_matches[PairKey(edge.image_id1, edge.image_id2)] =
+        full.inlier_matches.at(PairKey(edge.image_id1, edge.image_id2));
+  }
+  size_t strong_attempts = 0;
+  for (const PairAttempt& attempt : graph.attempts) {
+    if ((attempt.image_id1 == weak || attempt.image_id2 == weak) && attempt.num_inliers >= 30 &&
+        std::max(attempt.image_id1, attempt.image_id2) < 30) {
+      ++strong_attempts;
+    }
+  }
+  REQUIRE(strong_attempts >= 2);
+  Chunk chunk;
+  chunk.chunk_id = 0;
+  for (image_t i = 0; i < 30; ++i) chunk.members.push_back(i);
+  chunk.core_images = chunk.members;
+  const std::vector<RegisteredImage> reference = survey.GroundTruth(images);
+  const auto predict = [&](const ClassicalBackboneOptions& options, ClassicalChunkReport* report) {
+    ClassicalBackbone backbone(store, matcher, graph, options);
+    ChunkPrediction prediction = backbone.Predict(images, chunk);
+    *report = backbone.last_report();
+    return prediction;
+  };
+  ClassicalBackboneOptions options;
+  options.verify_new_pairs = false;  // only the weak pairs may tie the image back
+  options.bridge_pairs_per_image = 0;
+  options.weak_image_pairs = 0;
+  ClassicalChunkReport report;
+  const ChunkPrediction without = predict(options, &report);
+  REQUIRE(report.weak_pairs == 0);
+  REQUIRE_FALSE(without.FindImage(weak)->registered);
+  REQUIRE(without.NumRegistered() >= 27);
+  // A bar above every attempt's inliers changes nothing.
+  options.weak_image_pairs = 3;
+  options.weak_pair_min_inliers = 100000;
+  REQUIRE_FALSE(predict(options, &report).FindImage(weak)->registered);
+  REQUIRE(report.weak_pairs == 0);
+
+  options.weak_pair_min_inliers = 30;
+  const ChunkPrediction with = predict(options, &report);
+  CAPTURE(report.weak_pairs, report.new_pairs_tried, report.registered);
+  REQUIRE(report.weak_pairs >= 2);
+  REQUIRE(with.FindImage(weak)->registered);
+  std::vector<Rigid3d> estimate, truth;
+  std::vector<bool> registered;
+  for (const ImagePrediction& image : with.images) {
+    estimate.push_back(image.cam_from_chunk);
+    registered.push_back(image.registered);
+    truth.push_back(reference[image.image_id].cam_from_world);
+  }
+  const PoseEvaluation evaluation = Evaluate(estimate, registered, truth);
+  CAPTURE(evaluation.rotation_error_max_deg);
+  REQUIRE(evaluation.rotation_error_max_deg < 0.5);
+
+  options.weak_pair_min_inliers = 7;
+  REQUIRE_THROWS_WITH(ClassicalBackbone(store, matcher, graph, options), Catch::Contains("weak_pair_min_inliers"));
 }

@@ -376,6 +376,22 @@ TEST_CASE("rescue chunks: unregistered images grouped by graph edges, anchors by
   registered[9] = 0;
   REQUIRE(PlanRescueChunks(ImageCollection::FromImages(no_gps, {"f"}), graph, registered, 2, 95, 0).empty());
   REQUIRE(PlanRescueChunks(images, graph, registered, 2, 95, 0).front().members == std::vector<image_t>{9, 8, 7});
+  registered.assign(10, 1);
+  registered[2] = registered[3] = registered[7] = 0;
+  // Context: the anchors' registered neighbours by edge weight (4's 3 is lost; 1's 2 too), within
+  // the budget.
+  edge(4, 9, 250);
+  edge(1, 0, 600);
+  edge(5, 6, 80);
+  REQUIRE(PlanRescueChunks(images, graph, registered, 2, 95, 20, 2).front().members ==
+          std::vector<image_t>{2, 3, 1, 4, 5, 0, 9});
+  REQUIRE(PlanRescueChunks(images, graph, registered, 2, 95, 20, 1).front().members ==
+          std::vector<image_t>{2, 3, 1, 4, 5, 0});
+  REQUIRE(PlanRescueChunks(images, graph, registered, 2, 6, 20, 8).front().members ==
+          std::vector<image_t>{2, 3, 1, 4, 5, 0});
+  REQUIRE(PlanRescueChunks(images, graph, registered, 2, 95, 20, 8).front().members ==
+          std::vector<image_t>{2, 3, 1, 4, 5, 0, 9, 6});
+  REQUIRE_THROWS_WITH(PlanRescueChunks(images, graph, registered, 2, 95, 20, -1), Catch::Contains("context"));
 }
 
 namespace {
@@ -466,6 +482,19 @@ TEST_CASE("an image alone in its graph component is rescued into the main compon
   Pipeline kept(ws, TinyDataset(), keep);
   kept.Run();  // another infer fingerprint: predicted again
   REQUIRE(kept.Merge().reconstruction.components.size() == 2);
+  // Its one-image chunk fails: the rescue chunk still takes the image, and the merge reports the
+  // failed chunk missing.
+  PipelineOptions reseeded = SimulatedOptions();
+  reseeded.backbone.simulated_seed = 7;  // another infer fingerprint
+  Pipeline failing(ws, TinyDataset(), reseeded);
+  FailingBackbone backbone(Simulated(), {alone->chunk_id});
+  failing.UseBackbones({&backbone});
+  REQUIRE(failing.Infer().failed == std::vector<chunk_t>{alone->chunk_id});
+  const MergeResult& rescued = failing.Merge();
+  REQUIRE(rescued.rescue_chunks.size() == 1);
+  REQUIRE(rescued.reconstruction.NumImages() == 67);
+  REQUIRE(rescued.reconstruction.components.size() == 1);
+  REQUIRE(rescued.missing_chunks == std::vector<chunk_t>{alone->chunk_id});
 }
 
 TEST_CASE("baseline chunkings (sequential, similarity order) and the pose-graph refinement on tiny") {

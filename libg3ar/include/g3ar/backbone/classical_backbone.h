@@ -38,6 +38,14 @@ struct ClassicalBackboneOptions {
   // largest group sharing the most graph neighbours with them (outside the chunk too), then the
   // nearest by GPS. 0: none.
   int bridge_pairs_per_image = 3;
+  // Images tied to fewer than weak_image_pairs other images of the chunk also get the chunk pairs
+  // the graph tried and turned down whose verification found >= weak_pair_min_inliers inliers,
+  // verified again here (the graph keeps no inliers of rejected pairs). The graph rejects a pair
+  // for a small w_ij, often a small overlap (coverage) rather than few inliers: what chunk
+  // selection must not trust, but what structure from motion can use (COLMAP keeps pairs from 15
+  // inliers on). This registers images at strip ends and turns. 0: off.
+  int weak_image_pairs = 3;
+  int weak_pair_min_inliers = 30;
   VerificationOptions verification;  // for those pairs (tau: the matcher's unless set)
   // Confidence of a sample: (1 - 1 / track length) x exp(-(error / confidence_error_px)^2 / 2).
   double confidence_error_px = 1.0;
@@ -52,6 +60,7 @@ struct ClassicalChunkReport {
   size_t new_pairs_tried = 0, new_pairs_verified = 0;  // pairs verified here, bridges included
   size_t match_components = 1;  // groups of the chunk's match graph before bridging
   size_t bridge_pairs = 0;      // verified pairs that bridge them
+  size_t weak_pairs = 0;        // graph-rejected pairs used for weakly tied images
   size_t tracks = 0, points = 0, observations = 0;
   double mean_reprojection_error_px = 0;
   std::vector<Camera> cameras;             // refined, one per intrinsics group

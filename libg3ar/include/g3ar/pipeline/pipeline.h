@@ -111,10 +111,11 @@ struct PointExportOptions {
 // image (its strongest graph edges, then its strongest sub-threshold pairs in graph.attempts, then
 // the nearest by GPS), members in that order (the group's images first), at most `chunk_budget`
 // per chunk (bigger groups are split); ids from `first_id`. An image without any anchor is left
-// out (nothing could place it). Cores are the group's images.
+// out (nothing could place it). Cores are the group's images. Then up to `context` more members:
+// registered graph neighbours of the anchors, strongest edges first (within the budget).
 std::vector<Chunk> PlanRescueChunks(const ImageCollection& images, const GraphBuildResult& graph,
                                     const std::vector<uint8_t>& registered, int anchors_per_image,
-                                    int chunk_budget, chunk_t first_id);
+                                    int chunk_budget, chunk_t first_id, int context = 0);
 
 // Evaluation against a ground-truth folder (a COLMAP text model, optionally points.ply).
 struct EvaluationResult {

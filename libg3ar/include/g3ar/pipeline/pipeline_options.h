@@ -70,10 +70,14 @@ struct BackboneStageOptions {
   // then GPS), so the merge can align them (pipeline.h, PlanRescueChunks). Images of a proximity
   // graph component smaller than rescue_min_component count as lost too (while a larger
   // component exists): their own chunk would place them in a frame of their own, aligned to
-  // nothing. 1 turns that off.
+  // nothing. 1 turns that off. Each rescue chunk also takes up to rescue_context registered graph
+  // neighbours of its anchors (strongest edges first): chunk-local structure from motion needs a
+  // pair with parallax to start from, which three anchors around a lost image seldom give, and
+  // the alignment gains shared images.
   bool rescue = true;
   int rescue_anchors = 3;
   int rescue_min_component = 2;
+  int rescue_context = 8;
   // The spec's kind: the text before the first ':' ("classical", "simulated", ...).
   std::string Kind() const;
   // The text after the first ':' (empty when none).

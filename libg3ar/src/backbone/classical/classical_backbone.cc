@@ -8,6 +8,7 @@
 #include <optional>
 #include <tuple>
 #include <unordered_map>
+#include <unordered_set>
 
 #include "g3ar/core/error.h"
 #include "g3ar/core/geodesy.h"
@@ -163,6 +164,9 @@ void ClassicalBackboneOptions::Check() const {
   G3AR_CHECK_ARG(min_common_neighbours >= 1, "min_common_neighbours must be >= 1, got {}", min_common_neighbours);
   G3AR_CHECK_ARG(max_new_pairs_per_image >= 0, "max_new_pairs_per_image must be >= 0");
   G3AR_CHECK_ARG(bridge_pairs_per_image >= 0, "bridge_pairs_per_image must be >= 0");
+  G3AR_CHECK_ARG(weak_image_pairs >= 0, "weak_image_pairs must be >= 0, got {}", weak_image_pairs);
+  G3AR_CHECK_ARG(weak_pair_min_inliers >= 8, "weak_pair_min_inliers must be >= 8 (a fundamental matrix), got {}",
+                 weak_pair_min_inliers);
   G3AR_CHECK_ARG(confidence_error_px > 0, "confidence_error_px must be positive, got {}", confidence_error_px);
 }
 
@@ -231,6 +235,39 @@ ChunkPrediction ClassicalBackbone::Predict(const ImageCollection& images, const 
       VerificationResult result = VerifyPair(features[a], features[b], matcher_, options_.verification);
       if (!result.verified) continue;
       ++report.new_pairs_verified;
+      pairs.push_back({static_cast<image_t>(a), static_cast<image_t>(b), std::move(result.inliers)});
+    }
+  }
+  // Weakly tied images: the graph's rejected pairs with many inliers, strongest first.
+  if (options_.weak_image_pairs > 0) {
+    std::vector<int> tied(members.size(), 0);
+    std::unordered_set<uint64_t> have;
+    for (const PairMatches& pair : pairs) {
+      ++tied[pair.image_id1];
+      ++tied[pair.image_id2];
+      have.insert(PairKey(members[pair.image_id1], members[pair.image_id2]));
+    }
+    std::unordered_map<image_t, size_t> local;
+    for (size_t k = 0; k < members.size(); ++k) local[members[k]] = k;
+    std::vector<std::tuple<uint32_t, size_t, size_t>> weak;  // (inliers, a, b)
+    for (const PairAttempt& attempt : graph_.attempts) {
+      if (attempt.num_inliers < static_cast<uint32_t>(options_.weak_pair_min_inliers)) continue;
+      const auto a = local.find(attempt.image_id1), b = local.find(attempt.image_id2);
+      if (a == local.end() || b == local.end()) continue;
+      if (tied[a->second] >= options_.weak_image_pairs && tied[b->second] >= options_.weak_image_pairs) continue;
+      if (!have.insert(PairKey(attempt.image_id1, attempt.image_id2)).second) continue;
+      weak.emplace_back(attempt.num_inliers, std::min(a->second, b->second), std::max(a->second, b->second));
+    }
+    std::sort(weak.begin(), weak.end(), std::greater<>());
+    for (const auto& [inliers, a, b] : weak) {
+      if (tied[a] >= options_.weak_image_pairs && tied[b] >= options_.weak_image_pairs) continue;
+      ++report.new_pairs_tried;
+      VerificationResult result = VerifyPair(features[a], features[b], matcher_, options_.verification);
+      if (result.inliers.size() < static_cast<size_t>(options_.weak_pair_min_inliers)) continue;
+      ++report.new_pairs_verified;
+      ++report.weak_pairs;
+      ++tied[a];
+      ++tied[b];
       pairs.push_back({static_cast<image_t>(a), static_cast<image_t>(b), std::move(result.inliers)});
     }
   }

@@ -87,6 +87,7 @@ class Mapper {
     poses_.assign(n, Rigid3d());
     centers_.assign(n, Eigen::Vector3d::Zero());
     failed_at_.assign(n, 0);
+    two_view_tried_.assign(n, false);
     track_of_.resize(n);
     normalized_.resize(n);
     for (size_t i = 0; i < n; ++i) {
@@ -116,7 +117,7 @@ class Mapper {
     size_t last_global = num_registered_;
     while (true) {
       const auto register_start = std::chrono::steady_clock::now();
-      const bool added = RegisterNext();
+      const bool added = RegisterNext() || RegisterFromPair();
       result_.seconds_registration += Seconds(register_start);
       if (!added) break;
       if (num_registered_ >= options_.global_ba_growth * last_global) {
@@ -518,10 +519,16 @@ class Mapper {
     if (count < static_cast<size_t>(options_.min_pnp_inliers) || count < options_.min_pnp_inlier_ratio * object.size()) {
       return false;
     }
-    poses_[image] = pose;
-    if (!poses_[image].translation.allFinite() || !poses_[image].rotation.coeffs().allFinite()) return false;
-    UpdateCenter(image);
+    if (!Accept(image, pose)) return false;
     LogDebug("classical: image {} registered from {} of {} correspondences", image, count, object.size());
+    return true;
+  }
+
+  // Registers `image` at `pose` and triangulates or re-checks its tracks; false for a non-finite pose.
+  bool Accept(size_t image, const Rigid3d& pose) {
+    if (!pose.translation.allFinite() || !pose.rotation.coeffs().allFinite()) return false;
+    poses_[image] = pose;
+    UpdateCenter(image);
     registered_[image] = true;
     ++num_registered_;
     for (int32_t t : track_of_[image]) {
@@ -535,6 +542,161 @@ class Mapper {
     }
     if (options_.local_ba_images > 0) LocalAdjust(image);
     return true;
+  }
+
+  // Two-view registration, for an image PnP cannot place: its keypoints matched to a registered
+  // image mostly see parts of the scene no other image sees (a strip end, a turn), so few of
+  // them lie on triangulated points. The relative pose comes from the essential matrix of the
+  // pair with the most matches to a registered image (>= min_two_view_inliers inliers), its
+  // scale from the points the image does see (the median of each point's least-squares scale;
+  // >= min_two_view_points of them, and at least half, must then reproject within
+  // ransac_error_px). Tries each image once; true when one was registered.
+  bool RegisterFromPair() {
+    if (options_.min_two_view_inliers <= 0) return false;
+    std::vector<std::tuple<size_t, size_t, size_t>> candidates;  // (matches, pair, image)
+    for (size_t p = 0; p < pairs_.size(); ++p) {
+      const PairMatches& pair = pairs_[p];
+      const size_t a = pair.image_id1, b = pair.image_id2;
+      if (registered_[a] == registered_[b] || pair.matches.size() < static_cast<size_t>(options_.min_two_view_inliers)) {
+        continue;
+      }
+      const size_t image = registered_[a] ? b : a;
+      if (!two_view_tried_[image]) candidates.emplace_back(pair.matches.size(), p, image);
+    }
+    std::sort(candidates.begin(), candidates.end(), std::greater<>());
+    for (const auto& [count, p, image] : candidates) {
+      if (two_view_tried_[image]) continue;  // its best pair came first
+      two_view_tried_[image] = true;
+      if (RegisterFromPair(image, pairs_[p])) return true;
+    }
+    return false;
+  }
+
+  // Matches of `pair` (other, image keypoints) within `threshold` (normalized units, Sampson)
+  // of the epipolar geometry of image_from_other.
+  size_t EpipolarInliers(size_t other, size_t image, const std::vector<uint32_t>& k_other,
+                         const std::vector<uint32_t>& k_image, const Rigid3d& image_from_other, double threshold) const {
+    const Eigen::Vector3d& t = image_from_other.translation;
+    Eigen::Matrix3d skew;
+    skew << 0, -t.z(), t.y(), t.z(), 0, -t.x(), -t.y(), t.x(), 0;
+    const Eigen::Matrix3d E = skew * image_from_other.rotation.toRotationMatrix();
+    size_t count = 0;
+    for (size_t m = 0; m < k_other.size(); ++m) {
+      const Eigen::Vector3d x1 = normalized_[other][k_other[m]].homogeneous(), x2 = normalized_[image][k_image[m]].homogeneous();
+      const Eigen::Vector3d Ex1 = E * x1, Etx2 = E.transpose() * x2;
+      const double numerator = x2.dot(Ex1);
+      const double denominator = Ex1.head<2>().squaredNorm() + Etx2.head<2>().squaredNorm();
+      if (denominator > 0 && numerator * numerator / denominator <= threshold * threshold) ++count;
+    }
+    return count;
+  }
+
+  bool RegisterFromPair(size_t image, const PairMatches& pair) {
+    const bool first = pair.image_id1 == image;
+    const size_t other = first ? pair.image_id2 : pair.image_id1;
+    std::vector<uint32_t> k_other, k_image;
+    for (const auto& [k1, k2] : pair.matches) {
+      k_other.push_back(first ? k2 : k1);
+      k_image.push_back(first ? k1 : k2);
+    }
+    const double threshold = options_.ransac_error_px / Focal(image);
+    // The image's keypoints on triangulated points.
+    std::vector<Eigen::Vector3d> world;
+    std::vector<Eigen::Vector2d> rays;
+    for (uint32_t k = 0; k < track_of_[image].size(); ++k) {
+      const int32_t track = track_of_[image][k];
+      if (track < 0 || !tracks_[track].triangulated) continue;
+      world.push_back(tracks_[track].position);
+      rays.push_back(normalized_[image][k]);
+    }
+    if (world.size() < static_cast<size_t>(options_.min_two_view_points)) {
+      LogDebug("classical: image {}: {} points for two-view registration from image {}, {} needed", image,
+               world.size(), other, options_.min_two_view_points);
+      return false;
+    }
+    const auto points_agreeing = [&](const Rigid3d& pose) {
+      size_t agree = 0;
+      for (size_t m = 0; m < world.size(); ++m) {
+        const Eigen::Vector3d p = pose * world[m];
+        if (p.z() > 0 && (p.head<2>() / p.z() - rays[m]).norm() <= threshold) ++agree;
+      }
+      return agree;
+    };
+    std::vector<std::pair<Rigid3d, const char*>> candidates;
+    // (a) The pair's essential matrix, scaled by the points (each point's least-squares scale
+    // along the baseline; the median). On flat ground E may pick the wrong one of the two
+    // decompositions, hence (b).
+    Rigid3d image_from_other;
+    std::vector<uint8_t> mask;
+    if (RelativePose(other, image, k_other, k_image, &image_from_other, &mask) >= options_.min_two_view_inliers) {
+      const Eigen::Matrix3d R = image_from_other.rotation.toRotationMatrix();
+      const Eigen::Vector3d t = image_from_other.translation.normalized();
+      std::vector<double> scales;
+      for (size_t m = 0; m < world.size(); ++m) {
+        const Eigen::Vector3d a = R * (poses_[other] * world[m]);
+        const Eigen::Vector2d& n = rays[m];
+        // (a + s t) projects to n: s (n t_z - t_xy) = a_xy - n a_z, least squares in s.
+        const Eigen::Vector2d d(n.x() * t.z() - t.x(), n.y() * t.z() - t.y());
+        const Eigen::Vector2d c(a.x() - n.x() * a.z(), a.y() - n.y() * a.z());
+        const double s = d.squaredNorm() > 1e-12 ? c.dot(d) / d.squaredNorm() : 0.0;
+        if (s > 0 && std::isfinite(s)) scales.push_back(s);
+      }
+      if (!scales.empty()) {
+        candidates.emplace_back(Rigid3d(image_from_other.rotation, Median(scales) * t) * poses_[other], "essential");
+      }
+    }
+    // (b) PnP on those few points, then held to the pair's epipolar geometry below.
+    if (world.size() >= 4) {
+      std::vector<cv::Point3d> object;
+      std::vector<cv::Point2d> image_points;
+      for (size_t m = 0; m < world.size(); ++m) {
+        object.emplace_back(world[m].x(), world[m].y(), world[m].z());
+        image_points.emplace_back(rays[m].x(), rays[m].y());
+      }
+      cv::Mat rvec, tvec;
+      std::vector<int> inliers;
+      try {
+        if (cv::solvePnPRansac(object, image_points, cv::Mat::eye(3, 3, CV_64F), cv::noArray(), rvec, tvec, false, 500,
+                               static_cast<float>(threshold), 0.999, inliers, cv::SOLVEPNP_AP3P) &&
+            inliers.size() >= static_cast<size_t>(options_.min_two_view_points)) {
+          std::vector<cv::Point3d> object_inliers;
+          std::vector<cv::Point2d> ray_inliers;
+          for (int m : inliers) {
+            object_inliers.push_back(object[m]);
+            ray_inliers.push_back(image_points[m]);
+          }
+          cv::solvePnP(object_inliers, ray_inliers, cv::Mat::eye(3, 3, CV_64F), cv::noArray(), rvec, tvec, false,
+                       cv::SOLVEPNP_SQPNP);
+          cv::Mat R;
+          cv::Rodrigues(rvec, R);
+          Eigen::Matrix3d rotation;
+          for (int r = 0; r < 3; ++r) {
+            for (int c = 0; c < 3; ++c) rotation(r, c) = R.at<double>(r, c);
+          }
+          candidates.emplace_back(Rigid3d(Eigen::Quaterniond(rotation),
+                                          Eigen::Vector3d(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2))),
+                                  "few-point PnP");
+        }
+      } catch (const cv::Exception&) {
+      }
+    }
+    // A candidate must explain the pair (>= min_two_view_inliers matches on its epipolar lines)
+    // and the points (>= min_two_view_points of them, and at least half).
+    for (const auto& [pose, source] : candidates) {
+      if (!pose.translation.allFinite() || !pose.rotation.coeffs().allFinite()) continue;
+      const size_t epipolar = EpipolarInliers(other, image, k_other, k_image, pose * poses_[other].Inverse(), threshold);
+      const size_t agree = points_agreeing(pose);
+      LogDebug("classical: image {}: two-view pose from image {} ({}): {} of {} matches on epipolar lines, {} of {} "
+               "points", image, other, source, epipolar, k_other.size(), agree, world.size());
+      if (epipolar < static_cast<size_t>(options_.min_two_view_inliers) || 2 * epipolar < k_other.size() ||
+          agree < static_cast<size_t>(options_.min_two_view_points) || 2 * agree < world.size()) {
+        continue;
+      }
+      if (!Accept(image, pose)) continue;
+      LogDebug("classical: image {} registered from its pair with image {} ({})", image, other, source);
+      return true;
+    }
+    return false;
   }
 
   // --- bundle adjustment ----------------------------------------------------------------------
@@ -741,6 +903,7 @@ class Mapper {
   std::vector<Rigid3d> poses_;
   std::vector<Eigen::Vector3d> centers_;  // camera centres of poses_
   std::vector<size_t> failed_at_;
+  std::vector<bool> two_view_tried_;
   size_t num_registered_ = 0;
   MapperResult result_;
 };
@@ -756,6 +919,9 @@ void MapperOptions::Check() const {
   G3AR_CHECK_ARG(ransac_error_px > 0 && max_reprojection_error_px > 0, "error thresholds must be positive");
   G3AR_CHECK_ARG(min_triangulation_angle_deg >= 0, "min_triangulation_angle_deg must be >= 0");
   G3AR_CHECK_ARG(min_image_observations >= 0, "min_image_observations must be >= 0");
+  G3AR_CHECK_ARG(min_two_view_inliers == 0 || min_two_view_inliers >= 8,
+                 "min_two_view_inliers must be 0 (off) or >= 8, got {}", min_two_view_inliers);
+  G3AR_CHECK_ARG(min_two_view_points >= 1, "min_two_view_points must be >= 1, got {}", min_two_view_points);
   G3AR_CHECK_ARG(min_image_inlier_ratio >= 0 && min_image_inlier_ratio <= 1, "min_image_inlier_ratio must be in [0, 1]");
   G3AR_CHECK_ARG(local_ba_images >= 0 && local_ba_iterations >= 1, "local adjustment sizes must be >= 0 / positive");
   G3AR_CHECK_ARG(global_ba_growth > 1, "global_ba_growth must be > 1, got {}", global_ba_growth);

@@ -39,6 +39,11 @@ struct MapperOptions {
   // Registration: PnP RANSAC inliers (count and fraction of the 2D-3D correspondences).
   int min_pnp_inliers = 30;
   double min_pnp_inlier_ratio = 0.25;
+  // Two-view registration of an image PnP cannot place (few of its keypoints on triangulated
+  // points: a strip end, a turn): the essential matrix of its pair with a registered image (at
+  // least this many inliers; 0: off), scaled by >= min_two_view_points points it sees.
+  int min_two_view_inliers = 50;
+  int min_two_view_points = 6;
   double ransac_error_px = 4.0;
   // Observations with a larger reprojection error are dropped; points whose rays meet at less
   // than min_triangulation_angle_deg are not kept.
