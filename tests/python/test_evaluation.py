@@ -123,3 +123,18 @@ def test_a_baseline_and_g3ar_run_end_to_end_on_tiny(tiny, tmp_path):
     assert shared.stage_seconds["graph"] == pytest.approx(full.stage_seconds["graph"])
     bad = runner.run_g3ar(tiny, tmp_path / "bad", dict(g3ar_options, backbone={"spec": "torchscript:/nonexistent.pt"}))
     assert not bad.ok and bad.error
+
+
+def test_a_rerun_of_some_variants_or_counts_replaces_only_their_rows(tmp_path):
+    path = tmp_path / "rows.json"
+    harness._save_rows(path, [{"case": "a", "key": "g3ar", "v": 1}, {"case": "a", "key": "merg3r", "v": 1},
+                              {"case": "b", "key": "g3ar", "v": 1}], {"case": "a"})
+    harness._save_rows(path, [{"case": "a", "key": "g3ar", "v": 2}], {"case": "a", "key": "g3ar"})
+    rows = json.loads(path.read_text())
+    assert sorted((r["case"], r["key"], r["v"]) for r in rows) == [("a", "g3ar", 2), ("a", "merg3r", 1), ("b", "g3ar", 1)]
+    settings = harness.Settings(quick=True, work=tmp_path / "work", results=tmp_path, shared_data=tmp_path)
+    with pytest.raises(ValueError, match="unknown variant"):
+        harness.run_synthetic(settings, None, ["g3ar", "nope"])
+    with pytest.raises(ValueError, match="no scaling run of \\[12345\\]"):
+        harness.run_scaling(settings, [20, 12345])
+    assert not (tmp_path / "work").exists()  # refused before anything was rendered

@@ -59,6 +59,8 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="the smallest cases (tiny survey, brighton_beach): CI")
     parser.add_argument("--suites", default=",".join(SUITES), help="comma-separated: synthetic, scaling, real")
     parser.add_argument("--scenes", default="", help="synthetic suite: only these scenes or scene/backbone cases (comma-separated)")
+    parser.add_argument("--variants", default="",
+                        help="synthetic suite: only these variants, by key (g3ar, vggt_long, merg3r, ...)")
     parser.add_argument("--counts", default="", help="scaling suite: only these image counts (comma-separated)")
     root = _repository_root()
     parser.add_argument("--results", type=Path, default=None, help="results folder (default docs/results[/quick])")
@@ -109,7 +111,8 @@ def main(argv=None) -> int:
         for suite in suites:
             try:
                 if suite == "synthetic":
-                    run_synthetic(settings, [s for s in args.scenes.split(",") if s] or None)
+                    run_synthetic(settings, [s for s in args.scenes.split(",") if s] or None,
+                                  [v for v in args.variants.split(",") if v] or None)
                 elif suite == "scaling":
                     run_scaling(settings, counts)
                 else:

@@ -78,16 +78,23 @@ def _drop_bulk(workspace: Path) -> None:
         shutil.rmtree(workspace / name, ignore_errors=True)
 
 
-def run_synthetic(settings: Settings, only_scenes=None) -> List[Dict]:
+def run_synthetic(settings: Settings, only_scenes=None, only_variants=None) -> List[Dict]:
+    """Every case of SYNTHETIC_CASES (those of `only_scenes`, and of them only the variants of
+    `only_variants`, when given); rows of the cases' other variants already in synthetic.json are
+    kept."""
     rows_path = settings.results / "synthetic.json"
     rows = []
+    if only_variants:
+        unknown = sorted(set(only_variants) - set(BY_KEY))
+        if unknown:
+            raise ValueError(f"unknown variant(s) {unknown} ({', '.join(BY_KEY)})")
     for scene, backbone, groups in SYNTHETIC_CASES[settings.quick]:
         if only_scenes and scene not in only_scenes and f"{scene}/{backbone}" not in only_scenes:
             continue
         dataset = synthetic_dataset(scene, settings.work / "data", log=settings.log)
         case = f"{scene} / {backbone}"
         folder = case_folder(settings.work, scene, backbone)
-        variants = [v for v in VARIANTS if set(v.groups) & set(groups)]
+        variants = [v for v in VARIANTS if set(v.groups) & set(groups) and (not only_variants or v.key in only_variants)]
         needed_by = {v.shares for v in variants if v.shares}
         case_rows = []
         for variant in variants:
@@ -102,7 +109,7 @@ def run_synthetic(settings: Settings, only_scenes=None) -> List[Dict]:
                                 budget=options["chunking"])
             case_rows.append(row)
             settings.log(f"  {_brief(row)}")
-            rows = _save_rows(rows_path, case_rows, {"case": case})  # kept as it goes
+            rows = _save_rows(rows_path, [row], {"case": case, "key": variant.key})  # kept as it goes
             if not settings.keep_workspaces and variant.key not in needed_by:
                 _drop_bulk(folder / variant.key)
         if not settings.keep_workspaces:
