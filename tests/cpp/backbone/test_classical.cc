@@ -108,6 +108,15 @@ PoseEvaluation Evaluate(const std::vector<Rigid3d>& estimate, const std::vector<
   return EvaluatePoses(reconstruction, reference);
 }
 
+// The tiny survey rendered into ROOT/ds with points every 5 m (texture enough for SIFT).
+SyntheticSurvey RenderTiny(const fs::path& root) {
+  SyntheticSurvey survey = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1));
+  DatasetWriteOptions write;
+  write.point_spacing = 5.0;
+  survey.WriteDataset(root / "ds", write);
+  return survey;
+}
+
 }  // namespace
 
 TEST_CASE("tracks join pairwise matches and drop the images a component holds twice") {
@@ -333,10 +342,7 @@ TEST_CASE("initial cameras from priors: pixels, sensor width, 35 mm equivalent, 
 // 67 images reconstructed from SIFT matches and aligned to ground truth.
 TEST_CASE("the classical backbone reconstructs the rendered tiny survey") {
   const fs::path root = testing::FreshTempDir("classical_tiny");
-  const SyntheticSurvey survey = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1));
-  DatasetWriteOptions write;
-  write.point_spacing = 5.0;
-  survey.WriteDataset(root / "ds", write);
+  const SyntheticSurvey survey = RenderTiny(root);
   const ImageCollection images = ImageCollection::FromDataset(root / "ds");
   const SiftMatcher matcher;
   const FeatureStore store(root / "features", matcher);
@@ -457,10 +463,7 @@ TEST_CASE("the classical backbone reports a chunk without matches as a failure")
 
 TEST_CASE("an image the graph ties only by rejected pairs registers through weak pairs") {
   const fs::path root = testing::FreshTempDir("classical_weak");
-  const SyntheticSurvey survey = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1));
-  DatasetWriteOptions write;
-  write.point_spacing = 5.0;
-  survey.WriteDataset(root / "ds", write);
+  const SyntheticSurvey survey = RenderTiny(root);
   const ImageCollection images = ImageCollection::FromDataset(root / "ds");
   const SiftMatcher matcher;
   const FeatureStore store(root / "features", matcher);
