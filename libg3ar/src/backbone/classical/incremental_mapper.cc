@@ -5,6 +5,7 @@
 #include <cmath>
 #include <limits>
 #include <numeric>
+#include <optional>
 
 #include <Eigen/SVD>
 #include <opencv2/calib3d.hpp>
@@ -27,6 +28,41 @@ double Median(std::vector<double> values) {
   const size_t mid = values.size() / 2;
   std::nth_element(values.begin(), values.begin() + mid, values.end());
   return values[mid];
+}
+
+// PnP RANSAC (AP3P) on normalised image coordinates within `threshold`, the consensus set solved
+// again with SQPnP (OpenCV's own re-solve uses EPnP, which breaks down on (near-)planar points such
+// as flat terrain; SQPnP is globally optimal, planar or not) and, with `refine`, refined by
+// Levenberg-Marquardt. Nothing when RANSAC fails, keeps fewer than `min_inliers`, or OpenCV throws.
+std::optional<Rigid3d> SolvePnP(const std::vector<cv::Point3d>& object, const std::vector<cv::Point2d>& rays,
+                                double threshold, int iterations, double confidence, size_t min_inliers, bool refine) {
+  const cv::Mat K = cv::Mat::eye(3, 3, CV_64F);
+  cv::Mat rvec, tvec;
+  std::vector<int> inliers;
+  try {
+    if (!cv::solvePnPRansac(object, rays, K, cv::noArray(), rvec, tvec, false, iterations,
+                            static_cast<float>(threshold), confidence, inliers, cv::SOLVEPNP_AP3P) ||
+        inliers.size() < min_inliers) {
+      return std::nullopt;
+    }
+    std::vector<cv::Point3d> object_inliers;
+    std::vector<cv::Point2d> ray_inliers;
+    for (int m : inliers) {
+      object_inliers.push_back(object[m]);
+      ray_inliers.push_back(rays[m]);
+    }
+    cv::solvePnP(object_inliers, ray_inliers, K, cv::noArray(), rvec, tvec, false, cv::SOLVEPNP_SQPNP);
+    if (refine) cv::solvePnPRefineLM(object_inliers, ray_inliers, K, cv::noArray(), rvec, tvec);
+  } catch (const cv::Exception&) {
+    return std::nullopt;
+  }
+  cv::Mat R;
+  cv::Rodrigues(rvec, R);
+  Eigen::Matrix3d rotation;
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) rotation(r, c) = R.at<double>(r, c);
+  }
+  return Rigid3d(Eigen::Quaterniond(rotation), Eigen::Vector3d(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2)));
 }
 
 // Angle between the rays from two camera centres to a point.
@@ -476,41 +512,11 @@ class Mapper {
       keypoints.push_back(k);
     }
     if (object.size() < static_cast<size_t>(options_.min_pnp_inliers)) return false;
-    const cv::Mat K = cv::Mat::eye(3, 3, CV_64F);
-    cv::Mat rvec, tvec;
-    std::vector<int> inliers;
     const double threshold = options_.ransac_error_px / Focal(image);
-    bool ok = false;
-    try {
-      ok = cv::solvePnPRansac(object, rays, K, cv::noArray(), rvec, tvec, false, 1000, static_cast<float>(threshold),
-                              0.9999, inliers, cv::SOLVEPNP_AP3P);
-    } catch (const cv::Exception&) {
-      ok = false;
-    }
-    if (!ok || inliers.size() < static_cast<size_t>(options_.min_pnp_inliers)) return false;
-    // OpenCV re-solves the consensus set with EPnP, which breaks down on (near-)planar points such
-    // as flat terrain: solve it again with SQPnP (globally optimal, planar or not), refine, and
-    // count the inliers of that pose over every correspondence.
-    std::vector<cv::Point3d> object_inliers;
-    std::vector<cv::Point2d> ray_inliers;
-    for (int m : inliers) {
-      object_inliers.push_back(object[m]);
-      ray_inliers.push_back(rays[m]);
-    }
-    try {
-      cv::solvePnP(object_inliers, ray_inliers, K, cv::noArray(), rvec, tvec, false, cv::SOLVEPNP_SQPNP);
-      cv::solvePnPRefineLM(object_inliers, ray_inliers, K, cv::noArray(), rvec, tvec);
-    } catch (const cv::Exception&) {
-      return false;
-    }
-    cv::Mat R;
-    cv::Rodrigues(rvec, R);
-    Eigen::Matrix3d rotation;
-    for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 3; ++c) rotation(r, c) = R.at<double>(r, c);
-    }
-    const Rigid3d pose(Eigen::Quaterniond(rotation),
-                       Eigen::Vector3d(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2)));
+    const std::optional<Rigid3d> solved =
+        SolvePnP(object, rays, threshold, 1000, 0.9999, static_cast<size_t>(options_.min_pnp_inliers), true);
+    if (!solved) return false;
+    const Rigid3d& pose = *solved;
     size_t count = 0;
     for (size_t m = 0; m < object.size(); ++m) {
       const Eigen::Vector3d p = pose * Eigen::Vector3d(object[m].x, object[m].y, object[m].z);
@@ -547,10 +553,11 @@ class Mapper {
   // Two-view registration, for an image PnP cannot place: its keypoints matched to a registered
   // image mostly see parts of the scene no other image sees (a strip end, a turn), so few of
   // them lie on triangulated points. The relative pose comes from the essential matrix of the
-  // pair with the most matches to a registered image (>= min_two_view_inliers inliers), its
-  // scale from the points the image does see (the median of each point's least-squares scale;
-  // >= min_two_view_points of them, and at least half, must then reproject within
-  // ransac_error_px). Tries each image once; true when one was registered.
+  // pair with the most matches to a registered image (>= min_two_view_inliers inliers), scaled by
+  // the points the image does see, or from PnP on those few points; a pose must put
+  // >= min_two_view_inliers of the pair's matches on its epipolar lines, and >= min_two_view_points
+  // of the points (and at least half) within ransac_error_px. Tries each image once; true when one
+  // was registered.
   bool RegisterFromPair() {
     if (options_.min_two_view_inliers <= 0) return false;
     std::vector<std::tuple<size_t, size_t, size_t>> candidates;  // (matches, pair, image)
@@ -653,31 +660,9 @@ class Mapper {
         object.emplace_back(world[m].x(), world[m].y(), world[m].z());
         image_points.emplace_back(rays[m].x(), rays[m].y());
       }
-      cv::Mat rvec, tvec;
-      std::vector<int> inliers;
-      try {
-        if (cv::solvePnPRansac(object, image_points, cv::Mat::eye(3, 3, CV_64F), cv::noArray(), rvec, tvec, false, 500,
-                               static_cast<float>(threshold), 0.999, inliers, cv::SOLVEPNP_AP3P) &&
-            inliers.size() >= static_cast<size_t>(options_.min_two_view_points)) {
-          std::vector<cv::Point3d> object_inliers;
-          std::vector<cv::Point2d> ray_inliers;
-          for (int m : inliers) {
-            object_inliers.push_back(object[m]);
-            ray_inliers.push_back(image_points[m]);
-          }
-          cv::solvePnP(object_inliers, ray_inliers, cv::Mat::eye(3, 3, CV_64F), cv::noArray(), rvec, tvec, false,
-                       cv::SOLVEPNP_SQPNP);
-          cv::Mat R;
-          cv::Rodrigues(rvec, R);
-          Eigen::Matrix3d rotation;
-          for (int r = 0; r < 3; ++r) {
-            for (int c = 0; c < 3; ++c) rotation(r, c) = R.at<double>(r, c);
-          }
-          candidates.emplace_back(Rigid3d(Eigen::Quaterniond(rotation),
-                                          Eigen::Vector3d(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2))),
-                                  "few-point PnP");
-        }
-      } catch (const cv::Exception&) {
+      if (const auto pose = SolvePnP(object, image_points, threshold, 500, 0.999,
+                                     static_cast<size_t>(options_.min_two_view_points), false)) {
+        candidates.emplace_back(*pose, "few-point PnP");
       }
     }
     // A candidate must explain the pair (>= min_two_view_inliers matches on its epipolar lines)

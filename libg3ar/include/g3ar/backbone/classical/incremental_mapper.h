@@ -40,8 +40,9 @@ struct MapperOptions {
   int min_pnp_inliers = 30;
   double min_pnp_inlier_ratio = 0.25;
   // Two-view registration of an image PnP cannot place (few of its keypoints on triangulated
-  // points: a strip end, a turn): the essential matrix of its pair with a registered image (at
-  // least this many inliers; 0: off), scaled by >= min_two_view_points points it sees.
+  // points: a strip end, a turn): the pose from its pair with a registered image (at least this
+  // many matches on the pose's epipolar lines; 0: off), by the pair's essential matrix scaled by
+  // the points it sees or by PnP on those points, >= min_two_view_points of which must agree.
   int min_two_view_inliers = 50;
   int min_two_view_points = 6;
   double ransac_error_px = 4.0;
