@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <optional>
 
@@ -58,20 +59,39 @@ NearestTwo Portable(const DescriptorMatrix& first, const DescriptorMatrix& secon
 // Row k as bytes 0..levels in units of max(row) / levels (a zero row stays zero, unit 0); byte c
 // goes to out[(c / 4) * stride + c % 4]. Returns a negative unit when the row has a negative or
 // non-finite value (then the quantized search does not apply).
+// Written so that the compiler vectorises it: matching runs it for every descriptor of both
+// images of every pair, which with 1,024 features costs half as much as the product itself.
 float QuantizeRow(const DescriptorMatrix& descriptors, Eigen::Index k, float levels, uint8_t* out, int stride) {
   const float* row = descriptors.row(k).data();
-  const Eigen::Index dim = descriptors.cols();
-  float top = 0.0f;
-  bool valid = true;
-  for (Eigen::Index c = 0; c < dim; ++c) {
-    valid &= row[c] >= 0.0f && row[c] <= std::numeric_limits<float>::max();  // false for NaN too
-    top = std::max(top, row[c]);
+  const int dim = static_cast<int>(descriptors.cols());
+  // Integer reductions over the bit patterns (these vectorise): without the sign bit, finite
+  // non-negative floats order as their patterns and an infinity or NaN lies at or above that of
+  // +infinity; with it, a negative value other than -0 lies above that of -0.
+  uint32_t top_magnitude = 0, top_raw = 0;
+  for (int c = 0; c < dim; ++c) {
+    uint32_t bits;
+    std::memcpy(&bits, row + c, sizeof(bits));
+    top_magnitude = std::max(top_magnitude, bits & 0x7FFFFFFFu);
+    top_raw = std::max(top_raw, bits);
   }
-  if (!valid) return -1.0f;
+  if (top_magnitude >= 0x7F800000u || top_raw > 0x80000000u) return -1.0f;
+  float top;
+  std::memcpy(&top, &top_magnitude, sizeof(top));
   if (!(top > 0.0f)) return 0.0f;
   const float scale = levels / top;
-  for (Eigen::Index c = 0; c < dim; ++c) {
-    out[c / 4 * stride + c % 4] = static_cast<uint8_t>(std::min(levels, row[c] * scale + 0.5f));  // rounded
+  constexpr int kChunk = 256;
+  uint8_t bytes[kChunk];
+  for (int begin = 0; begin < dim; begin += kChunk) {
+    const int count = std::min(kChunk, dim - begin);
+    for (int c = 0; c < count; ++c) {
+      bytes[c] = static_cast<uint8_t>(std::min(levels, row[begin + c] * scale + 0.5f));  // rounded
+    }
+    // Groups of 4 bytes (begin is a multiple of 4): stride 4 makes them contiguous.
+    if (stride == 4) {
+      std::memcpy(out + begin, bytes, count);
+    } else {
+      for (int c = 0; c < count; c += 4) std::memcpy(out + (begin + c) / 4 * stride, bytes + c, std::min(4, count - c));
+    }
   }
   return top / levels;
 }

@@ -1,6 +1,7 @@
 // The two nearest-neighbour searches behind descriptor matching (portable float and quantized
 // AVX-512 VNNI) and guided matching under an epipolar constraint.
 #include <algorithm>
+#include <limits>
 #include <random>
 
 #include <catch2/catch.hpp>
@@ -80,6 +81,21 @@ TEST_CASE("the quantized search agrees with the float search (when the CPU has A
   REQUIRE_THROWS_WITH(internal::FindNearestTwo(signed_first, second, NearestTwoImpl::kQuantized),
                       Contains("non-negative"));
   REQUIRE(internal::FindNearestTwo(signed_first, second).best_j[5] == 16);
+  // So are NaN and infinite ones, in either image; -0 is zero and keeps the quantized search.
+  Descriptors nan_first = first, infinite_second = second, negative_zero = first;
+  nan_first(7, 129) = std::numeric_limits<float>::quiet_NaN();
+  infinite_second(600, 64) = std::numeric_limits<float>::infinity();
+  REQUIRE_THROWS_WITH(internal::FindNearestTwo(nan_first, second, NearestTwoImpl::kQuantized), Contains("finite"));
+  REQUIRE_THROWS_WITH(internal::FindNearestTwo(first, infinite_second, NearestTwoImpl::kQuantized),
+                      Contains("finite"));
+  Descriptors zero = first;
+  zero(3, 0) = 0.0f;
+  negative_zero(3, 0) = -0.0f;
+  const NearestTwo with_zero = internal::FindNearestTwo(zero, second, NearestTwoImpl::kQuantized);
+  const NearestTwo with_negative_zero = internal::FindNearestTwo(negative_zero, second, NearestTwoImpl::kQuantized);
+  REQUIRE(with_negative_zero.best_j == with_zero.best_j);
+  REQUIRE(with_negative_zero.best == with_zero.best);
+  REQUIRE(with_negative_zero.best_i == with_zero.best_i);
 }
 
 TEST_CASE("the bucketed epipolar search visits exactly the admissible pairs, for any line direction") {
