@@ -27,7 +27,9 @@ void BindFeatures(py::module_& m) {
       .def_readwrite("ratio", &SiftMatcherOptions::ratio)
       .def_readwrite("guided_ratio", &SiftMatcherOptions::guided_ratio)
       .def_readwrite("mutual", &SiftMatcherOptions::mutual)
-      .def_readwrite("root_sift", &SiftMatcherOptions::root_sift);
+      .def_readwrite("root_sift", &SiftMatcherOptions::root_sift)
+      .def_readwrite("first_octave", &SiftMatcherOptions::first_octave,
+                     "-1 (OpenCV doubles the image first) or 0 (the image's own resolution, faster)");
   MakeDataclass(options);
   m.attr("PAPER_MIN_WEIGHT") = kPaperMinWeight;
   m.attr("SIFT_MIN_WEIGHT") = kSiftMinWeight;

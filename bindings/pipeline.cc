@@ -110,7 +110,9 @@ void BindPipeline(py::module_& m) {
       .def_static("preset_options", &PipelineOptions::Preset, py::arg("name"))
       .def_static("preset_names", &PipelineOptions::PresetNames)
       .def("to_json", &PipelineOptions::ToJson, py::arg("indent") = 2)
-      .def_static("from_json", &PipelineOptions::FromJson, py::arg("json"))
+      .def_static("from_json", py::overload_cast<const std::string&, const PipelineOptions&>(&PipelineOptions::FromJson),
+                  py::arg("json"), py::arg_v("base", PipelineOptions(), "PipelineOptions()"),
+                  "options from JSON; fields it omits come from base")
       .def("check", &PipelineOptions::Check);
   MakeDataclass(options);
 

@@ -2,8 +2,10 @@
 // feature extraction time per image, and (on synthetic surveys) recall / precision against
 // ground-truth co-visibility.
 //   g3ar_bench_graph DATASET [--synthetic PRESET SEED] [--retrieval vlad|gps] [--preset paper|wide]
+//                    [--pipeline-preset fast|paper|wide-retrieval] (its graph and feature options)
 //                    [--no-standardize] [--tau T] [--guided] [--window W] [--quantile Q]
-//                    [--ratio R] [--guided-ratio R] [--contrast C] [--features N] [--work DIR]
+//                    [--ratio R] [--guided-ratio R] [--contrast C] [--features N] [--size PX]
+//                    [--work DIR]
 // DATASET is a folder with images/ (+ metadata.csv). With --synthetic the ground truth of that
 // preset and seed (as written by `g3ar synth`) gives recall (pairs with >= 30% footprint overlap
 // both ways that are edges) and precision (edges whose views overlap at all).
@@ -15,6 +17,7 @@
 #include <algorithm>
 
 #include "g3ar/graph/graph_builder.h"
+#include "g3ar/pipeline/pipeline_options.h"
 #include "g3ar/synth/covisibility.h"
 
 using namespace g3ar;
@@ -24,9 +27,9 @@ int main(int argc, char** argv) {
   if (argc < 2) {
     std::fprintf(stderr,
                  "usage: g3ar_bench_graph DATASET [--synthetic PRESET SEED] [--retrieval vlad|gps] "
-                 "[--preset paper|wide] [--no-standardize] [--tau T] [--guided] [--window W] [--quantile Q] "
+                 "[--preset paper|wide] [--pipeline-preset NAME] [--no-standardize] [--tau T] [--guided] [--window W] [--quantile Q] "
                  "[--ratio R] [--guided-ratio R] "
-                 "[--contrast C] [--features N] [--work DIR]\n");
+                 "[--contrast C] [--features N] [--size PX] [--work DIR]\n");
     return 2;
   }
   const fs::path dataset = argv[1];
@@ -44,6 +47,10 @@ int main(int argc, char** argv) {
       retrieval = argv[++i];
     } else if (std::strcmp(argv[i], "--preset") == 0 && i + 1 < argc) {
       options = GraphBuilderOptions::Preset(argv[++i]);
+    } else if (std::strcmp(argv[i], "--pipeline-preset") == 0 && i + 1 < argc) {
+      const PipelineOptions pipeline = PipelineOptions::Preset(argv[++i]);
+      options = pipeline.graph;
+      sift = pipeline.features;
     } else if (std::strcmp(argv[i], "--guided") == 0) {
       options.verification.guided_matching = true;
     } else if (std::strcmp(argv[i], "--window") == 0 && i + 1 < argc) {
@@ -62,6 +69,8 @@ int main(int argc, char** argv) {
       sift.contrast_threshold = std::stod(argv[++i]);
     } else if (std::strcmp(argv[i], "--features") == 0 && i + 1 < argc) {
       sift.max_features = std::stoi(argv[++i]);
+    } else if (std::strcmp(argv[i], "--size") == 0 && i + 1 < argc) {
+      sift.max_image_size = std::stoi(argv[++i]);
     } else if (std::strcmp(argv[i], "--work") == 0 && i + 1 < argc) {
       work = argv[++i];
     }

@@ -23,13 +23,20 @@ void SiftMatcherOptions::Check() const {
   G3AR_CHECK_ARG(ratio > 0 && ratio <= 1, "SiftMatcherOptions.ratio must be in (0, 1], got {}", ratio);
   G3AR_CHECK_ARG(guided_ratio > 0 && guided_ratio <= 1, "SiftMatcherOptions.guided_ratio must be in (0, 1], got {}",
                  guided_ratio);
+  G3AR_CHECK_ARG(first_octave == -1 || first_octave == 0, "SiftMatcherOptions.first_octave must be -1 or 0, got {}",
+                 first_octave);
 }
 
 SiftMatcher::SiftMatcher(const SiftMatcherOptions& options) : options_(options) { options_.Check(); }
 
 std::string SiftMatcher::Key() const {
-  return fmt::format("sift-{}px-{}f-c{}-{}", options_.max_image_size, options_.max_features,
-                     options_.contrast_threshold, options_.root_sift ? "root" : "l2");
+  return fmt::format("sift-{}px-{}f-c{}-{}{}", options_.max_image_size, options_.max_features,
+                     options_.contrast_threshold, options_.root_sift ? "root" : "l2",
+                     options_.first_octave == 0 ? "-o0" : "");
+}
+
+double SiftMatcher::CalibratedMinWeight() const {
+  return kSiftMinWeight * std::min(1.0, static_cast<double>(options_.max_features) / kSiftCalibrationFeatures);
 }
 
 ImageFeatures SiftMatcher::Extract(const std::filesystem::path& image_path) const {
@@ -43,8 +50,10 @@ ImageFeatures SiftMatcher::Extract(const std::filesystem::path& image_path) cons
   ImageFeatures features;
   features.width = gray.cols;
   features.height = gray.rows;
+  // First octave 0: half the size, which OpenCV's doubled first octave brings back.
   const double scale =
-      std::min(1.0, static_cast<double>(options_.max_image_size) / std::max(gray.cols, gray.rows));
+      std::min(1.0, static_cast<double>(options_.max_image_size) / std::max(gray.cols, gray.rows)) *
+      (options_.first_octave == 0 ? 0.5 : 1.0);
   cv::Mat resized = gray;
   if (scale < 1.0) cv::resize(gray, resized, cv::Size(), scale, scale, cv::INTER_AREA);
   std::vector<cv::KeyPoint> keypoints;

@@ -259,7 +259,7 @@ int RunCommandLine(const std::vector<std::string>& args, const CommandLineHooks&
                   "classical | simulated[:vggt|pi3|da3|exact] | torchscript:FILE | python:MODULE.CLASS "
                   "(default: the options', classical)");
   run->add_option("--preset", preset, "fast | paper | wide-retrieval (default: the workspace's options, else paper)");
-  run->add_option("--options", options_file, "a JSON file of pipeline options (fields it omits keep their defaults)")
+  run->add_option("--options", options_file, "a JSON file of pipeline options (fields it omits come from --preset, else the defaults)")
       ->check(CLI::ExistingFile);
   run->add_option("--from", from, "redo this stage and those after it: images | graph | chunk | infer | merge");
   run->add_option("--workers", workers, "chunks predicted at once (default: one per core for classical)")
@@ -362,14 +362,16 @@ int RunCommandLine(const std::vector<std::string>& args, const CommandLineHooks&
       if (workers > 0) options->backbone.num_workers = workers;
     };
     if (run->parsed()) {
-      // Options: --options FILE, else --preset, else the workspace's own (a rerun keeps them),
-      // else the paper preset; --backbone overrides the spec.
+      // Options: --options FILE (over --preset when given, else over the defaults), else
+      // --preset, else the workspace's own (a rerun keeps them), else the paper preset;
+      // --backbone overrides the spec.
       PipelineOptions options;
       if (!options_file.empty()) {
         std::ifstream in(options_file);
         std::stringstream text;
         text << in.rdbuf();
-        options = PipelineOptions::FromJson(text.str());
+        options = PipelineOptions::FromJson(
+            text.str(), run->count("--preset") ? PipelineOptions::Preset(preset) : PipelineOptions());
       } else if (run->count("--preset") == 0 && fs::exists(workspace / "workspace.json")) {
         options = Pipeline::Open(workspace).options();
       } else {

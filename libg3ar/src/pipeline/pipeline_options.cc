@@ -44,7 +44,7 @@ G3AR_ENUM_JSON(ChunkingMethod, ChunkingMethodName, ChunkingMethodFromName)
 
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ImageCollectionOptions, require_files, read_metadata, extensions)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(SiftMatcherOptions, max_image_size, max_features, contrast_threshold,
-                                                ratio, guided_ratio, mutual, root_sift)
+                                                ratio, guided_ratio, mutual, root_sift, first_octave)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(VladOptions, vocabulary_size, descriptors_per_image,
                                                 kmeans_iterations, seed, standardize_per_flight)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GpsRetrieverOptions, max_distance)
@@ -176,10 +176,15 @@ PipelineOptions PipelineOptions::Preset(const std::string& name) {
     return options;
   }
   if (name == "fast") {
+    // Graph cost per image, measured on `large` (docs/benchmarks.md): SIFT from the image's own
+    // resolution with 1,024 features (tau scales to 3.75) and no propagation candidates (the
+    // candidate-edge ablation: temporal + retrieval edges chunk as well).
     options.features.max_image_size = 1200;
-    options.features.max_features = 2048;
+    options.features.max_features = 1024;
+    options.features.first_octave = 0;
     options.graph.retrieval = {30, 5, 3};
     options.graph.temporal_window = 2;
+    options.graph.propagation = false;
     MapperOptions& mapper = options.backbone.classical.mapper;
     mapper.local_ba_iterations = 3;
     mapper.global_ba_iterations = 5;
@@ -208,7 +213,9 @@ void PipelineOptions::Check() const {
 
 std::string PipelineOptions::ToJson(int indent) const { return nlohmann::json(*this).dump(indent); }
 
-PipelineOptions PipelineOptions::FromJson(const std::string& text) {
+PipelineOptions PipelineOptions::FromJson(const std::string& text) { return FromJson(text, PipelineOptions()); }
+
+PipelineOptions PipelineOptions::FromJson(const std::string& text, const PipelineOptions& base) {
   nlohmann::json json;
   try {
     json = nlohmann::json::parse(text);
@@ -219,7 +226,9 @@ PipelineOptions PipelineOptions::FromJson(const std::string& text) {
   CheckKnownKeys(json, nlohmann::json(PipelineOptions()), "");
   PipelineOptions options;
   try {
-    options = json.get<PipelineOptions>();
+    nlohmann::json merged = base;  // the given fields replace the base's, object by object
+    merged.merge_patch(json);
+    options = merged.get<PipelineOptions>();
   } catch (const nlohmann::json::exception& error) {
     G3AR_CHECK_ARG(false, "pipeline options: {}", error.what());
   }

@@ -77,7 +77,15 @@ TEST_CASE("SIFT features of two rendered views match consistently with the true 
   WriteImage(a, dir / "a.jpg");
   WriteImage(b, dir / "b.jpg");
   SiftMatcherOptions options;
-  options.max_image_size = 480;  // exercises the resize and its mapping back
+  // A resize and its mapping back; first octave 0 (half the size before OpenCV doubles it)
+  // maps back the same way.
+  const bool first_octave_zero = GENERATE(false, true);
+  if (first_octave_zero) {
+    options.first_octave = 0;
+  } else {
+    options.max_image_size = 480;
+  }
+  CAPTURE(first_octave_zero);
   const SiftMatcher matcher(options);
   const ImageFeatures fa = matcher.Extract(dir / "a.jpg"), fb = matcher.Extract(dir / "b.jpg");
   REQUIRE(fa.width == 640);
@@ -104,6 +112,20 @@ TEST_CASE("SIFT features of two rendered views match consistently with the true 
   CAPTURE(matches.size(), checked, consistent);
   REQUIRE(checked > 200);
   REQUIRE(consistent > 0.9 * checked);
+}
+
+TEST_CASE("SIFT options: first octave, the key that names the features, and tau by feature budget") {
+  SiftMatcherOptions options;
+  REQUIRE(SiftMatcher(options).CalibratedMinWeight() == kSiftMinWeight);
+  const std::string key = SiftMatcher(options).Key();
+  options.first_octave = 0;
+  REQUIRE(SiftMatcher(options).Key() != key);  // features of the two never mix in a store
+  options.max_features = 1024;
+  REQUIRE(SiftMatcher(options).CalibratedMinWeight() == Approx(kSiftMinWeight / 4));
+  options.max_features = 2 * kSiftCalibrationFeatures;
+  REQUIRE(SiftMatcher(options).CalibratedMinWeight() == kSiftMinWeight);  // never above the calibration
+  options.first_octave = 1;
+  REQUIRE_THROWS_WITH(SiftMatcher(options), Contains("first_octave must be -1 or 0"));
 }
 
 TEST_CASE("unreadable images give a clear error naming the file") {

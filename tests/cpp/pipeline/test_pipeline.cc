@@ -52,6 +52,20 @@ TEST_CASE("pipeline options round-trip through JSON; presets differ; typos are n
   REQUIRE(partial.chunking.chunk_budget == 95);
   REQUIRE_FALSE(partial.graph.verification.min_weight.has_value());
   REQUIRE(PipelineOptions::Preset("fast").features.max_image_size < PipelineOptions::Preset("paper").features.max_image_size);
+  // Over a base (a preset), the fields left out keep the base's values, object by object.
+  const PipelineOptions fast = PipelineOptions::Preset("fast");
+  const PipelineOptions over_fast =
+      PipelineOptions::FromJson(R"({"graph": {"propagation": true}, "features": {"max_features": 512}})", fast);
+  REQUIRE(over_fast.preset == "fast");
+  REQUIRE(over_fast.graph.propagation);
+  REQUIRE_FALSE(fast.graph.propagation);
+  REQUIRE(over_fast.graph.temporal_window == fast.graph.temporal_window);
+  REQUIRE(over_fast.graph.temporal_window != PipelineOptions().graph.temporal_window);
+  REQUIRE(over_fast.features.max_features == 512);
+  REQUIRE(over_fast.features.first_octave == 0);
+  REQUIRE(over_fast.features.max_image_size == fast.features.max_image_size);
+  REQUIRE(over_fast.ToJson() != fast.ToJson());
+  REQUIRE(PipelineOptions::FromJson("{}", fast).ToJson() == fast.ToJson());
   REQUIRE_THROWS_WITH(PipelineOptions::FromJson(R"({"graph": {"retrieval": {"kk": 3}}})"),
                       Catch::Contains("graph.retrieval.kk"));
   REQUIRE_THROWS_WITH(PipelineOptions::FromJson(R"({"chunking": {"partition_budget": "many"}})"),

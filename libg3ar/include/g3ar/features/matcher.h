@@ -49,7 +49,10 @@ constexpr double kPaperMinWeight = 200.0;
 // tau for SiftMatcher, calibrated on synthetic ground truth (docs/graph.md): SIFT finds far
 // fewer correct matches than LightGlue, so its w_ij are about ten times smaller; views without
 // overlap stay below 3 and 95% of the pairs with >= 30% overlap reach 20.
+// It was measured at the default 4,096 features; w scales with the number of features, and
+// SiftMatcher scales it with max_features (3.75 at 1,024, as measured on `large`).
 constexpr double kSiftMinWeight = 15.0;
+constexpr int kSiftCalibrationFeatures = 4096;
 
 class Matcher {
  public:
@@ -82,6 +85,11 @@ struct SiftMatcherOptions {
   double guided_ratio = 0.9;
   bool mutual = true;         // keep only mutual nearest neighbours
   bool root_sift = true;      // Hellinger-normalised descriptors (RootSIFT)
+  // First octave of the scale space, as COLMAP's first_octave: -1 (OpenCV's SIFT doubles the
+  // image first) or 0 (the image's own resolution, for speed: the image is halved before
+  // OpenCV doubles it, so the scale space holds a quarter of the pixels; keypoints are located
+  // at half the precision of -1's finest octave, and the finest details are not detected).
+  int first_octave = -1;
   void Check() const;
 };
 
@@ -89,7 +97,8 @@ class SiftMatcher : public Matcher {
  public:
   explicit SiftMatcher(const SiftMatcherOptions& options = {});
   std::string Key() const override;
-  double CalibratedMinWeight() const override { return kSiftMinWeight; }
+  // kSiftMinWeight, scaled by max_features / kSiftCalibrationFeatures below the calibration's.
+  double CalibratedMinWeight() const override;
   ImageFeatures Extract(const std::filesystem::path& image_path) const override;
   std::vector<FeatureMatch> Match(const ImageFeatures& first,
                                   const ImageFeatures& second) const override;

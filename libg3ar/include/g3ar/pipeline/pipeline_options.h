@@ -115,9 +115,11 @@ struct PipelineOptions {
   static std::vector<std::string> PresetNames();
   void Check() const;
 
-  // Every field, as JSON; FromJson fills fields it does not find with their defaults.
+  // Every field, as JSON; FromJson takes the fields it does not find from `base` (by default
+  // the defaults, which are the paper preset).
   std::string ToJson(int indent = 2) const;
   static PipelineOptions FromJson(const std::string& json);
+  static PipelineOptions FromJson(const std::string& json, const PipelineOptions& base);
 };
 
 }  // namespace g3ar
