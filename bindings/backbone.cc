@@ -68,6 +68,8 @@ void BindBackbone(py::module_& m) {
       .def_readwrite("points", &ImagePrediction::points)
       .def_readwrite("colors", &ImagePrediction::colors)
       .def_property_readonly("is_dense", &ImagePrediction::IsDense)
+      .def_readonly("unread_samples", &ImagePrediction::unread_samples,
+                    "point samples of rasters ChunkPrediction.load(rasters_of=...) left out")
       .def_property_readonly("num_keypoints", [](const ImagePrediction& p) { return p.keypoints.size(); })
       .def_property_readonly("keypoint_ids",
                              [](const ImagePrediction& p) {
@@ -133,7 +135,13 @@ void BindBackbone(py::module_& m) {
            py::return_value_policy::reference_internal)
       .def_property_readonly("num_registered", &ChunkPrediction::NumRegistered)
       .def("save", &ChunkPrediction::Save, py::arg("path"))
-      .def_static("load", &ChunkPrediction::Load, py::arg("path"))
+      .def_static(
+          "load",
+          [](const std::filesystem::path& path, std::optional<std::set<image_t>> rasters_of) {
+            return rasters_of ? ChunkPrediction::Load(path, *rasters_of) : ChunkPrediction::Load(path);
+          },
+          py::arg("path"), py::arg("rasters_of") = py::none(),
+          "Reads a prediction file; with rasters_of, only those images' rasters (the others keep their poses).")
       .def("__repr__", [](const ChunkPrediction& p) {
         return "ChunkPrediction(chunk_id=" + std::to_string(p.chunk_id) + ", backbone='" + p.backbone +
                "', images=" + std::to_string(p.images.size()) + ", resolution=" + std::to_string(p.height) +

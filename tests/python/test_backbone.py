@@ -42,6 +42,19 @@ def test_prediction_round_trip_compares_every_field(tmp_path, rng):
     assert a.to_original == b.to_original
 
 
+def test_prediction_loads_some_images_rasters_only(tmp_path, rng):
+    prediction = make_prediction(rng)
+    prediction.save(tmp_path / "p.g3p")
+    light = g3ar.ChunkPrediction.load(tmp_path / "p.g3p", rasters_of=set())
+    image = light.images[0]
+    assert not image.is_dense and image.num_keypoints == 0
+    assert image.unread_samples == 48
+    np.testing.assert_array_equal(image.cam_from_chunk.matrix(), prediction.images[0].cam_from_chunk.matrix())
+    full = g3ar.ChunkPrediction.load(tmp_path / "p.g3p", rasters_of={11})
+    np.testing.assert_array_equal(full.images[0].depth, prediction.images[0].depth)
+    assert full.images[0].unread_samples == 0
+
+
 def test_rasters_are_views_not_copies(rng):
     prediction = make_prediction(rng)
     image = prediction.images[0]

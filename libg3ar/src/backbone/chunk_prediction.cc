@@ -2,7 +2,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <set>
 #include <unordered_set>
+
+#include <fmt/format.h>
 
 #include "g3ar/core/binary_io.h"
 #include "g3ar/core/enum_names.h"
@@ -12,7 +15,7 @@ namespace g3ar {
 namespace {
 
 constexpr char kPredictionMagic[] = "G3ARPRED";
-constexpr uint32_t kPredictionVersion = 1;
+constexpr uint32_t kPredictionVersion = 2;  // 1: read whole (still read)
 
 // Rasters larger than this (pixels) are rejected as corrupt sizes before allocating.
 constexpr int64_t kMaxRasterPixels = int64_t{1} << 28;
@@ -177,89 +180,203 @@ size_t ChunkPrediction::NumRegistered() const {
   return count;
 }
 
-void ChunkPrediction::Save(const std::filesystem::path& path) const {
-  Check();
-  BinaryWriter writer;
-  writer.Write<uint32_t>(chunk_id);
-  writer.WriteString(backbone);
-  writer.Write<int32_t>(height);
-  writer.Write<int32_t>(width);
-  writer.Write<int32_t>(static_cast<int32_t>(scale_kind));
-  writer.Write<int32_t>(static_cast<int32_t>(confidence_kind));
-  writer.Write<int32_t>(static_cast<int32_t>(pixel_convention));
-  writer.Write<uint64_t>(images.size());
-  for (const ImagePrediction& image : images) {
-    writer.Write<uint32_t>(image.image_id);
-    writer.Write<uint8_t>(image.registered ? 1 : 0);
-    const Eigen::Vector4d q = QuaternionToWxyz(image.cam_from_chunk.rotation);
-    writer.WriteArray(q.data(), 4);
-    writer.WriteArray(image.cam_from_chunk.translation.data(), 3);
-    writer.WriteArray(image.K.data(), 9);
-    const ModelToOriginal& map = image.to_original;
-    for (double value : {map.scale_x, map.scale_y, map.offset_x, map.offset_y}) {
-      writer.Write<double>(value);
-    }
-    writer.Write<int32_t>(map.original_width);
-    writer.Write<int32_t>(map.original_height);
-    WriteMatrix(writer, image.depth);
-    WriteMatrix(writer, image.confidence);
-    WriteMatrix(writer, image.confidence_normalized);
-    WriteMatrix(writer, image.valid);
-    WriteMatrix(writer, image.points);
-    WriteMatrix(writer, image.colors);
-    writer.WriteVector(image.keypoints);
-  }
-  WriteBinaryFile(path, kPredictionMagic, kPredictionVersion, writer.buffer());
+namespace {
+
+void WriteImageMeta(BinaryWriter& writer, const ImagePrediction& image) {
+  writer.Write<uint32_t>(image.image_id);
+  writer.Write<uint8_t>(image.registered ? 1 : 0);
+  const Eigen::Vector4d q = QuaternionToWxyz(image.cam_from_chunk.rotation);
+  writer.WriteArray(q.data(), 4);
+  writer.WriteArray(image.cam_from_chunk.translation.data(), 3);
+  writer.WriteArray(image.K.data(), 9);
+  const ModelToOriginal& map = image.to_original;
+  for (double value : {map.scale_x, map.scale_y, map.offset_x, map.offset_y}) writer.Write<double>(value);
+  writer.Write<int32_t>(map.original_width);
+  writer.Write<int32_t>(map.original_height);
 }
 
-ChunkPrediction ChunkPrediction::Load(const std::filesystem::path& path) {
-  uint32_t version = 0;
-  const std::string payload = ReadBinaryFile(path, kPredictionMagic, kPredictionVersion, &version);
+void ReadImageMeta(BinaryReader& reader, ImagePrediction* image) {
+  image->image_id = reader.Read<uint32_t>("image_id");
+  image->registered = reader.Read<uint8_t>("registered") != 0;
+  Eigen::Vector4d q;
+  reader.ReadArrayInto(q.data(), 4, "cam_from_chunk.rotation");
+  G3AR_CHECK_ARG(q.allFinite() && q.norm() > 0.5, "{}: image {} has a corrupt rotation", reader.source(),
+                 image->image_id);
+  image->cam_from_chunk.rotation = QuaternionFromWxyz(q);
+  reader.ReadArrayInto(image->cam_from_chunk.translation.data(), 3, "cam_from_chunk.translation");
+  reader.ReadArrayInto(image->K.data(), 9, "K");
+  ModelToOriginal& map = image->to_original;
+  map.scale_x = reader.Read<double>("to_original.scale_x");
+  map.scale_y = reader.Read<double>("to_original.scale_y");
+  map.offset_x = reader.Read<double>("to_original.offset_x");
+  map.offset_y = reader.Read<double>("to_original.offset_y");
+  map.original_width = reader.Read<int32_t>("to_original.original_width");
+  map.original_height = reader.Read<int32_t>("to_original.original_height");
+}
+
+void WriteImageRasters(BinaryWriter& writer, const ImagePrediction& image) {
+  WriteMatrix(writer, image.depth);
+  WriteMatrix(writer, image.confidence);
+  WriteMatrix(writer, image.confidence_normalized);
+  WriteMatrix(writer, image.valid);
+  WriteMatrix(writer, image.points);
+  WriteMatrix(writer, image.colors);
+  writer.WriteVector(image.keypoints);
+}
+
+void ReadImageRasters(BinaryReader& reader, ImagePrediction* image) {
+  ReadMatrix(reader, &image->depth, "depth");
+  ReadMatrix(reader, &image->confidence, "confidence");
+  ReadMatrix(reader, &image->confidence_normalized, "confidence_normalized");
+  ReadMatrix(reader, &image->valid, "valid");
+  ReadMatrix(reader, &image->points, "points");
+  ReadMatrix(reader, &image->colors, "colors");
+  image->keypoints = reader.ReadVector<KeypointSample>("keypoints");
+}
+
+void WriteChunkFields(BinaryWriter& writer, const ChunkPrediction& prediction) {
+  writer.Write<uint32_t>(prediction.chunk_id);
+  writer.WriteString(prediction.backbone);
+  writer.Write<int32_t>(prediction.height);
+  writer.Write<int32_t>(prediction.width);
+  writer.Write<int32_t>(static_cast<int32_t>(prediction.scale_kind));
+  writer.Write<int32_t>(static_cast<int32_t>(prediction.confidence_kind));
+  writer.Write<int32_t>(static_cast<int32_t>(prediction.pixel_convention));
+}
+
+void ReadChunkFields(BinaryReader& reader, ChunkPrediction* prediction) {
+  prediction->chunk_id = reader.Read<uint32_t>("chunk_id");
+  prediction->backbone = reader.ReadString("backbone");
+  prediction->height = reader.Read<int32_t>("height");
+  prediction->width = reader.Read<int32_t>("width");
+  prediction->scale_kind = ReadEnum<ScaleKind>(reader, "scale_kind", 1);
+  prediction->confidence_kind = ReadEnum<ConfidenceKind>(reader, "confidence_kind", 3);
+  prediction->pixel_convention = ReadEnum<PixelConvention>(reader, "pixel_convention", 1);
+}
+
+ChunkPrediction CheckedAfterLoad(ChunkPrediction prediction, const std::filesystem::path& path) {
+  try {
+    prediction.Check();
+  } catch (const std::invalid_argument& error) {
+    G3AR_CHECK_ARG(false, "{}: file parses but violates the prediction contract: {}", path.string(), error.what());
+  }
+  return prediction;
+}
+
+// Version 1: one payload (chunk fields, then each image's fields and rasters), read whole.
+ChunkPrediction LoadVersion1(const std::string& payload, const std::filesystem::path& path,
+                             const std::set<image_t>* rasters_of) {
   BinaryReader reader(payload, path.string());
   ChunkPrediction prediction;
-  prediction.chunk_id = reader.Read<uint32_t>("chunk_id");
-  prediction.backbone = reader.ReadString("backbone");
-  prediction.height = reader.Read<int32_t>("height");
-  prediction.width = reader.Read<int32_t>("width");
-  prediction.scale_kind = ReadEnum<ScaleKind>(reader, "scale_kind", 1);
-  prediction.confidence_kind = ReadEnum<ConfidenceKind>(reader, "confidence_kind", 3);
-  prediction.pixel_convention = ReadEnum<PixelConvention>(reader, "pixel_convention", 1);
+  ReadChunkFields(reader, &prediction);
   // Each image takes at least its fixed-size fields (~250 bytes).
   const uint64_t num_images = reader.ReadCount("images", 200);
   prediction.images.resize(num_images);
   for (ImagePrediction& image : prediction.images) {
-    image.image_id = reader.Read<uint32_t>("image_id");
-    image.registered = reader.Read<uint8_t>("registered") != 0;
-    Eigen::Vector4d q;
-    reader.ReadArrayInto(q.data(), 4, "cam_from_chunk.rotation");
-    G3AR_CHECK_ARG(q.allFinite() && q.norm() > 0.5, "{}: image {} has a corrupt rotation",
-                   path.string(), image.image_id);
-    image.cam_from_chunk.rotation = QuaternionFromWxyz(q);
-    reader.ReadArrayInto(image.cam_from_chunk.translation.data(), 3, "cam_from_chunk.translation");
-    reader.ReadArrayInto(image.K.data(), 9, "K");
-    ModelToOriginal& map = image.to_original;
-    map.scale_x = reader.Read<double>("to_original.scale_x");
-    map.scale_y = reader.Read<double>("to_original.scale_y");
-    map.offset_x = reader.Read<double>("to_original.offset_x");
-    map.offset_y = reader.Read<double>("to_original.offset_y");
-    map.original_width = reader.Read<int32_t>("to_original.original_width");
-    map.original_height = reader.Read<int32_t>("to_original.original_height");
-    ReadMatrix(reader, &image.depth, "depth");
-    ReadMatrix(reader, &image.confidence, "confidence");
-    ReadMatrix(reader, &image.confidence_normalized, "confidence_normalized");
-    ReadMatrix(reader, &image.valid, "valid");
-    ReadMatrix(reader, &image.points, "points");
-    ReadMatrix(reader, &image.colors, "colors");
-    image.keypoints = reader.ReadVector<KeypointSample>("keypoints");
+    ReadImageMeta(reader, &image);
+    ReadImageRasters(reader, &image);
   }
   reader.ExpectEnd();
-  try {
-    prediction.Check();
-  } catch (const std::invalid_argument& error) {
-    G3AR_CHECK_ARG(false, "{}: file parses but violates the prediction contract: {}",
-                   path.string(), error.what());
+  prediction = CheckedAfterLoad(std::move(prediction), path);
+  if (rasters_of != nullptr) {
+    for (ImagePrediction& image : prediction.images) {
+      if (rasters_of->count(image.image_id)) continue;
+      image.unread_samples = image.IsDense() ? static_cast<size_t>(prediction.height) * prediction.width
+                                             : image.keypoints.size();
+      image.depth = FloatRaster();
+      image.confidence = FloatRaster();
+      image.confidence_normalized = FloatRaster();
+      image.valid = MaskRaster();
+      image.points = PointRaster();
+      image.colors = ColorRaster();
+      image.keypoints = {};
+    }
   }
   return prediction;
 }
+
+ChunkPrediction LoadPrediction(const std::filesystem::path& path, const std::set<image_t>* rasters_of);
+
+}  // namespace
+
+// Version 2: the head holds the chunk fields and each image's fields, with where its rasters lie
+// after the head (offset, size, CRC-32) and how many point samples they hold; a reader takes the
+// poses alone, or some images' rasters, without reading the rest.
+void ChunkPrediction::Save(const std::filesystem::path& path) const {
+  Check();
+  BinaryWriter head;
+  WriteChunkFields(head, *this);
+  head.Write<uint64_t>(images.size());
+  std::string sections;
+  for (const ImagePrediction& image : images) {
+    WriteImageMeta(head, image);
+    BinaryWriter rasters;
+    WriteImageRasters(rasters, image);
+    head.Write<uint64_t>(image.IsDense() ? static_cast<uint64_t>(height) * width : image.keypoints.size());
+    head.Write<uint64_t>(sections.size());
+    head.Write<uint64_t>(rasters.buffer().size());
+    head.Write<uint32_t>(Crc32(rasters.buffer().data(), rasters.buffer().size()));
+    sections += rasters.buffer();
+  }
+  WriteSectionedBinaryFile(path, kPredictionMagic, kPredictionVersion, head.buffer(), sections);
+}
+
+ChunkPrediction ChunkPrediction::Load(const std::filesystem::path& path) { return LoadPrediction(path, nullptr); }
+
+ChunkPrediction ChunkPrediction::Load(const std::filesystem::path& path, const std::set<image_t>& rasters_of) {
+  return LoadPrediction(path, &rasters_of);
+}
+
+namespace {
+
+ChunkPrediction LoadPrediction(const std::filesystem::path& path, const std::set<image_t>* rasters_of) {
+  SectionedFileReader file(path, kPredictionMagic, kPredictionVersion);
+  if (file.version() == 1) {
+    G3AR_CHECK_ARG(file.section_bytes() == 0, "{}: truncated or padded file: {} bytes after the payload",
+                   path.string(), file.section_bytes());
+    return LoadVersion1(file.head(), path, rasters_of);
+  }
+  BinaryReader reader(file.head(), path.string());
+  ChunkPrediction prediction;
+  ReadChunkFields(reader, &prediction);
+  // Each image's head fields take ~230 bytes.
+  const uint64_t num_images = reader.ReadCount("images", 200);
+  prediction.images.resize(num_images);
+  struct Section {
+    uint64_t offset, size;
+    uint32_t crc;
+  };
+  std::vector<Section> sections(num_images);
+  uint64_t end = 0;
+  for (uint64_t k = 0; k < num_images; ++k) {
+    ImagePrediction& image = prediction.images[k];
+    ReadImageMeta(reader, &image);
+    const uint64_t samples = reader.Read<uint64_t>("samples");
+    sections[k] = {reader.Read<uint64_t>("rasters offset"), reader.Read<uint64_t>("rasters size"),
+                   reader.Read<uint32_t>("rasters crc")};
+    G3AR_CHECK_ARG(sections[k].offset == end && sections[k].size <= file.section_bytes() - std::min(end, file.section_bytes()),
+                   "{}: truncated or corrupt file: image {}'s rasters claim bytes {}..{} after the index, the "
+                   "file holds {}",
+                   path.string(), image.image_id, sections[k].offset, sections[k].offset + sections[k].size,
+                   file.section_bytes());
+    end += sections[k].size;
+    if (rasters_of != nullptr && !rasters_of->count(image.image_id)) image.unread_samples = samples;
+  }
+  reader.ExpectEnd();
+  G3AR_CHECK_ARG(end == file.section_bytes(), "{}: truncated or padded file: the index announces {} bytes of "
+                 "rasters, the file holds {}", path.string(), end, file.section_bytes());
+  for (uint64_t k = 0; k < num_images; ++k) {
+    ImagePrediction& image = prediction.images[k];
+    if (rasters_of != nullptr && !rasters_of->count(image.image_id)) continue;
+    const std::string bytes =
+        file.ReadSection(sections[k].offset, sections[k].size, sections[k].crc, fmt::format("image {}'s rasters", image.image_id));
+    BinaryReader rasters(bytes, path.string());
+    ReadImageRasters(rasters, &image);
+    rasters.ExpectEnd();
+  }
+  return CheckedAfterLoad(std::move(prediction), path);
+}
+
+}  // namespace
 
 }  // namespace g3ar

@@ -145,4 +145,68 @@ std::string ReadBinaryFile(const fs::path& path, const char* magic, uint32_t max
   return bytes;
 }
 
+
+void WriteSectionedBinaryFile(const fs::path& path, const char* magic, uint32_t version, const std::string& head,
+                              const std::string& sections) {
+  G3AR_CHECK_ARG(std::strlen(magic) == kMagicSize, "binary magic must be 8 characters");
+  if (path.has_parent_path()) fs::create_directories(path.parent_path());
+  const fs::path temporary = path.string() + ".tmp";
+  {
+    std::ofstream stream(temporary, std::ios::binary | std::ios::trunc);
+    if (!stream) G3AR_THROW_RUNTIME("cannot open {} for writing", temporary.string());
+    const uint64_t head_size = head.size();
+    const uint32_t crc = Crc32(head.data(), head.size());
+    stream.write(magic, kMagicSize);
+    stream.write(reinterpret_cast<const char*>(&version), sizeof(version));
+    stream.write(reinterpret_cast<const char*>(&head_size), sizeof(head_size));
+    stream.write(reinterpret_cast<const char*>(&crc), sizeof(crc));
+    stream.write(head.data(), static_cast<std::streamsize>(head.size()));
+    stream.write(sections.data(), static_cast<std::streamsize>(sections.size()));
+    if (!stream) G3AR_THROW_RUNTIME("writing {} failed (disk full?)", temporary.string());
+  }
+  fs::rename(temporary, path);
+}
+
+SectionedFileReader::SectionedFileReader(const fs::path& path, const char* magic, uint32_t max_version)
+    : source_(path.string()), stream_(path, std::ios::binary | std::ios::ate) {
+  G3AR_CHECK_ARG(stream_.good(), "cannot open {}", source_);
+  const uint64_t file_size = static_cast<uint64_t>(stream_.tellg());
+  G3AR_CHECK_ARG(file_size >= kHeaderSize, "{}: truncated file ({} bytes, smaller than the {}-byte header)", source_,
+                 file_size, kHeaderSize);
+  char header[kHeaderSize];
+  stream_.seekg(0);
+  stream_.read(header, kHeaderSize);
+  G3AR_CHECK_ARG(stream_.good(), "reading {} failed", source_);
+  G3AR_CHECK_ARG(std::memcmp(header, magic, kMagicSize) == 0, "{}: not a {} file (magic '{}')", source_,
+                 std::string(magic, kMagicSize), std::string(header, kMagicSize));
+  uint64_t head_size = 0;
+  uint32_t crc = 0;
+  std::memcpy(&version_, header + kMagicSize, sizeof(uint32_t));
+  std::memcpy(&head_size, header + kMagicSize + 4, sizeof(uint64_t));
+  std::memcpy(&crc, header + kMagicSize + 12, sizeof(uint32_t));
+  G3AR_CHECK_ARG(version_ >= 1 && version_ <= max_version,
+                 "{}: format version {} is not supported (this build reads 1..{})", source_, version_, max_version);
+  G3AR_CHECK_ARG(head_size <= file_size - kHeaderSize,
+                 "{}: truncated file: header announces {} bytes, file holds {} after the header", source_, head_size,
+                 file_size - kHeaderSize);
+  head_.resize(static_cast<size_t>(head_size));
+  stream_.read(head_.data(), static_cast<std::streamsize>(head_size));
+  G3AR_CHECK_ARG(stream_.good(), "reading {} failed", source_);
+  G3AR_CHECK_ARG(Crc32(head_.data(), head_.size()) == crc, "{}: corrupt file (CRC-32 mismatch)", source_);
+  section_bytes_ = file_size - kHeaderSize - head_size;
+}
+
+std::string SectionedFileReader::ReadSection(uint64_t offset, uint64_t size, uint32_t crc, const std::string& what) {
+  G3AR_CHECK_ARG(offset <= section_bytes_ && size <= section_bytes_ - offset,
+                 "{}: truncated file: {} lie at bytes {}..{} after the index, the file holds {}", source_, what,
+                 offset, offset + size, section_bytes_);
+  std::string bytes(static_cast<size_t>(size), '\0');
+  stream_.clear();
+  stream_.seekg(static_cast<std::streamoff>(kHeaderSize + head_.size() + offset));
+  stream_.read(bytes.data(), static_cast<std::streamsize>(size));
+  G3AR_CHECK_ARG(stream_.good(), "reading {} of {} failed", what, source_);
+  G3AR_CHECK_ARG(Crc32(bytes.data(), bytes.size()) == crc, "{}: corrupt file (CRC-32 mismatch in {})", source_, what);
+  return bytes;
+}
+
 }  // namespace g3ar

@@ -100,22 +100,6 @@ std::map<std::string, BackboneFactory>& Registry() {
   return registry;
 }
 
-// Keeps the rasters of `keep` only (the images a chunk shares along its tree edges): the rest of a
-// dense prediction is not needed to align it.
-void KeepRastersOf(ChunkPrediction* prediction, const std::set<image_t>& keep) {
-  for (ImagePrediction& image : prediction->images) {
-    if (keep.count(image.image_id)) continue;
-    image.depth = FloatRaster();
-    image.confidence = FloatRaster();
-    image.confidence_normalized = FloatRaster();
-    image.valid = MaskRaster();
-    image.points = PointRaster();
-    image.colors = ColorRaster();
-    image.keypoints.clear();
-    image.keypoints.shrink_to_fit();
-  }
-}
-
 // Colours of a sparse backbone's points from the photos (a dense backbone carries its own): each
 // image is decoded once at a quarter of its size (JPEG decoders do that cheaply), the one being
 // sampled kept.
@@ -138,7 +122,8 @@ ChunkAssembler::SparseColor SparseColorFromImages(const ImageCollection& images)
 
 // Points the cloud would get from one image at stride 1.
 size_t PointBudgetOf(const ImagePrediction& image, const ChunkPrediction& chunk) {
-  return image.IsDense() ? static_cast<size_t>(chunk.height) * chunk.width : image.keypoints.size();
+  return (image.IsDense() ? static_cast<size_t>(chunk.height) * chunk.width : image.keypoints.size()) +
+         image.unread_samples;
 }
 
 }  // namespace
@@ -883,7 +868,8 @@ const MergeResult& Pipeline::Merge() {
       forest = RootForestAtCenters(chunk_graph, edges);
     }
 
-    // Pass 1: every prediction without its rasters (poses, intrinsics, registration), checked.
+    // Pass 1: every prediction without its rasters (poses, intrinsics, registration), checked;
+    // only the files' indexes are read. Rasters are read (and checked) where they are used.
     std::vector<ChunkPrediction> light;
     std::set<chunk_t> usable;
     size_t point_budget = 0;
@@ -895,15 +881,13 @@ const MergeResult& Pipeline::Merge() {
           continue;
         }
         try {
-          ChunkPrediction prediction = ChunkPrediction::Load(workspace_.PredictionPath(id));
+          ChunkPrediction prediction = ChunkPrediction::Load(workspace_.PredictionPath(id), std::set<image_t>());
           G3AR_CHECK_ARG(prediction.chunk_id == id, "the file holds chunk {}", prediction.chunk_id);
-          prediction.Check();
           G3AR_CHECK_ARG(index_of.count(id), "chunk {} is neither planned nor a rescue chunk", id);
           CheckPredictionForChunk(prediction, chunks[index_of[id]]);
           for (const ImagePrediction& image : prediction.images) {
             if (image.registered) point_budget += PointBudgetOf(image, prediction);
           }
-          KeepRastersOf(&prediction, {});
           light.push_back(std::move(prediction));
           usable.insert(id);
         } catch (const std::exception& error) {
@@ -948,6 +932,17 @@ const MergeResult& Pipeline::Merge() {
         shared[end].insert(edge.shared_images.begin(), edge.shared_images.end());
       }
     }
+    // A prediction whose rasters turn out damaged here is set aside as a whole (as in pass 1).
+    const auto set_aside = [&](chunk_t id, const std::string& reason) {
+      merge.rejected_predictions.emplace_back(id, reason);
+      LogWarning("merge: prediction of chunk {} set aside: {}", id, reason);
+      usable.erase(id);
+      light.erase(std::remove_if(light.begin(), light.end(),
+                                 [id](const ChunkPrediction& prediction) { return prediction.chunk_id == id; }),
+                  light.end());
+      merge.missing_chunks.insert(
+          std::upper_bound(merge.missing_chunks.begin(), merge.missing_chunks.end(), id), id);
+    };
     std::map<chunk_t, std::shared_ptr<const ChunkPrediction>> cache;
     std::vector<chunk_t> cache_order;
     const auto load = [&](uint32_t index) -> std::shared_ptr<const ChunkPrediction> {
@@ -955,8 +950,13 @@ const MergeResult& Pipeline::Merge() {
       if (!usable.count(id)) return nullptr;
       auto it = cache.find(id);
       if (it != cache.end()) return it->second;
-      auto prediction = std::make_shared<ChunkPrediction>(ChunkPrediction::Load(workspace_.PredictionPath(id)));
-      KeepRastersOf(prediction.get(), shared[index]);
+      std::shared_ptr<ChunkPrediction> prediction;
+      try {
+        prediction = std::make_shared<ChunkPrediction>(ChunkPrediction::Load(workspace_.PredictionPath(id), shared[index]));
+      } catch (const std::exception& error) {
+        set_aside(id, error.what());
+        return nullptr;
+      }
       if (cache_order.size() >= 3) {
         cache.erase(cache_order.front());
         cache_order.erase(cache_order.begin());
@@ -979,8 +979,11 @@ const MergeResult& Pipeline::Merge() {
       ProgressReporter progress("align chunks", to_align.size());
       for (const auto& [parent_index, child_index, edge_index] : to_align) {
         const ChunkGraphEdge& edge = chunk_graph.edges()[edge_index];
-        const auto parent = load(parent_index);
-        const auto child = load(child_index);
+        // Neither end is read when the other has no prediction.
+        const bool both = usable.count(chunk_graph.chunk_ids()[parent_index]) &&
+                          usable.count(chunk_graph.chunk_ids()[child_index]);
+        const auto parent = both ? load(parent_index) : nullptr;
+        const auto child = parent ? load(child_index) : nullptr;
         EdgeAlignment alignment;
         if (child && parent) {
           alignment = assembler.AlignPair(*child, *parent, edge.shared_images);
@@ -989,8 +992,9 @@ const MergeResult& Pipeline::Merge() {
           alignment.child_chunk = chunk_graph.chunk_ids()[child_index];
           alignment.shared_images = edge.shared_images.size();
           alignment.status = AlignmentStatus::kMissingPrediction;
-          alignment.message =
-              fmt::format("no prediction for chunk {}", child ? alignment.parent_chunk : alignment.child_chunk);
+          alignment.message = fmt::format("no prediction for chunk {}", usable.count(alignment.parent_chunk)
+                                                                            ? alignment.child_chunk
+                                                                            : alignment.parent_chunk);
         }
         alignment.graph_edge = static_cast<int>(edge_index);
         (alignments.size() < children.size() ? alignments : loop_alignments).push_back(std::move(alignment));
@@ -1020,9 +1024,16 @@ const MergeResult& Pipeline::Merge() {
       for (uint32_t k = 0; k < chunks.size(); ++k) {
         const chunk_t id = chunk_graph.chunk_ids()[k];
         if (usable.count(id) && assembly.world_from_chunk[k].has_value()) {
-          const ChunkPrediction prediction = ChunkPrediction::Load(workspace_.PredictionPath(id));
-          assembler.AppendPoints(&merge.reconstruction, prediction, *assembly.world_from_chunk[k], stride,
-                                 SparseColorFromImages(images));
+          try {
+            const ChunkPrediction prediction = ChunkPrediction::Load(workspace_.PredictionPath(id));
+            assembler.AppendPoints(&merge.reconstruction, prediction, *assembly.world_from_chunk[k], stride,
+                                   SparseColorFromImages(images));
+          } catch (const std::exception& error) {
+            // Its cameras are placed (their fields and the shared rasters were sound); its
+            // points are left out, and said so.
+            merge.rejected_predictions.emplace_back(id, fmt::format("points left out: {}", error.what()));
+            LogWarning("merge: points of chunk {} left out: {}", id, error.what());
+          }
         }
         progress.Advance();
       }

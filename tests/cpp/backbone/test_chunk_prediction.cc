@@ -1,6 +1,7 @@
 #include <cstring>
 #include <fstream>
 #include <random>
+#include <set>
 
 #include <catch2/catch.hpp>
 
@@ -107,6 +108,93 @@ TEST_CASE("prediction files round-trip every field") {
   REQUIRE_FALSE(fs::exists(dir / "chunk.g3p.tmp"));
 }
 
+TEST_CASE("a prediction file gives some images' rasters, or none, without reading the others") {
+  const fs::path dir = testing::FreshTempDir("prediction_partial");
+  const ChunkPrediction prediction = MakePrediction();
+  prediction.Save(dir / "chunk.g3p");
+  const ChunkPrediction some = ChunkPrediction::Load(dir / "chunk.g3p", std::set<image_t>{3});
+  REQUIRE(some.images.size() == 2);
+  ChunkPrediction expected = prediction;
+  expected.images.pop_back();
+  ChunkPrediction first_only = some;
+  first_only.images.pop_back();
+  RequireEqual(expected, first_only);
+  REQUIRE(some.images[0].unread_samples == 0);
+  const ImagePrediction& light = some.images[1];
+  REQUIRE(light.image_id == 9);
+  REQUIRE_FALSE(light.registered);
+  REQUIRE(light.cam_from_chunk.translation == prediction.images[1].cam_from_chunk.translation);
+  REQUIRE(light.K == prediction.images[1].K);
+  REQUIRE(light.to_original == prediction.images[1].to_original);
+  REQUIRE(light.depth.size() == 0);
+  REQUIRE(light.keypoints.empty());
+  REQUIRE(light.unread_samples == 48);  // dense: H x W
+  const ChunkPrediction none = ChunkPrediction::Load(dir / "chunk.g3p", std::set<image_t>());
+  REQUIRE(none.images[0].unread_samples == 48);
+  REQUIRE(none.images[0].colors.size() == 0);
+  // A damaged raster is found where it is read: image 9's rasters end the file.
+  std::string bytes = ReadBytes(dir / "chunk.g3p");
+  bytes[bytes.size() - 3] ^= 0x40;
+  WriteBytes(dir / "damaged.g3p", bytes);
+  REQUIRE_THROWS_WITH(ChunkPrediction::Load(dir / "damaged.g3p"), Contains("CRC-32 mismatch in image 9's rasters"));
+  REQUIRE_THROWS_WITH(ChunkPrediction::Load(dir / "damaged.g3p", std::set<image_t>{9}), Contains("image 9"));
+  RequireEqual(expected, [&] {
+    ChunkPrediction loaded = ChunkPrediction::Load(dir / "damaged.g3p", std::set<image_t>{3});
+    loaded.images.pop_back();
+    return loaded;
+  }());
+}
+
+TEST_CASE("version 1 prediction files (one payload) still load, whole or in part") {
+  const fs::path dir = testing::FreshTempDir("prediction_v1");
+  const ChunkPrediction prediction = MakePrediction();
+  // The version 1 layout: chunk fields, then each image's fields followed by its rasters.
+  BinaryWriter writer;
+  writer.Write<uint32_t>(prediction.chunk_id);
+  writer.WriteString(prediction.backbone);
+  for (int32_t value : {prediction.height, prediction.width, static_cast<int32_t>(prediction.scale_kind),
+                        static_cast<int32_t>(prediction.confidence_kind),
+                        static_cast<int32_t>(prediction.pixel_convention)}) {
+    writer.Write<int32_t>(value);
+  }
+  writer.Write<uint64_t>(prediction.images.size());
+  const auto matrix = [&](const auto& m) {
+    writer.Write<uint64_t>(static_cast<uint64_t>(m.rows()));
+    writer.Write<uint64_t>(static_cast<uint64_t>(m.cols()));
+    writer.WriteArray(m.data(), static_cast<size_t>(m.size()));
+  };
+  for (const ImagePrediction& image : prediction.images) {
+    writer.Write<uint32_t>(image.image_id);
+    writer.Write<uint8_t>(image.registered ? 1 : 0);
+    const Eigen::Quaterniond& q = image.cam_from_chunk.rotation;
+    const Eigen::Vector4d wxyz(q.w(), q.x(), q.y(), q.z());
+    writer.WriteArray(wxyz.data(), 4);
+    writer.WriteArray(image.cam_from_chunk.translation.data(), 3);
+    writer.WriteArray(image.K.data(), 9);
+    const ModelToOriginal& map = image.to_original;
+    for (double value : {map.scale_x, map.scale_y, map.offset_x, map.offset_y}) writer.Write<double>(value);
+    writer.Write<int32_t>(map.original_width);
+    writer.Write<int32_t>(map.original_height);
+    matrix(image.depth);
+    matrix(image.confidence);
+    matrix(image.confidence_normalized);
+    matrix(image.valid);
+    matrix(image.points);
+    matrix(image.colors);
+    writer.WriteVector(image.keypoints);
+  }
+  WriteBinaryFile(dir / "v1.g3p", "G3ARPRED", 1, writer.buffer());
+  RequireEqual(prediction, ChunkPrediction::Load(dir / "v1.g3p"));
+  const ChunkPrediction part = ChunkPrediction::Load(dir / "v1.g3p", std::set<image_t>{9});
+  REQUIRE(part.images[0].depth.size() == 0);
+  REQUIRE(part.images[0].unread_samples == 48);
+  REQUIRE(part.images[1].depth == prediction.images[1].depth);
+  // Version 1 has no sections: bytes after its payload are an error.
+  std::string padded = ReadBytes(dir / "v1.g3p") + "xx";
+  WriteBytes(dir / "padded.g3p", padded);
+  REQUIRE_THROWS_WITH(ChunkPrediction::Load(dir / "padded.g3p"), Contains("padded"));
+}
+
 TEST_CASE("truncated, corrupt and foreign prediction files are rejected clearly") {
   const fs::path dir = testing::FreshTempDir("prediction_bad");
   MakePrediction().Save(dir / "chunk.g3p");
@@ -139,10 +227,14 @@ TEST_CASE("corrupt sizes behind a valid CRC are caught by the parser's bounds ch
   MakePrediction().Save(dir / "chunk.g3p");
   const std::string bytes = ReadBytes(dir / "chunk.g3p");
   constexpr size_t kHeader = 24;
-  // Payload: u32 chunk_id, u64 + 13 bytes backbone name, 5 x i32, then u64 num_images.
+  // Head: u32 chunk_id, u64 + 13 bytes backbone name, 5 x i32, then u64 num_images.
   const size_t num_images_offset = kHeader + 4 + 8 + 13 + 20;
+  uint64_t head_size = 0;
+  std::memcpy(&head_size, bytes.data() + 12, sizeof(head_size));
+  REQUIRE(head_size < bytes.size() - kHeader);  // the rasters follow the head
+  // The head's CRC recomputed (the rasters' own CRCs, in the head, still guard them).
   const auto with_valid_crc = [&](std::string corrupted) {
-    const uint32_t crc = Crc32(corrupted.data() + kHeader, corrupted.size() - kHeader);
+    const uint32_t crc = Crc32(corrupted.data() + kHeader, head_size);
     std::memcpy(corrupted.data() + 20, &crc, sizeof(crc));
     return corrupted;
   };

@@ -339,6 +339,24 @@ TEST_CASE("a subset of chunks, a merge that reports the missing ones, and clear 
   const fs::path colmap = reopened.Export(ExportFormat::kColmapText, workspace / "out" / "colmap");
   REQUIRE(ReadColmapTextModel(colmap).images.size() == damaged.reconstruction.components[0].num_images);
   REQUIRE_THROWS_WITH(reopened.Export(ExportFormat::kPly, workspace / "x.ply", 7), Catch::Contains("component 7"));
+  // Damaged rasters (the last image's, at the end of chunk 0's file) are found where they are
+  // read: chunk 0's cameras stay (its index is sound), its points are left out, and said so.
+  const size_t points_before = damaged.reconstruction.NumPoints();
+  REQUIRE(points_before > 0);
+  {
+    const fs::path path = reopened.workspace().PredictionPath(0);
+    std::fstream file(path, std::ios::in | std::ios::out | std::ios::binary);
+    file.seekp(static_cast<std::streamoff>(fs::file_size(path) - 5));
+    file.put('\x5a');
+  }
+  Pipeline again = Pipeline::Open(workspace);
+  const MergeResult& raster_damage = again.Merge();
+  REQUIRE(raster_damage.rejected_predictions.size() == 2);
+  REQUIRE(raster_damage.rejected_predictions[1].first == 0);
+  REQUIRE_THAT(raster_damage.rejected_predictions[1].second,
+               Catch::Contains("points left out") && Catch::Contains("CRC-32 mismatch"));
+  REQUIRE(raster_damage.reconstruction.NumImages() == damaged.reconstruction.NumImages());
+  REQUIRE(raster_damage.reconstruction.NumPoints() == 0);
   REQUIRE_THROWS_WITH(Pipeline::Open(workspace / "nowhere"), Catch::Contains("not a g3ar workspace"));
   PipelineOptions unknown = SimulatedOptions();
   unknown.backbone.spec = "nerf";

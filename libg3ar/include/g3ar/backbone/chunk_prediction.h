@@ -8,6 +8,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -88,6 +89,9 @@ struct ImagePrediction {
   ColorRaster colors;                 // optional: RGB at model resolution
 
   std::vector<KeypointSample> keypoints;  // sparse samples
+  // Set by ChunkPrediction::Load when it left this image's rasters out: the point samples they
+  // hold (H x W when dense, else the keypoints), so that callers can budget without reading them.
+  size_t unread_samples = 0;
 
   bool IsDense() const { return depth.size() > 0; }
   // Camera centre in the chunk frame.
@@ -111,9 +115,13 @@ struct ChunkPrediction {
   const ImagePrediction* FindImage(image_t image_id) const;
   size_t NumRegistered() const;
 
-  // Binary file (magic G3ARPRED, versioned, size- and CRC-checked).
+  // Binary file (magic G3ARPRED, versioned, size- and CRC-checked). Version 2 indexes each
+  // image's rasters (with their own CRC-32), so Load can read the rasters of some images only:
+  // the others keep their poses and intrinsics, with empty rasters and unread_samples set.
+  // Version 1 files (read whole) still load.
   void Save(const std::filesystem::path& path) const;
   static ChunkPrediction Load(const std::filesystem::path& path);
+  static ChunkPrediction Load(const std::filesystem::path& path, const std::set<image_t>& rasters_of);
 };
 
 }  // namespace g3ar

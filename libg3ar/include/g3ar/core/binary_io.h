@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
 #include <string>
 #include <type_traits>
 #include <vector>
@@ -100,4 +101,32 @@ void WriteBinaryFile(const std::filesystem::path& path, const char* magic, uint3
 std::string ReadBinaryFile(const std::filesystem::path& path, const char* magic,
                            uint32_t max_version, uint32_t* version);
 
+
+// Files read in pieces (a chunk prediction of hundreds of megabytes, one image's rasters at a
+// time): the same header, whose size and CRC-32 cover only the payload's head (an index of
+// where the sections after it lie, each with its own CRC-32).
+void WriteSectionedBinaryFile(const std::filesystem::path& path, const char* magic, uint32_t version,
+                              const std::string& head, const std::string& sections);
+
+class SectionedFileReader {
+ public:
+  // Opens `path` and checks its magic and version (1..max_version), the head's size against the
+  // file and the head's CRC-32. For a plain container file (version 1 predictions) the head is
+  // the whole payload and there are no sections.
+  SectionedFileReader(const std::filesystem::path& path, const char* magic, uint32_t max_version);
+  uint32_t version() const { return version_; }
+  const std::string& head() const { return head_; }
+  // Bytes after the head: the file's size less the header and the head.
+  uint64_t section_bytes() const { return section_bytes_; }
+  // Bytes [offset, offset + size) after the head, checked against `crc`; `what` names them in errors.
+  std::string ReadSection(uint64_t offset, uint64_t size, uint32_t crc, const std::string& what);
+  const std::string& source() const { return source_; }
+
+ private:
+  std::string source_;
+  std::ifstream stream_;
+  uint32_t version_ = 0;
+  std::string head_;
+  uint64_t section_bytes_ = 0;
+};
 }  // namespace g3ar
