@@ -97,22 +97,7 @@ void WriteTextFile(const fs::path& path, const std::string& text) {
 
 void WriteBinaryFile(const fs::path& path, const char* magic, uint32_t version,
                      const std::string& payload) {
-  G3AR_CHECK_ARG(std::strlen(magic) == kMagicSize, "binary magic must be 8 characters");
-  if (path.has_parent_path()) fs::create_directories(path.parent_path());
-  const fs::path temporary = path.string() + ".tmp";
-  {
-    std::ofstream stream(temporary, std::ios::binary | std::ios::trunc);
-    if (!stream) G3AR_THROW_RUNTIME("cannot open {} for writing", temporary.string());
-    const uint64_t payload_size = payload.size();
-    const uint32_t crc = Crc32(payload.data(), payload.size());
-    stream.write(magic, kMagicSize);
-    stream.write(reinterpret_cast<const char*>(&version), sizeof(version));
-    stream.write(reinterpret_cast<const char*>(&payload_size), sizeof(payload_size));
-    stream.write(reinterpret_cast<const char*>(&crc), sizeof(crc));
-    stream.write(payload.data(), static_cast<std::streamsize>(payload.size()));
-    if (!stream) G3AR_THROW_RUNTIME("writing {} failed (disk full?)", temporary.string());
-  }
-  fs::rename(temporary, path);
+  WriteSectionedBinaryFile(path, magic, version, payload, std::string());  // the head is the payload
 }
 
 std::string ReadBinaryFile(const fs::path& path, const char* magic, uint32_t max_version,
