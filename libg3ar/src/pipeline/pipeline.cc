@@ -839,35 +839,6 @@ const MergeResult& Pipeline::Merge() {
     std::map<chunk_t, size_t> index_of;
     for (size_t k = 0; k < chunks.size(); ++k) index_of[chunks[k].chunk_id] = k;
     const ChunkGraph chunk_graph(chunks, graph.graph);
-    AlignmentForest forest;
-    if (chunks.size() == num_planned) {
-      forest = BuildAlignmentForest(chunk_graph, options_.merge.topology);
-    } else {
-      // The planned chunks' forest as the topology builds it, each rescue chunk a leaf hanging
-      // from the predicted planned chunk it shares most with (highest eta).
-      const std::vector<Chunk> planned(chunks.begin(), chunks.begin() + static_cast<std::ptrdiff_t>(num_planned));
-      const AlignmentForest planned_forest =
-          BuildAlignmentForest(ChunkGraph(planned, graph.graph), options_.merge.topology);
-      std::vector<uint32_t> edges;
-      for (uint32_t k = 0; k < num_planned; ++k) {
-        if (planned_forest.parent[k] >= 0) {
-          edges.push_back(static_cast<uint32_t>(chunk_graph.FindEdge(k, static_cast<uint32_t>(planned_forest.parent[k]))));
-        }
-      }
-      const std::set<chunk_t> available(present.begin(), present.end());
-      for (uint32_t k = static_cast<uint32_t>(num_planned); k < chunks.size(); ++k) {
-        int best = -1;
-        for (uint32_t e : chunk_graph.IncidentEdges(k)) {
-          const ChunkGraphEdge& edge = chunk_graph.edges()[e];
-          const uint32_t other = edge.chunk_index1 == k ? edge.chunk_index2 : edge.chunk_index1;
-          if (other >= num_planned || !available.count(chunks[other].chunk_id)) continue;
-          if (best < 0 || edge.eta > chunk_graph.edges()[best].eta) best = static_cast<int>(e);
-        }
-        if (best >= 0) edges.push_back(static_cast<uint32_t>(best));
-      }
-      forest = RootForestAtCenters(chunk_graph, edges);
-    }
-
     // Pass 1: every prediction without its rasters (poses, intrinsics, registration), checked;
     // only the files' indexes are read. Rasters are read (and checked) where they are used.
     std::vector<ChunkPrediction> light;
@@ -907,6 +878,46 @@ const MergeResult& Pipeline::Merge() {
       LogWarning("merge: {} of {} chunks have no usable prediction ({}); their images are placed only where "
                  "other chunks hold them", merge.missing_chunks.size(), chunks.size() + superseded_missing.size(),
                  fmt::join(merge.missing_chunks, ","));
+    }
+
+    // The alignment forest spans the chunks with a usable prediction: the planned ones as the
+    // topology builds it (so the tree routes around a chunk that failed wherever the chunk graph
+    // still connects the others), each rescue chunk a leaf hanging from the usable planned chunk
+    // it shares most with (highest eta).
+    AlignmentForest forest;
+    std::vector<uint32_t> planned_usable;
+    for (uint32_t k = 0; k < num_planned; ++k) {
+      if (usable.count(chunks[k].chunk_id)) planned_usable.push_back(k);
+    }
+    if (chunks.size() == num_planned && planned_usable.size() == num_planned) {
+      forest = BuildAlignmentForest(chunk_graph, options_.merge.topology);
+    } else {
+      std::vector<Chunk> planned;
+      for (uint32_t k : planned_usable) planned.push_back(chunks[k]);
+      const AlignmentForest planned_forest =
+          BuildAlignmentForest(ChunkGraph(planned, graph.graph), options_.merge.topology);
+      std::vector<uint32_t> edges;
+      for (size_t j = 0; j < planned_usable.size(); ++j) {
+        if (planned_forest.parent[j] < 0) continue;
+        const int edge = chunk_graph.FindEdge(planned_usable[j], planned_usable[planned_forest.parent[j]]);
+        if (edge < 0) {
+          G3AR_THROW_RUNTIME("merge: the chunk graph lacks tree edge {} - {}", chunks[planned_usable[j]].chunk_id,
+                             chunks[planned_usable[planned_forest.parent[j]]].chunk_id);
+        }
+        edges.push_back(static_cast<uint32_t>(edge));
+      }
+      for (uint32_t k = static_cast<uint32_t>(num_planned); k < chunks.size(); ++k) {
+        if (!usable.count(chunks[k].chunk_id)) continue;
+        int best = -1;
+        for (uint32_t e : chunk_graph.IncidentEdges(k)) {
+          const ChunkGraphEdge& edge = chunk_graph.edges()[e];
+          const uint32_t other = edge.chunk_index1 == k ? edge.chunk_index2 : edge.chunk_index1;
+          if (other >= num_planned || !usable.count(chunks[other].chunk_id)) continue;
+          if (best < 0 || edge.eta > chunk_graph.edges()[best].eta) best = static_cast<int>(e);
+        }
+        if (best >= 0) edges.push_back(static_cast<uint32_t>(best));
+      }
+      forest = RootForestAtCenters(chunk_graph, edges);
     }
 
     // Pass 2: the tree edges' alignments, each chunk loaded with the rasters of the images it

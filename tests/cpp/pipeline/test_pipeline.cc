@@ -468,7 +468,17 @@ TEST_CASE("the images a failed chunk leaves behind are rescued and merged") {
   Pipeline plain(PreparedWorkspace("pipeline_no_rescue"), TinyDataset(), no_rescue);
   plain.UseBackbones({&backbone});
   REQUIRE(plain.Infer().rescue_chunks.empty());
-  REQUIRE(plain.Merge().reconstruction.NumImages() < 67);
+  const MergeResult& without = plain.Merge();
+  REQUIRE(without.reconstruction.NumImages() < 67);
+  REQUIRE(without.missing_chunks == std::vector<chunk_t>{0});
+  // The alignment tree routes around the failed chunk: the other chunks form as many components
+  // as the chunk graph without chunk 0 has, although chunk 0 is inside the full plan's tree.
+  const std::vector<Chunk>& planned = plain.Plan().chunks;
+  const AlignmentForest full = BuildAlignmentForest(ChunkGraph(planned, plain.Graph().graph), AlignmentTopology::kMaximumSpanningTree);
+  REQUIRE(std::count(full.parent.begin(), full.parent.end(), 0) + (full.parent[0] >= 0 ? 1 : 0) >= 2);
+  const std::vector<Chunk> others(planned.begin() + 1, planned.end());
+  const AlignmentForest around = BuildAlignmentForest(ChunkGraph(others, plain.Graph().graph), AlignmentTopology::kMaximumSpanningTree);
+  REQUIRE(without.reconstruction.components.size() == around.NumTrees());
 }
 
 TEST_CASE("an image alone in its graph component is rescued into the main component") {
