@@ -33,6 +33,7 @@ void BindFeatures(py::module_& m) {
   MakeDataclass(options);
   m.attr("PAPER_MIN_WEIGHT") = kPaperMinWeight;
   m.attr("SIFT_MIN_WEIGHT") = kSiftMinWeight;
+  m.attr("SIFT_CALIBRATION_FEATURES") = kSiftCalibrationFeatures;
   py::class_<Matcher>(m, "Matcher")
       .def_property_readonly("calibrated_min_weight", &Matcher::CalibratedMinWeight,
                              "tau at which this matcher's w_ij separates overlapping from non-overlapping views");

@@ -15,10 +15,14 @@ def test_graph_of_a_small_synthetic_dataset(tmp_path):
     graph = result.graph
     assert graph.num_images == len(images)
     assert graph.num_edges >= len(images) - 1
-    assert matcher.calibrated_min_weight == g3ar.SIFT_MIN_WEIGHT == 15.0
-    assert (graph.weights >= g3ar.SIFT_MIN_WEIGHT).all()  # only verified edges, w_ij >= tau
+    # tau is calibrated at 4,096 features and scales with a smaller budget (2,048: half).
+    assert g3ar.SIFT_MIN_WEIGHT == 15.0 and g3ar.SIFT_CALIBRATION_FEATURES == 4096
+    tau = matcher.calibrated_min_weight
+    assert tau == 7.5
+    assert g3ar.SiftMatcher(g3ar.SiftMatcherOptions(max_features=8192)).calibrated_min_weight == 15.0
+    assert (graph.weights >= tau).all()  # only verified edges, w_ij >= tau
     # Every attempt is recorded; the kept ones are exactly the edges.
-    kept = [a for a in result.attempts if a.weight >= g3ar.SIFT_MIN_WEIGHT]
+    kept = [a for a in result.attempts if a.weight >= tau]
     assert len(result.attempts) == result.stats.pairs_tried and len(kept) == graph.num_edges
     # An explicit tau overrides the matcher's.
     strict = g3ar.GraphBuilderOptions(temporal_window=2)
