@@ -295,40 +295,6 @@ ChunkPrediction LoadVersion1(const std::string& payload, const std::filesystem::
   return prediction;
 }
 
-ChunkPrediction LoadPrediction(const std::filesystem::path& path, const std::set<image_t>* rasters_of);
-
-}  // namespace
-
-// Version 2: the head holds the chunk fields and each image's fields, with where its rasters lie
-// after the head (offset, size, CRC-32) and how many point samples they hold; a reader takes the
-// poses alone, or some images' rasters, without reading the rest.
-void ChunkPrediction::Save(const std::filesystem::path& path) const {
-  Check();
-  BinaryWriter head;
-  WriteChunkFields(head, *this);
-  head.Write<uint64_t>(images.size());
-  std::string sections;
-  for (const ImagePrediction& image : images) {
-    WriteImageMeta(head, image);
-    BinaryWriter rasters;
-    WriteImageRasters(rasters, image);
-    head.Write<uint64_t>(image.IsDense() ? static_cast<uint64_t>(height) * width : image.keypoints.size());
-    head.Write<uint64_t>(sections.size());
-    head.Write<uint64_t>(rasters.buffer().size());
-    head.Write<uint32_t>(Crc32(rasters.buffer().data(), rasters.buffer().size()));
-    sections += rasters.buffer();
-  }
-  WriteSectionedBinaryFile(path, kPredictionMagic, kPredictionVersion, head.buffer(), sections);
-}
-
-ChunkPrediction ChunkPrediction::Load(const std::filesystem::path& path) { return LoadPrediction(path, nullptr); }
-
-ChunkPrediction ChunkPrediction::Load(const std::filesystem::path& path, const std::set<image_t>& rasters_of) {
-  return LoadPrediction(path, &rasters_of);
-}
-
-namespace {
-
 ChunkPrediction LoadPrediction(const std::filesystem::path& path, const std::set<image_t>* rasters_of) {
   SectionedFileReader file(path, kPredictionMagic, kPredictionVersion);
   if (file.version() == 1) {
@@ -378,5 +344,33 @@ ChunkPrediction LoadPrediction(const std::filesystem::path& path, const std::set
 }
 
 }  // namespace
+
+// Version 2: the head holds the chunk fields and each image's fields, with where its rasters lie
+// after the head (offset, size, CRC-32) and how many point samples they hold; a reader takes the
+// poses alone, or some images' rasters, without reading the rest.
+void ChunkPrediction::Save(const std::filesystem::path& path) const {
+  Check();
+  BinaryWriter head;
+  WriteChunkFields(head, *this);
+  head.Write<uint64_t>(images.size());
+  std::string sections;
+  for (const ImagePrediction& image : images) {
+    WriteImageMeta(head, image);
+    BinaryWriter rasters;
+    WriteImageRasters(rasters, image);
+    head.Write<uint64_t>(image.IsDense() ? static_cast<uint64_t>(height) * width : image.keypoints.size());
+    head.Write<uint64_t>(sections.size());
+    head.Write<uint64_t>(rasters.buffer().size());
+    head.Write<uint32_t>(Crc32(rasters.buffer().data(), rasters.buffer().size()));
+    sections += rasters.buffer();
+  }
+  WriteSectionedBinaryFile(path, kPredictionMagic, kPredictionVersion, head.buffer(), sections);
+}
+
+ChunkPrediction ChunkPrediction::Load(const std::filesystem::path& path) { return LoadPrediction(path, nullptr); }
+
+ChunkPrediction ChunkPrediction::Load(const std::filesystem::path& path, const std::set<image_t>& rasters_of) {
+  return LoadPrediction(path, &rasters_of);
+}
 
 }  // namespace g3ar

@@ -102,32 +102,11 @@ void WriteBinaryFile(const fs::path& path, const char* magic, uint32_t version,
 
 std::string ReadBinaryFile(const fs::path& path, const char* magic, uint32_t max_version,
                            uint32_t* version) {
-  std::ifstream stream(path, std::ios::binary | std::ios::ate);
-  G3AR_CHECK_ARG(stream.good(), "cannot open {}", path.string());
-  std::string bytes(static_cast<size_t>(stream.tellg()), '\0');
-  stream.seekg(0);
-  stream.read(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-  G3AR_CHECK_ARG(stream.good() || stream.eof(), "reading {} failed", path.string());
-  G3AR_CHECK_ARG(bytes.size() >= kHeaderSize,
-                 "{}: truncated file ({} bytes, smaller than the {}-byte header)", path.string(),
-                 bytes.size(), kHeaderSize);
-  G3AR_CHECK_ARG(bytes.compare(0, kMagicSize, magic, kMagicSize) == 0,
-                 "{}: not a {} file (magic '{}')", path.string(), std::string(magic, kMagicSize),
-                 bytes.substr(0, kMagicSize));
-  uint64_t payload_size = 0;
-  uint32_t crc = 0;
-  std::memcpy(version, bytes.data() + kMagicSize, sizeof(uint32_t));
-  std::memcpy(&payload_size, bytes.data() + kMagicSize + 4, sizeof(uint64_t));
-  std::memcpy(&crc, bytes.data() + kMagicSize + 12, sizeof(uint32_t));
-  G3AR_CHECK_ARG(*version >= 1 && *version <= max_version,
-                 "{}: format version {} is not supported (this build reads 1..{})",
-                 path.string(), *version, max_version);
-  G3AR_CHECK_ARG(bytes.size() - kHeaderSize == payload_size,
-                 "{}: truncated or padded file: header announces {} payload bytes, file holds {}",
-                 path.string(), payload_size, bytes.size() - kHeaderSize);
-  bytes.erase(0, kHeaderSize);  // the payload, without another copy
-  G3AR_CHECK_ARG(Crc32(bytes.data(), bytes.size()) == crc, "{}: corrupt file (CRC-32 mismatch)", path.string());
-  return bytes;
+  SectionedFileReader file(path, magic, max_version);  // a plain file is a head with no sections
+  G3AR_CHECK_ARG(file.section_bytes() == 0, "{}: truncated or padded file: {} bytes after the payload",
+                 path.string(), file.section_bytes());
+  *version = file.version();
+  return file.TakeHead();
 }
 
 

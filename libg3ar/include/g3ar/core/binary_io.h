@@ -11,6 +11,7 @@
 #include <fstream>
 #include <string>
 #include <type_traits>
+#include <utility>
 #include <vector>
 
 #include "g3ar/core/error.h"
@@ -116,6 +117,7 @@ class SectionedFileReader {
   SectionedFileReader(const std::filesystem::path& path, const char* magic, uint32_t max_version);
   uint32_t version() const { return version_; }
   const std::string& head() const { return head_; }
+  std::string TakeHead() { return std::move(head_); }  // head() is empty afterwards
   // Bytes after the head: the file's size less the header and the head.
   uint64_t section_bytes() const { return section_bytes_; }
   // Bytes [offset, offset + size) after the head, checked against `crc`; `what` names them in errors.
