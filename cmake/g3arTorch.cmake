@@ -1,5 +1,5 @@
-# libtorch from the torch wheel of a Python environment (TOOLCHAIN.md), so TorchScript files saved
-# by the user's torch 2.x load and a Python process shares one libtorch with `import torch`.
+# libtorch from the torch wheel of a Python environment (docs/toolchain.md), so TorchScript files
+# saved by the user's torch 2.x load and a Python process shares one libtorch with `import torch`.
 # Defines the imported targets g3ar_torch::c10 and g3ar_torch::torch_cpu and G3AR_TORCH_LIB_DIR.
 # Only the CPU libraries are linked: a CUDA wheel's libtorch_cuda.so is loaded at run time when
 # a CUDA device is asked for, so building needs no CUDA toolkit and links no system CUDA.

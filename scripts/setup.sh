@@ -16,8 +16,8 @@ python_packages=(
   "numpy>=1.24" "pytest>=7" "scikit-build-core>=0.10" "pybind11>=2.11" "pybind11-stubgen>=2.5"
   # matplotlib draws `g3ar report`; nbclient, nbformat and ipykernel run the quickstart notebook in the tests.
   "matplotlib>=3.7" "nbclient>=0.8" "nbformat>=5.9" "ipykernel>=6"
-  # torch 2.x: the TorchScript backbone links the libtorch inside this wheel (TOOLCHAIN.md). PyPI's
-  # default is the CUDA build (~4 GB with its nvidia-* wheels, ~2 min to install here).
+  # torch 2.x: the TorchScript backbone links the libtorch inside this wheel (docs/toolchain.md).
+  # PyPI's default is the CUDA build (~4 GB with its nvidia-* wheels, ~2 min to install here).
   "torch>=2.7"
   # ray: chunk inference spread over a cluster (g3ar.backbones.ray_scheduler), tested on a local instance.
   "ray>=2.9"

@@ -5,8 +5,9 @@
     survey = g3ar.synth.make_scene("tiny", image_width=320, image_height=240,
                                    scene={"trees_per_hectare": 10})    # overrides, no files
 
-The dataset layout is DESIGN.md's: images/<flight>/<frame>.jpg, metadata.csv, gt/ (COLMAP text
-model, points.ply, survey.json, optional depth/*.npy).
+The dataset layout is the one `g3ar run` reads (docs/formats.md, "Dataset layout"):
+images/<flight>/<frame>.jpg, metadata.csv, gt/ (COLMAP text model, points.ply, survey.json,
+optional depth/*.npy).
 """
 
 from __future__ import annotations
