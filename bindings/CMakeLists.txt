@@ -9,6 +9,20 @@ find_package(pybind11 2.10 CONFIG REQUIRED)
 pybind11_add_module(_core
   module.cc core.cc features.cc backbone.cc graph.cc chunking.cc merge.cc io.cc eval.cc synth.cc pipeline.cc)
 target_link_libraries(_core PRIVATE g3ar::g3ar)
+
+# The options' field docstrings: the comments of the public headers' data members, collected into
+# generated/field_docs.h (rewritten only when the docs change) for MakeDataclass (helpers.h).
+file(GLOB_RECURSE g3ar_public_headers CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/libg3ar/include/g3ar/*.h)
+set(field_docs_dir ${CMAKE_CURRENT_BINARY_DIR}/generated)
+add_custom_command(
+  OUTPUT ${field_docs_dir}/field_docs.h
+  COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/field_docs.py ${field_docs_dir}/field_docs.h
+          ${PROJECT_SOURCE_DIR}/libg3ar/include/g3ar
+  DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/field_docs.py ${g3ar_public_headers}
+  COMMENT "Collecting field docstrings from libg3ar's headers"
+  VERBATIM)
+target_sources(_core PRIVATE ${field_docs_dir}/field_docs.h)
+target_include_directories(_core PRIVATE ${field_docs_dir})
 install(TARGETS _core LIBRARY DESTINATION g3ar COMPONENT python)
 
 # Type stubs (_core.pyi) generated from the built module with pybind11-stubgen, shipped with

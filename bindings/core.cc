@@ -22,10 +22,9 @@ std::string Repr(const T& value) {
 Eigen::Matrix3d AsRotationMatrix(const py::object& rotation) {
   const Eigen::MatrixXd values = rotation.cast<Eigen::MatrixXd>();
   if (values.rows() == 3 && values.cols() == 3) return ProjectToRotation(values);
-  G3AR_CHECK_ARG(false, "rotation must be a 3x3 matrix (use from_quat_wxyz / from_quat_xyzw "
-                        "for quaternions), got shape {}x{}",
+  G3AR_THROW_ARG("rotation must be a 3x3 matrix (use from_quat_wxyz / from_quat_xyzw "
+                 "for quaternions), got shape {}x{}",
                  values.rows(), values.cols());
-  return Eigen::Matrix3d::Identity();
 }
 
 // Applies a transform to one point (3,) or to points (N, 3).

@@ -1,5 +1,6 @@
 #include "g3ar/features/feature_store.h"
 #include "g3ar/features/matcher.h"
+#include "g3ar/features/sift_matcher.h"
 #include "g3ar/graph/graph_builder.h"
 #include "g3ar/retrieval/retriever.h"
 #include "helpers.h"

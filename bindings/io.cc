@@ -1,7 +1,6 @@
 #include "g3ar/io/colmap_binary.h"
 #include "g3ar/io/colmap_text.h"
 #include "g3ar/io/exports.h"
-#include "g3ar/io/georeference.h"
 #include "g3ar/io/ply.h"
 #include "helpers.h"
 
@@ -50,29 +49,6 @@ void BindIo(py::module_& m) {
         "One component as a COLMAP text or binary model (identical intrinsics share a camera).");
   m.def("write_nerfstudio_transforms", &WriteNerfstudioTransforms, py::arg("json_path"), py::arg("reconstruction"),
         py::arg("images"), py::arg("component") = 0);
-  py::class_<GeoreferenceOptions> geo_options(m, "GeoreferenceOptions");
-  geo_options.def(py::init<>())
-      .def_readwrite("huber_m", &GeoreferenceOptions::huber_m)
-      .def_readwrite("min_images", &GeoreferenceOptions::min_images)
-      .def_readwrite("min_cross_spread_m", &GeoreferenceOptions::min_cross_spread_m)
-      .def("check", &GeoreferenceOptions::Check);
-  MakeDataclass(geo_options);
-  py::class_<GeoreferenceResult>(m, "GeoreferenceResult")
-      .def_readonly("component", &GeoreferenceResult::component)
-      .def_readonly("origin", &GeoreferenceResult::origin)
-      .def_readonly("enu_from_world", &GeoreferenceResult::enu_from_world)
-      .def_readonly("num_images", &GeoreferenceResult::num_images)
-      .def_readonly("mean_error_m", &GeoreferenceResult::mean_error_m)
-      .def_readonly("median_error_m", &GeoreferenceResult::median_error_m)
-      .def_readonly("max_error_m", &GeoreferenceResult::max_error_m);
-  m.def("enu_origin_of", &EnuOriginOf, py::arg("images"));
-  m.def(
-      "georeference",
-      [](Reconstruction& reconstruction, const ImageCollection& images, const GeoreferenceOptions& options) {
-        return Georeference(&reconstruction, images, options);
-      },
-      py::arg("reconstruction"), py::arg("images"), py::arg_v("options", GeoreferenceOptions(), "GeoreferenceOptions()"),
-      "Moves each component with enough GPS into metres of a local ENU frame (in place); returns the fits.");
   m.def("write_colmap_text_model", &WriteColmapTextModel, py::arg("folder"), py::arg("cameras"), py::arg("images"));
   m.def("write_colmap_binary_model", &WriteColmapBinaryModel, py::arg("folder"), py::arg("cameras"),
         py::arg("images"));

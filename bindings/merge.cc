@@ -1,6 +1,7 @@
+#include "g3ar/estimators/sim3_solver.h"
 #include "g3ar/merge/chunk_assembler.h"
 #include "g3ar/merge/chunk_graph.h"
-#include "g3ar/merge/sim3_solver.h"
+#include "g3ar/merge/georeference.h"
 #include "helpers.h"
 
 namespace g3ar::bindings {
@@ -238,12 +239,39 @@ void BindAssembler(py::module_& m) {
            py::arg("shared_images"));
 }
 
+void BindGeoreference(py::module_& m) {
+  py::class_<GeoreferenceOptions> geo_options(m, "GeoreferenceOptions");
+  geo_options.def(py::init<>())
+      .def_readwrite("huber_m", &GeoreferenceOptions::huber_m)
+      .def_readwrite("min_images", &GeoreferenceOptions::min_images)
+      .def_readwrite("min_cross_spread_m", &GeoreferenceOptions::min_cross_spread_m)
+      .def("check", &GeoreferenceOptions::Check);
+  MakeDataclass(geo_options);
+  py::class_<GeoreferenceResult>(m, "GeoreferenceResult")
+      .def_readonly("component", &GeoreferenceResult::component)
+      .def_readonly("origin", &GeoreferenceResult::origin)
+      .def_readonly("enu_from_world", &GeoreferenceResult::enu_from_world)
+      .def_readonly("num_images", &GeoreferenceResult::num_images)
+      .def_readonly("mean_error_m", &GeoreferenceResult::mean_error_m)
+      .def_readonly("median_error_m", &GeoreferenceResult::median_error_m)
+      .def_readonly("max_error_m", &GeoreferenceResult::max_error_m);
+  m.def("enu_origin_of", &EnuOriginOf, py::arg("images"));
+  m.def(
+      "georeference",
+      [](Reconstruction& reconstruction, const ImageCollection& images, const GeoreferenceOptions& options) {
+        return Georeference(&reconstruction, images, options);
+      },
+      py::arg("reconstruction"), py::arg("images"), py::arg_v("options", GeoreferenceOptions(), "GeoreferenceOptions()"),
+      "Moves each component with enough GPS into metres of a local ENU frame (in place); returns the fits.");
+}
+
 }  // namespace
 
 void BindMerge(py::module_& m) {
   BindSolver(m);
   BindChunkGraph(m);
   BindAssembler(m);
+  BindGeoreference(m);
 }
 
 }  // namespace g3ar::bindings

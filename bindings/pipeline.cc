@@ -1,3 +1,4 @@
+#include "g3ar/chunking/rescue.h"
 #include "g3ar/pipeline/command_line.h"
 #include "g3ar/pipeline/pipeline.h"
 #include "helpers.h"
