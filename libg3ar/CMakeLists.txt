@@ -1,33 +1,93 @@
-# One library, g3ar::g3ar; each stage (one folder under include/g3ar/ and src/) adds its sources.
+# libg3ar: one library per stage folder (g3ar::core, g3ar::features, ...), each built from
+# src/<stage>/ with its headers in include/g3ar/<stage>/, linking only the stages it declares;
+# g3ar::g3ar is all of them, for consumers.
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
 
-add_library(g3ar)
-add_library(g3ar::g3ar ALIAS g3ar)
+# The stage order, lowest first; it is written here only. A stage declares the stages it uses
+# (DEPS, each earlier in this list) and may include and link those and what they declare, never
+# a later stage. Two checks hold the code to it: with G3AR_LINK_CHECKS each stage library is
+# linked on its own into a shared object with --no-undefined (a call into an undeclared stage
+# fails to link), and the test "layering: ..." reads every #include of libg3ar/ against the
+# declarations written to g3ar_stages.txt (tests/layering/check_stage_order.py).
+# torch is the TorchScript backbone, matcher and retriever (the one library that links libtorch,
+# built with G3AR_WITH_TORCH); exe is the g3ar command.
+set(G3AR_STAGES core estimators features retrieval graph chunking backbone torch merge io eval synth pipeline exe)
+option(G3AR_LINK_CHECKS "Link each stage library on its own with --no-undefined" ${G3AR_BUILD_TESTS})
 
-set(G3AR_STAGES core features retrieval backbone graph chunking merge io eval synth pipeline)
+set(G3AR_INCLUDE_DIR ${CMAKE_CURRENT_SOURCE_DIR}/include)
+set(G3AR_LINK_CHECK_SOURCE ${CMAKE_CURRENT_BINARY_DIR}/link_check.cc)
+file(CONFIGURE OUTPUT ${G3AR_LINK_CHECK_SOURCE} CONTENT "// Empty: the link check links a stage library alone.\n")
+set_property(GLOBAL PROPERTY G3AR_STAGE_LIST "")
+
+# g3ar_declare_stage(STAGE DEPS stage...): records a stage and the stages it uses.
+function(g3ar_declare_stage stage)
+  cmake_parse_arguments(PARSE_ARGV 1 arg "" "" "DEPS")
+  get_property(declared GLOBAL PROPERTY G3AR_STAGE_LIST)
+  foreach(dep IN LISTS arg_DEPS)
+    if(NOT dep IN_LIST declared)
+      message(FATAL_ERROR "stage '${stage}' uses '${dep}', which is not a stage before it in G3AR_STAGES")
+    endif()
+  endforeach()
+  set_property(GLOBAL APPEND PROPERTY G3AR_STAGE_LIST ${stage})
+  set_property(GLOBAL PROPERTY G3AR_STAGE_DEPS_${stage} "${arg_DEPS}")
+endfunction()
+
+# g3ar_add_library(STAGE SOURCES file... DEPS stage... [LIBRARIES lib...] [PRIVATE_LIBRARIES lib...]):
+# the stage's library g3ar_STAGE (g3ar::STAGE), third-party LIBRARIES in its interface.
+function(g3ar_add_library stage)
+  cmake_parse_arguments(PARSE_ARGV 1 arg "" "" "SOURCES;DEPS;LIBRARIES;PRIVATE_LIBRARIES")
+  g3ar_declare_stage(${stage} DEPS ${arg_DEPS})
+  set(target g3ar_${stage})
+  add_library(${target} ${arg_SOURCES})
+  add_library(g3ar::${stage} ALIAS ${target})
+  set_target_properties(${target} PROPERTIES EXPORT_NAME ${stage} VERSION ${PROJECT_VERSION}
+                                             SOVERSION ${PROJECT_VERSION_MAJOR})
+  target_include_directories(${target} PUBLIC $<BUILD_INTERFACE:${G3AR_INCLUDE_DIR}>
+                                              $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+  list(TRANSFORM arg_DEPS PREPEND g3ar_ OUTPUT_VARIABLE stage_targets)
+  target_link_libraries(${target} PUBLIC ${stage_targets} Eigen3::Eigen fmt::fmt Threads::Threads ${arg_LIBRARIES}
+                                  PRIVATE ${arg_PRIVATE_LIBRARIES})
+  target_compile_features(${target} PUBLIC cxx_std_17)
+  if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+    target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic)
+  endif()
+  set_property(GLOBAL APPEND PROPERTY G3AR_STAGE_TARGETS ${target})
+  if(G3AR_LINK_CHECKS)
+    add_library(${target}_link_check SHARED ${G3AR_LINK_CHECK_SOURCE})
+    get_target_property(type ${target} TYPE)
+    if(type STREQUAL "STATIC_LIBRARY")
+      target_link_libraries(${target}_link_check PRIVATE "$<LINK_LIBRARY:WHOLE_ARCHIVE,${target}>")
+    else()
+      target_link_libraries(${target}_link_check PRIVATE ${target})
+    endif()
+    target_link_options(${target}_link_check PRIVATE LINKER:--no-undefined)
+  endif()
+endfunction()
+
 foreach(stage IN LISTS G3AR_STAGES)
   add_subdirectory(src/${stage})
 endforeach()
 
-target_include_directories(g3ar PUBLIC
-  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
-  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-target_link_libraries(g3ar
-  PUBLIC Eigen3::Eigen fmt::fmt Threads::Threads
-  PRIVATE nlohmann_json::nlohmann_json opencv_core opencv_imgcodecs opencv_imgproc
-          opencv_features2d opencv_calib3d
-          ${G3AR_METIS_LIBRARY} Ceres::ceres exiv2lib $<BUILD_INTERFACE:CLI11::CLI11>)
-target_include_directories(g3ar SYSTEM PRIVATE ${G3AR_METIS_INCLUDE_DIR})
-target_compile_features(g3ar PUBLIC cxx_std_17)
-if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
-  target_compile_options(g3ar PRIVATE -Wall -Wextra -Wpedantic)
-endif()
-set_target_properties(g3ar PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR})
+# What the layering test reads: one line per stage, "stage: used stages".
+set(stage_lines "")
+get_property(declared GLOBAL PROPERTY G3AR_STAGE_LIST)
+foreach(stage IN LISTS declared)
+  get_property(deps GLOBAL PROPERTY G3AR_STAGE_DEPS_${stage})
+  list(JOIN deps " " deps)
+  string(APPEND stage_lines "${stage}: ${deps}\n")
+endforeach()
+file(CONFIGURE OUTPUT ${PROJECT_BINARY_DIR}/g3ar_stages.txt CONTENT "${stage_lines}")
 
-# Installation: headers, library, and a relocatable g3arConfig.cmake for find_package(g3ar).
+# The umbrella target of consumers: every stage.
+get_property(stage_targets GLOBAL PROPERTY G3AR_STAGE_TARGETS)
+add_library(g3ar INTERFACE)
+add_library(g3ar::g3ar ALIAS g3ar)
+target_link_libraries(g3ar INTERFACE ${stage_targets})
+
+# Installation: headers, libraries, and a relocatable g3arConfig.cmake for find_package(g3ar).
 install(DIRECTORY include/g3ar DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} COMPONENT devel)
-install(TARGETS g3ar EXPORT g3arTargets
+install(TARGETS g3ar ${stage_targets} EXPORT g3arTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT devel
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT devel
   RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT devel)
@@ -40,43 +100,3 @@ write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/g3arConfigVersion.c
 install(FILES ${CMAKE_CURRENT_BINARY_DIR}/g3arConfig.cmake
               ${CMAKE_CURRENT_BINARY_DIR}/g3arConfigVersion.cmake
         DESTINATION ${G3AR_CMAKE_DIR} COMPONENT devel)
-
-# The TorchScript backbone: its own library, so only what uses it loads libtorch (~0.7 s per
-# process) and pays its compile time.
-if(G3AR_WITH_TORCH)
-  add_library(g3ar_torch
-    src/backbone/torchscript/torch_support.cc
-    src/backbone/torchscript/torchscript_backbone.cc
-    src/features/torchscript/torchscript_matcher.cc
-    src/retrieval/torchscript/torchscript_retriever.cc)
-  add_library(g3ar::g3ar_torch ALIAS g3ar_torch)
-  target_link_libraries(g3ar_torch PUBLIC g3ar::g3ar
-                                   PRIVATE g3ar_torch::torch_cpu opencv_core opencv_imgcodecs opencv_imgproc
-                                           ${CMAKE_DL_LIBS})
-  # torch's include folder carries its own fmt, found before the system one: use it header-only
-  # here (inline namespaces keep its symbols apart from the fmt the rest of g3ar links).
-  target_compile_definitions(g3ar_torch PRIVATE G3AR_TORCH_LIB_DIR="${G3AR_TORCH_LIB_DIR}" FMT_HEADER_ONLY)
-  # Headers of torch are third-party code: no warnings from them.
-  get_target_property(_torch_includes g3ar_torch::torch_cpu INTERFACE_INCLUDE_DIRECTORIES)
-  target_include_directories(g3ar_torch SYSTEM PRIVATE ${_torch_includes})
-  # torch 2.x headers need C++20 (the rest of g3ar is C++17; the public header is torch-free).
-  set_target_properties(g3ar_torch PROPERTIES CXX_STANDARD 20 BUILD_RPATH "${G3AR_TORCH_LIB_DIR}"
-                                              INSTALL_RPATH "${G3AR_TORCH_LIB_DIR}")
-  if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
-    target_compile_options(g3ar_torch PRIVATE -Wall -Wextra)
-  endif()
-endif()
-
-# The g3ar command.
-add_executable(g3ar_cli src/exe/g3ar.cc)
-target_link_libraries(g3ar_cli PRIVATE g3ar::g3ar)
-if(G3AR_WITH_TORCH)
-  target_link_libraries(g3ar_cli PRIVATE g3ar::g3ar_torch)
-  target_compile_definitions(g3ar_cli PRIVATE G3AR_CLI_WITH_TORCH)
-endif()
-# `g3ar report` draws with the Python package: default to the interpreter of the build's venv.
-if(G3AR_TORCH_PYTHON)
-  target_compile_definitions(g3ar_cli PRIVATE G3AR_REPORT_PYTHON="${G3AR_TORCH_PYTHON}")
-endif()
-set_target_properties(g3ar_cli PROPERTIES OUTPUT_NAME g3ar RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bin)
-install(TARGETS g3ar_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT devel)

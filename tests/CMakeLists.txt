@@ -13,7 +13,7 @@ function(g3ar_add_test_suite stage)
                        PROPERTIES ENVIRONMENT "G3AR_TEST_TMP=${CMAKE_CURRENT_BINARY_DIR}/tmp")
 endfunction()
 
-foreach(stage core features backbone graph chunking merge io eval synth pipeline)
+foreach(stage core estimators features retrieval backbone graph chunking merge io eval synth pipeline)
   g3ar_add_test_suite(${stage})
 endforeach()
 target_link_libraries(g3ar_test_synth PRIVATE opencv_features2d opencv_calib3d opencv_imgproc)
@@ -32,6 +32,16 @@ add_test(NAME "install: cpp_consumer builds against the installed package"
     -P ${CMAKE_CURRENT_SOURCE_DIR}/cmake/consumer_test.cmake)
 
 add_subdirectory(benchmarks)
+
+# The stage order (libg3ar/CMakeLists.txt): every #include of libg3ar/ names a stage its own
+# stage declares (directly or through those), so the stage folders form no cycle; and the checker
+# itself finds a backwards include and a cycle in a tree made for it.
+find_package(Python3 REQUIRED COMPONENTS Interpreter)
+add_test(NAME "layering: libg3ar's includes follow the stage order"
+         COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_stage_order.py
+                 --stages ${PROJECT_BINARY_DIR}/g3ar_stages.txt --root ${PROJECT_SOURCE_DIR}/libg3ar)
+add_test(NAME "layering: the checker finds a backwards include and a cycle"
+         COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_stage_order.py --self-test)
 
 # Every public header compiles on its own: one translation unit per header, built with the tests.
 file(GLOB_RECURSE public_headers RELATIVE ${PROJECT_SOURCE_DIR}/libg3ar/include

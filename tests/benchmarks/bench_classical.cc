@@ -19,6 +19,7 @@
 #include "g3ar/chunking/chunker.h"
 #include "g3ar/core/logging.h"
 #include "g3ar/eval/metrics.h"
+#include "g3ar/features/sift_matcher.h"
 #include "g3ar/synth/survey.h"
 
 using namespace g3ar;

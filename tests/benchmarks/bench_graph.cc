@@ -16,6 +16,7 @@
 #include <unordered_map>
 #include <algorithm>
 
+#include "g3ar/features/sift_matcher.h"
 #include "g3ar/graph/graph_builder.h"
 #include "g3ar/pipeline/pipeline_options.h"
 #include "g3ar/synth/covisibility.h"

@@ -7,7 +7,7 @@
 #include <string>
 #include <vector>
 
-#include "g3ar/backbone/torchscript_backbone.h"
+#include "g3ar/torch/torchscript_backbone.h"
 
 using namespace g3ar;
 

@@ -37,6 +37,18 @@ inline Sim3d RandomSim3(std::mt19937_64& rng, double max_log_scale = 1.5, double
                Eigen::Vector3d(normal(rng), normal(rng), normal(rng)));
 }
 
+// n random unit-norm rows of size dim: descriptors (the layout of ImageFeatures::descriptors).
+inline Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> RandomUnitRows(int n, int dim,
+                                                                                           std::mt19937_64& rng) {
+  std::normal_distribution<float> normal(0, 1);
+  Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> d(n, dim);
+  for (int i = 0; i < n; ++i) {
+    for (int k = 0; k < dim; ++k) d(i, k) = normal(rng);
+    d.row(i).normalize();
+  }
+  return d;
+}
+
 inline double RotationErrorDeg(const Eigen::Quaterniond& a, const Eigen::Quaterniond& b) {
   return a.angularDistance(b) * 180.0 / M_PI;
 }

@@ -6,7 +6,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <torch/script.h>
 
-#include "g3ar/backbone/torchscript_backbone.h"
+#include "g3ar/torch/torchscript_backbone.h"
 #include "test_utils.h"
 
 using namespace g3ar;

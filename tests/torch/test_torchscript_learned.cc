@@ -3,8 +3,8 @@
 #include <opencv2/imgcodecs.hpp>
 #include <torch/script.h>
 
-#include "g3ar/features/torchscript_matcher.h"
-#include "g3ar/retrieval/torchscript_retriever.h"
+#include "g3ar/torch/torchscript_matcher.h"
+#include "g3ar/torch/torchscript_retriever.h"
 #include "test_utils.h"
 
 using namespace g3ar;

@@ -258,7 +258,7 @@ ChunkPrediction CheckedAfterLoad(ChunkPrediction prediction, const std::filesyst
   try {
     prediction.Check();
   } catch (const std::invalid_argument& error) {
-    G3AR_CHECK_ARG(false, "{}: file parses but violates the prediction contract: {}", path.string(), error.what());
+    G3AR_THROW_ARG("{}: file parses but violates the prediction contract: {}", path.string(), error.what());
   }
   return prediction;
 }

@@ -177,7 +177,7 @@ ChunkPlan ChunkPlan::Load(const std::filesystem::path& path) {
   try {
     plan.Check();
   } catch (const std::invalid_argument& error) {
-    G3AR_CHECK_ARG(false, "{}: file parses but is not a valid plan: {}", path.string(), error.what());
+    G3AR_THROW_ARG("{}: file parses but is not a valid plan: {}", path.string(), error.what());
   }
   return plan;
 }

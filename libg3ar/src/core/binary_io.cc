@@ -3,6 +3,7 @@
 #include <array>
 #include <cstring>
 #include <fstream>
+#include <sstream>
 
 namespace g3ar {
 namespace fs = std::filesystem;
@@ -93,6 +94,14 @@ void WriteTextFile(const fs::path& path, const std::string& text) {
     if (!stream) G3AR_THROW_RUNTIME("writing {} failed (disk full?)", temporary.string());
   }
   fs::rename(temporary, path);
+}
+
+std::string ReadTextFile(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  G3AR_CHECK_ARG(in.good(), "cannot read {}", path.string());
+  std::ostringstream text;
+  text << in.rdbuf();
+  return text.str();
 }
 
 void WriteBinaryFile(const fs::path& path, const char* magic, uint32_t version,

@@ -74,7 +74,7 @@ void CheckFilesExist(const std::vector<ImageInfo>& images, const fs::path& root)
   for (size_t i = 0; i < std::min<size_t>(missing.size(), 5); ++i) {
     listed += (i ? ", " : "") + missing[i];
   }
-  G3AR_CHECK_ARG(false, "{} of {} images are missing under {}: {}{}", missing.size(),
+  G3AR_THROW_ARG("{} of {} images are missing under {}: {}{}", missing.size(),
                  images.size(), root.string(), listed, missing.size() > 5 ? ", ..." : "");
 }
 
@@ -233,7 +233,7 @@ ImageCollection ImageCollection::FromManifest(const fs::path& manifest_csv,
       try {
         image.timestamp = ParseDateTime(*datetime);
       } catch (const std::invalid_argument& error) {
-        G3AR_CHECK_ARG(false, "manifest line {}: {}", line, error.what());
+        G3AR_THROW_ARG("manifest line {}: {}", line, error.what());
       }
     }
     const auto lat = number("lat"), lon = number("lon"), alt = number("alt");
@@ -381,6 +381,18 @@ void ImageCollection::WriteManifest(const fs::path& manifest_csv) const {
     rows.push_back(std::move(row));
   }
   WriteCsv(manifest_csv, header, rows);
+}
+
+Eigen::Vector3d EnuOriginOf(const ImageCollection& images) {
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+  size_t count = 0;
+  for (const ImageInfo& image : images.images()) {
+    if (!image.gps) continue;
+    sum += Eigen::Vector3d(image.gps->latitude, image.gps->longitude, image.gps->altitude);
+    ++count;
+  }
+  G3AR_CHECK_ARG(count > 0, "no image of the collection has a GPS position");
+  return sum / static_cast<double>(count);
 }
 
 }  // namespace g3ar

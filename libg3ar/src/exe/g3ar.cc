@@ -5,7 +5,7 @@
 
 #include "g3ar/pipeline/command_line.h"
 #ifdef G3AR_CLI_WITH_TORCH
-#include "g3ar/backbone/torchscript_backbone.h"
+#include "g3ar/torch/torchscript_backbone.h"
 #endif
 
 int main(int argc, char** argv) {

@@ -8,7 +8,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "g3ar/core/error.h"
-#include "g3ar/features/matcher.h"
+#include "g3ar/features/sift_matcher.h"
 #include "nearest_neighbours.h"
 
 namespace g3ar {

@@ -91,8 +91,7 @@ GraphBuilderOptions GraphBuilderOptions::Preset(const std::string& name) {
     options.retrieval = {300, 40, 10};
     return options;
   }
-  G3AR_CHECK_ARG(false, "unknown graph preset '{}' (paper | wide)", name);
-  return options;
+  G3AR_THROW_ARG("unknown graph preset '{}' (paper | wide)", name);
 }
 
 void GraphBuilderOptions::Check() const {

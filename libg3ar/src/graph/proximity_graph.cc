@@ -160,7 +160,7 @@ ProximityGraph ProximityGraph::Load(const std::filesystem::path& path) {
     try {
       graph.AddEdge(edge);
     } catch (const std::invalid_argument& error) {
-      G3AR_CHECK_ARG(false, "{}: edge {} is invalid: {}", path.string(), e, error.what());
+      G3AR_THROW_ARG("{}: edge {} is invalid: {}", path.string(), e, error.what());
     }
   }
   reader.ExpectEnd();

@@ -64,10 +64,9 @@ int ColmapModelNumParams(int model, const std::string& source) {
     case 3: return 5;  // RADIAL f cx cy k1 k2
     case 4: return 8;  // OPENCV fx fy cx cy k1 k2 p1 p2
     default:
-      G3AR_CHECK_ARG(false, "{}: camera model {} is not one g3ar reads (SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, "
-                            "RADIAL, OPENCV)", source, model);
+      G3AR_THROW_ARG("{}: camera model {} is not one g3ar reads (SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, "
+                     "RADIAL, OPENCV)", source, model);
   }
-  return 0;
 }
 
 Camera CameraFromColmap(uint32_t colmap_id, int model, int width, int height, const std::vector<double>& p) {
@@ -134,9 +133,8 @@ int ColmapModelId(const std::string& name, const std::string& where) {
   for (int k = 0; k < 5; ++k) {
     if (name == kNames[k]) return k;
   }
-  G3AR_CHECK_ARG(false, "{}: camera model {} is not one g3ar reads (SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, "
-                        "OPENCV)", where, name);
-  return -1;
+  G3AR_THROW_ARG("{}: camera model {} is not one g3ar reads (SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, "
+                 "OPENCV)", where, name);
 }
 
 }  // namespace

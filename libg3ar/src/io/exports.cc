@@ -1,12 +1,14 @@
 #include "g3ar/io/exports.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <fstream>
 #include <unordered_map>
 
 #include <nlohmann/json.hpp>
 
+#include "g3ar/core/enum_names.h"
 #include "g3ar/core/error.h"
 #include "g3ar/io/colmap_binary.h"
 #include "g3ar/io/colmap_text.h"
@@ -142,6 +144,54 @@ void WriteNerfstudioTransforms(const fs::path& json_path, const Reconstruction& 
   std::ofstream out(json_path);
   out << json.dump(2) << "\n";
   if (!out) G3AR_THROW_RUNTIME("writing {} failed", json_path.string());
+}
+
+const char* ExportFormatName(ExportFormat format) {
+  switch (format) {
+    case ExportFormat::kColmapText:
+      return "colmap-text";
+    case ExportFormat::kColmapBinary:
+      return "colmap-binary";
+    case ExportFormat::kPly:
+      return "ply";
+    case ExportFormat::kNerfstudio:
+      return "nerfstudio";
+  }
+  return "unknown";
+}
+
+ExportFormat ExportFormatFromName(const std::string& name) {
+  return EnumFromName(name,
+                      std::array{ExportFormat::kColmapText, ExportFormat::kColmapBinary, ExportFormat::kPly,
+                                 ExportFormat::kNerfstudio},
+                      &ExportFormatName, "export format");
+}
+
+fs::path ExportReconstruction(ExportFormat format, const fs::path& out, const Reconstruction& reconstruction,
+                              const ImageCollection& images, uint32_t component, const PointExportOptions& points) {
+  G3AR_CHECK_ARG(component < reconstruction.components.size(), "component {} does not exist (the model has {})",
+                 component, reconstruction.components.size());
+  switch (format) {
+    case ExportFormat::kColmapText:
+    case ExportFormat::kColmapBinary:
+      ExportColmapModel(out, reconstruction, images,
+                        format == ExportFormat::kColmapText ? ColmapFormat::kText : ColmapFormat::kBinary, component);
+      break;
+    case ExportFormat::kPly: {
+      PointCloudExportOptions options;
+      options.min_confidence = points.min_confidence;
+      options.voxel_size = points.voxel_size;
+      options.component = component;
+      if (out.has_parent_path()) fs::create_directories(out.parent_path());
+      WritePly(out, ExportPointCloud(reconstruction, options));
+      break;
+    }
+    case ExportFormat::kNerfstudio:
+      if (out.has_parent_path()) fs::create_directories(out.parent_path());
+      WriteNerfstudioTransforms(out, reconstruction, images, component);
+      break;
+  }
+  return out;
 }
 
 }  // namespace g3ar

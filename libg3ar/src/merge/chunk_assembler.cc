@@ -213,62 +213,101 @@ EdgeAlignment ChunkAssembler::AlignPair(const ChunkPrediction& child,
   return alignment;
 }
 
-std::vector<EdgeAlignment> ChunkAssembler::AlignIndexedEdges(
-    const ChunkGraph& graph, const std::vector<std::array<uint32_t, 3>>& edges,
-    const std::vector<ChunkPrediction>& predictions) const {
-  std::unordered_map<chunk_t, const ChunkPrediction*> by_id;
-  for (const ChunkPrediction& prediction : predictions) by_id[prediction.chunk_id] = &prediction;
-  const auto find = [&](uint32_t chunk_index) -> const ChunkPrediction* {
-    const auto it = by_id.find(graph.chunk_ids()[chunk_index]);
-    return it == by_id.end() ? nullptr : it->second;
-  };
-  std::vector<EdgeAlignment> alignments(edges.size());
-  ProgressReporter progress("align chunks", edges.size());
-  ParallelFor(edges.size(), options_.num_threads, [&](size_t k) {
-    const auto [parent_index, child_index, graph_edge] = edges[k];
-    const ChunkGraphEdge& edge = graph.edges()[graph_edge];
-    const ChunkPrediction* child = find(child_index);
-    const ChunkPrediction* parent = find(parent_index);
+namespace {
+
+// Predictions held by the caller (Assemble, AlignEdges): nothing to read, any thread may look.
+class InMemoryPredictions : public PredictionSource {
+ public:
+  InMemoryPredictions(const ChunkGraph& graph, const std::vector<ChunkPrediction>& predictions)
+      : graph_(graph) {
+    for (const ChunkPrediction& prediction : predictions) by_id_[prediction.chunk_id] = &prediction;
+  }
+  bool Has(uint32_t index) const override { return Find(index) != nullptr; }
+  std::shared_ptr<const ChunkPrediction> Get(uint32_t index) override {
+    return std::shared_ptr<const ChunkPrediction>(std::shared_ptr<void>(), Find(index));  // not owned
+  }
+  bool ConcurrentReads() const override { return true; }
+
+ private:
+  const ChunkPrediction* Find(uint32_t index) const {
+    const auto it = by_id_.find(graph_.chunk_ids()[index]);
+    return it == by_id_.end() ? nullptr : it->second;
+  }
+  const ChunkGraph& graph_;
+  std::unordered_map<chunk_t, const ChunkPrediction*> by_id_;
+};
+
+}  // namespace
+
+void SetAsidePrediction(chunk_t chunk, const std::string& reason,
+                        std::vector<std::pair<chunk_t, std::string>>* rejected) {
+  LogWarning("merge: prediction of chunk {} set aside: {}", chunk, reason);
+  rejected->emplace_back(chunk, reason);
+}
+
+std::vector<EdgeAlignment> ChunkAssembler::AlignChunkPairs(const ChunkGraph& graph,
+                                                           const std::vector<ChunkPair>& pairs,
+                                                           PredictionSource& source) const {
+  std::vector<EdgeAlignment> alignments(pairs.size());
+  ProgressReporter progress("align chunks", pairs.size());
+  ParallelFor(pairs.size(), source.ConcurrentReads() ? options_.num_threads : 1, [&](size_t k) {
+    const ChunkPair& pair = pairs[k];
+    const ChunkGraphEdge& edge = graph.edges()[pair.graph_edge];
+    std::shared_ptr<const ChunkPrediction> parent, child;
+    if (source.Has(pair.parent_index) && source.Has(pair.child_index)) {
+      parent = source.Get(pair.parent_index);
+      if (parent) child = source.Get(pair.child_index);
+    }
     EdgeAlignment& alignment = alignments[k];
-    if (child != nullptr && parent != nullptr) {
+    if (parent && child) {
       alignment = AlignPair(*child, *parent, edge.shared_images);
     } else {
-      alignment.parent_chunk = graph.chunk_ids()[parent_index];
-      alignment.child_chunk = graph.chunk_ids()[child_index];
+      alignment.parent_chunk = graph.chunk_ids()[pair.parent_index];
+      alignment.child_chunk = graph.chunk_ids()[pair.child_index];
       alignment.shared_images = edge.shared_images.size();
       alignment.status = AlignmentStatus::kMissingPrediction;
-      alignment.message = fmt::format("no prediction for chunk {}",
-                                      child == nullptr ? alignment.child_chunk
-                                                       : alignment.parent_chunk);
+      alignment.message = fmt::format("no prediction for chunk {}", source.Has(pair.child_index)
+                                                                        ? alignment.parent_chunk
+                                                                        : alignment.child_chunk);
     }
-    alignment.graph_edge = static_cast<int>(graph_edge);
+    alignment.graph_edge = static_cast<int>(pair.graph_edge);
     progress.Advance();
   });
   progress.Finish();
   return alignments;
 }
 
-std::vector<EdgeAlignment> ChunkAssembler::AlignEdges(
-    const ChunkGraph& graph, const AlignmentForest& forest,
-    const std::vector<ChunkPrediction>& predictions) const {
-  std::vector<std::array<uint32_t, 3>> edges;
+std::vector<ChunkPair> ChunkAssembler::TreePairs(const AlignmentForest& forest) {
+  std::vector<ChunkPair> pairs;
   for (uint32_t chunk : forest.order) {
     if (forest.parent[chunk] >= 0) {
-      edges.push_back({static_cast<uint32_t>(forest.parent[chunk]), chunk,
+      pairs.push_back({static_cast<uint32_t>(forest.parent[chunk]), chunk,
                        static_cast<uint32_t>(forest.parent_edge[chunk])});
     }
   }
-  return AlignIndexedEdges(graph, edges, predictions);
+  return pairs;
+}
+
+std::vector<ChunkPair> ChunkAssembler::LoopPairs(const ChunkGraph& graph, const AlignmentForest& forest) {
+  std::vector<ChunkPair> pairs;
+  for (uint32_t e : LoopEdges(graph, forest)) {
+    pairs.push_back({graph.edges()[e].chunk_index1, graph.edges()[e].chunk_index2, e});
+  }
+  return pairs;
+}
+
+std::vector<EdgeAlignment> ChunkAssembler::AlignEdges(
+    const ChunkGraph& graph, const AlignmentForest& forest,
+    const std::vector<ChunkPrediction>& predictions) const {
+  InMemoryPredictions source(graph, predictions);
+  return AlignChunkPairs(graph, TreePairs(forest), source);
 }
 
 std::vector<EdgeAlignment> ChunkAssembler::AlignLoopEdges(
     const ChunkGraph& graph, const AlignmentForest& forest,
     const std::vector<ChunkPrediction>& predictions) const {
-  std::vector<std::array<uint32_t, 3>> edges;
-  for (uint32_t e : LoopEdges(graph, forest)) {
-    edges.push_back({graph.edges()[e].chunk_index1, graph.edges()[e].chunk_index2, e});
-  }
-  return AlignIndexedEdges(graph, edges, predictions);
+  InMemoryPredictions source(graph, predictions);
+  return AlignChunkPairs(graph, LoopPairs(graph, forest), source);
 }
 
 std::vector<uint32_t> ChunkAssembler::LoopEdges(const ChunkGraph& graph, const AlignmentForest& forest) {
@@ -578,8 +617,7 @@ AssemblyResult ChunkAssembler::Assemble(const std::vector<Chunk>& chunks, const 
       predictions[k].Check();
     } catch (const std::invalid_argument& error) {
       usable[k] = 0;
-      rejected.emplace_back(predictions[k].chunk_id, error.what());
-      LogWarning("prediction of chunk {} set aside: {}", predictions[k].chunk_id, error.what());
+      SetAsidePrediction(predictions[k].chunk_id, error.what(), &rejected);
     }
   }
   const auto compose = [&](const std::vector<ChunkPrediction>& checked) {

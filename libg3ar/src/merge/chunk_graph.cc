@@ -6,28 +6,10 @@
 
 #include "g3ar/core/enum_names.h"
 #include "g3ar/core/error.h"
+#include "g3ar/core/union_find.h"
 
 namespace g3ar {
 namespace {
-
-class DisjointSets {
- public:
-  explicit DisjointSets(size_t n) : parent_(n) { std::iota(parent_.begin(), parent_.end(), 0); }
-  uint32_t Find(uint32_t x) {
-    while (parent_[x] != x) x = parent_[x] = parent_[parent_[x]];
-    return x;
-  }
-  bool Union(uint32_t a, uint32_t b) {
-    a = Find(a);
-    b = Find(b);
-    if (a == b) return false;
-    parent_[std::max(a, b)] = std::min(a, b);
-    return true;
-  }
-
- private:
-  std::vector<uint32_t> parent_;
-};
 
 // Stronger first: eta, then overlap size, then index order (deterministic).
 bool StrongerEdge(const ChunkGraphEdge& a, const ChunkGraphEdge& b) {
@@ -49,7 +31,7 @@ std::vector<uint32_t> MaximumSpanningForestEdges(const ChunkGraph& graph) {
   std::sort(sorted.begin(), sorted.end(), [&](uint32_t a, uint32_t b) {
     return StrongerEdge(graph.edges()[a], graph.edges()[b]);
   });
-  DisjointSets sets(graph.NumChunks());
+  UnionFind sets(graph.NumChunks());
   std::vector<uint32_t> selected;
   for (uint32_t e : sorted) {
     const ChunkGraphEdge& edge = graph.edges()[e];
@@ -360,8 +342,7 @@ AlignmentForest BuildAlignmentForest(const ChunkGraph& graph, AlignmentTopology 
     case AlignmentTopology::kChunkOrderChain:
       return RootForestAtCenters(graph, ChunkOrderChainEdges(graph));
   }
-  G3AR_CHECK_ARG(false, "unknown alignment topology");
-  return {};
+  G3AR_THROW_ARG("unknown alignment topology");
 }
 
 }  // namespace g3ar

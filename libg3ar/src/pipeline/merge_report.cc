@@ -30,8 +30,7 @@ AlignmentStatus AlignmentStatusFromName(const std::string& name) {
                                  AlignmentStatus::kHighResidual}) {
     if (name == AlignmentStatusName(status)) return status;
   }
-  G3AR_CHECK_ARG(false, "merge.json: unknown alignment status '{}'", name);
-  return AlignmentStatus::kAligned;
+  G3AR_THROW_ARG("merge.json: unknown alignment status '{}'", name);
 }
 
 nlohmann::json AlignmentsJson(const std::vector<EdgeAlignment>& list) {
@@ -175,7 +174,7 @@ void ReadMergeReport(const std::filesystem::path& path, MergeResult* merge) {
       merge->georeference.push_back(result);
     }
   } catch (const nlohmann::json::exception& error) {
-    G3AR_CHECK_ARG(false, "{} is not a merge report g3ar reads ({}); rerun `g3ar merge`", path.string(), error.what());
+    G3AR_THROW_ARG("{} is not a merge report g3ar reads ({}); rerun `g3ar merge`", path.string(), error.what());
   }
 }
 

@@ -4,7 +4,7 @@
 
 #include <filesystem>
 
-#include "g3ar/pipeline/pipeline.h"
+#include "g3ar/merge/streaming_merge.h"
 
 namespace g3ar {
 

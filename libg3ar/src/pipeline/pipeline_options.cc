@@ -1,3 +1,4 @@
+#include "g3ar/features/sift_matcher.h"
 #include "g3ar/pipeline/pipeline_options.h"
 
 #include <optional>
@@ -128,41 +129,12 @@ void RetrievalStageOptions::Check() const {
   gps.Check();
 }
 
-std::string BackboneStageOptions::Kind() const { return spec.substr(0, spec.find(':')); }
-
-std::string BackboneStageOptions::Argument() const {
-  const size_t colon = spec.find(':');
-  return colon == std::string::npos ? std::string() : spec.substr(colon + 1);
-}
-
-void BackboneStageOptions::Check() const {
-  G3AR_CHECK_ARG(!spec.empty(), "backbone: the spec is empty (classical | simulated[:FAMILY] | torchscript:FILE | "
-                                "python:MODULE.CLASS)");
-  const std::string kind = Kind();
-  G3AR_CHECK_ARG((kind != "torchscript" && kind != "python") || !Argument().empty(),
-                 "backbone '{}' needs its argument ({}:{})", spec, kind, kind == "python" ? "MODULE.CLASS" : "FILE");
-  G3AR_CHECK_ARG(num_workers == -1 || num_workers >= 1, "backbone.num_workers must be -1 or >= 1, got {}",
-                 num_workers);
-  G3AR_CHECK_ARG(rescue_anchors >= 1, "backbone.rescue_anchors must be >= 1, got {}", rescue_anchors);
-  G3AR_CHECK_ARG(rescue_context >= 0, "backbone.rescue_context must be >= 0, got {}", rescue_context);
-  G3AR_CHECK_ARG(rescue_min_component >= 1, "backbone.rescue_min_component must be >= 1, got {}",
-                 rescue_min_component);
-  classical.Check();
-  scheduler.Check();
-}
-
 void ChunkingStageOptions::Check() const {
   ChunkerOptions::Check();
   G3AR_CHECK_ARG(method == ChunkingMethod::kGraph || (overlap >= 0 && overlap < chunk_budget),
                  "chunking.overlap must be in [0, chunk_budget), got {} (chunk_budget {})", overlap, chunk_budget);
   G3AR_CHECK_ARG(similarity_neighbours >= 1, "chunking.similarity_neighbours must be >= 1, got {}",
                  similarity_neighbours);
-}
-
-void MergeStageOptions::Check() const {
-  assembler.Check();
-  georeference_options.Check();
-  G3AR_CHECK_ARG(max_points >= 1, "merge.max_points must be >= 1");
 }
 
 std::vector<std::string> PipelineOptions::PresetNames() { return {"fast", "paper", "wide-retrieval"}; }
@@ -196,8 +168,7 @@ PipelineOptions PipelineOptions::Preset(const std::string& name) {
   }
   std::string known;
   for (const std::string& preset : PresetNames()) known += (known.empty() ? "" : " | ") + preset;
-  G3AR_CHECK_ARG(false, "unknown pipeline preset '{}' ({})", name, known);
-  return options;
+  G3AR_THROW_ARG("unknown pipeline preset '{}' ({})", name, known);
 }
 
 void PipelineOptions::Check() const {
@@ -220,7 +191,7 @@ PipelineOptions PipelineOptions::FromJson(const std::string& text, const Pipelin
   try {
     json = nlohmann::json::parse(text);
   } catch (const nlohmann::json::exception& error) {
-    G3AR_CHECK_ARG(false, "pipeline options: not valid JSON ({})", error.what());
+    G3AR_THROW_ARG("pipeline options: not valid JSON ({})", error.what());
   }
   G3AR_CHECK_ARG(json.is_object(), "pipeline options: expected a JSON object");
   CheckKnownKeys(json, nlohmann::json(PipelineOptions()), "");
@@ -230,7 +201,7 @@ PipelineOptions PipelineOptions::FromJson(const std::string& text, const Pipelin
     merged.merge_patch(json);
     options = merged.get<PipelineOptions>();
   } catch (const nlohmann::json::exception& error) {
-    G3AR_CHECK_ARG(false, "pipeline options: {}", error.what());
+    G3AR_THROW_ARG("pipeline options: {}", error.what());
   }
   options.Check();
   return options;

@@ -17,6 +17,8 @@
 #include "g3ar/core/enum_names.h"
 #include "g3ar/core/error.h"
 #include "g3ar/core/image_collection.h"
+#include "g3ar/core/logging.h"
+#include "g3ar/core/threading.h"
 
 namespace g3ar {
 namespace fs = std::filesystem;
@@ -30,9 +32,8 @@ std::optional<nlohmann::json> ReadJsonFile(const fs::path& path) {
   try {
     return nlohmann::json::parse(in);
   } catch (const nlohmann::json::exception& error) {
-    G3AR_CHECK_ARG(false, "{} is not valid JSON ({}); delete it to redo the stage", path.string(), error.what());
+    G3AR_THROW_ARG("{} is not valid JSON ({}); delete it to redo the stage", path.string(), error.what());
   }
-  return std::nullopt;
 }
 
 // Written next to the target and renamed over it: a crash never leaves half a file.
@@ -91,6 +92,16 @@ std::optional<StageRecord> Workspace::ReadRecord(Stage stage) const {
   return record;
 }
 
+bool Workspace::HasResult(Stage stage, const std::string& fingerprint, const std::vector<fs::path>& files) const {
+  const std::optional<StageRecord> record = ReadRecord(stage);
+  if (!record || record->fingerprint != fingerprint) return false;
+  return std::all_of(files.begin(), files.end(), [](const fs::path& file) { return fs::exists(file); });
+}
+
+void Workspace::RecordResult(Stage stage, const std::string& fingerprint, double seconds) const {
+  WriteRecord(stage, {fingerprint, seconds, PeakResidentBytes(), NowUtc()});
+}
+
 void Workspace::WriteRecord(Stage stage, const StageRecord& record) const {
   WriteJsonFile(StageFolder(stage) / "stage.json", {{"stage", StageName(stage)},
                                                     {"fingerprint", record.fingerprint},
@@ -147,6 +158,38 @@ std::vector<chunk_t> Workspace::PredictedChunks(const std::string& fingerprint) 
   }
   std::sort(chunks.begin(), chunks.end());
   return chunks;
+}
+
+std::optional<std::vector<Chunk>> Workspace::ReadRescuePlan(const std::string& fingerprint) const {
+  const fs::path path = RescuePlanPath();
+  if (!fs::exists(path)) return std::nullopt;
+  try {
+    std::ifstream in(path);
+    const nlohmann::json json = nlohmann::json::parse(in);
+    if (json.at("fingerprint").get<std::string>() != fingerprint) return std::nullopt;
+    std::vector<Chunk> chunks;
+    for (const nlohmann::json& entry : json.at("chunks")) {
+      Chunk chunk;
+      chunk.chunk_id = entry.at("chunk").get<chunk_t>();
+      chunk.core_images = entry.at("core_images").get<std::vector<image_t>>();
+      chunk.members = entry.at("members").get<std::vector<image_t>>();
+      chunk.Check();
+      chunks.push_back(std::move(chunk));
+    }
+    return chunks;
+  } catch (const std::exception& error) {
+    LogWarning("{} is not a rescue plan g3ar reads ({}); planning it again", path.string(), error.what());
+    return std::nullopt;
+  }
+}
+
+void Workspace::WriteRescuePlan(const std::string& fingerprint, const std::vector<Chunk>& chunks) const {
+  nlohmann::json list = nlohmann::json::array();
+  for (const Chunk& chunk : chunks) {
+    list.push_back({{"chunk", chunk.chunk_id}, {"core_images", chunk.core_images}, {"members", chunk.members}});
+  }
+  fs::create_directories(RescuePlanPath().parent_path());
+  WriteJsonFile(RescuePlanPath(), {{"fingerprint", fingerprint}, {"chunks", list}});
 }
 
 std::string Fingerprint(const std::vector<std::string>& parts) {

@@ -80,7 +80,8 @@ std::vector<std::vector<ScoredImage>> TopKByScore(const ImageCollection& images,
 }
 
 void GpsRetrieverOptions::Check() const {
-  G3AR_CHECK_ARG(max_distance >= 0, "GpsRetrieverOptions.max_distance must be >= 0");
+  G3AR_CHECK_ARG(max_distance >= 0, "GpsRetrieverOptions.max_distance must be >= 0, got {}",
+                 max_distance);
 }
 
 GpsRetriever::GpsRetriever(const GpsRetrieverOptions& options) : options_(options) { options_.Check(); }
@@ -109,8 +110,10 @@ std::vector<std::vector<ScoredImage>> GpsRetriever::Retrieve(const ImageCollecti
 }
 
 void VladOptions::Check() const {
-  G3AR_CHECK_ARG(vocabulary_size >= 2 && descriptors_per_image >= 1 && kmeans_iterations >= 1,
-                 "VladOptions: vocabulary_size >= 2, descriptors_per_image >= 1, kmeans_iterations >= 1");
+  G3AR_CHECK_ARG(vocabulary_size >= 2, "VladOptions.vocabulary_size must be >= 2, got {}", vocabulary_size);
+  G3AR_CHECK_ARG(descriptors_per_image >= 1, "VladOptions.descriptors_per_image must be >= 1, got {}",
+                 descriptors_per_image);
+  G3AR_CHECK_ARG(kmeans_iterations >= 1, "VladOptions.kmeans_iterations must be >= 1, got {}", kmeans_iterations);
 }
 
 VladRetriever::VladRetriever(const FeatureStore& store, const VladOptions& options)

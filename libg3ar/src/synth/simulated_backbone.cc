@@ -2,7 +2,12 @@
 
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
 
+#include <nlohmann/json.hpp>
+
+#include "g3ar/backbone/backbone_registry.h"
+#include "g3ar/core/binary_io.h"
 #include "g3ar/core/error.h"
 #include "g3ar/core/random.h"
 
@@ -40,7 +45,7 @@ SimulatedBackboneOptions SimulatedBackboneOptions::Preset(const std::string& nam
     options.model_width = 504;
     options.model_height = 378;
   } else {
-    G3AR_CHECK_ARG(false, "unknown simulated backbone preset '{}' (exact | vggt | pi3 | da3)", name);
+    G3AR_THROW_ARG("unknown simulated backbone preset '{}' (exact | vggt | pi3 | da3)", name);
   }
   return options;
 }
@@ -223,5 +228,42 @@ ChunkPrediction SimulatedBackbone::Predict(const ImageCollection& images, const 
   CheckPredictionForChunk(prediction, chunk);
   return prediction;
 }
+
+namespace {
+
+// The survey behind a synthetic dataset, from the preset and seed `g3ar synth` recorded in
+// gt/survey.json; one per (preset, seed) while a backbone uses it.
+std::shared_ptr<const SyntheticSurvey> SurveyOfDataset(const std::filesystem::path& dataset, const ImageCollection& images) {
+  const std::filesystem::path path = dataset / "gt" / "survey.json";
+  G3AR_CHECK_ARG(std::filesystem::exists(path), "backbone 'simulated' needs a synthetic dataset: {} is missing (make one with "
+                                   "`g3ar synth`)", path.string());
+  const nlohmann::json json = nlohmann::json::parse(ReadTextFile(path));
+  const std::string preset = json.at("preset").get<std::string>();
+  const uint64_t seed = json.at("seed").get<uint64_t>();
+  static std::mutex mutex;
+  static std::map<std::pair<std::string, uint64_t>, std::weak_ptr<const SyntheticSurvey>> cache;
+  std::lock_guard<std::mutex> lock(mutex);
+  std::shared_ptr<const SyntheticSurvey> survey = cache[{preset, seed}].lock();
+  if (!survey) {
+    survey = std::make_shared<const SyntheticSurvey>(SyntheticSurvey::Make(SurveyOptions::Preset(preset, seed)));
+    cache[{preset, seed}] = survey;
+  }
+  for (const ImageInfo& image : images.images()) {
+    G3AR_CHECK_ARG(survey->FindImage(image.name).has_value(),
+                   "backbone 'simulated': image {} is not part of the '{}' survey (seed {}) that {} names", image.name,
+                   preset, seed, path.string());
+  }
+  return survey;
+}
+
+std::unique_ptr<Backbone> MakeSimulated(const std::string& argument, const BackboneContext& context) {
+  SimulatedBackboneOptions options = SimulatedBackboneOptions::Preset(argument.empty() ? "pi3" : argument);
+  options.seed = context.options.simulated_seed;
+  return std::make_unique<SimulatedBackbone>(SurveyOfDataset(context.dataset, context.images), options);
+}
+
+}  // namespace
+
+void RegisterSimulatedBackbone() { RegisterBackbone("simulated", &MakeSimulated); }
 
 }  // namespace g3ar

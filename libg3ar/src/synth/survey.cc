@@ -119,7 +119,7 @@ SurveyOptions SurveyOptions::Preset(const std::string& name, uint64_t seed) {
                        Lawnmower("revisit_high", 45, 180, 600, 600, 0.72, 0.62),
                        Orbit("orbit", 420, 150, 45, 500)};
   } else {
-    G3AR_CHECK_ARG(false, "unknown survey preset '{}' (tiny | small | city | large)", name);
+    G3AR_THROW_ARG("unknown survey preset '{}' (tiny | small | city | large)", name);
   }
   SeededRandom rng(seed);
   double start = 1.7e9 + std::floor(rng.Uniform(0, 3e7));

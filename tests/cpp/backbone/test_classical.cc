@@ -9,6 +9,7 @@
 #include "g3ar/backbone/chunk_scheduler.h"
 #include "g3ar/backbone/classical_backbone.h"
 #include "g3ar/eval/metrics.h"
+#include "g3ar/features/sift_matcher.h"
 #include "g3ar/synth/survey.h"
 #include "test_utils.h"
 
@@ -149,6 +150,27 @@ TEST_CASE("tracks join pairwise matches and drop the images a component holds tw
   REQUIRE(stats.tracks == 4);
   REQUIRE(BuildTracks(pairs, 3).size() == 3);
   REQUIRE_THROWS_AS(BuildTracks({{1, 1, {{0, 1}}}}), std::invalid_argument);
+}
+
+TEST_CASE("tracks come out in the order of their first observation, whatever the order of the unions") {
+  // Observations in order of appearance: (0,0) (1,0) (0,1) (1,1) (2,0) (3,0) (4,0). The last pair
+  // joins the track of (0,0) into the larger one of (2,0), which was started after (0,1)'s.
+  const std::vector<PairMatches> pairs = {
+      {0, 1, {{0, 0}, {1, 1}}},
+      {2, 3, {{0, 0}}},
+      {3, 4, {{0, 0}}},
+      {1, 2, {{0, 0}}},
+  };
+  std::vector<std::vector<std::pair<image_t, uint32_t>>> got;
+  for (const auto& track : BuildTracks(pairs, 2)) {
+    got.emplace_back();
+    for (const TrackElement& e : track) got.back().emplace_back(e.image_id, e.keypoint);
+  }
+  const std::vector<std::vector<std::pair<image_t, uint32_t>>> expected = {
+      {{0, 0}, {1, 0}, {2, 0}, {3, 0}, {4, 0}},
+      {{0, 1}, {1, 1}},
+  };
+  REQUIRE(got == expected);
 }
 
 TEST_CASE("bundle adjustment recovers poses, points and the focal length from a perturbed start") {

@@ -6,6 +6,7 @@
 
 #include "g3ar/features/feature_store.h"
 #include "g3ar/features/matcher.h"
+#include "g3ar/features/sift_matcher.h"
 #include "g3ar/synth/survey.h"
 #include "test_utils.h"
 
@@ -16,16 +17,6 @@ namespace fs = std::filesystem;
 namespace {
 
 using Descriptors = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-
-Descriptors RandomUnitRows(int n, int dim, std::mt19937_64& rng) {
-  std::normal_distribution<float> normal(0, 1);
-  Descriptors d(n, dim);
-  for (int i = 0; i < n; ++i) {
-    for (int k = 0; k < dim; ++k) d(i, k) = normal(rng);
-    d.row(i).normalize();
-  }
-  return d;
-}
 
 // Counts extractions, delegating to SIFT.
 class CountingMatcher : public Matcher {
@@ -48,11 +39,11 @@ class CountingMatcher : public Matcher {
 
 TEST_CASE("descriptor matching recovers a permutation; ratio and mutual tests reject ambiguity") {
   std::mt19937_64 rng(3);
-  const Descriptors first = RandomUnitRows(60, 128, rng);
+  const Descriptors first = testing::RandomUnitRows(60, 128, rng);
   std::vector<int> permutation(60);
   std::iota(permutation.begin(), permutation.end(), 0);
   std::shuffle(permutation.begin(), permutation.end(), rng);
-  Descriptors second = RandomUnitRows(80, 128, rng);  // 20 distractors at the end
+  Descriptors second = testing::RandomUnitRows(80, 128, rng);  // 20 distractors at the end
   std::normal_distribution<float> noise(0, 0.01f);
   for (int i = 0; i < 60; ++i) {
     for (int k = 0; k < 128; ++k) second(permutation[i], k) = first(i, k) + noise(rng);

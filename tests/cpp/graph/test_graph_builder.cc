@@ -3,6 +3,7 @@
 
 #include <catch2/catch.hpp>
 
+#include "g3ar/features/sift_matcher.h"
 #include "g3ar/graph/graph_builder.h"
 #include "g3ar/synth/covisibility.h"
 #include "test_utils.h"
@@ -99,62 +100,6 @@ TEST_CASE("temporal candidates: +-window frames within a flight, none where orde
   std::set<std::pair<image_t, image_t>> got;
   for (const CandidatePair& p : pairs) got.emplace(p.image_id1, p.image_id2);
   REQUIRE(got == std::set<std::pair<image_t, image_t>>{{0, 1}, {0, 2}, {1, 2}, {1, 3}, {2, 3}});
-}
-
-TEST_CASE("GPS retrieval returns nearest neighbours, excluding self and temporal neighbours") {
-  const EnuFrame enu(Eigen::Vector3d(47.0, 8.0, 400.0));
-  std::vector<ImageInfo> infos;
-  for (int k = 0; k < 6; ++k) {
-    ImageInfo info;
-    info.name = std::to_string(k);
-    info.sequence_id = 0;
-    info.frame = k;
-    const Eigen::Vector3d geo = enu.GeodeticFromEnu(Eigen::Vector3d(10.0 * k, 0, 0));
-    info.gps = GpsPosition{geo[0], geo[1], geo[2]};
-    infos.push_back(info);
-  }
-  const ImageCollection images = ImageCollection::FromImages(infos, {"f"});
-  const auto lists = GpsRetriever().Retrieve(images, 2, 1);
-  REQUIRE(lists[0].size() == 2);
-  REQUIRE(lists[0][0].image_id == 2);  // 1 is a temporal neighbour
-  REQUIRE(lists[0][1].image_id == 3);
-  REQUIRE(lists[0][0].score == Approx(-20.0).margin(1e-3));
-  GpsRetrieverOptions near;
-  near.max_distance = 25;
-  REQUIRE(GpsRetriever(near).Retrieve(images, 5, 1)[0].size() == 1);
-}
-
-TEST_CASE("VLAD scores are standardised per candidate flight, so other flights compete fairly") {
-  std::vector<ImageInfo> infos;
-  for (int k = 0; k < 8; ++k) {
-    ImageInfo info;
-    info.name = std::to_string(k);
-    info.sequence_id = k < 4 ? 0 : 1;
-    info.frame = k % 4;
-    infos.push_back(info);
-  }
-  const ImageCollection images = ImageCollection::FromImages(infos, {"a", "b"});
-  Eigen::MatrixXd similarity = Eigen::MatrixXd::Constant(8, 8, 0.3);
-  similarity.row(0) << 1.0, 0.9, 0.8, 0.7, 0.5, 0.3, 0.3, 0.3;
-  const Eigen::MatrixXd z = StandardizePerFlight(images, similarity, 0);
-  // Flight a: mean 0.8, sd sqrt(0.02 / 3); flight b: mean 0.35, sd sqrt(0.0075).
-  REQUIRE(std::isnan(z(0, 0)));
-  REQUIRE(z(0, 1) == Approx(0.1 / std::sqrt(0.02 / 3)));
-  REQUIRE(z(0, 3) == Approx(-0.1 / std::sqrt(0.02 / 3)));
-  REQUIRE(z(0, 4) == Approx(0.15 / std::sqrt(0.0075)));
-  REQUIRE(z(0, 5) == Approx(-0.05 / std::sqrt(0.0075)));
-  // The other flight's best view now ranks first; on raw scores it is not even in the top 2.
-  REQUIRE(TopKByScore(images, z, 2, 0)[0][0].image_id == 4);
-  REQUIRE(TopKByScore(images, z, 2, 0)[0][1].image_id == 1);
-  REQUIRE(TopKByScore(images, similarity, 2, 0)[0][0].image_id == 1);
-  // Temporal exclusion leaves flight a with 2 candidates for image 0: too few, left out.
-  const Eigen::MatrixXd windowed = StandardizePerFlight(images, similarity, 1);
-  REQUIRE(std::isnan(windowed(0, 1)));
-  REQUIRE(std::isnan(windowed(0, 2)));
-  REQUIRE(std::isnan(windowed(0, 3)));
-  REQUIRE(windowed(0, 4) == Approx(z(0, 4)));
-  // A constant row: zero, not NaN.
-  REQUIRE(StandardizePerFlight(images, Eigen::MatrixXd::Constant(8, 8, 0.5), 0)(1, 5) == 0.0);
 }
 
 // Issue 4's target: recall >= 0.95 of the pairs with >= 30% footprint overlap both ways, and no

@@ -3,6 +3,7 @@
 
 #include <catch2/catch.hpp>
 
+#include "g3ar/features/sift_matcher.h"
 #include "g3ar/graph/verification.h"
 #include "g3ar/synth/covisibility.h"
 #include "test_utils.h"

@@ -364,68 +364,6 @@ TEST_CASE("a subset of chunks, a merge that reports the missing ones, and clear 
   REQUIRE_THROWS_WITH(wrong.Infer(), Catch::Contains("unknown backbone 'nerf'"));
 }
 
-TEST_CASE("rescue chunks: unregistered images grouped by graph edges, anchors by edges, weak pairs, then GPS") {
-  // Ten images on a line 10 m apart (GPS); 2, 3 and 7 are unregistered; 9 has no link at all.
-  std::vector<ImageInfo> infos(10);
-  for (image_t i = 0; i < 10; ++i) {
-    infos[i].image_id = i;
-    infos[i].name = "img" + std::to_string(i) + ".jpg";
-    infos[i].sequence_id = 0;
-    infos[i].frame = static_cast<int>(i);
-    infos[i].gps = GpsPosition{47.0 + i * 10.0 / 111195.0, 8.0, 400.0};
-  }
-  const ImageCollection images = ImageCollection::FromImages(infos, {"f"});
-  GraphBuildResult graph;
-  graph.graph = ProximityGraph(10);
-  const auto edge = [&](image_t a, image_t b, double weight) {
-    graph.graph.AddEdge({a, b, EdgeKind::kTemporal, static_cast<uint32_t>(weight), 1.0, weight});
-  };
-  edge(2, 3, 500);  // the two unregistered neighbours: one group
-  edge(1, 2, 300);
-  edge(3, 4, 400);
-  edge(2, 5, 100);
-  edge(6, 7, 50);
-  PairAttempt weak;
-  weak.image_id1 = 7;
-  weak.image_id2 = 8;
-  weak.num_inliers = 40;  // below tau: no edge, still an anchor candidate
-  graph.attempts.push_back(weak);
-  std::vector<uint8_t> registered(10, 1);
-  registered[2] = registered[3] = registered[7] = 0;
-  const std::vector<Chunk> chunks = PlanRescueChunks(images, graph, registered, 2, 95, 20);
-  REQUIRE(chunks.size() == 2);
-  REQUIRE(chunks[0].chunk_id == 20);
-  REQUIRE(chunks[0].core_images == std::vector<image_t>{2, 3});
-  // Rank 0 anchors of 2 and 3 (1 and 4), then rank 1 (5 for 2; 3's second is GPS-nearest 5, taken).
-  REQUIRE(chunks[0].members == std::vector<image_t>{2, 3, 1, 4, 5});
-  REQUIRE(chunks[1].chunk_id == 21);
-  REQUIRE(chunks[1].core_images == std::vector<image_t>{7});
-  REQUIRE(chunks[1].members == std::vector<image_t>{7, 6, 8});  // edge, then the weak pair
-  // Without GPS an image with no edge and no pair has no anchor: left out.
-  std::vector<ImageInfo> no_gps = infos;
-  for (ImageInfo& info : no_gps) info.gps.reset();
-  registered.assign(10, 1);
-  registered[9] = 0;
-  REQUIRE(PlanRescueChunks(ImageCollection::FromImages(no_gps, {"f"}), graph, registered, 2, 95, 0).empty());
-  REQUIRE(PlanRescueChunks(images, graph, registered, 2, 95, 0).front().members == std::vector<image_t>{9, 8, 7});
-  registered.assign(10, 1);
-  registered[2] = registered[3] = registered[7] = 0;
-  // Context: the anchors' registered neighbours by edge weight (4's 3 is lost; 1's 2 too), within
-  // the budget.
-  edge(4, 9, 250);
-  edge(1, 0, 600);
-  edge(5, 6, 80);
-  REQUIRE(PlanRescueChunks(images, graph, registered, 2, 95, 20, 2).front().members ==
-          std::vector<image_t>{2, 3, 1, 4, 5, 0, 9});
-  REQUIRE(PlanRescueChunks(images, graph, registered, 2, 95, 20, 1).front().members ==
-          std::vector<image_t>{2, 3, 1, 4, 5, 0});
-  REQUIRE(PlanRescueChunks(images, graph, registered, 2, 6, 20, 8).front().members ==
-          std::vector<image_t>{2, 3, 1, 4, 5, 0});
-  REQUIRE(PlanRescueChunks(images, graph, registered, 2, 95, 20, 8).front().members ==
-          std::vector<image_t>{2, 3, 1, 4, 5, 0, 9, 6});
-  REQUIRE_THROWS_WITH(PlanRescueChunks(images, graph, registered, 2, 95, 20, -1), Catch::Contains("context"));
-}
-
 namespace {
 
 // Fails every prediction of the chunks it is told to (a chunk that cannot be predicted).
@@ -448,16 +386,29 @@ class FailingBackbone : public Backbone {
 
 TEST_CASE("the images a failed chunk leaves behind are rescued and merged") {
   Pipeline pipeline(PreparedWorkspace("pipeline_rescue"), TinyDataset(), SimulatedOptions());
-  FailingBackbone backbone(Simulated(), {0});
+  // The chunk that fails is one inside the full plan's alignment tree (two tree edges or more),
+  // so that without rescue its failure would cut the tree where the chunk graph has a way around.
+  // Which chunk that is depends on the graph, whose matches differ slightly between CPUs (the
+  // descriptor kernels); chunk 0 is not always one.
+  const std::vector<Chunk>& planned = pipeline.Plan().chunks;
+  const AlignmentForest full =
+      BuildAlignmentForest(ChunkGraph(planned, pipeline.Graph().graph), AlignmentTopology::kMaximumSpanningTree);
+  const auto tree_degree = [&](chunk_t k) {
+    return std::count(full.parent.begin(), full.parent.end(), static_cast<int>(k)) + (full.parent[k] >= 0 ? 1 : 0);
+  };
+  chunk_t inner = 0;
+  while (inner < planned.size() && tree_degree(inner) < 2) ++inner;
+  REQUIRE(inner < planned.size());
+  FailingBackbone backbone(Simulated(), {inner});
   pipeline.UseBackbones({&backbone});
   const InferenceSummary summary = pipeline.Infer();
-  REQUIRE(summary.failed == std::vector<chunk_t>{0});
+  REQUIRE(summary.failed == std::vector<chunk_t>{inner});
   REQUIRE_FALSE(summary.rescue_chunks.empty());
   REQUIRE(summary.rescue_chunks.front() == pipeline.Plan().chunks.size());
   REQUIRE(summary.rescue_images > 0);
   const MergeResult& merge = pipeline.Merge();
   REQUIRE(merge.rescue_chunks == summary.rescue_chunks);
-  REQUIRE(merge.reconstruction.NumImages() == 67);  // chunk 0's images come from the rescue chunks
+  REQUIRE(merge.reconstruction.NumImages() == 67);  // the failed chunk's images come from the rescue chunks
   REQUIRE(merge.reconstruction.components.size() == 1);
   const PoseEvaluation evaluation =
       EvaluatePoses(merge.reconstruction, SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1)).GroundTruth(pipeline.Images()));
@@ -470,13 +421,13 @@ TEST_CASE("the images a failed chunk leaves behind are rescued and merged") {
   REQUIRE(plain.Infer().rescue_chunks.empty());
   const MergeResult& without = plain.Merge();
   REQUIRE(without.reconstruction.NumImages() < 67);
-  REQUIRE(without.missing_chunks == std::vector<chunk_t>{0});
+  REQUIRE(without.missing_chunks == std::vector<chunk_t>{inner});
   // The alignment tree routes around the failed chunk: the other chunks form as many components
-  // as the chunk graph without chunk 0 has, although chunk 0 is inside the full plan's tree.
-  const std::vector<Chunk>& planned = plain.Plan().chunks;
-  const AlignmentForest full = BuildAlignmentForest(ChunkGraph(planned, plain.Graph().graph), AlignmentTopology::kMaximumSpanningTree);
-  REQUIRE(std::count(full.parent.begin(), full.parent.end(), 0) + (full.parent[0] >= 0 ? 1 : 0) >= 2);
-  const std::vector<Chunk> others(planned.begin() + 1, planned.end());
+  // as the chunk graph without it has, although it is inside the full plan's tree.
+  REQUIRE(plain.Plan().chunks.size() == planned.size());
+  REQUIRE(tree_degree(inner) >= 2);
+  std::vector<Chunk> others = plain.Plan().chunks;
+  others.erase(others.begin() + inner);
   const AlignmentForest around = BuildAlignmentForest(ChunkGraph(others, plain.Graph().graph), AlignmentTopology::kMaximumSpanningTree);
   REQUIRE(without.reconstruction.components.size() == around.NumTrees());
 }

@@ -34,7 +34,7 @@ cv::Mat Gray(const RenderedView& view) {
 
 struct Verification {
   int inliers = 0;
-  double weight = 0;  // w_ij = inliers x max(rho_a, rho_b), rho on a 10 x 10 grid (DESIGN.md)
+  double weight = 0;  // w_ij = inliers x max(rho_a, rho_b), rho on a 10 x 10 grid (docs/graph.md)
 };
 
 double GridCoverage(const std::vector<cv::Point2f>& points, const std::vector<uchar>& mask, int width,

@@ -1,4 +1,4 @@
-// What a backbone returns for one chunk (DESIGN.md, "Backbone contract"): per image a pose in
+// What a backbone returns for one chunk (docs/backbones.md, "The backbone contract"): per image a pose in
 // the chunk's own frame, intrinsics at model resolution, how model pixels map back to the
 // original image, and either dense rasters (depth, confidence, valid mask, optional point map and
 // colours) or sparse keypoint samples (classical SfM).

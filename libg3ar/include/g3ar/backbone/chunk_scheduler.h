@@ -1,4 +1,4 @@
-// Runs a backbone over chunks on several devices (DESIGN.md: chunks are predicted on their own,
+// Runs a backbone over chunks on several devices (docs/backbones.md: chunks are predicted on their own,
 // in parallel, on any number of devices): one backbone instance per device, chunks assigned by
 // image-count-weighted longest processing time (as in the paper's multi-GPU runs), each device
 // working through its list on its own thread. A chunk that throws is retried once on its device,

@@ -1,5 +1,5 @@
 // The classical backbone: chunk-local structure from motion on the CPU, with no weights
-// (DESIGN.md, "Backbone contract": a sparse prediction). It reuses the features of the feature
+// (docs/backbones.md, "The backbone contract": a sparse prediction). It reuses the features of the feature
 // store and the verified inlier matches of the proximity graph, verifies the pairs inside the
 // chunk that the graph never tried (two images with common neighbours in the chunk), and
 // reconstructs the chunk incrementally (classical/incremental_mapper.h). Each triangulated
@@ -25,14 +25,15 @@
 namespace g3ar {
 
 struct ClassicalBackboneOptions {
-  MapperOptions mapper;
+  MapperOptions mapper;  // the incremental SfM run on each chunk
+  // Initial focal length, x the longer image side, of images without a focal prior.
   double default_focal_factor = kDefaultFocalFactor;
   // Verify chunk pairs the graph never tried that have >= min_common_neighbours common
   // neighbours among the chunk's images, at most max_new_pairs_per_image per image (the pairs
   // with the most common neighbours first); they add tracks the graph's sparser edges miss.
   bool verify_new_pairs = true;
-  int min_common_neighbours = 2;
-  int max_new_pairs_per_image = 2;
+  int min_common_neighbours = 2;    // common graph neighbours a new pair needs
+  int max_new_pairs_per_image = 2;  // new pairs verified per image (0: none)
   // Images of the chunk that no match ties to its largest group (a partition need not be
   // connected inside its chunk) get up to this many bridge pairs verified: the images of the
   // largest group sharing the most graph neighbours with them (outside the chunk too), then the
@@ -45,7 +46,7 @@ struct ClassicalBackboneOptions {
   // selection must not trust, but what structure from motion can use (COLMAP keeps pairs from 15
   // inliers on). This registers images at strip ends and turns. 0: off.
   int weak_image_pairs = 3;
-  int weak_pair_min_inliers = 30;
+  int weak_pair_min_inliers = 30;  // inliers a turned-down pair needs to be verified again
   VerificationOptions verification;  // for those pairs (tau: the matcher's unless set)
   // Confidence of a sample: (1 - 1 / track length) x exp(-(error / confidence_error_px)^2 / 2).
   double confidence_error_px = 1.0;

@@ -22,9 +22,9 @@ const char* ResizeRuleName(ResizeRule rule);
 ResizeRule ResizeRuleFromName(const std::string& name);  // vggt-crop | vggt-pad | pixel-limit | upper-bound-resize
 
 struct ModelInputOptions {
-  ResizeRule rule = ResizeRule::kVggtCrop;
-  int target_size = 518;
-  int patch_size = 14;
+  ResizeRule rule = ResizeRule::kVggtCrop;  // resize then crop or pad, as the model was trained
+  int target_size = 518;     // pixels the rule aims at (VGGT: 518), a multiple of patch_size
+  int patch_size = 14;       // pixels per ViT patch: the model sides are multiples of it
   int pixel_limit = 255000;  // kPixelLimit only
   float pad_value = 1.0f;    // padding colour in [0, 1] (VGGT pads with white)
   // Convention of the model's pixel coordinates (that of its intrinsics): VGGT's cx = W / 2 is

@@ -1,5 +1,5 @@
 // A chunk: a partition P_k of the proximity graph (its core images) grown by its
-// highest-proximity outside neighbours into the expanded member set C_k (DESIGN.md, Chunking).
+// highest-proximity outside neighbours into the expanded member set C_k (docs/chunking.md).
 // Images shared by two chunks' members constrain their Sim(3) alignment.
 #pragma once
 
@@ -10,7 +10,7 @@
 namespace g3ar {
 
 struct Chunk {
-  chunk_t chunk_id = kInvalidChunkId;
+  chunk_t chunk_id = kInvalidChunkId;  // index in the chunk plan
   std::vector<image_t> core_images;  // P_k: disjoint across chunks
   std::vector<image_t> members;      // C_k, a superset of core_images, in inference order
 

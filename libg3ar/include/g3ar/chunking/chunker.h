@@ -1,4 +1,4 @@
-// Chunking (DESIGN.md, "Chunking"): each connected component of the proximity graph is cut by
+// Chunking (docs/chunking.md): each connected component of the proximity graph is cut by
 // weighted METIS (low-weight cuts) into partitions P_k of at most b_p images; components within
 // budget stay whole; components without usable adjacency (all weights zero, or METIS failing) are
 // split sequentially in image order. Each partition then grows by its highest-proximity outside
@@ -36,7 +36,7 @@ const char* PartitionMethodName(PartitionMethod method);
 
 struct ChunkStats {
   uint32_t component = 0;       // proximity-graph component (index into Components())
-  PartitionMethod method = PartitionMethod::kWholeComponent;
+  PartitionMethod method = PartitionMethod::kWholeComponent;  // how the core was formed
   double internal_weight = 0;   // sum of w_ij inside the core
   double cut_weight = 0;        // sum of w_ij from the core to other cores
   size_t expanded = 0;          // members added by expansion
@@ -45,7 +45,7 @@ struct ChunkStats {
 struct ChunkPlan {
   std::vector<Chunk> chunks;      // ids 0..n-1 in this order
   std::vector<ChunkStats> stats;  // one per chunk
-  size_t num_images = 0;
+  size_t num_images = 0;          // images of the collection, each a core of one chunk
 
   // Throws std::invalid_argument unless every image is a core image of exactly one chunk.
   void Check() const;

@@ -94,6 +94,8 @@ class BinaryReader {
 // Writes `text` to a temporary file beside `path`, then renames it into place: a reader never
 // sees half a file, and a hard link to the old file keeps the old content.
 void WriteTextFile(const std::filesystem::path& path, const std::string& text);
+// The whole file; throws std::invalid_argument when it cannot be read.
+std::string ReadTextFile(const std::filesystem::path& path);
 
 void WriteBinaryFile(const std::filesystem::path& path, const char* magic, uint32_t version,
                      const std::string& payload);

@@ -21,13 +21,13 @@ const char* PixelConventionName(PixelConvention convention);
 PixelConvention PixelConventionFromName(const std::string& name);
 
 struct Camera {
-  camera_t camera_id = kInvalidCameraId;
-  int width = 0;
-  int height = 0;
-  double fx = 0, fy = 0, cx = 0, cy = 0;
+  camera_t camera_id = kInvalidCameraId;  // id in its model (merged: the image's id)
+  int width = 0;   // pixels
+  int height = 0;  // pixels
+  double fx = 0, fy = 0, cx = 0, cy = 0;  // pinhole K in pixels, cx, cy in `convention`
   // Radial distortion of normalised coordinates: x_d = x (1 + k1 r^2 + k2 r^4).
   double k1 = 0, k2 = 0;
-  PixelConvention convention = PixelConvention::kIntegerCenters;
+  PixelConvention convention = PixelConvention::kIntegerCenters;  // where pixel centres lie
 
   // A camera with the given field of view over the image width, principal point in the centre.
   static Camera FromFieldOfView(int width, int height, double horizontal_fov_deg,

@@ -17,8 +17,7 @@ Enum EnumFromName(const std::string& name, const std::array<Enum, N>& values,
     if (name == to_name(value)) return value;
     known += (known.empty() ? "" : " | ") + std::string(to_name(value));
   }
-  G3AR_CHECK_ARG(false, "unknown {} '{}' ({})", kind, name, known);
-  return values[0];
+  G3AR_THROW_ARG("unknown {} '{}' ({})", kind, name, known);
 }
 
 }  // namespace g3ar

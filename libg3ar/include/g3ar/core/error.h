@@ -37,6 +37,11 @@ inline const char* BaseName(const char* path) {
     }                                                                                         \
   } while (false)
 
+// G3AR_THROW_ARG("format {}", args...): throws std::invalid_argument (a check that already failed).
+#define G3AR_THROW_ARG(...)                                                                 \
+  ::g3ar::internal::ThrowInvalidArgument(::g3ar::internal::BaseName(__FILE__), __LINE__, \
+                                         ::fmt::format(__VA_ARGS__))
+
 // G3AR_THROW_RUNTIME("format {}", args...): throws std::runtime_error.
 #define G3AR_THROW_RUNTIME(...)                                                          \
   ::g3ar::internal::ThrowRuntimeError(::g3ar::internal::BaseName(__FILE__), __LINE__, \

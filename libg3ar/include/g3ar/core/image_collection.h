@@ -2,7 +2,7 @@
 // (sequence) each image belongs to, its order in that flight and the optional priors a manifest
 // or EXIF provides (time, GPS, intrinsics, attitude).
 //
-// Two sources (DESIGN.md, "Dataset layout and manifest"):
+// Two sources (docs/formats.md, "Dataset layout", "Manifest"):
 //  - a manifest CSV with a header; only `file` (relative to the images folder) is required;
 //    known columns: sequence, frame, datetime, lat, lon, alt, fx, fy, cx, cy, focal_mm,
 //    focal_35mm, sensor_width_mm, roll_deg, pitch_deg, yaw_deg; others are ignored;
@@ -34,21 +34,22 @@ struct GpsPosition {
 struct IntrinsicsPrior {
   // Pixels of the stored image.
   std::optional<double> fx, fy, cx, cy;
+  // Millimetres: the lens focal length, its 35 mm equivalent, the sensor width (EXIF).
   std::optional<double> focal_mm, focal_35mm, sensor_width_mm;
   bool HasPixelFocal() const { return fx.has_value(); }
 };
 
 struct ImageInfo {
-  image_t image_id = kInvalidImageId;
+  image_t image_id = kInvalidImageId;  // 0 .. n-1 by sequence, frame, then name
   std::string name;  // path relative to the images folder, '/' separated
-  sequence_t sequence_id = kInvalidSequenceId;
+  sequence_t sequence_id = kInvalidSequenceId;  // its flight (sequence_names() index)
   int frame = 0;  // order within the sequence
   // False when the source gave no frame order (manifest without `frame`): `frame` is then only
   // the row order, and stages must not treat neighbours in it as temporal neighbours.
   bool has_frame = true;
   std::optional<double> timestamp;  // seconds since 1970-01-01 UTC
-  std::optional<GpsPosition> gps;
-  IntrinsicsPrior intrinsics;
+  std::optional<GpsPosition> gps;  // from the manifest, else EXIF/XMP
+  IntrinsicsPrior intrinsics;  // what is known of the camera before reconstruction
   std::optional<Eigen::Vector3d> attitude_deg;  // roll, pitch, yaw
 };
 
@@ -112,5 +113,9 @@ class ImageCollection {
 double ParseDateTime(const std::string& text);
 // Formats seconds since 1970-01-01 UTC as "2024-05-01T10:20:30.500000Z" (microseconds).
 std::string FormatDateTime(double seconds_since_epoch);
+
+// The ENU origin for a collection: the mean GPS position (lat, lon, alt) of its GPS-tagged
+// images. Throws std::invalid_argument when none has one.
+Eigen::Vector3d EnuOriginOf(const ImageCollection& images);
 
 }  // namespace g3ar

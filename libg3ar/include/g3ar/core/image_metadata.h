@@ -1,6 +1,6 @@
 // What a photo's own metadata says about it: EXIF (time, GPS, focal length, sensor size through
 // the focal-plane resolution) and XMP (DJI gimbal and senseFly attitude), read with exiv2; and the
-// initial camera that a prior gives (DESIGN.md, "Dataset layout and manifest": a manifest's
+// initial camera that a prior gives (docs/formats.md, "Dataset layout": a manifest's
 // values win, the photo's metadata fills what the manifest leaves empty).
 #pragma once
 

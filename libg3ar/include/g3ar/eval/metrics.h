@@ -10,7 +10,7 @@
 
 #include "g3ar/core/reconstruction.h"
 #include "g3ar/core/sim3.h"
-#include "g3ar/merge/sim3_solver.h"
+#include "g3ar/estimators/sim3_solver.h"
 
 namespace g3ar {
 
@@ -47,7 +47,7 @@ struct ChamferDistance {
   double accuracy = 0;      // mean distance from estimated points to the reference cloud
   double completeness = 0;  // mean distance from reference points to the estimate
   double chamfer_l1 = 0;    // (accuracy + completeness) / 2
-  size_t num_estimated = 0, num_reference = 0;
+  size_t num_estimated = 0, num_reference = 0;  // points compared in each cloud
 };
 
 ChamferDistance ComputeChamferL1(const Points3d& estimated, const Points3d& reference,

@@ -22,6 +22,7 @@ class FeatureStore {
   void ExtractAll(const ImageCollection& images, int num_threads = -1) const;
 
   std::filesystem::path PathFor(const std::string& image_name) const;
+  const Matcher& matcher() const { return matcher_; }  // the matcher that extracts them
   size_t extractions() const { return extractions_.load(); }  // extractions by this store
 
   static void Save(const std::filesystem::path& path, const ImageFeatures& features,

@@ -1,7 +1,7 @@
-// Local features and their matching behind one interface (DESIGN.md, "features/"): keypoints
-// and descriptors are extracted once per image, pairs are matched from them. SiftMatcher is the
-// classical implementation (OpenCV SIFT, RootSIFT, ratio test, mutual nearest neighbours,
-// descriptor distances from one matrix product).
+// Local features and their matching behind one interface (docs/architecture.md, "features/"):
+// keypoints and descriptors are extracted once per image, pairs are matched from them.
+// SiftMatcher (sift_matcher.h) is the classical implementation; TorchScriptMatcher runs learned
+// extractors and matchers. The descriptor matching here is shared by both.
 #pragma once
 
 #include <cstdint>
@@ -46,13 +46,6 @@ struct FeatureMatch {
 
 // The paper's verification threshold tau, for ALIKED + LightGlue matches.
 constexpr double kPaperMinWeight = 200.0;
-// tau for SiftMatcher, calibrated on synthetic ground truth (docs/graph.md): SIFT finds far
-// fewer correct matches than LightGlue, so its w_ij are about ten times smaller; views without
-// overlap stay below 3 and 95% of the pairs with >= 30% overlap reach 20.
-// It was measured at the default 4,096 features; w scales with the number of features, and
-// SiftMatcher scales it with max_features (3.75 at 1,024, as measured on `large`).
-constexpr double kSiftMinWeight = 15.0;
-constexpr int kSiftCalibrationFeatures = 4096;
 
 class Matcher {
  public:
@@ -71,45 +64,6 @@ class Matcher {
   // of Match() that it admits; matchers that can search under the constraint override it.
   virtual std::vector<FeatureMatch> MatchGuided(const ImageFeatures& first, const ImageFeatures& second,
                                                 const GuidedMatchingPrior& prior) const;
-};
-
-struct SiftMatcherOptions {
-  int max_image_size = 1600;  // longer side the image is resized to before extraction
-  int max_features = 4096;
-  // SIFT's DoG contrast threshold (OpenCV's default is 0.04); lower finds more features in weak
-  // texture, as COLMAP's default does.
-  double contrast_threshold = 0.02;
-  double ratio = 0.8;         // Lowe's ratio test on descriptor distances
-  // Ratio test of guided matching, among the candidates that satisfy F only: far fewer
-  // distractors compete there, so it can be looser.
-  double guided_ratio = 0.9;
-  bool mutual = true;         // keep only mutual nearest neighbours
-  bool root_sift = true;      // Hellinger-normalised descriptors (RootSIFT)
-  // First octave of the scale space, as COLMAP's first_octave: -1 (OpenCV's SIFT doubles the
-  // image first) or 0 (the image's own resolution, for speed: the image is halved before
-  // OpenCV doubles it, so the scale space holds a quarter of the pixels; keypoints are located
-  // at half the precision of -1's finest octave, and the finest details are not detected).
-  int first_octave = -1;
-  void Check() const;
-};
-
-class SiftMatcher : public Matcher {
- public:
-  explicit SiftMatcher(const SiftMatcherOptions& options = {});
-  std::string Key() const override;
-  // kSiftMinWeight, scaled by max_features / kSiftCalibrationFeatures below the calibration's.
-  double CalibratedMinWeight() const override;
-  ImageFeatures Extract(const std::filesystem::path& image_path) const override;
-  std::vector<FeatureMatch> Match(const ImageFeatures& first,
-                                  const ImageFeatures& second) const override;
-  // The ratio and mutual tests among the pairs that satisfy F, so matches a ratio test over
-  // the whole image rejected (repeated texture) are found again.
-  std::vector<FeatureMatch> MatchGuided(const ImageFeatures& first, const ImageFeatures& second,
-                                        const GuidedMatchingPrior& prior) const override;
-  const SiftMatcherOptions& options() const { return options_; }
-
- private:
-  SiftMatcherOptions options_;
 };
 
 using DescriptorMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;

@@ -1,4 +1,4 @@
-// Building the verified proximity graph (DESIGN.md, "The method"):
+// Building the verified proximity graph (docs/graph.md):
 //   G0 = Verify(temporal candidates + retrieval candidates); G = G0 + Verify(propagation).
 // Candidate proposers:
 // - temporal: images within +-temporal_window frames of the same flight (flights whose frame
@@ -25,19 +25,26 @@
 namespace g3ar {
 
 struct RetrievalCandidateOptions {
-  int k = 50;
-  int keep = 5;
+  int k = 50;     // images the retriever returns per image, best first (0: no retrieval pairs)
+  int keep = 5;   // retrieved images verified per image in the first round, best first
+  // An image none of whose `keep` verified gets a second round: its candidates ranked keep+1 ..
+  // keep x ratio (within the top k). 1: no second round.
   int ratio = 3;
   void Check() const;
 };
 
 struct GraphBuilderOptions {
+  // Temporal pairs: images at most this many frames apart in one flight (0: none); retrieval
+  // skips these pairs.
   int temporal_window = 3;
-  RetrievalCandidateOptions retrieval;
+  RetrievalCandidateOptions retrieval;  // retrieval pairs (k, keep, ratio); paper: 50, 5, 3
+  // Propagation pairs: for each verified retrieval edge i -> j, i with j's neighbours in G0.
   bool propagation = true;
+  // The paper's optional reconnection: join components through their best sub-threshold
+  // verified pair, strongest first.
   bool reconnect = false;
-  VerificationOptions verification;
-  int num_threads = -1;
+  VerificationOptions verification;  // how a candidate pair is verified and weighted (w_ij, tau)
+  int num_threads = -1;  // feature extraction and verification threads (<= 0: all cores)
   // Features held in memory while verifying (MiB; least recently used leave first). Pairs are
   // verified in image order, so a budget below the whole survey's features costs little.
   int feature_memory_mb = 1536;

@@ -1,4 +1,4 @@
-// The verified image-proximity graph G (DESIGN.md, "The method"): undirected edges between images
+// The verified image-proximity graph G (docs/graph.md): undirected edges between images
 // whose fundamental-matrix verification passed, weighted by w_ij = |M_ij| * max(rho_i, rho_j),
 // each recording which candidate source proposed it. Built by graph/ (candidates + Verify), read
 // by chunking/ (METIS weights) and merge/ (chunk-graph eta weights).
@@ -28,9 +28,9 @@ EdgeKind EdgeKindFromName(const std::string& name);
 
 struct ProximityEdge {
   image_t image_id1 = kInvalidImageId;  // always < image_id2 once in a graph
-  image_t image_id2 = kInvalidImageId;
-  EdgeKind kind = EdgeKind::kTemporal;
-  uint32_t num_inliers = 0;
+  image_t image_id2 = kInvalidImageId;  // the other image
+  EdgeKind kind = EdgeKind::kTemporal;  // the candidate source that proposed the pair
+  uint32_t num_inliers = 0;  // |M|: matches consistent with the pair's fundamental matrix
   double coverage = 0;  // max(rho_i, rho_j), in [0, 1]
   double weight = 0;    // w_ij
 };

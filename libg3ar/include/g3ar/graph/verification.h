@@ -1,4 +1,4 @@
-// Geometric verification of an image pair (DESIGN.md, "The method"): tentative matches, a
+// Geometric verification of an image pair (docs/graph.md): tentative matches, a
 // fundamental matrix with USAC MAGSAC, inliers M; rho_i is the fraction of the cells of a grid
 // over image i that hold an inlier; w_ij = |M| * max(rho_i, rho_j); the pair is kept when
 // w_ij >= tau (200 in the paper, for LightGlue matches; each matcher states its own calibrated
@@ -16,8 +16,8 @@ namespace g3ar {
 
 struct VerificationOptions {
   double max_epipolar_error = 2.0;  // pixels of the original image (MAGSAC threshold)
-  double confidence = 0.999;
-  int max_iterations = 5000;
+  double confidence = 0.999;        // MAGSAC confidence: a higher one draws more samples
+  int max_iterations = 5000;        // MAGSAC iterations at most
   int grid_size = 10;               // coverage grid: grid_size x grid_size cells per image
   // tau; unset: the matcher's CalibratedMinWeight() (SIFT 15; 200, the paper's value, for
   // learned matchers and where no matcher is known).
@@ -38,14 +38,14 @@ struct VerificationOptions {
   // Measured on synthetic ground truth (docs/graph.md): without these limits most added
   // matches are wrong; with them few are added.
   bool guided_matching = false;
-  int guided_min_inliers = 30;
-  double guided_min_inlier_ratio = 0.25;
+  int guided_min_inliers = 30;            // first-estimate inliers a pair needs for guided matching
+  double guided_min_inlier_ratio = 0.25;  // inliers / tentative matches needed for guided matching
   double guided_window = 0.02;           // 0: epipolar constraint only
   // Guided matches must be at least as alike as this quantile of the first inliers' descriptor
   // distances (0: no limit).
   double guided_distance_quantile = 0.9;
-  int guided_neighbours = 4;
-  double guided_neighbour_radius = 0.08;
+  int guided_neighbours = 4;              // nearest inliers whose median shift predicts a partner
+  double guided_neighbour_radius = 0.08;  // radius of that search, a fraction of the larger side
   void Check() const;
 };
 

@@ -1,4 +1,4 @@
-// COLMAP binary models (cameras.bin, images.bin, points3D.bin; DESIGN.md, "Formats"):
+// COLMAP binary models (cameras.bin, images.bin, points3D.bin; docs/formats.md, "COLMAP models"):
 // little-endian, pose world-to-camera, quaternion qw qx qy qz, principal points in COLMAP's
 // convention (first pixel centre at (0.5, 0.5)), ids 1-based (g3ar id + 1) as in the text model.
 // Camera models: PINHOLE (1) without distortion, OPENCV (4) with k1, k2 (p1 = p2 = 0).

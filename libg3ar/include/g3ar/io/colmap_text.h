@@ -14,10 +14,10 @@
 namespace g3ar {
 
 struct ColmapImage {
-  image_t image_id = kInvalidImageId;
-  camera_t camera_id = kInvalidCameraId;
-  std::string name;
-  Rigid3d cam_from_world;
+  image_t image_id = kInvalidImageId;  // g3ar id (0-based; files hold id + 1)
+  camera_t camera_id = kInvalidCameraId;  // g3ar id (0-based; files hold id + 1)
+  std::string name;        // path relative to the images folder
+  Rigid3d cam_from_world;  // the image's pose
 };
 
 // Writes the three files into `folder` (created); cameras use PINHOLE, or OPENCV when they have

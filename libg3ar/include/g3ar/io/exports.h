@@ -1,9 +1,12 @@
-// Exports of a Reconstruction for other tools: the point cloud as PLY (confidence filter, voxel
-// downsampling) and nerfstudio's transforms.json (3DGS / NeRF training).
+// Exports of a Reconstruction for other tools: a COLMAP model (text or binary), the point cloud as
+// PLY (confidence filter, voxel downsampling) and nerfstudio's transforms.json (3DGS / NeRF
+// training); ExportReconstruction picks one by format name (`g3ar export --format`).
 #pragma once
 
+#include <cstdint>
 #include <filesystem>
 #include <optional>
+#include <string>
 
 #include "g3ar/core/image_collection.h"
 #include "g3ar/core/reconstruction.h"
@@ -37,5 +40,21 @@ void ExportColmapModel(const std::filesystem::path& folder, const Reconstruction
 // w h k1 k2 p1 p2. Throws std::invalid_argument for a component with no images.
 void WriteNerfstudioTransforms(const std::filesystem::path& json_path, const Reconstruction& reconstruction,
                                const ImageCollection& images, uint32_t component = 0);
+
+enum class ExportFormat { kColmapText, kColmapBinary, kPly, kNerfstudio };
+const char* ExportFormatName(ExportFormat format);  // colmap-text | colmap-binary | ply | nerfstudio
+ExportFormat ExportFormatFromName(const std::string& name);
+
+struct PointExportOptions {
+  float min_confidence = 0.0f;  // normalised confidence a point needs
+  double voxel_size = 0.0;      // world units (metres when georeferenced); 0: every point
+};
+
+// Writes `component` of the reconstruction in `format` to `out` (a folder for COLMAP, a file
+// otherwise; parent folders are made) and returns the path written. Throws
+// std::invalid_argument for a component that does not exist.
+std::filesystem::path ExportReconstruction(ExportFormat format, const std::filesystem::path& out,
+                                           const Reconstruction& reconstruction, const ImageCollection& images,
+                                           uint32_t component, const PointExportOptions& points = {});
 
 }  // namespace g3ar

@@ -1,4 +1,4 @@
-// Puts every chunk in one frame (DESIGN.md, "The method"): for each edge of an alignment forest,
+// Puts every chunk in one frame (docs/merge.md): for each edge of an alignment forest,
 // a robust Sim(3) from the images both chunks predicted (same image, same pixel for dense
 // rasters; same keypoint for sparse samples); composing them from each tree's reference chunk
 // gives world_from_chunk; each image's camera comes from the chunk where it is a core member.
@@ -9,7 +9,7 @@
 
 #include <array>
 #include <functional>
-
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -19,13 +19,13 @@
 #include "g3ar/core/reconstruction.h"
 #include "g3ar/core/sim3.h"
 #include "g3ar/merge/chunk_graph.h"
-#include "g3ar/merge/pose_graph.h"
-#include "g3ar/merge/sim3_solver.h"
+#include "g3ar/estimators/pose_graph.h"
+#include "g3ar/estimators/sim3_solver.h"
 
 namespace g3ar {
 
 struct ChunkAssemblerOptions {
-  Sim3SolverOptions sim3;
+  Sim3SolverOptions sim3;  // the robust Sim(3) estimate of each edge (IRLS, kernel, delta)
   // Dense rasters: correspondences are taken every `pixel_stride` pixels in x and y.
   int pixel_stride = 4;
   // An edge with fewer usable correspondences is not aligned.
@@ -37,8 +37,8 @@ struct ChunkAssemblerOptions {
   // Points merged into the cloud: every `point_stride`-th pixel of each image's core chunk with
   // normalised confidence >= min_point_confidence. merge_points = false skips the cloud.
   bool merge_points = true;
-  int point_stride = 2;
-  double min_point_confidence = 0.0;
+  int point_stride = 2;              // pixels between cloud points in x and y (dense images)
+  double min_point_confidence = 0.0;  // normalised confidence a cloud point needs
   // Threads for the per-edge Sim(3) solves (<= 0: all cores).
   int num_threads = -1;
   // Optional global refinement after the tree composition (an ablation; off by default): the
@@ -99,6 +99,33 @@ struct ChunkCorrespondences {
   Eigen::VectorXd parent_confidence;
 };
 
+// Where alignments read the chunks' predictions, by chunk-graph index: held in memory
+// (Assemble), or read from files on demand with a bounded cache (the streaming merge,
+// streaming_merge.h).
+class PredictionSource {
+ public:
+  virtual ~PredictionSource() = default;
+  // Whether chunk `index` has a usable prediction (nothing is read).
+  virtual bool Has(uint32_t index) const = 0;
+  // Its prediction; nullptr when it turns out unreadable, in which case the source sets it aside
+  // (SetAsidePrediction) and Has(index) is false from then on.
+  virtual std::shared_ptr<const ChunkPrediction> Get(uint32_t index) = 0;
+  // Whether Get may be called from several threads at once.
+  virtual bool ConcurrentReads() const { return false; }
+};
+
+// Records that the prediction of `chunk` takes no part in the merge, and why (a warning, and
+// an entry of `rejected`, which AssemblyResult and MergeResult report).
+void SetAsidePrediction(chunk_t chunk, const std::string& reason,
+                        std::vector<std::pair<chunk_t, std::string>>* rejected);
+
+// One alignment to compute: chunk-graph indices of the two chunks and of their edge.
+struct ChunkPair {
+  uint32_t parent_index = 0;
+  uint32_t child_index = 0;
+  uint32_t graph_edge = 0;
+};
+
 class ChunkAssembler {
  public:
   explicit ChunkAssembler(const ChunkAssemblerOptions& options = {});
@@ -138,13 +165,21 @@ class ChunkAssembler {
   // One edge: correspondences, robust Sim(3), quality checks.
   EdgeAlignment AlignPair(const ChunkPrediction& child, const ChunkPrediction& parent,
                           const std::vector<image_t>& shared_images) const;
+  // The alignment of each pair, in order, reading predictions from `source` (in parallel when
+  // it allows). Neither end is read when the other has no prediction; a pair with an end
+  // without one is reported kMissingPrediction.
+  std::vector<EdgeAlignment> AlignChunkPairs(const ChunkGraph& graph, const std::vector<ChunkPair>& pairs,
+                                             PredictionSource& source) const;
+  // The forest's edges (parent, child) in composition order, then (LoopEdges) the loop edges.
+  static std::vector<ChunkPair> TreePairs(const AlignmentForest& forest);
+  static std::vector<ChunkPair> LoopPairs(const ChunkGraph& graph, const AlignmentForest& forest);
 
 
   // Adds to the cloud the points of the images `prediction` placed (source_chunk is its chunk):
   // every `stride`-th pixel of a dense image (a sparse one: its keypoints) with normalised
   // confidence >= min_point_confidence, in the world frame. Compose calls it per chunk; a caller
   // that streams predictions from disk (the pipeline) composes without points and calls it once
-  // per loaded chunk.
+  // per loaded chunk (streaming_merge.h).
   // `sparse_color` (optional) colours a sparse sample from its image: (image id, pixel of the
   // original image) -> RGB, or nullopt when it has none (the point stays black).
   using SparseColor =
@@ -153,10 +188,6 @@ class ChunkAssembler {
                     const Sim3d& world_from_chunk, int stride, const SparseColor& sparse_color = {}) const;
 
  private:
-  // Aligns (parent index, child index, chunk-graph edge) triples, in parallel.
-  std::vector<EdgeAlignment> AlignIndexedEdges(const ChunkGraph& graph,
-                                               const std::vector<std::array<uint32_t, 3>>& edges,
-                                               const std::vector<ChunkPrediction>& predictions) const;
   void RefineChunkPoses(const ChunkGraph& graph, const std::vector<EdgeAlignment>& tree_alignments,
                         std::vector<EdgeAlignment> loop_alignments,
                         const std::vector<const ChunkPrediction*>& prediction_of, AssemblyResult* result) const;

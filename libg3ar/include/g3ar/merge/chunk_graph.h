@@ -1,4 +1,4 @@
-// The chunk graph G_C (DESIGN.md, "Chunk graph"): chunks k and l are adjacent when their expanded
+// The chunk graph G_C (docs/merge.md): chunks k and l are adjacent when their expanded
 // member sets share images O_kl; eta_kl = |O_kl| * max w_ij over proximity edges between the core
 // partitions P_k and P_l (0 when none). Alignment topologies pick which adjacent pairs get a
 // Sim(3): G3AR's maximum spanning tree, and the two ablations of the paper (temporal chain,
@@ -16,7 +16,7 @@ namespace g3ar {
 
 struct ChunkGraphEdge {
   uint32_t chunk_index1 = 0;  // indices into the chunk list; chunk_index1 < chunk_index2
-  uint32_t chunk_index2 = 0;
+  uint32_t chunk_index2 = 0;  // the other chunk's index
   std::vector<image_t> shared_images;  // O_kl, ascending
   double max_cross_weight = 0;         // max w_ij, i in P_k, j in P_l
   double eta = 0;                      // |O_kl| * max_cross_weight

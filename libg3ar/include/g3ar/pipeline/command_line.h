@@ -1,4 +1,4 @@
-// The `g3ar` command (DESIGN.md, "Command line"), as a library function so that the native
+// The `g3ar` command (docs/pipeline.md, "Command line"), as a library function so that the native
 // executable and `python -m g3ar` run the same code:
 //   g3ar synth  --preset tiny|small|city|large [--seed N] --out DATASET
 //   g3ar run    DATASET --workspace WS [--backbone classical|simulated|torchscript:FILE] [--preset NAME]

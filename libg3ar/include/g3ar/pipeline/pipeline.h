@@ -23,37 +23,25 @@
 #include <vector>
 
 #include "g3ar/backbone/backbone.h"
+#include "g3ar/backbone/backbone_registry.h"
 #include "g3ar/backbone/chunk_scheduler.h"
 #include "g3ar/chunking/chunker.h"
 #include "g3ar/core/image_collection.h"
-#include "g3ar/core/reconstruction.h"
-#include "g3ar/eval/metrics.h"
+#include "g3ar/eval/ground_truth.h"
 #include "g3ar/features/feature_store.h"
+#include "g3ar/features/sift_matcher.h"
 #include "g3ar/graph/graph_builder.h"
-#include "g3ar/io/georeference.h"
-#include "g3ar/merge/chunk_assembler.h"
+#include "g3ar/io/exports.h"
+#include "g3ar/merge/streaming_merge.h"
 #include "g3ar/pipeline/pipeline_options.h"
 #include "g3ar/pipeline/workspace.h"
 
 namespace g3ar {
 
-// What a backbone factory gets to build one backbone instance (one per worker).
-struct BackboneContext {
-  const PipelineOptions& options;
-  const std::filesystem::path& dataset;
-  const ImageCollection& images;
-  const FeatureStore& features;
-  const Matcher& matcher;
-  const GraphBuildResult& graph;
-  size_t worker = 0;
-};
-using BackboneFactory = std::function<std::unique_ptr<Backbone>(const std::string& argument,
-                                                                const BackboneContext& context)>;
-// Makes `kind` a backbone spec ("kind" or "kind:argument"); classical and simulated are built in,
-// torchscript is registered by the g3ar_torch library (RegisterTorchScriptBackbone), python by
-// the bindings. A kind registered twice is replaced.
-void RegisterBackbone(const std::string& kind, BackboneFactory factory);
-std::vector<std::string> RegisteredBackbones();
+// Registers the backbones every pipeline offers beyond backbone/'s `classical`: `simulated`
+// (synth/). Pipeline's constructor calls it (once per process; it would replace a `simulated`
+// registered before).
+void RegisterBuiltinBackbones();
 
 // One stage of one Pipeline call.
 struct StageRun {
@@ -73,62 +61,10 @@ struct InferenceSummary {
   std::vector<chunk_t> cancelled;  // not started: the run was cancelled
   std::vector<chunk_t> missing;    // planned chunks still without a prediction
   std::vector<ChunkRunRecord> records;  // this call's chunks
-  std::vector<chunk_t> rescue_chunks;   // of the current inference (PlanRescueChunks)
+  std::vector<chunk_t> rescue_chunks;   // of the current inference (chunking/rescue.h)
   size_t rescue_images = 0;             // images those chunks were planned for
   double seconds = 0;
 };
-
-// The merge stage's result (merge/reconstruction.g3r and merge/merge.json).
-struct MergeResult {
-  Reconstruction reconstruction;
-  std::vector<EdgeAlignment> alignments;  // one per spanning-forest edge
-  // merge.assembler.pose_graph.enabled: the loop edges' alignments and the refinement's summary.
-  std::vector<EdgeAlignment> loop_alignments;
-  std::optional<PoseGraphSummary> pose_graph;
-  std::vector<chunk_t> reference_chunks;  // per component
-  std::vector<chunk_t> missing_chunks;    // planned chunks without a usable prediction
-  std::vector<std::pair<chunk_t, std::string>> rejected_predictions;
-  std::vector<image_t> unplaced_images;   // images no aligned chunk registered
-  std::vector<chunk_t> rescue_chunks;     // rescue chunks that took part (ids after the plan's)
-  std::vector<GeoreferenceResult> georeference;
-  int point_stride = 0;                   // the stride the cloud was merged with
-  size_t num_images = 0;                  // in the collection
-  // The component with the most images (exports default to it).
-  uint32_t LargestComponent() const;
-};
-
-enum class ExportFormat { kColmapText, kColmapBinary, kPly, kNerfstudio };
-const char* ExportFormatName(ExportFormat format);  // colmap-text | colmap-binary | ply | nerfstudio
-ExportFormat ExportFormatFromName(const std::string& name);
-
-struct PointExportOptions {
-  float min_confidence = 0.0f;  // normalised confidence a point needs
-  double voxel_size = 0.0;      // world units (metres when georeferenced); 0: every point
-};
-
-// Rescue chunks for the images no prediction registered (`registered[image]` is 0): the groups of
-// such images that graph edges connect, each with up to `anchors_per_image` registered images per
-// image (its strongest graph edges, then its strongest sub-threshold pairs in graph.attempts, then
-// the nearest by GPS), members in that order (the group's images first), at most `chunk_budget`
-// per chunk (bigger groups are split); ids from `first_id`. An image without any anchor is left
-// out (nothing could place it). Cores are the group's images. Then up to `context` more members:
-// registered graph neighbours of the anchors, strongest edges first (within the budget).
-std::vector<Chunk> PlanRescueChunks(const ImageCollection& images, const GraphBuildResult& graph,
-                                    const std::vector<uint8_t>& registered, int anchors_per_image,
-                                    int chunk_budget, chunk_t first_id, int context = 0);
-
-// Evaluation against a ground-truth folder (a COLMAP text model, optionally points.ply).
-struct EvaluationResult {
-  PoseEvaluation poses;
-  std::optional<ChamferDistance> chamfer;  // when the ground truth has points.ply
-  double extent = 0;        // diagonal of the bounding box of the reference camera centres
-  double ate_relative = 0;  // ate_rmse / extent
-  size_t reference_unmatched = 0;  // ground-truth images not in the collection
-};
-// Reads `gt_folder` (cameras.txt, images.txt, optional points.ply) and compares `reconstruction`
-// with it; images are matched by name. Writes nothing.
-EvaluationResult EvaluateAgainstGroundTruth(const Reconstruction& reconstruction, const ImageCollection& images,
-                                            const std::filesystem::path& gt_folder);
 
 class Pipeline {
  public:
@@ -184,14 +120,24 @@ class Pipeline {
 
  private:
   struct State;
-  std::string StageFingerprint(Stage stage);
+  // Adds this call's row for `stage` (stage_runs()).
   void RecordStage(Stage stage, bool reused, double seconds);
   std::string InferFingerprint();
-  std::vector<std::unique_ptr<Backbone>> MakeBackbones(size_t count);
+  // The SIFT matcher and the workspace's feature store, made on first use.
+  FeatureStore& Features();
   // retrieval.method's retriever over the workspace's feature store (nullptr for 'none').
   std::unique_ptr<Retriever> MakeRetriever();
-  // The rescue chunks recorded for `fingerprint` (predictions/rescue.json), if any.
-  std::optional<std::vector<Chunk>> RescueChunks(const std::string& fingerprint) const;
+  ChunkPlan ComputePlan();
+  // Predicts those of `chunks` without a valid prediction for `fingerprint`, saving each as it
+  // finishes; adds to `summary`. `devices` are made on first need.
+  void PredictChunks(const std::vector<Chunk>& chunks, const std::string& fingerprint,
+                     std::vector<std::unique_ptr<Backbone>>* owned, std::vector<Backbone*>* devices,
+                     InferenceSummary* summary);
+  // The rescue chunks of the inference `fingerprint`: those recorded, else planned now for the
+  // images no planned chunk's prediction registered.
+  std::vector<Chunk> RescueChunks(const std::string& fingerprint);
+  // Whether every image no planned chunk registered is to be rescued (per image).
+  std::vector<uint8_t> RegisteredByPlan(const std::string& fingerprint);
 
   Workspace workspace_;
   std::filesystem::path dataset_;

@@ -1,4 +1,4 @@
-// A workspace folder holds every stage's output (DESIGN.md, "Data flow"), so a run resumes where
+// A workspace folder holds every stage's output (docs/pipeline.md), so a run resumes where
 // it stopped and chunk inference can run on other machines:
 //   workspace.json                  the dataset and the pipeline options (PipelineOptions JSON)
 //   images/manifest.csv             the image collection as read (ids are line order)
@@ -20,6 +20,7 @@
 #include <string>
 #include <vector>
 
+#include "g3ar/chunking/chunk.h"
 #include "g3ar/core/types.h"
 
 namespace g3ar {
@@ -67,6 +68,10 @@ class Workspace {
 
   std::optional<StageRecord> ReadRecord(Stage stage) const;
   void WriteRecord(Stage stage, const StageRecord& record) const;
+  // Whether the stage's recorded result belongs to `fingerprint` and `files` exist.
+  bool HasResult(Stage stage, const std::string& fingerprint, const std::vector<std::filesystem::path>& files) const;
+  // Records the stage's result as produced now: `fingerprint`, `seconds`, the peak memory so far.
+  void RecordResult(Stage stage, const std::string& fingerprint, double seconds) const;
   // Forgets the stage's record (its files are overwritten by the next run of the stage); for
   // kInfer, every prediction's sidecar too.
   void ForgetRecord(Stage stage) const;
@@ -75,6 +80,11 @@ class Workspace {
   void WritePredictionRecord(chunk_t chunk_id, const PredictionRecord& record) const;
   // Chunk ids with a prediction file whose sidecar carries `fingerprint`, ascending.
   std::vector<chunk_t> PredictedChunks(const std::string& fingerprint) const;
+
+  // The rescue chunks planned for the inference `fingerprint` (RescuePlanPath); nullopt when
+  // none were, or for another fingerprint, or the file is unreadable (a warning: plan again).
+  std::optional<std::vector<Chunk>> ReadRescuePlan(const std::string& fingerprint) const;
+  void WriteRescuePlan(const std::string& fingerprint, const std::vector<Chunk>& chunks) const;
 
  private:
   std::filesystem::path root_;

@@ -1,4 +1,4 @@
-// Retrieval (DESIGN.md, "retrieval/"): for each image, the most similar other images, best
+// Retrieval (docs/graph.md, "Retrieval"): for each image, the most similar other images, best
 // first, excluding the image itself and its temporal neighbours (same flight, within
 // `exclude_temporal_window` frames, when the flight's frame order is known). Two retrievers need
 // no weights: GPS neighbours in a local ENU frame, and VLAD over local features with a
@@ -42,10 +42,10 @@ class GpsRetriever : public Retriever {
 };
 
 struct VladOptions {
-  int vocabulary_size = 64;
+  int vocabulary_size = 64;         // visual words (k-means centres; fewer on few descriptors)
   int descriptors_per_image = 300;  // sampled per image to learn the vocabulary
-  int kmeans_iterations = 15;
-  uint64_t seed = 0;
+  int kmeans_iterations = 15;       // k-means iterations learning the vocabulary
+  uint64_t seed = 0;                // seeds the descriptor sample and k-means
   // With several flights, each image's similarities to the images of each flight are
   // standardised (z-scores over that flight): views of one flight look alike to a global
   // descriptor (same altitude, tilt, light), which would otherwise crowd out the other flights'

@@ -27,11 +27,11 @@ const char* FrameOrderName(FrameOrder order);
 FrameOrder FrameOrderFromName(const std::string& name);
 
 struct FlightSpec {
-  std::string name = "flight";
-  FlightPattern pattern = FlightPattern::kLawnmower;
+  std::string name = "flight";  // folder of its images under images/ (one sequence)
+  FlightPattern pattern = FlightPattern::kLawnmower;  // nadir strips, oblique strips or an orbit
   // Area covered (ENU metres, centred on the origin): [-half, +half] around `center`.
   Eigen::Vector2d center = Eigen::Vector2d::Zero();
-  Eigen::Vector2d half_extent = Eigen::Vector2d(150, 150);
+  Eigen::Vector2d half_extent = Eigen::Vector2d(150, 150);  // metres from `center` to the edges
   double altitude = 80.0;         // metres above the terrain datum (z = 0)
   double strip_heading_deg = 0;   // lawnmower / oblique strips: direction of travel (0 = north)
   double front_overlap = 0.8;     // along-track overlap of consecutive nadir footprints
@@ -39,10 +39,10 @@ struct FlightSpec {
   double pitch_deg = 40;          // oblique: camera tilt from nadir; orbit: tilt from nadir
   int num_headings = 4;           // oblique: passes looking N, E, S, W (first `num_headings`)
   double orbit_radius = 120.0;    // orbit
-  int orbit_images = 60;
+  int orbit_images = 60;          // orbit: views around the circle
   double speed = 8.0;             // m/s, for timestamps
   double start_time = 1.7e9;      // seconds since 1970 (UTC)
-  FrameOrder frame_order = FrameOrder::kKept;
+  FrameOrder frame_order = FrameOrder::kKept;  // what the dataset keeps of the flight order
   double gps_noise_horizontal = 1.5, gps_noise_vertical = 3.0;  // metres (1 sigma)
   void Check() const;
 };

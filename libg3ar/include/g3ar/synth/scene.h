@@ -19,12 +19,13 @@ struct SceneOptions {
   double terrain_resolution = 5.0;        // grid step (metres)
   double terrain_amplitude = 6.0;         // metres
   double block_size = 90.0;               // road grid spacing (metres)
-  double road_width = 10.0;
+  double road_width = 10.0;               // metres; trees keep off the roads
   double building_density = 0.7;          // expected buildings per block quarter (0..1)
+  // Building heights (metres above the ground), drawn log-uniformly between the two.
   double min_building_height = 6.0, max_building_height = 35.0;
-  double gabled_roof_fraction = 0.4;
-  double trees_per_hectare = 25.0;
-  uint64_t seed = 0;
+  double gabled_roof_fraction = 0.4;      // share of buildings with a gabled roof (others flat)
+  double trees_per_hectare = 25.0;        // over the surveyed area and its margin
+  uint64_t seed = 0;                      // seeds terrain, buildings and trees
   void Check() const;
 };
 

@@ -18,25 +18,25 @@
 namespace g3ar {
 
 struct SimulatedBackboneOptions {
-  std::string name = "simulated";
+  std::string name = "simulated";  // the backbone name predictions carry (presets: simulated-NAME)
   int model_width = 518, model_height = 392;  // VGGT's 518-wide input
   // Pose noise per image: rotation (degrees, random axis) and camera-centre error as a fraction
   // of the chunk's extent (RMS distance of its cameras from their centroid).
   double rotation_noise_deg = 0.2;
-  double translation_noise = 0.005;
+  double translation_noise = 0.005;  // camera-centre error, a fraction of the chunk extent
   // Depth: multiplicative Gaussian noise (relative std), a fraction of outlier pixels scaled by
   // a factor in [0.5, 1.5], and bleeding across depth edges (pixels within `edge_bleeding_px` of a
   // discontinuity take a blend of both sides).
   double depth_noise = 0.02;
-  double depth_outlier_fraction = 0.02;
-  int edge_bleeding_px = 2;
+  double depth_outlier_fraction = 0.02;  // share of depth pixels made outliers
+  int edge_bleeding_px = 2;  // pixels either side of a depth edge that blend both sides
   // Focal error: one relative factor per chunk (std), applied to every predicted K.
   double focal_error = 0.0;
   // Chunk frame: scale log-uniform in [1/max_chunk_scale, max_chunk_scale], random rotation,
   // translation ~ N(0, chunk extent).
   double max_chunk_scale = 3.0;
   bool colors = true;  // render RGB at model resolution into the prediction
-  uint64_t seed = 0;
+  uint64_t seed = 0;  // noise seed, mixed with the chunk id (each chunk reproducible)
 
   // "exact" (no noise), "vggt", "pi3", "da3": error levels in the ratios of the paper's
   // end-to-end results (ATE RMSE 1.855 / 0.733 / 0.653 with G3AR).
@@ -62,5 +62,10 @@ class SimulatedBackbone : public Backbone {
   mutable std::mutex mutex_;
   std::map<chunk_t, Sim3d> chunk_frames_;
 };
+
+// Makes `simulated[:FAMILY]` a backbone spec (backbone_registry.h): the simulator of the
+// synthetic dataset named by DATASET/gt/survey.json (`g3ar synth` writes it), one survey shared
+// by the workers while they use it. RegisterBuiltinBackbones (pipeline.h) calls it.
+void RegisterSimulatedBackbone();
 
 }  // namespace g3ar

@@ -24,14 +24,15 @@
 namespace g3ar {
 
 struct SurveyOptions {
+  // Recorded in gt/survey.json with `seed`: the simulated backbone rebuilds the survey from them.
   std::string preset = "custom";
-  SceneOptions scene;
-  int image_width = 768, image_height = 576;
-  double horizontal_fov_deg = 70.0;
-  std::vector<FlightSpec> flights;
+  SceneOptions scene;  // the synthetic city flown over
+  int image_width = 768, image_height = 576;  // pixels of every image
+  double horizontal_fov_deg = 70.0;  // degrees, of the one pinhole camera of all flights
+  std::vector<FlightSpec> flights;  // flown in order, one image sequence each
   Eigen::Vector3d enu_origin = Eigen::Vector3d(47.3769, 8.5417, 408.0);  // lat, lon, alt
-  RenderOptions render;
-  uint64_t seed = 0;
+  RenderOptions render;  // how the views are rendered
+  uint64_t seed = 0;  // frame shuffles, hashed file names and GPS noise (scene.seed: the scene)
 
   // tiny | small | city | large, with every random choice derived from `seed`.
   static SurveyOptions Preset(const std::string& name, uint64_t seed = 0);
@@ -50,10 +51,10 @@ struct SurveyImage {
 };
 
 struct DatasetWriteOptions {
-  bool depth_maps = false;
-  int jpeg_quality = 92;
+  bool depth_maps = false;     // also write each view's depth to gt/depth/ (.npy)
+  int jpeg_quality = 92;       // of the written images, 1..100
   double point_spacing = 1.0;  // metres between ground-truth surface samples
-  int num_threads = -1;
+  int num_threads = -1;        // rendering threads (<= 0: all cores)
   void Check() const;
 };
 

@@ -5,32 +5,10 @@
 #include <unordered_map>
 
 #include "g3ar/core/error.h"
+#include "g3ar/core/union_find.h"
 
 namespace g3ar {
 namespace {
-
-class DisjointSets {
- public:
-  uint32_t Add() {
-    parent_.push_back(static_cast<uint32_t>(parent_.size()));
-    return parent_.back();
-  }
-  uint32_t Find(uint32_t x) {
-    while (parent_[x] != x) {
-      parent_[x] = parent_[parent_[x]];
-      x = parent_[x];
-    }
-    return x;
-  }
-  void Union(uint32_t a, uint32_t b) {
-    a = Find(a);
-    b = Find(b);
-    if (a != b) parent_[std::max(a, b)] = std::min(a, b);
-  }
-
- private:
-  std::vector<uint32_t> parent_;
-};
 
 uint64_t Key(image_t image_id, uint32_t keypoint) { return (static_cast<uint64_t>(image_id) << 32) | keypoint; }
 
@@ -41,7 +19,7 @@ std::vector<std::vector<TrackElement>> BuildTracks(const std::vector<PairMatches
   G3AR_CHECK_ARG(min_length >= 2, "tracks need at least two images, min_length = {}", min_length);
   std::unordered_map<uint64_t, uint32_t> node_of;
   std::vector<TrackElement> elements;
-  DisjointSets sets;
+  UnionFind sets;
   const auto node = [&](image_t image_id, uint32_t keypoint) {
     const auto [it, inserted] = node_of.emplace(Key(image_id, keypoint), 0);
     if (inserted) {
@@ -55,19 +33,20 @@ std::vector<std::vector<TrackElement>> BuildTracks(const std::vector<PairMatches
     for (const auto& [k1, k2] : pair.matches) sets.Union(node(pair.image_id1, k1), node(pair.image_id2, k2));
   }
 
-  // Group nodes by root; the root is the smallest node id, so groups come out in a fixed order.
-  std::vector<uint32_t> root(elements.size());
-  for (uint32_t n = 0; n < elements.size(); ++n) root[n] = sets.Find(n);
+  // Group nodes by their set's smallest node id (UnionFind::Find), so groups come out in a fixed
+  // order: that of their first observation.
+  std::vector<uint32_t> group(elements.size());
+  for (uint32_t n = 0; n < elements.size(); ++n) group[n] = sets.Find(n);
   std::vector<uint32_t> order(elements.size());
   std::iota(order.begin(), order.end(), 0);
-  std::stable_sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) { return root[a] < root[b]; });
+  std::stable_sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) { return group[a] < group[b]; });
 
   TrackStats local;
   local.observations = elements.size();
   std::vector<std::vector<TrackElement>> tracks;
   for (size_t begin = 0; begin < order.size();) {
     size_t end = begin;
-    while (end < order.size() && root[order[end]] == root[order[begin]]) ++end;
+    while (end < order.size() && group[order[end]] == group[order[begin]]) ++end;
     std::vector<TrackElement> track;
     track.reserve(end - begin);
     for (size_t k = begin; k < end; ++k) track.push_back(elements[order[k]]);

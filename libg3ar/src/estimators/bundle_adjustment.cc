@@ -1,4 +1,4 @@
-#include "g3ar/backbone/classical/bundle_adjustment.h"
+#include "g3ar/estimators/bundle_adjustment.h"
 
 #include <algorithm>
 #include <array>

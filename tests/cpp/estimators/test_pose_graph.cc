@@ -6,7 +6,7 @@
 
 #include <catch2/catch.hpp>
 
-#include "g3ar/merge/pose_graph.h"
+#include "g3ar/estimators/pose_graph.h"
 #include "test_utils.h"
 
 using namespace g3ar;

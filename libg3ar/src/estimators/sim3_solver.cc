@@ -1,4 +1,4 @@
-#include "g3ar/merge/sim3_solver.h"
+#include "g3ar/estimators/sim3_solver.h"
 
 #include <algorithm>
 #include <cmath>

@@ -1,5 +1,5 @@
 // Optional global refinement of the chunk poses, the paper's "Levenberg-Marquardt over all
-// neighbouring-chunk alignments" ablation (DESIGN.md keeps it as an option; G3AR's default
+// neighbouring-chunk alignments" ablation (docs/merge.md: an option, off by default; G3AR's default
 // composes along the spanning tree only). A Sim(3) pose graph: one node world_from_chunk per
 // placed chunk, one edge per measured parent_from_child (the tree's alignments and the loop
 // edges, i.e. every other adjacent chunk pair that aligned), solved by Levenberg-Marquardt with
@@ -31,7 +31,7 @@ struct PoseGraphEdge {
   uint32_t parent = 0, child = 0;  // node indices
   Sim3d parent_from_child;         // measured
   double child_extent = 1.0;       // the child frame's length unit for the translation residual
-  double weight = 1.0;
+  double weight = 1.0;             // scales the edge's residuals
 };
 
 struct PoseGraphSummary {

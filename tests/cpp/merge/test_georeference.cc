@@ -6,7 +6,7 @@
 
 #include "g3ar/core/geodesy.h"
 #include "g3ar/core/logging.h"
-#include "g3ar/io/georeference.h"
+#include "g3ar/merge/georeference.h"
 #include "test_utils.h"
 
 using namespace g3ar;

@@ -23,12 +23,12 @@ struct BundleObservation {
 struct BundleAdjustmentOptions {
   // Cauchy loss scale in pixels (residuals well above it weigh little); 0: plain least squares.
   double loss_scale_px = 1.0;
-  bool refine_focal = true;
-  bool refine_principal_point = false;
+  bool refine_focal = true;             // the focal length (one f; fy / fx stays as given)
+  bool refine_principal_point = false;  // cx, cy: poorly constrained in a chunk, as in COLMAP
   bool refine_distortion = true;  // k1
-  int max_iterations = 50;
-  double function_tolerance = 1e-6;
-  int num_threads = 1;
+  int max_iterations = 50;              // Ceres iterations (the mapper sets its own per adjustment)
+  double function_tolerance = 1e-6;     // stop when the cost changes by less than this fraction
+  int num_threads = 1;                  // Ceres solver threads
   void Check() const;
 };
 

@@ -1,4 +1,4 @@
-#include "g3ar/merge/pose_graph.h"
+#include "g3ar/estimators/pose_graph.h"
 
 #include <array>
 #include <cmath>

@@ -41,7 +41,7 @@ torch::jit::Module LoadContractModule(const std::filesystem::path& path, const s
   try {
     target = torch::Device(device);
   } catch (const c10::Error& e) {
-    G3AR_CHECK_ARG(false, "bad device '{}': {}", device, e.what_without_backtrace());
+    G3AR_THROW_ARG("bad device '{}': {}", device, e.what_without_backtrace());
   }
   torch::jit::Module module;
   try {

@@ -1,6 +1,6 @@
 // Georeferenced output: each component of a Reconstruction moved by a Sim(3) into a local
 // east-north-up frame in metres, fitted robustly (Huber IRLS) from its camera centres to the
-// images' GPS positions (DESIGN.md, "Conventions"; consumer GPS is metres off, so the kernel
+// images' GPS positions (docs/conventions.md, "Frames"; consumer GPS is metres off, so the kernel
 // scale is metres too).
 #pragma once
 
@@ -32,9 +32,6 @@ struct GeoreferenceResult {
   size_t num_images = 0;                              // GPS-tagged images used
   double mean_error_m = 0, median_error_m = 0, max_error_m = 0;  // centre-to-GPS distances after
 };
-
-// The ENU origin for a collection: the mean GPS position of its GPS-tagged images.
-Eigen::Vector3d EnuOriginOf(const ImageCollection& images);
 
 // Fits and applies the alignment to every component that qualifies (poses, camera centres and the
 // component's points); components without enough GPS, or collinear, are left as they are and

@@ -1,11 +1,11 @@
-#include "g3ar/backbone/torchscript_backbone.h"
+#include "g3ar/torch/torchscript_backbone.h"
 
 #include <torch/script.h>
 
+#include "torch_support.h"
+#include "g3ar/backbone/backbone_registry.h"
 #include "g3ar/core/error.h"
 #include "g3ar/core/logging.h"
-#include "g3ar/pipeline/pipeline.h"
-#include "torch_support.h"
 
 namespace g3ar {
 namespace {
@@ -17,16 +17,14 @@ torch::Dtype DtypeFromName(const std::string& name) {
   if (name == "float32") return torch::kFloat32;
   if (name == "float16") return torch::kFloat16;
   if (name == "bfloat16") return torch::kBFloat16;
-  G3AR_CHECK_ARG(false, "unknown dtype '{}' (float32 | float16 | bfloat16)", name);
-  return torch::kFloat32;
+  G3AR_THROW_ARG("unknown dtype '{}' (float32 | float16 | bfloat16)", name);
 }
 
 ConfidenceKind ConfidenceFromContract(const std::string& name) {
   if (name == "exp-plus-one") return ConfidenceKind::kExpPlusOne;
   if (name == "sigmoid") return ConfidenceKind::kSigmoid;
   if (name == "other") return ConfidenceKind::kOther;
-  G3AR_CHECK_ARG(false, "TorchScript module attribute 'g3ar_confidence' is '{}' (exp-plus-one | sigmoid | other)", name);
-  return ConfidenceKind::kOther;
+  G3AR_THROW_ARG("TorchScript module attribute 'g3ar_confidence' is '{}' (exp-plus-one | sigmoid | other)", name);
 }
 
 // The output tensor `key`, on the CPU as contiguous float32, with shape [S, dims...] where a
@@ -99,7 +97,7 @@ TorchScriptBackbone::TorchScriptBackbone(const TorchScriptBackboneOptions& optio
   try {
     impl_->module.to(impl_->device, impl_->dtype);
   } catch (const c10::Error& e) {
-    G3AR_CHECK_ARG(false, "cannot move the model to {} / {}: {}", options.device, options.dtype,
+    G3AR_THROW_ARG("cannot move the model to {} / {}: {}", options.device, options.dtype,
                    e.what_without_backtrace());
   }
   impl_->module.eval();
@@ -190,7 +188,7 @@ void RegisterTorchScriptBackbone() {
   RegisterBackbone("torchscript", [](const std::string& argument, const BackboneContext& context) {
     TorchScriptBackboneOptions options;
     options.model_path = argument;
-    options.device = context.options.backbone.device;
+    options.device = context.options.device;
     return std::unique_ptr<Backbone>(std::make_unique<TorchScriptBackbone>(options));
   });
 }

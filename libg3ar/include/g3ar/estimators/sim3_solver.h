@@ -24,7 +24,7 @@ const char* RobustKernelName(RobustKernel kernel);
 RobustKernel RobustKernelFromName(const std::string& name);
 
 struct Sim3SolverOptions {
-  RobustKernel kernel = RobustKernel::kHuber;
+  RobustKernel kernel = RobustKernel::kHuber;  // IRLS weights of the residuals (none: closed form)
   // Kernel scale, in units of the target frame; residuals below it count as inliers.
   double delta = 0.1;
   // Maximum IRLS iterations after the closed-form start.
@@ -43,7 +43,7 @@ struct Sim3SolverOptions {
 struct Sim3SolverStats {
   int iterations = 0;         // IRLS iterations run
   bool converged = false;     // tolerance reached before max_iterations
-  size_t points_given = 0;
+  size_t points_given = 0;    // correspondences passed in
   size_t points_used = 0;     // after the confidence threshold
   double inlier_fraction = 0; // used points with residual <= delta
   double rms_residual = 0;    // sqrt(sum w r^2 / sum w), final confidence x kernel weights

@@ -1,8 +1,8 @@
-#include "g3ar/features/torchscript_matcher.h"
+#include "g3ar/torch/torchscript_matcher.h"
 
 #include <fmt/format.h>
 
-#include "../../backbone/torchscript/torch_support.h"
+#include "torch_support.h"
 #include "g3ar/core/error.h"
 
 namespace g3ar {

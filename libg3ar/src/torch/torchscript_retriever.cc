@@ -1,6 +1,6 @@
-#include "g3ar/retrieval/torchscript_retriever.h"
+#include "g3ar/torch/torchscript_retriever.h"
 
-#include "../../backbone/torchscript/torch_support.h"
+#include "torch_support.h"
 #include "g3ar/core/error.h"
 #include "g3ar/core/progress.h"
 

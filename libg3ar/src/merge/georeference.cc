@@ -1,4 +1,4 @@
-#include "g3ar/io/georeference.h"
+#include "g3ar/merge/georeference.h"
 
 #include <algorithm>
 #include <cmath>
@@ -9,7 +9,7 @@
 #include "g3ar/core/error.h"
 #include "g3ar/core/geodesy.h"
 #include "g3ar/core/logging.h"
-#include "g3ar/merge/sim3_solver.h"
+#include "g3ar/estimators/sim3_solver.h"
 
 namespace g3ar {
 
@@ -17,18 +17,6 @@ void GeoreferenceOptions::Check() const {
   G3AR_CHECK_ARG(huber_m > 0, "huber_m must be positive, got {}", huber_m);
   G3AR_CHECK_ARG(min_images >= 3, "min_images must be >= 3, got {}", min_images);
   G3AR_CHECK_ARG(min_cross_spread_m >= 0, "min_cross_spread_m must be >= 0, got {}", min_cross_spread_m);
-}
-
-Eigen::Vector3d EnuOriginOf(const ImageCollection& images) {
-  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-  size_t count = 0;
-  for (const ImageInfo& image : images.images()) {
-    if (!image.gps) continue;
-    sum += Eigen::Vector3d(image.gps->latitude, image.gps->longitude, image.gps->altitude);
-    ++count;
-  }
-  G3AR_CHECK_ARG(count > 0, "no image of the collection has a GPS position");
-  return sum / static_cast<double>(count);
 }
 
 std::vector<GeoreferenceResult> Georeference(Reconstruction* reconstruction, const ImageCollection& images,

@@ -2,7 +2,7 @@
 
 #include <catch2/catch.hpp>
 
-#include "g3ar/merge/sim3_solver.h"
+#include "g3ar/estimators/sim3_solver.h"
 #include "test_utils.h"
 
 using namespace g3ar;

@@ -1,0 +1,6 @@
+# General estimators any stage may use: Sim(3) from correspondences, Sim(3) pose graph, bundle
+# adjustment.
+g3ar_add_library(estimators
+  SOURCES bundle_adjustment.cc pose_graph.cc sim3_solver.cc
+  DEPS core
+  PRIVATE_LIBRARIES Ceres::ceres)

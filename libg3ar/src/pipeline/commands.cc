@@ -1,0 +1,157 @@
+// What the g3ar command's subcommands print and the ones that run outside a pipeline (synth,
+// info, report); command_line.cc parses the arguments and calls them.
+#include "commands.h"
+
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <cstdlib>
+
+#include <fmt/format.h>
+
+#include "g3ar/core/error.h"
+#include "g3ar/core/logging.h"
+#include "g3ar/core/threading.h"
+#include "g3ar/synth/survey.h"
+
+namespace g3ar {
+namespace fs = std::filesystem;
+namespace {
+
+std::string Bytes(size_t bytes) {
+  if (bytes >= (size_t{1} << 30)) return fmt::format("{:.2f} GiB", bytes / double(size_t{1} << 30));
+  return fmt::format("{:.0f} MiB", bytes / double(size_t{1} << 20));
+}
+
+}  // namespace
+
+// Backbones from the hooks for specs the library does not build (Python classes).
+void AttachBackbones(Pipeline* pipeline, const CommandLineHooks& hooks) {
+  const BackboneStageOptions& backbone = pipeline->options().backbone;
+  if (backbone.Kind() != "python") return;
+  G3AR_CHECK_ARG(static_cast<bool>(hooks.make_backbones),
+                 "backbone '{}': Python backbones run from `python -m g3ar` (this is the native g3ar)", backbone.spec);
+  const size_t workers = backbone.num_workers == -1 ? 1 : static_cast<size_t>(backbone.num_workers);
+  pipeline->UseBackbones(hooks.make_backbones(backbone.spec, workers));
+}
+
+void PrintInference(const InferenceSummary& summary) {
+  std::printf("infer: %zu of %zu requested chunks predicted now, %zu already present", summary.inferred,
+              summary.requested, summary.reused);
+  if (!summary.failed.empty()) std::printf(", failed: %s", fmt::format("{}", fmt::join(summary.failed, ",")).c_str());
+  if (!summary.missing.empty()) {
+    std::printf("; %zu of %zu planned chunks still missing", summary.missing.size(), summary.planned);
+  }
+  if (!summary.rescue_chunks.empty()) {
+    std::printf("; %zu rescue chunks for %zu images no prediction registered", summary.rescue_chunks.size(),
+                summary.rescue_images);
+  }
+  std::printf("\n");
+}
+
+void PrintEvaluation(const EvaluationResult& result) {
+  const PoseEvaluation& poses = result.poses;
+  std::printf("eval: coverage %.1f%% (%zu / %zu ground-truth images), ATE RMSE %.4g (%.3f%% of the %.4g extent), "
+              "rotation error %.3f deg mean / %.3f max",
+              100.0 * poses.coverage, poses.num_registered, poses.num_reference, poses.ate_rmse,
+              100.0 * result.ate_relative, result.extent, poses.rotation_error_mean_deg, poses.rotation_error_max_deg);
+  if (result.chamfer) std::printf(", Chamfer-L1 %.4g", result.chamfer->chamfer_l1);
+  std::printf("\n");
+}
+
+void PrintSummary(const Pipeline& pipeline, const MergeResult* merge, double seconds) {
+  std::printf("%-8s %-7s %10s %12s\n", "stage", "status", "seconds", "peak memory");
+  size_t peak = 0;
+  for (const StageRun& run : pipeline.stage_runs()) {
+    std::printf("%-8s %-7s %10.2f %12s\n", StageName(run.stage), run.reused ? "reused" : "ran", run.seconds,
+                Bytes(run.peak_rss_bytes).c_str());
+    peak = std::max(peak, run.peak_rss_bytes);
+  }
+  std::printf("%-8s %-7s %10.2f %12s\n", "total", "", seconds, Bytes(std::max(peak, PeakResidentBytes())).c_str());
+  if (merge != nullptr) {
+    const Reconstruction& model = merge->reconstruction;
+    size_t failed = 0, chunks = merge->missing_chunks.size();
+    for (const EdgeAlignment& alignment : merge->alignments) failed += !alignment.ok();
+    for (const ReconstructionComponent& c : model.components) chunks += c.chunks.size();
+    std::printf("registered %zu of %zu images (%.1f%%) in %zu component(s); %zu chunks (%zu missing, %zu rescue), "
+                "%zu of %zu alignments failed; %zu points\n",
+                model.NumImages(), merge->num_images,
+                merge->num_images ? 100.0 * model.NumImages() / merge->num_images : 0.0, model.components.size(),
+                chunks, merge->missing_chunks.size(), merge->rescue_chunks.size(), failed, merge->alignments.size(),
+                model.NumPoints());
+    for (const GeoreferenceResult& g : merge->georeference) {
+      std::printf("georeferenced component %u to local ENU (origin %.7f, %.7f, %.1f m): %zu GPS images, camera-to-GPS "
+                  "%.2f m median\n",
+                  g.component, g.origin.x(), g.origin.y(), g.origin.z(), g.num_images, g.median_error_m);
+    }
+  }
+}
+
+int Synth(const std::string& preset, uint64_t seed, const fs::path& out, const DatasetWriteOptions& write) {
+  const auto start = std::chrono::steady_clock::now();
+  const SyntheticSurvey survey = SyntheticSurvey::Make(SurveyOptions::Preset(preset, seed));
+  const size_t written = survey.WriteDataset(out, write);
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  std::printf("synth: %zu images, %zu flights, %zu scene triangles -> %s (%.1f s)\n", written,
+              survey.options().flights.size(), survey.scene().triangles().size(), out.c_str(), seconds);
+  return 0;
+}
+
+int Info(const fs::path& workspace) {
+  RegisterBuiltinBackbones();
+  std::printf("g3ar %s\npipeline presets: %s\nbackbones: %s, python:MODULE.CLASS (python -m g3ar)\n", kVersion,
+              fmt::format("{}", fmt::join(PipelineOptions::PresetNames(), ", ")).c_str(),
+              fmt::format("{}", fmt::join(RegisteredBackbones(), ", ")).c_str());
+  std::printf("synthetic presets:");
+  for (const std::string& name : SurveyOptions::PresetNames()) {
+    const SurveyOptions options = SurveyOptions::Preset(name);
+    const SyntheticSurvey survey = SyntheticSurvey::Make(options);
+    std::printf("\n  %-6s %5zu images, %zu flights, %zu triangles", name.c_str(), survey.images().size(),
+                options.flights.size(), survey.scene().triangles().size());
+  }
+  std::printf("\n");
+  if (workspace.empty()) return 0;
+  const Workspace ws(workspace);
+  Pipeline pipeline = Pipeline::Open(workspace);
+  std::printf("workspace %s: dataset %s, preset %s, backbone %s\n", workspace.c_str(), pipeline.dataset().c_str(),
+              pipeline.options().preset.c_str(), pipeline.options().backbone.spec.c_str());
+  for (int s = 0; s < kNumStages; ++s) {
+    const auto record = ws.ReadRecord(static_cast<Stage>(s));
+    if (record) {
+      std::printf("  %-8s done %s (%.1f s, %s)\n", StageName(static_cast<Stage>(s)), record->finished_at.c_str(),
+                  record->seconds, Bytes(record->peak_rss_bytes).c_str());
+    } else {
+      std::printf("  %-8s not done\n", StageName(static_cast<Stage>(s)));
+    }
+  }
+  return 0;
+}
+
+int RunReport(const std::vector<std::string>& args, const CommandLineHooks& hooks) {
+  if (hooks.report) return hooks.report(args);
+  const char* python = std::getenv("G3AR_REPORT_PYTHON");
+  const std::string interpreter = python != nullptr && *python != '\0' ? python
+                                  : !hooks.report_python.empty()      ? hooks.report_python
+                                                                       : "python3";
+  std::vector<std::string> command = {interpreter, "-m", "g3ar", "report"};
+  command.insert(command.end(), args.begin(), args.end());
+  std::vector<char*> argv;
+  for (std::string& part : command) argv.push_back(part.data());
+  argv.push_back(nullptr);
+  std::fflush(stdout);
+  const pid_t child = fork();
+  G3AR_CHECK_ARG(child >= 0, "report: cannot start {}", interpreter);
+  if (child == 0) {
+    execvp(argv[0], argv.data());
+    _exit(127);
+  }
+  int status = 0;
+  waitpid(child, &status, 0);
+  const int code = WIFEXITED(status) ? WEXITSTATUS(status) : 1;
+  G3AR_CHECK_ARG(code != 127, "report: {} was not found; the report is drawn by the Python package (pip install g3ar "
+                              "matplotlib) and G3AR_REPORT_PYTHON names its interpreter", interpreter);
+  return code;
+}
+
+}  // namespace g3ar

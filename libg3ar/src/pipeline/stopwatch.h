@@ -1,0 +1,12 @@
+// Seconds since a time point: the stages' times (StageRun, stage.json).
+#pragma once
+
+#include <chrono>
+
+namespace g3ar {
+
+inline double SecondsSince(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+}  // namespace g3ar
