@@ -161,12 +161,7 @@ ImageCollection ImageCollection::FromFolders(const fs::path& images_root,
       images.push_back(std::move(image));
     }
   }
-  ImageCollection collection;
-  collection.images_root_ = images_root;
-  collection.images_ = std::move(images);
-  collection.sequence_names_ = std::move(sequence_names);
-  collection.Finalize(&options);
-  return collection;
+  return Make(images_root, std::move(images), std::move(sequence_names), &options);
 }
 
 ImageCollection ImageCollection::FromManifest(const fs::path& manifest_csv,
@@ -260,12 +255,7 @@ ImageCollection ImageCollection::FromManifest(const fs::path& manifest_csv,
     images.push_back(std::move(image));
   }
 
-  ImageCollection collection;
-  collection.images_root_ = images_root;
-  collection.images_ = std::move(images);
-  collection.sequence_names_ = std::move(sequence_names);
-  collection.Finalize(&options);
-  return collection;
+  return Make(images_root, std::move(images), std::move(sequence_names), &options);
 }
 
 ImageCollection ImageCollection::FromDataset(const fs::path& dataset_root,
@@ -286,11 +276,16 @@ ImageCollection ImageCollection::FromImages(std::vector<ImageInfo> images,
                    "image '{}' has sequence id {} but only {} sequences are named", image.name,
                    image.sequence_id, sequence_names.size());
   }
+  return Make(std::move(images_root), std::move(images), std::move(sequence_names), nullptr);
+}
+
+ImageCollection ImageCollection::Make(fs::path images_root, std::vector<ImageInfo> images,
+                                      std::vector<std::string> sequence_names, const ImageCollectionOptions* options) {
   ImageCollection collection;
   collection.images_root_ = std::move(images_root);
   collection.images_ = std::move(images);
   collection.sequence_names_ = std::move(sequence_names);
-  collection.Finalize(nullptr);
+  collection.Finalize(options);
   return collection;
 }
 

@@ -99,6 +99,9 @@ class ImageCollection {
   void WriteManifest(const std::filesystem::path& manifest_csv) const;
 
  private:
+  // The collection of `images` (ids, priors and checks by Finalize).
+  static ImageCollection Make(std::filesystem::path images_root, std::vector<ImageInfo> images,
+                              std::vector<std::string> sequence_names, const ImageCollectionOptions* options);
   void Finalize(const ImageCollectionOptions* options);
 
   std::filesystem::path images_root_;
