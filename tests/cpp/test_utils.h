@@ -5,14 +5,29 @@
 #include <filesystem>
 #include <random>
 #include <string>
+#include <vector>
 
 #include <unistd.h>
 
 #include <Eigen/Geometry>
 
+#include "g3ar/core/image_collection.h"
 #include "g3ar/core/sim3.h"
 
 namespace g3ar::testing {
+
+// Images "0.jpg" .. "<count - 1>.jpg" of one flight, frames in that order.
+inline std::vector<ImageInfo> OneFlightImages(int count) {
+  std::vector<ImageInfo> infos;
+  for (int k = 0; k < count; ++k) {
+    ImageInfo info;
+    info.name = std::to_string(k) + ".jpg";
+    info.sequence_id = 0;
+    info.frame = k;
+    infos.push_back(info);
+  }
+  return infos;
+}
 
 // A fresh, empty folder for one test (under $G3AR_TEST_TMP when ctest sets it).
 inline std::filesystem::path FreshTempDir(const std::string& name) {

@@ -26,7 +26,6 @@ std::string Bytes(size_t bytes) {
 
 }  // namespace
 
-// Backbones from the hooks for specs the library does not build (Python classes).
 void AttachBackbones(Pipeline* pipeline, const CommandLineHooks& hooks) {
   const BackboneStageOptions& backbone = pipeline->options().backbone;
   if (backbone.Kind() != "python") return;

@@ -7,23 +7,14 @@
 #include <catch2/catch.hpp>
 
 #include "g3ar/backbone/chunk_scheduler.h"
+#include "test_utils.h"
 
 using namespace g3ar;
 using Catch::Matchers::Contains;
 
 namespace {
 
-ImageCollection Images(int n) {
-  std::vector<ImageInfo> infos;
-  for (int k = 0; k < n; ++k) {
-    ImageInfo info;
-    info.name = std::to_string(k) + ".jpg";
-    info.sequence_id = 0;
-    info.frame = k;
-    infos.push_back(info);
-  }
-  return ImageCollection::FromImages(infos, {"f"});
-}
+ImageCollection Images(int n) { return ImageCollection::FromImages(testing::OneFlightImages(n), {"f"}); }
 
 // Marks every member unregistered (a valid, minimal prediction); throws on chosen chunks.
 class FakeBackbone : public Backbone {

@@ -78,16 +78,9 @@ class TableMatcher : public Matcher {
 
 // Images "0.jpg" ... of one flight, frames 0 ..., as (empty) files under ROOT/images.
 ImageCollection FileCollection(const fs::path& root, int count) {
-  std::vector<ImageInfo> infos;
-  for (int k = 0; k < count; ++k) {
-    ImageInfo info;
-    info.name = std::to_string(k) + ".jpg";
-    info.sequence_id = 0;
-    info.frame = k;
-    fs::create_directories(root / "images");
-    std::ofstream(root / "images" / info.name) << "x";
-    infos.push_back(info);
-  }
+  const std::vector<ImageInfo> infos = testing::OneFlightImages(count);
+  fs::create_directories(root / "images");
+  for (const ImageInfo& info : infos) std::ofstream(root / "images" / info.name) << "x";
   return ImageCollection::FromImages(infos, {"f"}, root / "images");
 }
 

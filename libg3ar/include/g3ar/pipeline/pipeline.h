@@ -136,7 +136,7 @@ class Pipeline {
   // The rescue chunks of the inference `fingerprint`: those recorded, else planned now for the
   // images no planned chunk's prediction registered.
   std::vector<Chunk> RescueChunks(const std::string& fingerprint);
-  // Whether every image no planned chunk registered is to be rescued (per image).
+  // Per image: 1 when a planned chunk's prediction for `fingerprint` registered it.
   std::vector<uint8_t> RegisteredByPlan(const std::string& fingerprint);
 
   Workspace workspace_;
