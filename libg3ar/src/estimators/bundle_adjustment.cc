@@ -226,6 +226,8 @@ BundleAdjustmentSummary BundleAdjust(const std::vector<BundleObservation>& obser
   summary.usable = result.IsSolutionUsable();
 
   summary.iterations = static_cast<int>(result.iterations.size());
+  summary.initial_cost = result.initial_cost;
+  summary.final_cost = result.final_cost;
   if (summary.usable) {
     summary.final_rmse_px = Rmse(problem);
     for (size_t i = 0; i < cam_from_world->size(); ++i) {

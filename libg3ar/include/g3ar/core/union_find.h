@@ -1,5 +1,5 @@
 // Disjoint sets of the elements 0 .. Size() - 1 (union by size, path halving): the components of
-// track observations (backbone/classical/tracks.cc) and of a chunk spanning forest
+// track observations (features/tracks.cc) and of a chunk spanning forest
 // (merge/chunk_graph.cc). Find gives the smallest element of a set, whatever the union order.
 #pragma once
 

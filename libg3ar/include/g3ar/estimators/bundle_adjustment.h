@@ -46,6 +46,7 @@ struct BundleAdjustmentSummary {
   int iterations = 0;
   size_t residuals = 0;
   double initial_rmse_px = 0, final_rmse_px = 0;
+  double initial_cost = 0, final_cost = 0;  // Ceres' robust cost (the loss applied)
   double seconds = 0;
 };
 

@@ -13,6 +13,7 @@
 
 #include "g3ar/core/error.h"
 #include "g3ar/core/logging.h"
+#include "g3ar/estimators/triangulation.h"
 
 namespace g3ar {
 namespace {
@@ -63,25 +64,6 @@ std::optional<Rigid3d> SolvePnP(const std::vector<cv::Point3d>& object, const st
     for (int c = 0; c < 3; ++c) rotation(r, c) = R.at<double>(r, c);
   }
   return Rigid3d(Eigen::Quaterniond(rotation), Eigen::Vector3d(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2)));
-}
-
-// Angle between the rays from two camera centres to a point.
-double RayAngle(const Eigen::Vector3d& point, const Eigen::Vector3d& center1, const Eigen::Vector3d& center2) {
-  const Eigen::Vector3d a = (point - center1).normalized(), b = (point - center2).normalized();
-  return std::atan2(a.cross(b).norm(), a.dot(b));
-}
-
-// Linear triangulation from normalised image coordinates and poses (cam_from_world).
-Eigen::Vector3d TriangulateDlt(const std::vector<Matrix3x4d>& poses, const std::vector<Eigen::Vector2d>& rays) {
-  Eigen::MatrixXd A(2 * poses.size(), 4);
-  for (size_t k = 0; k < poses.size(); ++k) {
-    A.row(2 * k) = rays[k].x() * poses[k].row(2) - poses[k].row(0);
-    A.row(2 * k + 1) = rays[k].y() * poses[k].row(2) - poses[k].row(1);
-  }
-  const Eigen::JacobiSVD<Eigen::MatrixXd> svd(A, Eigen::ComputeFullV);
-  const Eigen::Vector4d X = svd.matrixV().col(3);
-  if (std::abs(X(3)) < 1e-12) return Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
-  return X.head<3>() / X(3);
 }
 
 struct TrackState {

@@ -15,7 +15,7 @@
 #include <Eigen/Core>
 
 #include "g3ar/estimators/bundle_adjustment.h"
-#include "g3ar/backbone/classical/tracks.h"
+#include "g3ar/features/tracks.h"
 #include "g3ar/core/camera.h"
 #include "g3ar/core/rigid3.h"
 

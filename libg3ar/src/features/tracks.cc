@@ -1,4 +1,4 @@
-#include "g3ar/backbone/classical/tracks.h"
+#include "g3ar/features/tracks.h"
 
 #include <algorithm>
 #include <numeric>

@@ -1,5 +1,6 @@
-// Feature tracks of the classical backbone: the pairwise inlier matches of a chunk's images
-// joined into tracks (connected components of (image, keypoint) observations). A component that
+// Feature tracks: pairwise inlier matches joined into tracks, the connected components of
+// (image, keypoint) observations (the classical backbone's over a chunk, the global refinement's
+// over the whole reconstruction, refine/). A component that
 // holds two keypoints of one image is inconsistent (some match in it is wrong): those images'
 // observations are dropped from it, and the rest is kept when two or more images remain.
 #pragma once
