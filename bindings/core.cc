@@ -282,6 +282,20 @@ void BindReconstruction(py::module_& m) {
       .def_readwrite("chunks", &ReconstructionComponent::chunks)
       .def_readwrite("num_images", &ReconstructionComponent::num_images);
   MakeDataclass(component);
+  py::class_<PointObservation> observation(m, "PointObservation");
+  observation.def(py::init<>())
+      .def_readwrite("image_id", &PointObservation::image_id)
+      .def_readwrite("keypoint", &PointObservation::keypoint)
+      .def_readwrite("pixel", &PointObservation::pixel);
+  MakeDataclass(observation);
+  py::class_<SparsePoint> sparse(m, "SparsePoint");
+  sparse.def(py::init<>())
+      .def_readwrite("position", &SparsePoint::position)
+      .def_readwrite("color", &SparsePoint::color)
+      .def_readwrite("error_px", &SparsePoint::error_px)
+      .def_readwrite("component", &SparsePoint::component)
+      .def_readwrite("track", &SparsePoint::track);
+  MakeDataclass(sparse);
   py::class_<Reconstruction>(m, "Reconstruction",
                              "Registered cameras and merged points; frames are per component.")
       .def(py::init<>())
@@ -292,6 +306,8 @@ void BindReconstruction(py::module_& m) {
       .def_readwrite("point_confidence", &Reconstruction::point_confidence)
       .def_readwrite("point_image", &Reconstruction::point_image)
       .def_readwrite("point_component", &Reconstruction::point_component)
+      .def_readwrite("sparse_points", &Reconstruction::sparse_points,
+                     "points of the global refinement with their tracks (COLMAP's points3D)")
       .def_property_readonly("num_images", &Reconstruction::NumImages)
       .def_property_readonly("num_points", &Reconstruction::NumPoints)
       .def("find_image", &Reconstruction::FindImage, py::arg("image_id"),

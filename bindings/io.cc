@@ -27,8 +27,20 @@ void BindIo(py::module_& m) {
       .def_readwrite("image_id", &ColmapImage::image_id)
       .def_readwrite("camera_id", &ColmapImage::camera_id)
       .def_readwrite("name", &ColmapImage::name)
-      .def_readwrite("cam_from_world", &ColmapImage::cam_from_world);
+      .def_readwrite("cam_from_world", &ColmapImage::cam_from_world)
+      .def_readwrite("points2D", &ColmapImage::points2D)
+      .def_readwrite("point3D_ids", &ColmapImage::point3D_ids);
   MakeDataclass(image);
+  py::class_<ColmapPoint3D> point(m, "ColmapPoint3D", "One 3-D point of a COLMAP model with its track.");
+  point.def(py::init<>())
+      .def_readwrite("point3D_id", &ColmapPoint3D::point3D_id)
+      .def_readwrite("xyz", &ColmapPoint3D::xyz)
+      .def_readwrite("color", &ColmapPoint3D::color)
+      .def_readwrite("error", &ColmapPoint3D::error)
+      .def_readwrite("track", &ColmapPoint3D::track);
+  MakeDataclass(point);
+  m.def("colmap_camera_model", &ColmapCameraModel, py::arg("camera"),
+        "COLMAP's model id a camera is written with (1 PINHOLE, 2 SIMPLE_RADIAL, 3 RADIAL, 4 OPENCV).");
   py::class_<PointCloudExportOptions> cloud_options(m, "PointCloudExportOptions");
   cloud_options.def(py::init<>())
       .def_readwrite("min_confidence", &PointCloudExportOptions::min_confidence)
@@ -49,16 +61,17 @@ void BindIo(py::module_& m) {
         "One component as a COLMAP text or binary model (identical intrinsics share a camera).");
   m.def("write_nerfstudio_transforms", &WriteNerfstudioTransforms, py::arg("json_path"), py::arg("reconstruction"),
         py::arg("images"), py::arg("component") = 0);
-  m.def("write_colmap_text_model", &WriteColmapTextModel, py::arg("folder"), py::arg("cameras"), py::arg("images"));
+  m.def("write_colmap_text_model", &WriteColmapTextModel, py::arg("folder"), py::arg("cameras"), py::arg("images"),
+        py::arg("points") = std::vector<ColmapPoint3D>());
   m.def("write_colmap_binary_model", &WriteColmapBinaryModel, py::arg("folder"), py::arg("cameras"),
-        py::arg("images"));
+        py::arg("images"), py::arg("points") = std::vector<ColmapPoint3D>());
   m.def(
       "read_colmap_binary_model",
       [](const std::filesystem::path& folder) {
         ColmapModel model = ReadColmapBinaryModel(folder);
-        return py::make_tuple(model.cameras, model.images, model.num_points);
+        return py::make_tuple(model.cameras, model.images, model.points);
       },
-      py::arg("folder"), "(cameras, images, number of points) of a COLMAP binary model");
+      py::arg("folder"), "(cameras, images, points) of a COLMAP binary model");
   m.def("read_ply",
         [](const std::filesystem::path& path) {
           return CloudArrays(ReadPly(path));

@@ -37,12 +37,12 @@ def test_pycolmap_reads_g3ar_models(tmp_path, rng, kind):
     for camera in cameras:
         theirs = reconstruction.cameras[camera.camera_id + 1]
         assert (theirs.width, theirs.height) == (camera.width, camera.height)
-        expected = [camera.fx, camera.fy, camera.cx + 0.5, camera.cy + 0.5]  # COLMAP's pixel centres
-        if camera.k1 != 0:
-            assert theirs.model_name == "OPENCV"
-            expected += [camera.k1, camera.k2, 0.0, 0.0]
+        if camera.k1 != 0:  # one focal length, k1 and k2
+            assert theirs.model_name == "RADIAL" and g3ar.colmap_camera_model(camera) == 3
+            expected = [camera.fx, camera.cx + 0.5, camera.cy + 0.5, camera.k1, camera.k2]
         else:
             assert theirs.model_name == "PINHOLE"
+            expected = [camera.fx, camera.fy, camera.cx + 0.5, camera.cy + 0.5]  # COLMAP's pixel centres
         np.testing.assert_allclose(theirs.params, expected, rtol=1e-14, atol=1e-12)
     for image in images:
         theirs = reconstruction.images[image.image_id + 1]
@@ -50,8 +50,60 @@ def test_pycolmap_reads_g3ar_models(tmp_path, rng, kind):
         np.testing.assert_allclose(pose_matrix(theirs), image.cam_from_world.matrix3x4(), atol=1e-12)
     if kind == "binary":
         cams, imgs, points = g3ar.read_colmap_binary_model(tmp_path / kind)
-        assert points == 0 and [c.fx for c in cams] == [c.fx for c in cameras]
+        assert points == [] and [c.fx for c in cams] == [c.fx for c in cameras]
         assert [i.name for i in imgs] == [i.name for i in images]
+
+
+@pytest.mark.parametrize("kind", ["text", "binary"])
+def test_pycolmap_reads_tracks_and_their_reprojection_errors(tmp_path, rng, kind):
+    """Points with tracks: pycolmap's reprojection errors are g3ar's, cameras SIMPLE_RADIAL / OPENCV."""
+    simple = g3ar.Camera.from_field_of_view(1600, 1200, 70.0)
+    simple.camera_id, simple.k1 = 0, -0.04
+    opencv = g3ar.Camera.from_field_of_view(1600, 1200, 66.0)
+    opencv.camera_id, opencv.k1, opencv.fy = 1, 0.01, opencv.fx * 1.002
+    cameras = [simple, opencv]
+    images = []
+    for i in range(4):
+        image = g3ar.ColmapImage()
+        image.image_id, image.camera_id, image.name = i, i % 2, f"IMG_{i:04d}.jpg"
+        # Looking down from 50 m, 5 m apart.
+        image.cam_from_world = g3ar.Rigid3d.from_quat_wxyz([0.0, 1.0, 0.0, 0.0], [-5.0 * i, 0.0, 50.0])
+        images.append(image)
+    points, errors = [], {}
+    for p in range(30):
+        xyz = np.array([rng.uniform(-10, 25), rng.uniform(-10, 10), rng.uniform(-3, 3)])
+        point = g3ar.ColmapPoint3D()
+        point.point3D_id, point.xyz, point.color = p, xyz, [p, 100, 200]
+        track, residuals = [], []
+        for image in images:
+            camera = cameras[image.camera_id]
+            pixel = np.asarray(camera.img_from_cam(image.cam_from_world.matrix3x4() @ np.append(xyz, 1.0)))
+            observed = pixel + rng.normal(scale=0.7, size=2)
+            residuals.append(np.linalg.norm(observed - pixel))
+            track.append((image.image_id, len(image.points2D)))
+            image.points2D = image.points2D + [observed]
+            image.point3D_ids = image.point3D_ids + [p]
+        point.track, point.error = track, float(np.mean(residuals))
+        errors[p] = residuals
+        points.append(point)
+    write = g3ar.write_colmap_text_model if kind == "text" else g3ar.write_colmap_binary_model
+    write(tmp_path / kind, cameras, images, points)
+    theirs = pycolmap.Reconstruction(str(tmp_path / kind))
+    assert theirs.cameras[1].model_name == "SIMPLE_RADIAL" and theirs.cameras[2].model_name == "OPENCV"
+    assert len(theirs.points3D) == 30 and theirs.compute_num_observations() == 120
+    for point in points:
+        mine = theirs.points3D[point.point3D_id + 1]
+        np.testing.assert_allclose(mine.xyz, point.xyz)
+        assert [(e.image_id - 1, e.point2D_idx) for e in mine.track.elements] == point.track
+        assert list(mine.color) == list(point.color)
+    # COLMAP recomputes every point's error from the cameras, poses and 2-D points: it is g3ar's.
+    theirs.update_point_3d_errors()
+    mean = np.mean([e for residuals in errors.values() for e in residuals])
+    assert theirs.compute_mean_reprojection_error() == pytest.approx(mean, rel=1e-5)
+    if kind == "binary":
+        _, read_images, read_points = g3ar.read_colmap_binary_model(tmp_path / kind)
+        assert [p.track for p in read_points] == [p.track for p in points]
+        np.testing.assert_allclose(read_images[2].points2D, images[2].points2D, atol=1e-9)
 
 
 def test_point_cloud_and_nerfstudio_exports(tmp_path, rng):

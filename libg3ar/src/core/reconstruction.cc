@@ -9,7 +9,7 @@
 namespace g3ar {
 namespace {
 constexpr const char* kReconstructionMagic = "G3ARRECN";
-constexpr uint32_t kReconstructionVersion = 1;
+constexpr uint32_t kReconstructionVersion = 2;  // 2: sparse points
 
 template <typename T>
 void WriteMatrix(BinaryWriter* writer, const T& matrix) {
@@ -49,6 +49,20 @@ void Reconstruction::Check() const {
     G3AR_CHECK_ARG(point_component[k] < components.size(), "reconstruction: point {} is in component {} of {}", k,
                    point_component[k], components.size());
   }
+  for (size_t k = 0; k < sparse_points.size(); ++k) {
+    const SparsePoint& point = sparse_points[k];
+    G3AR_CHECK_ARG(point.position.allFinite(), "reconstruction: sparse point {} is not finite", k);
+    G3AR_CHECK_ARG(point.component < components.size(), "reconstruction: sparse point {} is in component {} of {}", k,
+                   point.component, components.size());
+    G3AR_CHECK_ARG(point.track.size() >= 2, "reconstruction: sparse point {} has a track of {} images", k,
+                   point.track.size());
+    for (const PointObservation& observation : point.track) {
+      const RegisteredImage* image = FindImage(observation.image_id);
+      G3AR_CHECK_ARG(image != nullptr && image->component == point.component,
+                     "reconstruction: sparse point {} is observed in image {}, which is not registered in its "
+                     "component {}", k, observation.image_id, point.component);
+    }
+  }
 }
 
 void Reconstruction::Save(const std::filesystem::path& path) const {
@@ -80,6 +94,20 @@ void Reconstruction::Save(const std::filesystem::path& path) const {
   WriteMatrix(&writer, point_confidence);
   writer.WriteVector(point_image);
   writer.WriteVector(point_component);
+  writer.Write<uint64_t>(sparse_points.size());
+  for (const SparsePoint& point : sparse_points) {
+    for (int i = 0; i < 3; ++i) writer.Write<double>(point.position[i]);
+    for (uint8_t c : point.color) writer.Write<uint8_t>(c);
+    writer.Write<double>(point.error_px);
+    writer.Write<uint32_t>(point.component);
+    writer.Write<uint64_t>(point.track.size());
+    for (const PointObservation& observation : point.track) {
+      writer.Write<uint32_t>(observation.image_id);
+      writer.Write<uint32_t>(observation.keypoint);
+      writer.Write<float>(observation.pixel.x());
+      writer.Write<float>(observation.pixel.y());
+    }
+  }
   WriteBinaryFile(path, kReconstructionMagic, kReconstructionVersion, writer.buffer());
 }
 
@@ -131,6 +159,23 @@ Reconstruction Reconstruction::Load(const std::filesystem::path& path) {
                                                                       static_cast<Eigen::Index>(confidence.size()));
   reconstruction.point_image = reader.ReadVector<image_t>("point_image");
   reconstruction.point_component = reader.ReadVector<uint32_t>("point_component");
+  if (version >= 2) {
+    const uint64_t num_sparse = reader.ReadCount("sparse points", 3 * 8 + 3 + 8 + 4 + 8);
+    reconstruction.sparse_points.resize(num_sparse);
+    for (SparsePoint& point : reconstruction.sparse_points) {
+      for (int i = 0; i < 3; ++i) point.position[i] = reader.Read<double>("sparse point position");
+      for (uint8_t& c : point.color) c = reader.Read<uint8_t>("sparse point colour");
+      point.error_px = reader.Read<double>("sparse point error");
+      point.component = reader.Read<uint32_t>("sparse point component");
+      point.track.resize(reader.ReadCount("track", 4 + 4 + 4 + 4));
+      for (PointObservation& observation : point.track) {
+        observation.image_id = reader.Read<uint32_t>("track image");
+        observation.keypoint = reader.Read<uint32_t>("track keypoint");
+        const float x = reader.Read<float>("track pixel");
+        observation.pixel = Eigen::Vector2f(x, reader.Read<float>("track pixel"));
+      }
+    }
+  }
   reader.ExpectEnd();
   reconstruction.Check();
   return reconstruction;

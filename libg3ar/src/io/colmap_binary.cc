@@ -82,27 +82,20 @@ void CheckLittleEndian() {
 }  // namespace
 
 void WriteColmapBinaryModel(const std::filesystem::path& folder, const std::vector<Camera>& cameras,
-                            const std::vector<ColmapImage>& images) {
+                            const std::vector<ColmapImage>& images, const std::vector<ColmapPoint3D>& points) {
   CheckLittleEndian();
+  CheckColmapTracks(images, points);
   std::filesystem::create_directories(folder);
   {
     Writer out(folder / "cameras.bin");
     out.Put<uint64_t>(cameras.size());
     for (const Camera& camera : cameras) {
       camera.Check();
-      const Camera c = camera.WithConvention(PixelConvention::kHalfCenters);
-      out.Put<uint32_t>(c.camera_id + 1);
-      if (c.HasDistortion()) {
-        out.Put<int32_t>(4);  // OPENCV
-        out.Put<uint64_t>(c.width);
-        out.Put<uint64_t>(c.height);
-        for (double p : {c.fx, c.fy, c.cx, c.cy, c.k1, c.k2, 0.0, 0.0}) out.Put<double>(p);
-      } else {
-        out.Put<int32_t>(1);  // PINHOLE
-        out.Put<uint64_t>(c.width);
-        out.Put<uint64_t>(c.height);
-        for (double p : {c.fx, c.fy, c.cx, c.cy}) out.Put<double>(p);
-      }
+      out.Put<uint32_t>(camera.camera_id + 1);
+      out.Put<int32_t>(ColmapCameraModel(camera));
+      out.Put<uint64_t>(camera.width);
+      out.Put<uint64_t>(camera.height);
+      for (double p : ColmapCameraParams(camera)) out.Put<double>(p);
     }
   }
   {
@@ -116,11 +109,28 @@ void WriteColmapBinaryModel(const std::filesystem::path& folder, const std::vect
       for (int k = 0; k < 3; ++k) out.Put<double>(image.cam_from_world.translation[k]);
       out.Put<uint32_t>(image.camera_id + 1);
       out.PutString(image.name);
-      out.Put<uint64_t>(0);  // no 2-D points
+      out.Put<uint64_t>(image.points2D.size());
+      for (size_t k = 0; k < image.points2D.size(); ++k) {
+        out.Put<double>(image.points2D[k].x() + 0.5);
+        out.Put<double>(image.points2D[k].y() + 0.5);
+        const int64_t id = image.point3D_ids[k];
+        out.Put<uint64_t>(id < 0 ? std::numeric_limits<uint64_t>::max() : static_cast<uint64_t>(id) + 1);
+      }
     }
   }
   Writer out(folder / "points3D.bin");
-  out.Put<uint64_t>(0);
+  out.Put<uint64_t>(points.size());
+  for (const ColmapPoint3D& point : points) {
+    out.Put<uint64_t>(point.point3D_id + 1);
+    for (int k = 0; k < 3; ++k) out.Put<double>(point.xyz[k]);
+    for (uint8_t c : point.color) out.Put<uint8_t>(c);
+    out.Put<double>(point.error);
+    out.Put<uint64_t>(point.track.size());
+    for (const auto& [image_id, index] : point.track) {
+      out.Put<uint32_t>(image_id + 1);
+      out.Put<uint32_t>(index);
+    }
+  }
 }
 
 ColmapModel ReadColmapBinaryModel(const std::filesystem::path& folder) {
@@ -153,12 +163,32 @@ ColmapModel ReadColmapBinaryModel(const std::filesystem::path& folder) {
       image.camera_id = in.Get<uint32_t>("camera_id") - 1;
       image.name = in.GetString("name");
       const uint64_t points = in.Count("points2D", 24);
-      in.Skip(points * 24, "points2D");
-      model.images.push_back(image);
+      for (uint64_t p = 0; p < points; ++p) {
+        const double x = in.Get<double>("point2D x");
+        const double y = in.Get<double>("point2D y");
+        const uint64_t id = in.Get<uint64_t>("point3D_id");
+        image.points2D.emplace_back(x - 0.5, y - 0.5);
+        image.point3D_ids.push_back(id == std::numeric_limits<uint64_t>::max() ? -1 : static_cast<int64_t>(id) - 1);
+      }
+      model.images.push_back(std::move(image));
     }
   }
   Reader in(folder / "points3D.bin");
-  model.num_points = in.Get<uint64_t>("points");
+  const uint64_t count = in.Count("points", 8 + 24 + 3 + 8 + 8);
+  for (uint64_t k = 0; k < count; ++k) {
+    ColmapPoint3D point;
+    point.point3D_id = in.Get<uint64_t>("point3D_id") - 1;
+    for (int c = 0; c < 3; ++c) point.xyz[c] = in.Get<double>("xyz");
+    for (uint8_t& c : point.color) c = in.Get<uint8_t>("rgb");
+    point.error = in.Get<double>("error");
+    const uint64_t length = in.Count("track", 8);
+    for (uint64_t e = 0; e < length; ++e) {
+      const uint32_t image_id = in.Get<uint32_t>("track image_id");
+      point.track.emplace_back(image_id - 1, in.Get<uint32_t>("track point2D_idx"));
+    }
+    model.points.push_back(std::move(point));
+  }
+  model.num_points = model.points.size();
   return model;
 }
 

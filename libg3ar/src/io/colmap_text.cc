@@ -1,18 +1,69 @@
 #include "g3ar/io/colmap_text.h"
 
+#include <algorithm>
+#include <cmath>
 #include <cstdlib>
 #include <fstream>
 #include <sstream>
+#include <unordered_map>
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <fmt/os.h>
 
 #include "g3ar/core/error.h"
 
 namespace g3ar {
+namespace {
+
+const char* ColmapModelName(int model) {
+  static const char* const kNames[] = {"SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV"};
+  return kNames[model];
+}
+
+}  // namespace
+
+int ColmapCameraModel(const Camera& camera) {
+  if (!camera.HasDistortion()) return 1;                          // PINHOLE
+  if (std::abs(camera.fy - camera.fx) > 1e-9 * camera.fx) return 4;  // OPENCV
+  return camera.k2 == 0.0 ? 2 : 3;                                // SIMPLE_RADIAL, RADIAL
+}
+
+std::vector<double> ColmapCameraParams(const Camera& camera) {
+  const Camera c = camera.WithConvention(PixelConvention::kHalfCenters);
+  switch (ColmapCameraModel(c)) {
+    case 1:
+      return {c.fx, c.fy, c.cx, c.cy};
+    case 2:
+      return {c.fx, c.cx, c.cy, c.k1};
+    case 3:
+      return {c.fx, c.cx, c.cy, c.k1, c.k2};
+    default:
+      return {c.fx, c.fy, c.cx, c.cy, c.k1, c.k2, 0.0, 0.0};
+  }
+}
+
+void CheckColmapTracks(const std::vector<ColmapImage>& images, const std::vector<ColmapPoint3D>& points) {
+  std::unordered_map<image_t, const ColmapImage*> by_id;
+  for (const ColmapImage& image : images) {
+    G3AR_CHECK_ARG(image.points2D.size() == image.point3D_ids.size(), "COLMAP image {}: {} 2-D points, {} point ids",
+                   image.image_id, image.points2D.size(), image.point3D_ids.size());
+    by_id.emplace(image.image_id, &image);
+  }
+  for (const ColmapPoint3D& point : points) {
+    for (const auto& [image_id, index] : point.track) {
+      const auto it = by_id.find(image_id);
+      G3AR_CHECK_ARG(it != by_id.end() && index < it->second->points2D.size() &&
+                         it->second->point3D_ids[index] == static_cast<int64_t>(point.point3D_id),
+                     "COLMAP point {}: its track names 2-D point {} of image {}, which does not name it back",
+                     point.point3D_id, index, image_id);
+    }
+  }
+}
 
 void WriteColmapTextModel(const std::filesystem::path& folder, const std::vector<Camera>& cameras,
-                          const std::vector<ColmapImage>& images) {
+                          const std::vector<ColmapImage>& images, const std::vector<ColmapPoint3D>& points) {
+  CheckColmapTracks(images, points);
   std::filesystem::create_directories(folder);
   {
     std::ofstream out(folder / "cameras.txt");
@@ -21,38 +72,50 @@ void WriteColmapTextModel(const std::filesystem::path& folder, const std::vector
         << "# Number of cameras: " << cameras.size() << "\n";
     for (const Camera& camera : cameras) {
       camera.Check();
-      const Camera c = camera.WithConvention(PixelConvention::kHalfCenters);
-      if (c.HasDistortion()) {
-        out << fmt::format("{} OPENCV {} {} {:.17g} {:.17g} {:.17g} {:.17g} {:.17g} {:.17g} 0 0\n",
-                           c.camera_id + 1, c.width, c.height, c.fx, c.fy, c.cx, c.cy, c.k1, c.k2);
-      } else {
-        out << fmt::format("{} PINHOLE {} {} {:.17g} {:.17g} {:.17g} {:.17g}\n", c.camera_id + 1,
-                           c.width, c.height, c.fx, c.fy, c.cx, c.cy);
-      }
+      out << fmt::format("{} {} {} {} {:.17g}\n", camera.camera_id + 1, ColmapModelName(ColmapCameraModel(camera)),
+                         camera.width, camera.height, fmt::join(ColmapCameraParams(camera), " "));
     }
     if (!out) G3AR_THROW_RUNTIME("writing {} failed", (folder / "cameras.txt").string());
   }
+  size_t observations = 0;
+  for (const ColmapPoint3D& point : points) observations += point.track.size();
   {
     std::ofstream out(folder / "images.txt");
     out << "# Image list with two lines of data per image:\n"
            "#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME\n"
            "#   POINTS2D[] as (X, Y, POINT3D_ID)\n"
-        << "# Number of images: " << images.size() << "\n";
+        << fmt::format("# Number of images: {}, mean observations per image: {}\n", images.size(),
+                       images.empty() ? 0.0 : static_cast<double>(observations) / images.size());
     for (const ColmapImage& image : images) {
       G3AR_CHECK_ARG(image.name.find_first_of(" \n") == std::string::npos,
                      "COLMAP image names cannot hold spaces or newlines: '{}'", image.name);
       const Eigen::Vector4d q = QuaternionToWxyz(image.cam_from_world.rotation);
       const Eigen::Vector3d& t = image.cam_from_world.translation;
-      out << fmt::format("{} {:.17g} {:.17g} {:.17g} {:.17g} {:.17g} {:.17g} {:.17g} {} {}\n\n",
+      out << fmt::format("{} {:.17g} {:.17g} {:.17g} {:.17g} {:.17g} {:.17g} {:.17g} {} {}\n",
                          image.image_id + 1, q[0], q[1], q[2], q[3], t[0], t[1], t[2],
                          image.camera_id + 1, image.name);
+      std::string line;
+      for (size_t k = 0; k < image.points2D.size(); ++k) {
+        const Eigen::Vector2d& xy = image.points2D[k];
+        const int64_t id = image.point3D_ids[k];
+        line += fmt::format("{}{:.9g} {:.9g} {}", k == 0 ? "" : " ", xy.x() + 0.5, xy.y() + 0.5, id < 0 ? -1 : id + 1);
+      }
+      out << line << "\n";
     }
     if (!out) G3AR_THROW_RUNTIME("writing {} failed", (folder / "images.txt").string());
   }
   std::ofstream out(folder / "points3D.txt");
   out << "# 3D point list with one line of data per point:\n"
          "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n"
-         "# Number of points: 0, mean track length: 0\n";
+      << fmt::format("# Number of points: {}, mean track length: {}\n", points.size(),
+                     points.empty() ? 0.0 : static_cast<double>(observations) / points.size());
+  for (const ColmapPoint3D& point : points) {
+    std::string line = fmt::format("{} {:.17g} {:.17g} {:.17g} {} {} {} {:.9g}", point.point3D_id + 1, point.xyz.x(),
+                                   point.xyz.y(), point.xyz.z(), point.color[0], point.color[1], point.color[2],
+                                   point.error);
+    for (const auto& [image_id, index] : point.track) line += fmt::format(" {} {}", image_id + 1, index);
+    out << line << "\n";
+  }
   if (!out) G3AR_THROW_RUNTIME("writing {} failed", (folder / "points3D.txt").string());
 }
 
@@ -129,9 +192,8 @@ bool IsPointsLine(const std::string& line) {
 }
 
 int ColmapModelId(const std::string& name, const std::string& where) {
-  static const char* const kNames[] = {"SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV"};
   for (int k = 0; k < 5; ++k) {
-    if (name == kNames[k]) return k;
+    if (name == ColmapModelName(k)) return k;
   }
   G3AR_THROW_ARG("{}: camera model {} is not one g3ar reads (SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, "
                  "OPENCV)", where, name);
@@ -178,11 +240,39 @@ ColmapModel ReadColmapTextModel(const std::filesystem::path& folder) {
     image.camera_id = camera_id - 1;
     image.name = name;
     image.cam_from_world = Rigid3d(QuaternionFromWxyz(q.normalized()), t);
-    model.images.push_back(image);
-    if (k + 1 < lines.size() && IsPointsLine(lines[k + 1].second)) ++k;
+    if (k + 1 < lines.size() && IsPointsLine(lines[k + 1].second)) {
+      ++k;
+      std::istringstream points(lines[k].second);
+      double x = 0, y = 0;
+      int64_t point3D_id = 0;
+      while (points >> x >> y >> point3D_id) {
+        image.points2D.emplace_back(x - 0.5, y - 0.5);
+        image.point3D_ids.push_back(point3D_id < 0 ? -1 : point3D_id - 1);
+      }
+      G3AR_CHECK_ARG(points.eof(), "{}:{}: expected POINTS2D[] as (X, Y, POINT3D_ID)", images_path.string(),
+                     lines[k].first);
+    }
+    model.images.push_back(std::move(image));
   }
   const std::filesystem::path points_path = folder / "points3D.txt";
-  if (std::filesystem::exists(points_path)) model.num_points = DataLines(points_path, false).size();
+  if (std::filesystem::exists(points_path)) {
+    for (const auto& [number, line] : DataLines(points_path, false)) {
+      std::istringstream fields(line);
+      ColmapPoint3D point;
+      uint64_t id = 0;
+      int rgb[3] = {0, 0, 0};
+      fields >> id >> point.xyz.x() >> point.xyz.y() >> point.xyz.z() >> rgb[0] >> rgb[1] >> rgb[2] >> point.error;
+      G3AR_CHECK_ARG(!fields.fail() && id >= 1, "{}:{}: expected POINT3D_ID X Y Z R G B ERROR TRACK[]",
+                     points_path.string(), number);
+      point.point3D_id = id - 1;
+      for (int c = 0; c < 3; ++c) point.color[c] = static_cast<uint8_t>(std::clamp(rgb[c], 0, 255));
+      uint32_t image_id = 0, index = 0;
+      while (fields >> image_id >> index) point.track.emplace_back(image_id - 1, index);
+      G3AR_CHECK_ARG(fields.eof(), "{}:{}: expected TRACK[] as (IMAGE_ID, POINT2D_IDX)", points_path.string(), number);
+      model.points.push_back(std::move(point));
+    }
+  }
+  model.num_points = model.points.size();
   return model;
 }
 

@@ -100,10 +100,29 @@ void ExportColmapModel(const fs::path& folder, const Reconstruction& reconstruct
     colmap_images.push_back(colmap_image);
   }
   G3AR_CHECK_ARG(!colmap_images.empty(), "component {} has no registered images to export", component);
+  // The component's sparse points: each observation becomes a 2-D point of its image.
+  std::unordered_map<image_t, size_t> index_of;
+  for (size_t k = 0; k < colmap_images.size(); ++k) index_of.emplace(colmap_images[k].image_id, k);
+  std::vector<ColmapPoint3D> points;
+  for (const SparsePoint& sparse : reconstruction.sparse_points) {
+    if (sparse.component != component) continue;
+    ColmapPoint3D point;
+    point.point3D_id = points.size();
+    point.xyz = sparse.position;
+    point.color = sparse.color;
+    point.error = sparse.error_px;
+    for (const PointObservation& observation : sparse.track) {
+      ColmapImage& image = colmap_images[index_of.at(observation.image_id)];
+      point.track.emplace_back(observation.image_id, static_cast<uint32_t>(image.points2D.size()));
+      image.points2D.push_back(observation.pixel.cast<double>());
+      image.point3D_ids.push_back(static_cast<int64_t>(point.point3D_id));
+    }
+    points.push_back(std::move(point));
+  }
   if (format == ColmapFormat::kText) {
-    WriteColmapTextModel(folder, cameras, colmap_images);
+    WriteColmapTextModel(folder, cameras, colmap_images, points);
   } else {
-    WriteColmapBinaryModel(folder, cameras, colmap_images);
+    WriteColmapBinaryModel(folder, cameras, colmap_images, points);
   }
 }
 
@@ -141,6 +160,18 @@ void WriteNerfstudioTransforms(const fs::path& json_path, const Reconstruction& 
   }
   G3AR_CHECK_ARG(!frames.empty(), "component {} has no registered images to export", component);
   json["frames"] = frames;
+  // The sparse points beside it, for splatfacto's initialisation (nerfstudio's ply_file_path).
+  PointCloud sparse;
+  for (const SparsePoint& point : reconstruction.sparse_points) {
+    if (point.component != component) continue;
+    sparse.points.push_back(point.position.cast<float>());
+    sparse.colors.emplace_back(point.color[0], point.color[1], point.color[2]);
+  }
+  if (!sparse.points.empty()) {
+    const fs::path ply = json_path.parent_path() / (json_path.stem().string() + "_sparse.ply");
+    WritePly(ply, sparse);
+    json["ply_file_path"] = ply.filename().string();
+  }
   std::ofstream out(json_path);
   out << json.dump(2) << "\n";
   if (!out) G3AR_THROW_RUNTIME("writing {} failed", json_path.string());

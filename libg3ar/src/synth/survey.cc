@@ -268,7 +268,12 @@ size_t SyntheticSurvey::WriteDataset(const fs::path& root, const DatasetWriteOpt
   // Ground truth: COLMAP text model (ids follow the manifest's image ids), points, description.
   std::vector<ColmapImage> colmap_images;
   for (const ImageInfo& info : collection.images()) {
-    colmap_images.push_back({info.image_id, 0, info.name, images_[*FindImage(info.name)].cam_from_world});
+    ColmapImage image;
+    image.image_id = info.image_id;
+    image.camera_id = 0;
+    image.name = info.name;
+    image.cam_from_world = images_[*FindImage(info.name)].cam_from_world;
+    colmap_images.push_back(std::move(image));
   }
   WriteColmapTextModel(gt, {camera_}, colmap_images);
   {

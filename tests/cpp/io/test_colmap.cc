@@ -15,6 +15,7 @@ namespace {
 struct TestModel {
   std::vector<Camera> cameras;
   std::vector<ColmapImage> images;
+  std::vector<ColmapPoint3D> points;
 };
 
 TestModel MakeTestModel() {
@@ -26,20 +27,43 @@ TestModel MakeTestModel() {
   model.cameras[1].k1 = -0.025;
   model.cameras[1].k2 = 0.003;
   model.cameras[1].fy = model.cameras[1].fx * 1.001;
+  model.cameras.push_back(Camera::FromFieldOfView(4000, 3000, 73.0));  // SIMPLE_RADIAL: one f, k1
+  model.cameras[2].camera_id = 2;
+  model.cameras[2].k1 = -0.0123;
   for (image_t i = 0; i < 5; ++i) {
     ColmapImage image;
     image.image_id = 10 + i;
-    image.camera_id = i == 4 ? 1 : 0;
+    image.camera_id = i == 4 ? 1 : (i == 3 ? 2 : 0);
     image.name = "flight/IMG_" + std::to_string(i) + ".jpg";
     image.cam_from_world = Rigid3d(testing::RandomRotation(rng), Eigen::Vector3d::Random() * 50.0);
     model.images.push_back(image);
+  }
+  // Three points; images 10 .. 13 see some of them, 14 none; one 2-D point of image 10 observes
+  // nothing.
+  std::uniform_real_distribution<double> pixel(0, 1000);
+  const std::vector<std::vector<image_t>> tracks = {{10, 11, 12}, {11, 13}, {10, 12, 13}};
+  model.images[0].points2D.emplace_back(pixel(rng), pixel(rng));
+  model.images[0].point3D_ids.push_back(-1);
+  for (size_t p = 0; p < tracks.size(); ++p) {
+    ColmapPoint3D point;
+    point.point3D_id = p;
+    point.xyz = Eigen::Vector3d::Random() * 30.0;
+    point.color = {static_cast<uint8_t>(40 * p), 200, static_cast<uint8_t>(7 + p)};
+    point.error = 0.25 + 0.5 * static_cast<double>(p);
+    for (image_t id : tracks[p]) {
+      ColmapImage& image = model.images[id - 10];
+      point.track.emplace_back(id, static_cast<uint32_t>(image.points2D.size()));
+      image.points2D.emplace_back(pixel(rng), pixel(rng));
+      image.point3D_ids.push_back(static_cast<int64_t>(p));
+    }
+    model.points.push_back(point);
   }
   return model;
 }
 
 void RequireSameModel(const TestModel& written, const ColmapModel& model) {
   REQUIRE(model.cameras.size() == written.cameras.size());
-  REQUIRE(model.num_points == 0);
+  REQUIRE(model.num_points == written.points.size());
   for (size_t c = 0; c < written.cameras.size(); ++c) {
     const Camera &a = written.cameras[c], &b = model.cameras[c];
     REQUIRE(b.camera_id == a.camera_id);
@@ -61,6 +85,18 @@ void RequireSameModel(const TestModel& written, const ColmapModel& model) {
     REQUIRE(b.name == a.name);
     REQUIRE(testing::RotationErrorDeg(b.cam_from_world.rotation, a.cam_from_world.rotation) < 1e-9);
     REQUIRE((b.cam_from_world.translation - a.cam_from_world.translation).norm() < 1e-12);
+    REQUIRE(b.point3D_ids == a.point3D_ids);
+    REQUIRE(b.points2D.size() == a.points2D.size());
+    for (size_t p = 0; p < a.points2D.size(); ++p) REQUIRE((b.points2D[p] - a.points2D[p]).norm() < 1e-4);
+  }
+  REQUIRE(model.points.size() == written.points.size());
+  for (size_t p = 0; p < written.points.size(); ++p) {
+    const ColmapPoint3D &a = written.points[p], &b = model.points[p];
+    REQUIRE(b.point3D_id == a.point3D_id);
+    REQUIRE((b.xyz - a.xyz).norm() < 1e-12);
+    REQUIRE(b.color == a.color);
+    REQUIRE(b.error == Approx(a.error).epsilon(1e-8));
+    REQUIRE(b.track == a.track);
   }
 }
 
@@ -69,9 +105,29 @@ void RequireSameModel(const TestModel& written, const ColmapModel& model) {
 TEST_CASE("a COLMAP text model round-trips every camera and pose; bad lines are named") {
   const TestModel written = MakeTestModel();
   const fs::path folder = testing::FreshTempDir("colmap_text");
-  WriteColmapTextModel(folder, written.cameras, written.images);
+  WriteColmapTextModel(folder, written.cameras, written.images, written.points);
   RequireSameModel(written, ReadColmapTextModel(folder));
-  // Images listed without their POINTS2D lines (as some tools write them) read the same.
+  // The camera models: PINHOLE without distortion, OPENCV for fx != fy, SIMPLE_RADIAL for one f
+  // and k1.
+  {
+    std::ifstream in(folder / "cameras.txt");
+    const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    CHECK_THAT(text, Catch::Contains("1 PINHOLE 1800 1350") && Catch::Contains("2 OPENCV 1620 1215") &&
+                         Catch::Contains("3 SIMPLE_RADIAL 4000 3000"));
+  }
+  // A track whose 2-D point does not name its point back is refused.
+  {
+    TestModel broken = written;
+    broken.images[1].point3D_ids[0] = 2;
+    CHECK_THROWS_WITH(WriteColmapTextModel(testing::FreshTempDir("colmap_broken"), broken.cameras, broken.images,
+                                           broken.points),
+                      Catch::Contains("does not name it back"));
+  }
+  // Images listed without their empty POINTS2D lines (as some tools write them) read the same;
+  // without points3D.txt the model has no points.
+  TestModel without_points = written;
+  without_points.points.clear();
+  fs::remove(folder / "points3D.txt");
   {
     std::ifstream in(folder / "images.txt");
     std::string line, compact;
@@ -81,7 +137,7 @@ TEST_CASE("a COLMAP text model round-trips every camera and pose; bad lines are 
     in.close();
     std::ofstream(folder / "images.txt") << compact;
   }
-  RequireSameModel(written, ReadColmapTextModel(folder));
+  RequireSameModel(without_points, ReadColmapTextModel(folder));
   std::ofstream(folder / "cameras.txt") << "# header\n1 PINHOLE 640 480 500 500 320\n";
   REQUIRE_THROWS_WITH(ReadColmapTextModel(folder), Catch::Contains("cameras.txt:2"));
   std::ofstream(folder / "cameras.txt") << "1 FISHEYE 640 480 500 320 240 0.1\n";
@@ -94,7 +150,7 @@ TEST_CASE("a COLMAP text model round-trips every camera and pose; bad lines are 
 TEST_CASE("a COLMAP binary model round-trips every camera and pose") {
   const TestModel written = MakeTestModel();
   const fs::path folder = testing::FreshTempDir("colmap_binary");
-  WriteColmapBinaryModel(folder, written.cameras, written.images);
+  WriteColmapBinaryModel(folder, written.cameras, written.images, written.points);
   RequireSameModel(written, ReadColmapBinaryModel(folder));
   // Truncated images.bin: an error naming the file.
   fs::resize_file(folder / "images.bin", fs::file_size(folder / "images.bin") - 9);

@@ -131,6 +131,16 @@ TEST_CASE("a reconstruction file round-trips every field and rejects damage") {
   model.point_confidence = Eigen::VectorXf::Random(4);
   model.point_image = {2, 2, 5, 9};
   model.point_component = {0, 0, 0, 1};
+  for (uint32_t p = 0; p < 2; ++p) {
+    SparsePoint point;
+    point.position = Eigen::Vector3d::Random();
+    point.color = {static_cast<uint8_t>(p), 9, 250};
+    point.error_px = 0.5 + p;
+    point.component = 0;
+    point.track = p == 0 ? std::vector<PointObservation>{{2, 7, {1.5f, 2.5f}}, {5, 0, {3.25f, 4.0f}}}
+                         : std::vector<PointObservation>{{5, 3, {10.f, 20.f}}, {2, 4, {11.f, 21.f}}};
+    model.sparse_points.push_back(point);
+  }
   const fs::path path = testing::FreshTempDir("reconstruction_file") / "model.g3r";
   model.Save(path);
   const Reconstruction back = Reconstruction::Load(path);
@@ -159,10 +169,30 @@ TEST_CASE("a reconstruction file round-trips every field and rejects damage") {
   REQUIRE(back.point_confidence == model.point_confidence);
   REQUIRE(back.point_image == model.point_image);
   REQUIRE(back.point_component == model.point_component);
+  REQUIRE(back.sparse_points.size() == model.sparse_points.size());
+  for (size_t p = 0; p < model.sparse_points.size(); ++p) {
+    const SparsePoint &a = model.sparse_points[p], &b = back.sparse_points[p];
+    REQUIRE(b.position == a.position);
+    REQUIRE(b.color == a.color);
+    REQUIRE(b.error_px == a.error_px);
+    REQUIRE(b.component == a.component);
+    REQUIRE(b.track.size() == a.track.size());
+    for (size_t e = 0; e < a.track.size(); ++e) {
+      REQUIRE(b.track[e].image_id == a.track[e].image_id);
+      REQUIRE(b.track[e].keypoint == a.track[e].keypoint);
+      REQUIRE(b.track[e].pixel == a.track[e].pixel);
+    }
+  }
   // A model whose arrays disagree is refused before it is written; a damaged file is named.
   Reconstruction broken = model;
   broken.point_image.pop_back();
   REQUIRE_THROWS_WITH(broken.Save(path), Catch::Contains("4 points but"));
+  // A track through an image of another component (or none) is refused.
+  broken = model;
+  broken.sparse_points[0].track[1].image_id = 9;
+  REQUIRE_THROWS_WITH(broken.Save(path), Catch::Contains("not registered in its component 0"));
+  broken.sparse_points[0].track.pop_back();
+  REQUIRE_THROWS_WITH(broken.Save(path), Catch::Contains("a track of 1 images"));
   fs::resize_file(path, fs::file_size(path) - 5);
   REQUIRE_THROWS_WITH(Reconstruction::Load(path), Catch::Contains("model.g3r"));
 }

@@ -3,6 +3,8 @@
 // related); poses and points are only comparable within one component.
 #pragma once
 
+#include <array>
+#include <cstdint>
 #include <filesystem>
 #include <optional>
 #include <vector>
@@ -31,6 +33,22 @@ struct ReconstructionComponent {
   size_t num_images = 0;
 };
 
+// One observation of a sparse point: a keypoint of a registered image.
+struct PointObservation {
+  image_t image_id = kInvalidImageId;
+  uint32_t keypoint = 0;  // index into the image's features (features/feature_store.h)
+  Eigen::Vector2f pixel = Eigen::Vector2f::Zero();  // first pixel centre at (0, 0)
+};
+
+// A point of the global refinement (refine/): a track of verified matches, triangulated.
+struct SparsePoint {
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();  // world frame of its component
+  std::array<uint8_t, 3> color{};                       // RGB, zeros where unknown
+  double error_px = 0;                                  // mean reprojection error of the track
+  uint32_t component = 0;
+  std::vector<PointObservation> track;  // two or more images of the component, one keypoint each
+};
+
 struct Reconstruction {
   std::vector<RegisteredImage> images;  // sorted by image id
   std::vector<ReconstructionComponent> components;
@@ -42,11 +60,16 @@ struct Reconstruction {
   std::vector<image_t> point_image;                                     // image it came from
   std::vector<uint32_t> point_component;
 
+  // Sparse points with their tracks (empty unless the global refinement ran): what a COLMAP
+  // model's points3D holds.
+  std::vector<SparsePoint> sparse_points;
+
   size_t NumImages() const { return images.size(); }
   size_t NumPoints() const { return static_cast<size_t>(points.rows()); }
   const RegisteredImage* FindImage(image_t image_id) const;
   // Consistent sizes (one colour, confidence, image and component per point), images sorted by
-  // id, finite poses, components that exist; throws std::invalid_argument naming the problem.
+  // id, finite poses, components that exist, sparse points whose tracks name registered images
+  // of their component; throws std::invalid_argument naming the problem.
   void Check() const;
   // Binary round trip of every field (docs/formats.md, "reconstruction.g3r").
   void Save(const std::filesystem::path& path) const;

@@ -29,7 +29,8 @@ PointCloud ExportPointCloud(const Reconstruction& reconstruction, const PointClo
 enum class ColmapFormat { kText, kBinary };
 
 // One component as a COLMAP model in `folder`: identical intrinsics share a camera (ids in order
-// of first use), image ids and names from the collection, poses as registered. Throws
+// of first use), image ids and names from the collection, poses as registered, the sparse points
+// (points3D) with their tracks and each image's observations as its 2-D points. Throws
 // std::invalid_argument for a component with no images.
 void ExportColmapModel(const std::filesystem::path& folder, const Reconstruction& reconstruction,
                        const ImageCollection& images, ColmapFormat format, uint32_t component = 0);
@@ -37,7 +38,9 @@ void ExportColmapModel(const std::filesystem::path& folder, const Reconstruction
 // nerfstudio transforms.json for one component: camera_model OPENCV, per frame file_path (images
 // folder relative to the json file's folder), transform_matrix (camera-to-world, OpenGL axes: the
 // y and z axes of OpenCV's camera flipped), fl_x fl_y cx cy (COLMAP's pixel-centre convention)
-// w h k1 k2 p1 p2. Throws std::invalid_argument for a component with no images.
+// w h k1 k2 p1 p2; with sparse points, ply_file_path names STEM_sparse.ply beside the json (written
+// too), which nerfstudio's splatfacto starts from. Throws std::invalid_argument for a component
+// with no images.
 void WriteNerfstudioTransforms(const std::filesystem::path& json_path, const Reconstruction& reconstruction,
                                const ImageCollection& images, uint32_t component = 0);
 
