@@ -10,6 +10,7 @@ void BindBackbone(py::module_& m);
 void BindClassicalBackbone(py::module_& m);
 void BindGraph(py::module_& m);
 void BindChunking(py::module_& m);
+void BindRefine(py::module_& m);
 void BindMerge(py::module_& m);
 void BindIo(py::module_& m);
 void BindEval(py::module_& m);
@@ -25,6 +26,7 @@ PYBIND11_MODULE(_core, m) {
   g3ar::bindings::BindChunking(m);
   g3ar::bindings::BindBackbone(m);  // backbones and the scheduler take chunks
   g3ar::bindings::BindClassicalBackbone(m);
+  g3ar::bindings::BindRefine(m);
   g3ar::bindings::BindMerge(m);
   g3ar::bindings::BindIo(m);
   g3ar::bindings::BindEval(m);

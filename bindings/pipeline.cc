@@ -93,6 +93,7 @@ void BindPipeline(py::module_& m) {
       .def_readwrite("max_points", &MergeStageOptions::max_points)
       .def_readwrite("georeference", &MergeStageOptions::georeference)
       .def_readwrite("georeference_options", &MergeStageOptions::georeference_options)
+      .def_readwrite("refine", &MergeStageOptions::refine)
       .def("check", &MergeStageOptions::Check);
   MakeDataclass(merge);
   py::class_<PipelineOptions> options(m, "PipelineOptions",
@@ -153,6 +154,7 @@ void BindPipeline(py::module_& m) {
       .def_readonly("unplaced_images", &MergeResult::unplaced_images)
       .def_readonly("rescue_chunks", &MergeResult::rescue_chunks)
       .def_readonly("georeference", &MergeResult::georeference)
+      .def_readonly("refinement", &MergeResult::refinement)
       .def_readonly("point_stride", &MergeResult::point_stride)
       .def_readonly("num_images", &MergeResult::num_images)
       .def("largest_component", &MergeResult::LargestComponent);

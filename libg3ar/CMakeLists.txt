@@ -11,8 +11,9 @@ include(CMakePackageConfigHelpers)
 # fails to link), and the test "layering: ..." reads every #include of libg3ar/ against the
 # declarations written to g3ar_stages.txt (tests/layering/check_stage_order.py).
 # torch is the TorchScript backbone, matcher and retriever (the one library that links libtorch,
-# built with G3AR_WITH_TORCH); exe is the g3ar command.
-set(G3AR_STAGES core estimators features retrieval graph chunking backbone torch merge io eval synth pipeline exe)
+# built with G3AR_WITH_TORCH); refine is the global refinement the merge ends with; exe is the g3ar
+# command.
+set(G3AR_STAGES core estimators features retrieval graph chunking backbone torch refine merge io eval synth pipeline exe)
 option(G3AR_LINK_CHECKS "Link each stage library on its own with --no-undefined" ${G3AR_BUILD_TESTS})
 
 set(G3AR_INCLUDE_DIR ${CMAKE_CURRENT_SOURCE_DIR}/include)

@@ -13,7 +13,7 @@ function(g3ar_add_test_suite stage)
                        PROPERTIES ENVIRONMENT "G3AR_TEST_TMP=${CMAKE_CURRENT_BINARY_DIR}/tmp")
 endfunction()
 
-foreach(stage core estimators features retrieval backbone graph chunking merge io eval synth pipeline)
+foreach(stage core estimators features retrieval backbone graph chunking refine merge io eval synth pipeline)
   g3ar_add_test_suite(${stage})
 endforeach()
 target_link_libraries(g3ar_test_synth PRIVATE opencv_features2d opencv_calib3d opencv_imgproc)

@@ -276,6 +276,7 @@ void AppendChunkPoints(const MergeChunks& merge_chunks, const ChunkGraph& chunk_
 void MergeStageOptions::Check() const {
   assembler.Check();
   georeference_options.Check();
+  refine.Check();
   G3AR_CHECK_ARG(max_points >= 1, "merge.max_points must be >= 1");
 }
 
@@ -345,6 +346,11 @@ MergeResult MergePredictions(const MergeInputs& inputs, const MergeStageOptions&
   }
   if (options.georeference) {
     merge.georeference = Georeference(&merge.reconstruction, inputs.images, options.georeference_options);
+  }
+  // In the georeferenced frame: the adjustment holds each component's gauge where it is.
+  if (options.refine.mode != RefineMode::kNone && inputs.matches != nullptr && inputs.keypoints) {
+    merge.refinement =
+        RefineReconstruction(&merge.reconstruction, inputs.images, *inputs.matches, inputs.keypoints, options.refine);
   }
   merge.missing_chunks = files.Missing(chunks);
   return merge;

@@ -104,7 +104,7 @@ struct Arguments {
   DatasetWriteOptions write;
   // run, the single stages, export, eval, report, info
   fs::path dataset, workspace;
-  std::string backbone, preset = "paper", from, options_file, gt;
+  std::string backbone, preset = "paper", from, options_file, gt, refine;
   int workers = 0;
   bool no_export = false;
   std::string chunk_list;
@@ -151,6 +151,9 @@ void AddRunCommand(CLI::App* app, Arguments* a) {
       ->check(CLI::PositiveNumber);
   run->add_option("--gt", a->gt, "ground truth to evaluate against (default: DATASET/gt when it exists)");
   run->add_flag("--no-export", a->no_export, "skip the default exports (exports/colmap, points.ply, transforms.json)");
+  run->add_option("--refine", a->refine, "global refinement after the merge: ba (tracks + bundle adjustment) | none "
+                                         "(default: the options', ba)")
+      ->check(CLI::IsMember({"ba", "none"}));
   AddCommonFlags(run, &a->common);
 }
 
@@ -216,6 +219,7 @@ PipelineOptions RunOptions(const Arguments& a) {
     options = PipelineOptions::Preset(a.preset);
   }
   if (!a.backbone.empty()) options.backbone.spec = a.backbone;
+  if (!a.refine.empty()) options.merge.refine.mode = RefineModeFromName(a.refine);
   ApplyFlags(a, &options);
   options.Check();
   return options;

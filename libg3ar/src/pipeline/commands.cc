@@ -84,6 +84,16 @@ void PrintSummary(const Pipeline& pipeline, const MergeResult* merge, double sec
                   "%.2f m median\n",
                   g.component, g.origin.x(), g.origin.y(), g.origin.z(), g.num_images, g.median_error_m);
     }
+    if (merge->refinement) {
+      const RefineSummary& r = *merge->refinement;
+      size_t filtered = 0;
+      for (const RefineRound& round : r.rounds) filtered += round.filtered_observations;
+      std::printf("refined (%s): %zu sparse points, %zu observations, reprojection RMSE %.3f -> %.3f px (mean %.3f px) "
+                  "in %zu rounds, %zu cameras, %zu observations filtered, %.1f s%s%s\n",
+                  r.applied ? "kept" : "rejected", r.points, r.observations, r.initial_rmse_px, r.final_rmse_px,
+                  r.mean_error_px, r.rounds.size(), r.cameras, filtered, r.seconds, r.message.empty() ? "" : "; ",
+                  r.message.c_str());
+    }
   }
 }
 

@@ -8,6 +8,15 @@
 #include "g3ar/core/error.h"
 
 namespace g3ar {
+
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(TrackStats, observations, tracks, inconsistent_tracks,
+                                                dropped_observations)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineRound, iterations, points, observations, initial_rmse_px,
+                                                final_rmse_px, filtered_observations, filtered_points, seconds)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineSummary, applied, message, tracks, cameras, tracks_in_model,
+                                                nonfinite_observations, triangulated, points, observations,
+                                                initial_rmse_px, final_rmse_px, mean_error_px, rounds, seconds)
+
 namespace {
 
 nlohmann::json Sim3Json(const Sim3d& sim3) {
@@ -124,7 +133,8 @@ void WriteMergeReport(const std::filesystem::path& path, const MergeResult& merg
                                {"rescue_chunks", merge.rescue_chunks},
                                {"rejected_predictions", rejected},
                                {"unplaced_images", merge.unplaced_images},
-                               {"georeference", georeference}};
+                               {"georeference", georeference},
+                               {"refinement", merge.refinement ? nlohmann::json(*merge.refinement) : nlohmann::json()}};
   WriteTextFile(path, json.dump(2) + "\n");
 }
 
@@ -172,6 +182,10 @@ void ReadMergeReport(const std::filesystem::path& path, MergeResult* merge) {
       result.median_error_m = g.at("median_error_m").get<double>();
       result.max_error_m = g.at("max_error_m").get<double>();
       merge->georeference.push_back(result);
+    }
+    merge->refinement.reset();
+    if (json.contains("refinement") && !json.at("refinement").is_null()) {
+      merge->refinement = json.at("refinement").get<RefineSummary>();
     }
   } catch (const nlohmann::json::exception& error) {
     G3AR_THROW_ARG("{} is not a merge report g3ar reads ({}); rerun `g3ar merge`", path.string(), error.what());

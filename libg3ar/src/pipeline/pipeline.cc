@@ -244,9 +244,17 @@ const MergeResult& Pipeline::Merge() {
                    workspace_.StageFolder(Stage::kInfer).string());
     MergeStageOptions merge_options = options_.merge;
     if (merge_options.assembler.num_threads == -1) merge_options.assembler.num_threads = options_.num_threads;
+    if (merge_options.refine.num_threads == -1) merge_options.refine.num_threads = options_.num_threads;
     const std::vector<Chunk> rescue = workspace_.ReadRescuePlan(infer_fingerprint).value_or(std::vector<Chunk>());
-    const MergeInputs inputs{images, graph.graph, plan.chunks, rescue, present,
-                             [this](chunk_t id) { return workspace_.PredictionPath(id); }};
+    FeatureStore& store = Features();
+    const MergeInputs inputs{images,
+                             graph.graph,
+                             plan.chunks,
+                             rescue,
+                             present,
+                             [this](chunk_t id) { return workspace_.PredictionPath(id); },
+                             &graph.inlier_matches,
+                             [&store, &images](image_t id) { return store.Get(images, id).keypoints; }};
     state_->merge = MergePredictions(inputs, merge_options);
     state_->merge->reconstruction.Save(workspace_.ReconstructionPath());
     WriteMergeReport(report, *state_->merge);

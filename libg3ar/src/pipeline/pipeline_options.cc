@@ -39,6 +39,7 @@ namespace g3ar {
 
 G3AR_ENUM_JSON(RetrievalMethod, RetrievalMethodName, RetrievalMethodFromName)
 G3AR_ENUM_JSON(AlignmentTopology, AlignmentTopologyName, AlignmentTopologyFromName)
+G3AR_ENUM_JSON(RefineMode, RefineModeName, RefineModeFromName)
 G3AR_ENUM_JSON(RobustKernel, RobustKernelName, RobustKernelFromName)
 G3AR_ENUM_JSON(ChunkingMethod, ChunkingMethodName, ChunkingMethodFromName)
 #undef G3AR_ENUM_JSON
@@ -88,8 +89,12 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ChunkAssemblerOptions, sim3, pix
                                                 max_relative_residual, merge_points, point_stride,
                                                 min_point_confidence, num_threads, pose_graph)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GeoreferenceOptions, huber_m, min_images, min_cross_spread_m)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(TriangulationOptions, max_reprojection_px, min_angle_deg, max_pairs)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineOptions, mode, rounds, max_iterations, function_tolerance,
+                                                loss_scale_px, max_reprojection_px, triangulation, share_intrinsics,
+                                                refine_focal, refine_principal_point, refine_distortion, num_threads)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(MergeStageOptions, topology, assembler, max_points, georeference,
-                                                georeference_options)
+                                                georeference_options, refine)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(PipelineOptions, preset, images, features, retrieval, graph, chunking,
                                                 backbone, merge, num_threads)
 
@@ -252,6 +257,7 @@ std::string StageOptionsJson(const PipelineOptions& options, Stage stage) {
     case Stage::kMerge: {
       MergeStageOptions merge = options.merge;
       merge.assembler.num_threads = -1;
+      merge.refine.num_threads = -1;
       json = merge;
       break;
     }

@@ -24,6 +24,7 @@
 #include "g3ar/merge/chunk_assembler.h"
 #include "g3ar/merge/chunk_graph.h"
 #include "g3ar/merge/georeference.h"
+#include "g3ar/refine/global_refinement.h"
 
 namespace g3ar {
 
@@ -38,6 +39,9 @@ struct MergeStageOptions {
   // Place each component in a local ENU frame in metres when its images carry GPS.
   bool georeference = true;
   GeoreferenceOptions georeference_options;  // the fit of the reconstruction to the GPS positions
+  // The global refinement the merge ends with (refine/global_refinement.h), when the inputs carry
+  // the graph's matches and keypoints: tracks, triangulation, global bundle adjustment.
+  RefineOptions refine;
   void Check() const;
 };
 
@@ -54,6 +58,7 @@ struct MergeResult {
   std::vector<image_t> unplaced_images;   // images no aligned chunk registered
   std::vector<chunk_t> rescue_chunks;     // rescue chunks that took part (ids after the plan's)
   std::vector<GeoreferenceResult> georeference;
+  std::optional<RefineSummary> refinement;  // when the refinement ran
   int point_stride = 0;                   // the stride the cloud was merged with
   size_t num_images = 0;                  // in the collection
   // The component with the most images (exports default to it).
@@ -70,6 +75,10 @@ struct MergeInputs {
   const std::vector<Chunk>& rescue;
   const std::vector<chunk_t>& present;  // chunks with a prediction file, ascending
   std::function<std::filesystem::path(chunk_t)> prediction_path;
+  // For the refinement (options.refine): the graph stage's inlier matches and the keypoints they
+  // index. Without them the merged model is not refined.
+  const PairInlierMatches* matches = nullptr;
+  KeypointSource keypoints;
 };
 
 // The whole merge. A prediction that cannot be read, breaks the contract or does not match its

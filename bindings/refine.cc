@@ -1,0 +1,79 @@
+#include "g3ar/refine/global_refinement.h"
+#include "helpers.h"
+
+namespace g3ar::bindings {
+
+void BindRefine(py::module_& m) {
+  py::enum_<RefineMode> mode(m, "RefineMode");
+  mode.value("none", RefineMode::kNone).value("ba", RefineMode::kBundleAdjustment);
+  AcceptStringNames(mode, &RefineModeFromName, &RefineModeName);
+
+  py::class_<TriangulationOptions> triangulation(m, "TriangulationOptions");
+  triangulation.def(py::init<>())
+      .def_readwrite("max_reprojection_px", &TriangulationOptions::max_reprojection_px)
+      .def_readwrite("min_angle_deg", &TriangulationOptions::min_angle_deg)
+      .def_readwrite("max_pairs", &TriangulationOptions::max_pairs)
+      .def("check", &TriangulationOptions::Check);
+  MakeDataclass(triangulation);
+
+  py::class_<RefineOptions> options(m, "RefineOptions");
+  options.def(py::init<>())
+      .def_readwrite("mode", &RefineOptions::mode)
+      .def_readwrite("rounds", &RefineOptions::rounds)
+      .def_readwrite("max_iterations", &RefineOptions::max_iterations)
+      .def_readwrite("function_tolerance", &RefineOptions::function_tolerance)
+      .def_readwrite("loss_scale_px", &RefineOptions::loss_scale_px)
+      .def_readwrite("max_reprojection_px", &RefineOptions::max_reprojection_px)
+      .def_readwrite("triangulation", &RefineOptions::triangulation)
+      .def_readwrite("share_intrinsics", &RefineOptions::share_intrinsics)
+      .def_readwrite("refine_focal", &RefineOptions::refine_focal)
+      .def_readwrite("refine_principal_point", &RefineOptions::refine_principal_point)
+      .def_readwrite("refine_distortion", &RefineOptions::refine_distortion)
+      .def_readwrite("num_threads", &RefineOptions::num_threads)
+      .def("check", &RefineOptions::Check);
+  MakeDataclass(options);
+
+  py::class_<TrackStats>(m, "TrackStats")
+      .def_readonly("observations", &TrackStats::observations)
+      .def_readonly("tracks", &TrackStats::tracks)
+      .def_readonly("inconsistent_tracks", &TrackStats::inconsistent_tracks)
+      .def_readonly("dropped_observations", &TrackStats::dropped_observations);
+  py::class_<RefineRound>(m, "RefineRound")
+      .def_readonly("iterations", &RefineRound::iterations)
+      .def_readonly("points", &RefineRound::points)
+      .def_readonly("observations", &RefineRound::observations)
+      .def_readonly("initial_rmse_px", &RefineRound::initial_rmse_px)
+      .def_readonly("final_rmse_px", &RefineRound::final_rmse_px)
+      .def_readonly("filtered_observations", &RefineRound::filtered_observations)
+      .def_readonly("filtered_points", &RefineRound::filtered_points)
+      .def_readonly("seconds", &RefineRound::seconds);
+  py::class_<RefineSummary>(m, "RefineSummary", "What the global refinement did.")
+      .def_readonly("applied", &RefineSummary::applied)
+      .def_readonly("message", &RefineSummary::message)
+      .def_readonly("tracks", &RefineSummary::tracks)
+      .def_readonly("cameras", &RefineSummary::cameras)
+      .def_readonly("tracks_in_model", &RefineSummary::tracks_in_model)
+      .def_readonly("nonfinite_observations", &RefineSummary::nonfinite_observations)
+      .def_readonly("triangulated", &RefineSummary::triangulated)
+      .def_readonly("points", &RefineSummary::points)
+      .def_readonly("observations", &RefineSummary::observations)
+      .def_readonly("initial_rmse_px", &RefineSummary::initial_rmse_px)
+      .def_readonly("final_rmse_px", &RefineSummary::final_rmse_px)
+      .def_readonly("mean_error_px", &RefineSummary::mean_error_px)
+      .def_readonly("rounds", &RefineSummary::rounds)
+      .def_readonly("seconds", &RefineSummary::seconds);
+
+  m.def(
+      "refine_reconstruction",
+      [](Reconstruction& reconstruction, const ImageCollection& images, const PairInlierMatches& matches,
+         const KeypointSource& keypoints, const RefineOptions& options) {
+        py::gil_scoped_release release;
+        return RefineReconstruction(&reconstruction, images, matches, keypoints, options);
+      },
+      py::arg("reconstruction"), py::arg("images"), py::arg("matches"), py::arg("keypoints"),
+      py::arg_v("options", RefineOptions(), "RefineOptions()"),
+      "Tracks from the verified matches ({min_id << 32 | max_id: [(keypoint1, keypoint2), ...]}), triangulation and "
+      "global bundle adjustment, in place; keypoints(image_id) returns an (N, 2) float32 array.");
+}
+
+}  // namespace g3ar::bindings

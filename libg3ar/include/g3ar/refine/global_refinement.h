@@ -1,0 +1,92 @@
+// The global refinement after the merge (docs/architecture.md, "refine/"): tracks over the whole
+// reconstruction from the inlier matches the graph stage verified (joined by union-find, an
+// image seen twice in a track dropped from it), triangulated with the merged poses, then
+// rounds of a robust bundle adjustment over every registered image and track with intrinsics
+// shared per physical camera, each followed by outlier filtering and re-triangulation of every
+// track from the adjusted cameras, as COLMAP's final global adjustment does. The tracks come
+// from the graph, not from the backbone, so this works for every backbone.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <unordered_map>
+#include <utility>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "g3ar/core/image_collection.h"
+#include "g3ar/core/reconstruction.h"
+#include "g3ar/estimators/triangulation.h"
+#include "g3ar/features/tracks.h"
+
+namespace g3ar {
+
+enum class RefineMode : uint8_t {
+  kNone = 0,              // the merged model as it is
+  kBundleAdjustment = 1,  // tracks, triangulation, global bundle adjustment
+};
+const char* RefineModeName(RefineMode mode);  // none | ba
+RefineMode RefineModeFromName(const std::string& name);
+
+struct RefineOptions {
+  RefineMode mode = RefineMode::kBundleAdjustment;
+  // Rounds of adjust -> filter -> re-triangulate; each round's adjustment starts from the last.
+  int rounds = 3;
+  int max_iterations = 30;            // Ceres iterations of each round's adjustment
+  double function_tolerance = 1e-6;   // stop a round when the cost changes by less than this fraction
+  double loss_scale_px = 1.0;         // Cauchy loss scale (pixels)
+  // Observations farther than this from their point's projection are dropped after each round
+  // (COLMAP's filter_max_reproj_error: 4); triangulation uses its own limit below.
+  double max_reprojection_px = 4.0;
+  TriangulationOptions triangulation;  // robust triangulation of every track (error, angle)
+  // Intrinsics: one camera per physical camera (image size and EXIF focal length) or one per image.
+  bool share_intrinsics = true;
+  bool refine_focal = true;
+  bool refine_principal_point = false;
+  bool refine_distortion = true;  // k1 (COLMAP's SIMPLE_RADIAL)
+  // The refined model is kept only if the reprojection RMSE over the points it shares with the
+  // unrefined one does not grow (a diverged adjustment is rejected and reported).
+  int num_threads = -1;  // Ceres threads (<= 0: all cores)
+  void Check() const;
+};
+
+struct RefineRound {
+  int iterations = 0;
+  size_t points = 0, observations = 0;                 // in the adjustment
+  double initial_rmse_px = 0, final_rmse_px = 0;       // before and after it (plain, no loss)
+  size_t filtered_observations = 0, filtered_points = 0;  // dropped afterwards
+  double seconds = 0;
+};
+
+struct RefineSummary {
+  bool applied = false;  // the refined cameras, poses and points replaced the merged ones
+  std::string message;   // why not, or what was unusual
+  TrackStats tracks;     // of the union-find over the graph's inlier matches
+  size_t cameras = 0;    // intrinsics groups adjusted
+  size_t tracks_in_model = 0;  // tracks with two or more registered images of one component
+  size_t nonfinite_observations = 0;  // keypoints with NaN / infinite pixels, dropped
+  size_t triangulated = 0;  // tracks that gave a point at the first triangulation
+  size_t points = 0, observations = 0;  // in the final model
+  double initial_rmse_px = 0, final_rmse_px = 0;  // first and last adjustment
+  double mean_error_px = 0;  // mean reprojection error of the final observations
+  std::vector<RefineRound> rounds;
+  double seconds = 0;
+};
+
+// The verified matches of the graph stage, keyed by (min id << 32 | max id), keypoint indices of
+// the smaller id first (graph/graph_builder.h, GraphBuildResult::inlier_matches).
+using PairInlierMatches = std::unordered_map<uint64_t, std::vector<std::pair<uint32_t, uint32_t>>>;
+// The keypoints of an image (first pixel centre at (0, 0)), one per row, as the matches index them.
+using KeypointSource = std::function<Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor>(image_t)>;
+
+// Refines `reconstruction` in place and fills its sparse_points. Images keep their components
+// (each is adjusted in its own gauge: one image's pose and one coordinate of another's held).
+// A keypoint index beyond an image's keypoints throws std::invalid_argument; a keypoint source
+// that throws for an image leaves that image's observations out (reported in message).
+RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCollection& images,
+                                   const PairInlierMatches& matches, const KeypointSource& keypoints,
+                                   const RefineOptions& options = {});
+
+}  // namespace g3ar

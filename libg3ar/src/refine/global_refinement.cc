@@ -1,0 +1,460 @@
+#include "g3ar/refine/global_refinement.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <map>
+#include <tuple>
+
+#include <fmt/format.h>
+
+#include "g3ar/core/error.h"
+#include "g3ar/core/logging.h"
+#include "g3ar/core/threading.h"
+#include "g3ar/estimators/bundle_adjustment.h"
+
+namespace g3ar {
+namespace {
+
+constexpr double kDegrees = 180.0 / M_PI;
+
+double Seconds(std::chrono::steady_clock::time_point since) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
+}
+
+double Median(std::vector<double> values) {
+  const size_t mid = values.size() / 2;
+  std::nth_element(values.begin(), values.begin() + static_cast<std::ptrdiff_t>(mid), values.end());
+  return values[mid];
+}
+
+// A track within one component: its observations (index into the reconstruction's images, the
+// keypoint, the pixel), which of them agree with the point, and the point.
+struct GlobalTrack {
+  uint32_t component = 0;
+  std::vector<uint32_t> image;  // index into Reconstruction::images
+  std::vector<uint32_t> keypoint;
+  std::vector<Eigen::Vector2d> pixel;
+  std::vector<uint8_t> inlier;
+  bool triangulated = false;
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();
+};
+
+// The working model: one camera per intrinsics group, one pose per registered image.
+struct Model {
+  std::vector<Camera> cameras;          // integer-centre convention
+  std::vector<uint32_t> camera_of_image;  // per registered image
+  std::vector<Rigid3d> poses;
+};
+
+// Physical cameras: images of one size whose priors name the same lens (EXIF focal length, 35 mm
+// equivalent, sensor width); without priors, one camera per image size.
+Model GroupCameras(const Reconstruction& reconstruction, const ImageCollection& images, bool share) {
+  Model model;
+  std::map<std::tuple<int, int, double, double, double>, uint32_t> group_of;
+  std::vector<std::vector<Camera>> members;
+  for (size_t i = 0; i < reconstruction.images.size(); ++i) {
+    const RegisteredImage& image = reconstruction.images[i];
+    const Camera camera = image.camera.WithConvention(PixelConvention::kIntegerCenters);
+    const IntrinsicsPrior& prior = images.Image(image.image_id).intrinsics;
+    auto key = std::make_tuple(camera.width, camera.height, prior.focal_mm.value_or(-1),
+                               prior.focal_35mm.value_or(-1), prior.sensor_width_mm.value_or(-1));
+    if (!share) key = std::make_tuple(static_cast<int>(i), -1, 0.0, 0.0, 0.0);
+    const auto [it, inserted] = group_of.emplace(key, static_cast<uint32_t>(members.size()));
+    if (inserted) members.emplace_back();
+    members[it->second].push_back(camera);
+    model.camera_of_image.push_back(it->second);
+    model.poses.push_back(image.cam_from_world);
+  }
+  for (const std::vector<Camera>& group : members) {
+    const auto median = [&](auto field) {
+      std::vector<double> values;
+      for (const Camera& camera : group) values.push_back(field(camera));
+      return Median(values);
+    };
+    Camera camera = group.front();
+    camera.fx = median([](const Camera& c) { return c.fx; });
+    camera.fy = camera.fx * median([](const Camera& c) { return c.fy / c.fx; });
+    camera.cx = median([](const Camera& c) { return c.cx; });
+    camera.cy = median([](const Camera& c) { return c.cy; });
+    camera.k1 = median([](const Camera& c) { return c.k1; });
+    camera.k2 = median([](const Camera& c) { return c.k2; });
+    camera.camera_id = static_cast<camera_t>(model.cameras.size());
+    model.cameras.push_back(camera);
+  }
+  return model;
+}
+
+// Tracks over the verified matches between images registered in one component, with their
+// keypoints' pixels. Observations whose keypoints cannot be read or are not finite are left out.
+std::vector<GlobalTrack> MakeTracks(const Reconstruction& reconstruction, const PairInlierMatches& matches,
+                                    const KeypointSource& keypoints, RefineSummary* summary) {
+  std::unordered_map<image_t, uint32_t> index_of;
+  for (size_t i = 0; i < reconstruction.images.size(); ++i) {
+    index_of.emplace(reconstruction.images[i].image_id, static_cast<uint32_t>(i));
+  }
+  std::vector<PairMatches> pairs;
+  for (const auto& [key, list] : matches) {
+    const auto id1 = static_cast<image_t>(key >> 32), id2 = static_cast<image_t>(key & 0xffffffffu);
+    const auto a = index_of.find(id1), b = index_of.find(id2);
+    if (a == index_of.end() || b == index_of.end() || list.empty()) continue;
+    if (reconstruction.images[a->second].component != reconstruction.images[b->second].component) continue;
+    pairs.push_back({id1, id2, list});
+  }
+  // A fixed order, whatever the hash map's.
+  std::sort(pairs.begin(), pairs.end(), [](const PairMatches& p, const PairMatches& q) {
+    return std::tie(p.image_id1, p.image_id2) < std::tie(q.image_id1, q.image_id2);
+  });
+  const std::vector<std::vector<TrackElement>> tracks = BuildTracks(pairs, 2, &summary->tracks);
+
+  std::vector<std::vector<uint32_t>> used(reconstruction.images.size());  // keypoints per image
+  for (const auto& track : tracks) {
+    for (const TrackElement& element : track) used[index_of.at(element.image_id)].push_back(element.keypoint);
+  }
+  // Pixels of the used keypoints, image by image (an image's keypoints are read once, then freed).
+  std::vector<std::unordered_map<uint32_t, Eigen::Vector2d>> pixels(reconstruction.images.size());
+  std::vector<std::string> unreadable;
+  for (size_t i = 0; i < used.size(); ++i) {
+    if (used[i].empty()) continue;
+    const image_t image_id = reconstruction.images[i].image_id;
+    Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor> points;
+    try {
+      points = keypoints(image_id);
+    } catch (const std::exception& error) {
+      unreadable.push_back(fmt::format("image {} ({})", image_id, error.what()));
+      continue;
+    }
+    for (uint32_t k : used[i]) {
+      G3AR_CHECK_ARG(k < points.rows(), "refine: image {} has {} keypoints, a match names keypoint {}", image_id,
+                     points.rows(), k);
+      pixels[i].emplace(k, points.row(k).cast<double>().transpose());
+    }
+  }
+  if (!unreadable.empty()) {
+    summary->message += fmt::format("keypoints of {} images could not be read, their observations are left out: {}. ",
+                                    unreadable.size(), fmt::join(unreadable, "; "));
+  }
+
+  std::vector<GlobalTrack> result;
+  result.reserve(tracks.size());
+  for (const auto& track : tracks) {
+    GlobalTrack global;
+    for (const TrackElement& element : track) {
+      const uint32_t i = index_of.at(element.image_id);
+      const auto it = pixels[i].find(element.keypoint);
+      if (it == pixels[i].end()) continue;
+      if (!it->second.allFinite()) {
+        ++summary->nonfinite_observations;
+        continue;
+      }
+      global.image.push_back(i);
+      global.keypoint.push_back(element.keypoint);
+      global.pixel.push_back(it->second);
+    }
+    if (global.image.size() < 2) continue;
+    global.component = reconstruction.images[global.image.front()].component;
+    global.inlier.assign(global.image.size(), 0);
+    result.push_back(std::move(global));
+  }
+  summary->tracks_in_model = result.size();
+  return result;
+}
+
+class Refiner {
+ public:
+  Refiner(const Reconstruction& reconstruction, Model model, std::vector<GlobalTrack> tracks,
+          const RefineOptions& options)
+      : reconstruction_(reconstruction), model_(std::move(model)), tracks_(std::move(tracks)), options_(options),
+        threads_(ResolveNumThreads(options.num_threads)) {}
+
+  // Triangulates every track (all: from scratch; else those with registered views that do not
+  // agree, keeping the new point only when more views agree). Returns the tracks triangulated.
+  size_t Triangulate(bool all) {
+    ParallelFor(tracks_.size(), threads_, [&](size_t t) {
+      GlobalTrack& track = tracks_[t];
+      size_t inliers = 0;
+      for (uint8_t v : track.inlier) inliers += v;
+      if (!all && track.triangulated && inliers == track.image.size()) return;
+      std::vector<TriangulationView> views(track.image.size());
+      for (size_t e = 0; e < track.image.size(); ++e) {
+        const uint32_t i = track.image[e];
+        views[e] = {&model_.cameras[model_.camera_of_image[i]], &model_.poses[i], track.pixel[e]};
+      }
+      const std::optional<TriangulatedPoint> point = TriangulateRobust(views, options_.triangulation);
+      if (!point || (!all && track.triangulated && point->num_inliers <= inliers)) {
+        if (all) {
+          track.triangulated = false;
+          std::fill(track.inlier.begin(), track.inlier.end(), 0);
+        }
+        return;
+      }
+      track.triangulated = true;
+      track.position = point->position;
+      track.inlier = point->inlier;
+    });
+    size_t triangulated = 0;
+    for (const GlobalTrack& track : tracks_) triangulated += track.triangulated ? 1 : 0;
+    return triangulated;
+  }
+
+  // One bundle adjustment over every triangulated track's agreeing observations; false when the
+  // solver failed or the robust cost went up.
+  bool Adjust(RefineRound* round) {
+    std::vector<BundleObservation> observations;
+    std::vector<Eigen::Vector3d> points;
+    std::vector<uint32_t> point_track;
+    std::vector<size_t> per_image(model_.poses.size(), 0);
+    for (size_t t = 0; t < tracks_.size(); ++t) {
+      const GlobalTrack& track = tracks_[t];
+      if (!track.triangulated) continue;
+      const auto p = static_cast<uint32_t>(points.size());
+      points.push_back(track.position);
+      point_track.push_back(static_cast<uint32_t>(t));
+      for (size_t e = 0; e < track.image.size(); ++e) {
+        if (!track.inlier[e]) continue;
+        observations.push_back({track.image[e], p, track.pixel[e]});
+        ++per_image[track.image[e]];
+      }
+    }
+    round->points = points.size();
+    round->observations = observations.size();
+    if (observations.empty()) return true;
+
+    BundleAdjustmentOptions ba;
+    ba.loss_scale_px = options_.loss_scale_px;
+    ba.refine_focal = options_.refine_focal;
+    ba.refine_principal_point = options_.refine_principal_point;
+    ba.refine_distortion = options_.refine_distortion;
+    ba.max_iterations = options_.max_iterations;
+    ba.function_tolerance = options_.function_tolerance;
+    ba.num_threads = threads_;
+    const BundleAdjustmentSummary result = BundleAdjust(observations, model_.camera_of_image, &model_.cameras,
+                                                        &model_.poses, &points, ba, Gauge(per_image));
+    round->iterations = result.iterations;
+    round->initial_rmse_px = result.initial_rmse_px;
+    round->final_rmse_px = result.final_rmse_px;
+    if (!result.usable || !(result.final_cost <= result.initial_cost * (1 + 1e-9))) return false;
+    for (size_t p = 0; p < points.size(); ++p) tracks_[point_track[p]].position = points[p];
+    return true;
+  }
+
+  // Drops observations beyond the error limit and points left with fewer than two views or too
+  // small an angle.
+  void Filter(RefineRound* round) {
+    std::vector<size_t> dropped_observations(tracks_.size(), 0), dropped_points(tracks_.size(), 0);
+    const double min_angle = options_.triangulation.min_angle_deg / kDegrees;
+    ParallelFor(tracks_.size(), threads_, [&](size_t t) {
+      GlobalTrack& track = tracks_[t];
+      if (!track.triangulated) return;
+      std::vector<Eigen::Vector3d> centers;
+      for (size_t e = 0; e < track.image.size(); ++e) {
+        if (!track.inlier[e]) continue;
+        const uint32_t i = track.image[e];
+        if (Error(track, e) > options_.max_reprojection_px) {
+          track.inlier[e] = 0;
+          ++dropped_observations[t];
+        } else {
+          centers.push_back(model_.poses[i].Inverse().translation);
+        }
+      }
+      double widest = 0;
+      for (size_t a = 0; a < centers.size(); ++a) {
+        for (size_t b = a + 1; b < centers.size(); ++b) {
+          widest = std::max(widest, RayAngle(track.position, centers[a], centers[b]));
+        }
+      }
+      if (centers.size() < 2 || widest < min_angle) {
+        track.triangulated = false;
+        std::fill(track.inlier.begin(), track.inlier.end(), 0);
+        dropped_points[t] = 1;
+      }
+    });
+    for (size_t t = 0; t < tracks_.size(); ++t) {
+      round->filtered_observations += dropped_observations[t];
+      round->filtered_points += dropped_points[t];
+    }
+  }
+
+  // The sparse points of the model as it stands, with the mean error of their observations.
+  std::vector<SparsePoint> Points(double* mean_error, size_t* num_observations) const {
+    std::vector<SparsePoint> points;
+    double sum = 0;
+    size_t count = 0;
+    for (size_t t = 0; t < tracks_.size(); ++t) {
+      const GlobalTrack& track = tracks_[t];
+      if (!track.triangulated) continue;
+      SparsePoint point;
+      point.position = track.position;
+      point.component = track.component;
+      double error = 0;
+      for (size_t e = 0; e < track.image.size(); ++e) {
+        if (!track.inlier[e]) continue;
+        const double err = Error(track, e);
+        error += err;
+        point.track.push_back({reconstruction_.images[track.image[e]].image_id, track.keypoint[e],
+                               track.pixel[e].cast<float>()});
+      }
+      if (point.track.size() < 2) continue;
+      point.error_px = error / static_cast<double>(point.track.size());
+      sum += error;
+      count += point.track.size();
+      points.push_back(std::move(point));
+    }
+    *mean_error = count > 0 ? sum / static_cast<double>(count) : 0.0;
+    *num_observations = count;
+    return points;
+  }
+
+  const Model& model() const { return model_; }
+
+ private:
+  double Error(const GlobalTrack& track, size_t e) const {
+    const uint32_t i = track.image[e];
+    return ReprojectionError(model_.cameras[model_.camera_of_image[i]], model_.poses[i], track.position,
+                             track.pixel[e]);
+  }
+
+  // Each component's gauge: its best-observed image's pose held, and for the scale one
+  // coordinate of the pose of the image farthest from it (the largest component) or that
+  // whole pose (the others; BundleAdjustmentGauge holds one scale image).
+  BundleAdjustmentGauge Gauge(const std::vector<size_t>& per_image) const {
+    BundleAdjustmentGauge gauge;
+    std::map<uint32_t, std::vector<uint32_t>> by_component;
+    for (size_t i = 0; i < per_image.size(); ++i) {
+      if (per_image[i] > 0) by_component[reconstruction_.images[i].component].push_back(static_cast<uint32_t>(i));
+    }
+    size_t largest = 0;
+    for (const auto& [component, members] : by_component) largest = std::max(largest, members.size());
+    bool scale_taken = false;
+    for (const auto& [component, members] : by_component) {
+      const uint32_t anchor = *std::max_element(members.begin(), members.end(), [&](uint32_t a, uint32_t b) {
+        return per_image[a] < per_image[b];
+      });
+      gauge.constant_poses.push_back(anchor);
+      if (members.size() < 2) continue;
+      const Eigen::Vector3d center = model_.poses[anchor].Inverse().translation;
+      const uint32_t far = *std::max_element(members.begin(), members.end(), [&](uint32_t a, uint32_t b) {
+        return (model_.poses[a].Inverse().translation - center).squaredNorm() <
+               (model_.poses[b].Inverse().translation - center).squaredNorm();
+      });
+      if (!scale_taken && members.size() == largest) {
+        gauge.scale_image = static_cast<int>(far);
+        scale_taken = true;
+      } else {
+        gauge.constant_poses.push_back(far);
+      }
+    }
+    return gauge;
+  }
+
+  const Reconstruction& reconstruction_;
+  Model model_;
+  std::vector<GlobalTrack> tracks_;
+  const RefineOptions& options_;
+  int threads_;
+};
+
+}  // namespace
+
+const char* RefineModeName(RefineMode mode) {
+  switch (mode) {
+    case RefineMode::kNone:
+      return "none";
+    case RefineMode::kBundleAdjustment:
+      return "ba";
+  }
+  return "?";
+}
+
+RefineMode RefineModeFromName(const std::string& name) {
+  for (RefineMode mode : {RefineMode::kNone, RefineMode::kBundleAdjustment}) {
+    if (name == RefineModeName(mode)) return mode;
+  }
+  G3AR_THROW_ARG("unknown refinement '{}' (none | ba)", name);
+}
+
+void RefineOptions::Check() const {
+  G3AR_CHECK_ARG(mode == RefineMode::kNone || mode == RefineMode::kBundleAdjustment, "unknown refinement mode {}",
+                 static_cast<int>(mode));
+  G3AR_CHECK_ARG(rounds > 0, "refine.rounds must be positive, got {}", rounds);
+  G3AR_CHECK_ARG(max_iterations > 0, "refine.max_iterations must be positive, got {}", max_iterations);
+  G3AR_CHECK_ARG(function_tolerance > 0, "refine.function_tolerance must be positive, got {}", function_tolerance);
+  G3AR_CHECK_ARG(loss_scale_px >= 0 && std::isfinite(loss_scale_px), "refine.loss_scale_px must be >= 0, got {}",
+                 loss_scale_px);
+  G3AR_CHECK_ARG(max_reprojection_px > 0 && std::isfinite(max_reprojection_px),
+                 "refine.max_reprojection_px must be positive, got {}", max_reprojection_px);
+  triangulation.Check();
+}
+
+RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCollection& images,
+                                   const PairInlierMatches& matches, const KeypointSource& keypoints,
+                                   const RefineOptions& options) {
+  options.Check();
+  G3AR_CHECK_ARG(reconstruction != nullptr, "refine: no reconstruction");
+  const auto start = std::chrono::steady_clock::now();
+  RefineSummary summary;
+  if (options.mode == RefineMode::kNone || reconstruction->images.empty()) {
+    summary.message = options.mode == RefineMode::kNone ? "refinement off" : "no registered images";
+    return summary;
+  }
+  Model model = GroupCameras(*reconstruction, images, options.share_intrinsics);
+  summary.cameras = model.cameras.size();
+  Refiner refiner(*reconstruction, std::move(model), MakeTracks(*reconstruction, matches, keypoints, &summary),
+                  options);
+  summary.triangulated = refiner.Triangulate(true);
+  double mean_error = 0;
+  size_t observations = 0;
+  // What is kept if the adjustment fails: the merged poses with points triangulated from them.
+  std::vector<SparsePoint> unrefined_points = refiner.Points(&mean_error, &observations);
+  const double unrefined_error = mean_error;
+  const size_t unrefined_observations = observations;
+  LogInfo("refine: {} tracks over {} images ({} inconsistent), {} triangulated, {} cameras", summary.tracks_in_model,
+          reconstruction->NumImages(), summary.tracks.inconsistent_tracks, summary.triangulated, summary.cameras);
+
+  bool diverged = false;
+  for (int r = 0; r < options.rounds && !diverged; ++r) {
+    const auto round_start = std::chrono::steady_clock::now();
+    RefineRound round;
+    if (!refiner.Adjust(&round)) {
+      diverged = true;
+    } else {
+      refiner.Filter(&round);
+      if (r + 1 < options.rounds) refiner.Triangulate(false);
+    }
+    round.seconds = Seconds(round_start);
+    LogInfo("refine: round {}: {} points, {} observations, {:.3f} -> {:.3f} px in {} iterations, {} observations "
+            "and {} points filtered ({:.1f} s)", r + 1, round.points, round.observations, round.initial_rmse_px,
+            round.final_rmse_px, round.iterations, round.filtered_observations, round.filtered_points, round.seconds);
+    summary.rounds.push_back(round);
+  }
+  if (!summary.rounds.empty()) {
+    summary.initial_rmse_px = summary.rounds.front().initial_rmse_px;
+    summary.final_rmse_px = summary.rounds.back().final_rmse_px;
+  }
+  const Model& refined = refiner.model();
+  for (const Rigid3d& pose : refined.poses) {
+    diverged = diverged || !pose.translation.allFinite() || !pose.rotation.coeffs().allFinite();
+  }
+  if (diverged) {
+    summary.message += "the adjustment diverged (solver failure, cost up or non-finite poses): the merged model is "
+                       "kept, with points triangulated from it";
+    LogWarning("refine: {}", summary.message);
+    reconstruction->sparse_points = std::move(unrefined_points);
+    summary.mean_error_px = unrefined_error;
+    summary.observations = unrefined_observations;
+  } else {
+    for (size_t i = 0; i < reconstruction->images.size(); ++i) {
+      RegisteredImage& image = reconstruction->images[i];
+      const PixelConvention convention = image.camera.convention;
+      image.camera = refined.cameras[refined.camera_of_image[i]].WithConvention(convention);
+      image.cam_from_world = refined.poses[i];
+    }
+    reconstruction->sparse_points = refiner.Points(&summary.mean_error_px, &summary.observations);
+    summary.applied = true;
+  }
+  summary.points = reconstruction->sparse_points.size();
+  summary.seconds = Seconds(start);
+  return summary;
+}
+
+}  // namespace g3ar

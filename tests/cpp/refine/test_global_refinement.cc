@@ -1,0 +1,232 @@
+#include <cmath>
+#include <random>
+
+#include <catch2/catch.hpp>
+
+#include "g3ar/eval/metrics.h"
+#include "g3ar/refine/global_refinement.h"
+#include "test_utils.h"
+
+namespace g3ar {
+namespace {
+
+using Keypoints = Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor>;
+
+// A nadir block over hilly ground (+-10 m): a 4 x 6 grid of cameras whose rows fly at 45, 60, 75
+// and 60 m (one flying height would leave the focal length and the height nearly
+// interchangeable, the flat-nadir ambiguity), every point
+// projected with pixel noise into each camera that sees it; keypoint k of an image is its k-th
+// visible point, and every pair of images sharing points gets those as matches.
+struct Scene {
+  std::vector<Rigid3d> truth;
+  Camera camera;
+  std::vector<Keypoints> keypoints;
+  std::vector<std::vector<int>> point_of_keypoint;
+  PairInlierMatches matches;
+  ImageCollection images;
+
+  explicit Scene(double pixel_noise, uint32_t seed = 7) {
+    camera = Camera::FromFieldOfView(800, 600, 70.0);
+    camera.k1 = -0.05;
+    std::mt19937 rng(seed);
+    std::uniform_real_distribution<double> uniform(-1, 1);
+    std::normal_distribution<double> noise(0, pixel_noise);
+    std::vector<Eigen::Vector3d> points;
+    for (int k = 0; k < 3000; ++k) {
+      const double x = 70 * uniform(rng) + 20, y = 50 * uniform(rng) + 15;
+      points.emplace_back(x, y, 10 * std::sin(x / 15) * std::cos(y / 11));
+    }
+    // Camera looking down (-z world): camera axes x = world x, y = -world y, z = -world z.
+    const Eigen::Matrix3d R = Eigen::Vector3d(1, -1, -1).asDiagonal();
+    for (int row = 0; row < 4; ++row) {
+      for (int col = 0; col < 6; ++col) {
+        const Eigen::Vector3d center(col * 8.0, row * 10.0, 60.0 + (row == 0 ? -15.0 : row == 2 ? 15.0 : 0.0));
+        truth.emplace_back(Eigen::Quaterniond(R), -R * center);
+      }
+    }
+    keypoints.resize(truth.size());
+    point_of_keypoint.resize(truth.size());
+    std::vector<std::unordered_map<int, uint32_t>> keypoint_of_point(truth.size());
+    for (size_t i = 0; i < truth.size(); ++i) {
+      std::vector<Eigen::Vector2f> seen;
+      for (size_t p = 0; p < points.size(); ++p) {
+        const Eigen::Vector3d in_cam = truth[i] * points[p];
+        const Eigen::Vector2d pixel = camera.ImgFromCam(in_cam);
+        if (pixel.x() < 0 || pixel.y() < 0 || pixel.x() > 799 || pixel.y() > 599) continue;
+        keypoint_of_point[i].emplace(static_cast<int>(p), static_cast<uint32_t>(seen.size()));
+        point_of_keypoint[i].push_back(static_cast<int>(p));
+        seen.emplace_back(static_cast<float>(pixel.x() + noise(rng)), static_cast<float>(pixel.y() + noise(rng)));
+      }
+      keypoints[i].resize(static_cast<Eigen::Index>(seen.size()), 2);
+      for (size_t k = 0; k < seen.size(); ++k) keypoints[i].row(static_cast<Eigen::Index>(k)) = seen[k].transpose();
+    }
+    for (image_t a = 0; a < truth.size(); ++a) {
+      for (image_t b = a + 1; b < truth.size(); ++b) {
+        std::vector<std::pair<uint32_t, uint32_t>> list;
+        for (const auto& [p, ka] : keypoint_of_point[a]) {
+          const auto it = keypoint_of_point[b].find(p);
+          if (it != keypoint_of_point[b].end()) list.emplace_back(ka, it->second);
+        }
+        std::sort(list.begin(), list.end());
+        if (list.size() >= 20) matches.emplace(PairKey(a, b), std::move(list));
+      }
+    }
+    images = ImageCollection::FromImages(testing::OneFlightImages(static_cast<int>(truth.size())), {"strip"});
+  }
+
+  KeypointSource Source() const {
+    return [this](image_t id) { return keypoints.at(id); };
+  }
+
+  // The truth with every camera moved and turned a little, and a focal length 3% off (what a
+  // merge of chunk predictions leaves).
+  Reconstruction Perturbed(double metres, double degrees, double k1 = 0, uint32_t seed = 3) const {
+    std::mt19937 rng(seed);
+    std::normal_distribution<double> normal(0, 1);
+    Reconstruction reconstruction;
+    reconstruction.components.push_back({0, {0}, truth.size()});
+    for (size_t i = 0; i < truth.size(); ++i) {
+      RegisteredImage image;
+      image.image_id = static_cast<image_t>(i);
+      image.camera = camera;
+      image.camera.fx *= 1.03;
+      image.camera.fy *= 1.03;
+      image.camera.k1 = k1;
+      image.camera.camera_id = static_cast<camera_t>(i);
+      const Eigen::Vector3d axis(normal(rng), normal(rng), normal(rng));
+      const Eigen::Quaterniond turn(Eigen::AngleAxisd(degrees * M_PI / 180, axis.normalized()));
+      const Eigen::Vector3d center = truth[i].Inverse().translation + metres * Eigen::Vector3d(normal(rng), normal(rng), normal(rng));
+      const Eigen::Quaterniond rotation = (turn * truth[i].rotation).normalized();
+      image.cam_from_world = Rigid3d(rotation, -(rotation * center));
+      reconstruction.images.push_back(image);
+    }
+    return reconstruction;
+  }
+
+  double Ate(const Reconstruction& reconstruction) const {
+    Points3d estimated(reconstruction.images.size(), 3), reference(reconstruction.images.size(), 3);
+    for (size_t i = 0; i < reconstruction.images.size(); ++i) {
+      estimated.row(static_cast<Eigen::Index>(i)) = reconstruction.images[i].ProjectionCenter().transpose();
+      reference.row(static_cast<Eigen::Index>(i)) = truth[reconstruction.images[i].image_id].Inverse().translation.transpose();
+    }
+    return ComputeAte(estimated, reference).rmse;
+  }
+};
+
+}  // namespace
+
+TEST_CASE("global refinement brings perturbed poses and a wrong focal length back to the truth", "[refine]") {
+  const Scene scene(0.5);
+  // k1 known (distortion held): the focal length is well determined. Refining k1 from 0 too fits
+  // the images as well but leaves focal length, k1 and flying height partly interchangeable over
+  // a nadir block (the "doming" of aerial surveys), so it is checked by the fit and a smaller gain.
+  const bool refine_k1 = GENERATE(false, true);
+  Reconstruction reconstruction = scene.Perturbed(0.3, 0.3, refine_k1 ? 0.0 : scene.camera.k1);
+  const double before = scene.Ate(reconstruction);
+  RefineOptions options;
+  options.num_threads = 2;
+  options.refine_distortion = refine_k1;
+  const RefineSummary summary =
+      RefineReconstruction(&reconstruction, scene.images, scene.matches, scene.Source(), options);
+  for (const RefineRound& round : summary.rounds) {
+    UNSCOPED_INFO("round: " << round.initial_rmse_px << " -> " << round.final_rmse_px << " px, " << round.iterations
+                            << " iterations, " << round.points << " points, " << round.filtered_observations
+                            << " observations filtered");
+  }
+  REQUIRE(summary.applied);
+  CHECK(summary.cameras == 1);  // one physical camera: one size, no priors
+  CHECK(summary.tracks.inconsistent_tracks == 0);
+  CHECK(summary.rounds.size() == 3);
+  CHECK(summary.rounds.front().initial_rmse_px > 1.0);
+  // The noise is 0.5 px per coordinate, what a refined model's RMSE per coordinate comes to.
+  CHECK(summary.final_rmse_px < 0.55);
+  CHECK(summary.mean_error_px < 0.8);
+  CHECK(summary.points > 2400);
+  CHECK(reconstruction.sparse_points.size() == summary.points);
+  const double after = scene.Ate(reconstruction);
+  INFO("ATE before " << before << " m, after " << after << " m, k1 refined: " << refine_k1);
+  CHECK(before > 0.3);
+  CHECK(after < (refine_k1 ? before / 3 : 0.03));
+  for (const RegisteredImage& image : reconstruction.images) {
+    CHECK(image.camera.camera_id == 0);  // shared intrinsics
+    if (!refine_k1) CHECK(image.camera.fx == Approx(scene.camera.fx).epsilon(0.005));
+  }
+  // Every observation of every point names a real keypoint and its pixel.
+  for (const SparsePoint& point : reconstruction.sparse_points) {
+    REQUIRE(point.track.size() >= 2);
+    for (const PointObservation& observation : point.track) {
+      REQUIRE(observation.keypoint < scene.keypoints[observation.image_id].rows());
+      CHECK(observation.pixel == scene.keypoints[observation.image_id].row(observation.keypoint).transpose());
+    }
+  }
+  reconstruction.Check();
+}
+
+TEST_CASE("global refinement drops non-finite keypoints and wrong matches, and reports them", "[refine]") {
+  Scene scene(0.3);
+  // NaN keypoints in image 5 and a wrong match chain (image 0's keypoint 0 matched to a random
+  // keypoint of image 1, and image 1's to another of image 2).
+  scene.keypoints[5].row(0).setConstant(std::numeric_limits<float>::quiet_NaN());
+  scene.keypoints[5].row(1).setConstant(std::numeric_limits<float>::infinity());
+  scene.matches[PairKey(0, 1)].emplace_back(0, 17);
+  Reconstruction reconstruction = scene.Perturbed(0.1, 0.1);
+  RefineOptions options;
+  options.num_threads = 2;
+  const RefineSummary summary =
+      RefineReconstruction(&reconstruction, scene.images, scene.matches, scene.Source(), options);
+  REQUIRE(summary.applied);
+  CHECK(summary.nonfinite_observations >= 2);
+  CHECK(summary.tracks.inconsistent_tracks >= 1);  // keypoint 0 of image 0 now joins two tracks
+  CHECK(summary.final_rmse_px < 0.6);
+  for (const SparsePoint& point : reconstruction.sparse_points) {
+    for (const PointObservation& observation : point.track) REQUIRE(observation.pixel.allFinite());
+  }
+}
+
+TEST_CASE("global refinement: an unreadable image is left out and named, bad indices throw", "[refine]") {
+  const Scene scene(0.3);
+  RefineOptions options;
+  options.num_threads = 2;
+  Reconstruction reconstruction = scene.Perturbed(0.05, 0.05);
+  const KeypointSource failing = [&](image_t id) -> Keypoints {
+    if (id == 4) throw std::runtime_error("features of 4.jpg are damaged");
+    return scene.keypoints.at(id);
+  };
+  const RefineSummary summary = RefineReconstruction(&reconstruction, scene.images, scene.matches, failing, options);
+  CHECK(summary.applied);
+  CHECK_THAT(summary.message, Catch::Contains("features of 4.jpg are damaged"));
+  for (const SparsePoint& point : reconstruction.sparse_points) {
+    for (const PointObservation& observation : point.track) REQUIRE(observation.image_id != 4);
+  }
+
+  const KeypointSource truncated = [&](image_t id) -> Keypoints { return scene.keypoints.at(id).topRows(3); };
+  Reconstruction other = scene.Perturbed(0.05, 0.05);
+  CHECK_THROWS_WITH(RefineReconstruction(&other, scene.images, scene.matches, truncated, options),
+                    Catch::Contains("keypoints, a match names keypoint"));
+}
+
+TEST_CASE("global refinement off leaves the model as it is; bad options are refused", "[refine]") {
+  const Scene scene(0.3);
+  Reconstruction reconstruction = scene.Perturbed(0.2, 0.2);
+  const Reconstruction before = reconstruction;
+  RefineOptions options;
+  options.mode = RefineMode::kNone;
+  const RefineSummary summary =
+      RefineReconstruction(&reconstruction, scene.images, scene.matches, scene.Source(), options);
+  CHECK_FALSE(summary.applied);
+  CHECK(reconstruction.sparse_points.empty());
+  for (size_t i = 0; i < before.images.size(); ++i) {
+    CHECK(reconstruction.images[i].cam_from_world.translation == before.images[i].cam_from_world.translation);
+  }
+  CHECK(RefineModeFromName("ba") == RefineMode::kBundleAdjustment);
+  CHECK(std::string(RefineModeName(RefineMode::kNone)) == "none");
+  CHECK_THROWS_WITH(RefineModeFromName("lm"), Catch::Contains("unknown refinement 'lm'"));
+  RefineOptions bad;
+  bad.rounds = 0;
+  CHECK_THROWS_WITH(bad.Check(), Catch::Contains("refine.rounds"));
+  bad = RefineOptions();
+  bad.triangulation.min_angle_deg = -1;
+  CHECK_THROWS_WITH(bad.Check(), Catch::Contains("min_angle_deg"));
+}
+
+}  // namespace g3ar
