@@ -76,13 +76,27 @@ def test_exports_load_back(classical_run, tmp_path):
         assert result.returncode == 0, result.stderr
         theirs = pycolmap.Reconstruction(str(out))
         assert len(theirs.images) == len(images) == 67
+        # The refinement shares one camera per physical camera, SIMPLE_RADIAL as refined.
+        assert len(theirs.cameras) == 1 and theirs.cameras[1].model_name == "SIMPLE_RADIAL"
         for image in theirs.images.values():
             ours = images[names[image.name]]
             camera = theirs.cameras[image.camera_id]
-            np.testing.assert_allclose(camera.params[:4], [ours.camera.fx, ours.camera.fy, ours.camera.cx + 0.5,
-                                                           ours.camera.cy + 0.5], rtol=1e-12)
+            np.testing.assert_allclose([camera.focal_length_x, camera.focal_length_y, camera.principal_point_x,
+                                        camera.principal_point_y, camera.params[3]],
+                                       [ours.camera.fx, ours.camera.fy, ours.camera.cx + 0.5, ours.camera.cy + 0.5,
+                                        ours.camera.k1], rtol=1e-12)
             pose = image.cam_from_world() if callable(image.cam_from_world) else image.cam_from_world
             np.testing.assert_allclose(np.asarray(pose.matrix()), ours.cam_from_world.matrix3x4(), atol=1e-9)
+        # Every sparse point with its track; COLMAP's own reprojection errors are g3ar's.
+        sparse = model.sparse_points
+        assert len(theirs.points3D) == len(sparse) > 10000
+        assert theirs.compute_num_observations() == sum(len(p.track) for p in sparse)
+        theirs.update_point_3d_errors()  # recomputed by COLMAP from its cameras, poses and 2-D points
+        their_errors = np.array([theirs.points3D[k + 1].error for k in range(len(sparse))])
+        np.testing.assert_allclose(their_errors, [p.error_px for p in sparse], atol=1e-5)  # text: 9 digits
+        # COLMAP's mean is over points.
+        assert theirs.compute_mean_reprojection_error() == pytest.approx(np.mean(their_errors), rel=1e-9)
+        assert np.mean(their_errors) < 1.0
     ply = tmp_path / "cloud.ply"
     result = run([native(), "export", workspace, "--format", "ply", "--out", ply, "--voxel", "2.0"])
     assert result.returncode == 0, result.stderr
@@ -92,6 +106,8 @@ def test_exports_load_back(classical_run, tmp_path):
     assert colors.shape == points.shape and len(confidence) == len(points)
     transforms = json.loads((workspace / "exports" / "transforms.json").read_text())
     assert len(transforms["frames"]) == 67
+    sparse_ply, _, _ = g3ar.read_ply(workspace / "exports" / transforms["ply_file_path"])
+    assert len(sparse_ply) == len(model.sparse_points)
 
 
 def test_report_has_its_figures(classical_run):
