@@ -1,3 +1,5 @@
+#include <pybind11/functional.h>
+
 #include "g3ar/refine/global_refinement.h"
 #include "helpers.h"
 

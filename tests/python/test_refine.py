@@ -1,0 +1,79 @@
+"""The global refinement from Python: a keypoint callable and a dict of matches refine a perturbed model."""
+import numpy as np
+import pytest
+
+import g3ar
+
+
+def nadir_block(rng, noise=0.3):
+    camera = g3ar.Camera.from_field_of_view(800, 600, 70.0)
+    camera.k1 = -0.03
+    points = np.column_stack([rng.uniform(-20, 45, 800), rng.uniform(-15, 35, 800), rng.uniform(-8, 8, 800)])
+    truth, keypoints, seen = [], [], []
+    for row in range(3):
+        for col in range(4):
+            centre = np.array([10.0 * col, 10.0 * row, 50.0 + 12.0 * (row - 1)])
+            rotation = np.diag([1.0, -1.0, -1.0])  # looking down
+            pose = g3ar.Rigid3d.from_quat_wxyz([0.0, 1.0, 0.0, 0.0], -rotation @ centre)
+            pixels, ids = [], {}
+            for p, xyz in enumerate(points):
+                uv = np.asarray(camera.img_from_cam(pose.matrix3x4() @ np.append(xyz, 1.0)))
+                if 0 <= uv[0] < 800 and 0 <= uv[1] < 600:
+                    ids[p] = len(pixels)
+                    pixels.append(uv + rng.normal(scale=noise, size=2))
+            truth.append(pose)
+            keypoints.append(np.asarray(pixels, dtype=np.float32))
+            seen.append(ids)
+    matches = {}
+    for a in range(len(truth)):
+        for b in range(a + 1, len(truth)):
+            shared = sorted((seen[a][p], seen[b][p]) for p in seen[a] if p in seen[b])
+            if len(shared) >= 20:
+                matches[(a << 32) | b] = shared
+    return camera, truth, keypoints, matches
+
+
+def ate(reconstruction, truth):
+    estimated = reconstruction.projection_centers()
+    reference = np.array([truth[i.image_id].inverse().translation for i in reconstruction.images])
+    return g3ar.compute_ate(estimated, reference).rmse
+
+
+def test_refine_reconstruction_from_python(rng):
+    camera, truth, keypoints, matches = nadir_block(rng)
+    images = g3ar.ImageCollection.from_images(
+        [g3ar.ImageInfo(name=f"{i}.jpg", sequence_id=0, frame=i) for i in range(len(truth))], ["block"])
+    reconstruction = g3ar.Reconstruction()
+    component = g3ar.ReconstructionComponent()
+    component.num_images = len(truth)
+    reconstruction.components = [component]
+    registered = []
+    for i, pose in enumerate(truth):
+        image = g3ar.RegisteredImage()
+        image.image_id, image.camera = i, g3ar.Camera.from_field_of_view(800, 600, 72.0)  # focal 3.5% off
+        image.camera.k1 = camera.k1  # known distortion: focal length and height are then separable
+        centre = pose.inverse().translation + rng.normal(scale=0.3, size=3)
+        image.cam_from_world = g3ar.Rigid3d.from_quat_wxyz([0.0, 1.0, 0.0, 0.0], -np.diag([1.0, -1.0, -1.0]) @ centre)
+        registered.append(image)
+    reconstruction.images = registered
+    before = ate(reconstruction, truth)
+    calls = []
+
+    def source(image_id):
+        calls.append(image_id)
+        return keypoints[image_id]
+
+    options = g3ar.RefineOptions(refine_distortion=False, num_threads=2)
+    summary = g3ar.refine_reconstruction(reconstruction, images, matches, source, options)
+    assert summary.applied, summary.message
+    assert sorted(calls) == list(range(len(truth)))  # each image's keypoints read once
+    assert summary.cameras == 1 and summary.points == len(reconstruction.sparse_points) > 500
+    assert summary.rounds[0].initial_rmse_px > 1.0 and summary.final_rmse_px < 0.4
+    after = ate(reconstruction, truth)
+    assert before > 0.2 and after < 0.05, (before, after)
+    assert reconstruction.images[0].camera.fx == pytest.approx(camera.fx, rel=0.005)
+    track = reconstruction.sparse_points[0].track
+    assert len(track) >= 2 and track[0].pixel.dtype == np.float32
+    assert g3ar.RefineOptions(mode="none").mode == g3ar.RefineMode.none
+    with pytest.raises(ValueError, match="unknown refinement 'lm'"):
+        g3ar.RefineMode("lm")
