@@ -19,6 +19,7 @@
 #include "g3ar/core/error.h"
 #include "g3ar/core/logging.h"
 #include "g3ar/core/progress.h"
+#include "g3ar/core/stopwatch.h"
 #include "g3ar/core/threading.h"
 
 namespace g3ar {
@@ -71,10 +72,6 @@ class FeatureCache {
   std::unordered_map<image_t, std::pair<std::shared_ptr<const ImageFeatures>, std::list<image_t>::iterator>> entries_;
   size_t bytes_ = 0;
 };
-
-double Seconds(std::chrono::steady_clock::time_point start) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-}
 
 }  // namespace
 
@@ -156,7 +153,7 @@ GraphBuildResult BuildProximityGraph(const ImageCollection& images, const Featur
   auto start = std::chrono::steady_clock::now();
   store.ExtractAll(images, options.num_threads);
   FeatureCache features(store, images, static_cast<size_t>(options.feature_memory_mb) << 20);
-  stats.feature_seconds = Seconds(start);
+  stats.feature_seconds = SecondsSince(start);
   start = std::chrono::steady_clock::now();
 
   std::set<uint64_t> tried;
@@ -261,7 +258,7 @@ GraphBuildResult BuildProximityGraph(const ImageCollection& images, const Featur
       label = result.graph.ComponentLabels();
     }
   }
-  stats.verification_seconds = Seconds(start);
+  stats.verification_seconds = SecondsSince(start);
   stats.components = result.graph.Components().size();
   LogInfo("proximity graph: {} images, {} edges ({} temporal, {} retrieval, {} propagation), {} pairs verified "
           "in {:.1f} s, {} components",

@@ -18,7 +18,7 @@
 #include "g3ar/pipeline/pipeline.h"
 #include "g3ar/synth/survey.h"
 #include "commands.h"
-#include "stopwatch.h"
+#include "g3ar/core/stopwatch.h"
 
 namespace g3ar {
 namespace fs = std::filesystem;

@@ -13,7 +13,7 @@
 #include "g3ar/core/threading.h"
 #include "g3ar/pipeline/pipeline.h"
 #include "g3ar/synth/simulated_backbone.h"
-#include "stopwatch.h"
+#include "g3ar/core/stopwatch.h"
 
 namespace g3ar {
 

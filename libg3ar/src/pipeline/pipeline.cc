@@ -12,7 +12,7 @@
 #include "g3ar/core/threading.h"
 #include "merge_report.h"
 #include "stage_options.h"
-#include "stopwatch.h"
+#include "g3ar/core/stopwatch.h"
 
 namespace g3ar {
 namespace fs = std::filesystem;

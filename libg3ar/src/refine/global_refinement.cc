@@ -10,6 +10,7 @@
 
 #include "g3ar/core/error.h"
 #include "g3ar/core/logging.h"
+#include "g3ar/core/stopwatch.h"
 #include "g3ar/core/threading.h"
 #include "g3ar/estimators/bundle_adjustment.h"
 
@@ -17,10 +18,6 @@ namespace g3ar {
 namespace {
 
 constexpr double kDegrees = 180.0 / M_PI;
-
-double Seconds(std::chrono::steady_clock::time_point since) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
-}
 
 double Median(std::vector<double> values) {
   const size_t mid = values.size() / 2;
@@ -421,7 +418,7 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
       refiner.Filter(&round);
       if (r + 1 < options.rounds) refiner.Triangulate(false);
     }
-    round.seconds = Seconds(round_start);
+    round.seconds = SecondsSince(round_start);
     LogInfo("refine: round {}: {} points, {} observations, {:.3f} -> {:.3f} px in {} iterations, {} observations "
             "and {} points filtered ({:.1f} s)", r + 1, round.points, round.observations, round.initial_rmse_px,
             round.final_rmse_px, round.iterations, round.filtered_observations, round.filtered_points, round.seconds);
@@ -453,7 +450,7 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     summary.applied = true;
   }
   summary.points = reconstruction->sparse_points.size();
-  summary.seconds = Seconds(start);
+  summary.seconds = SecondsSince(start);
   return summary;
 }
 

@@ -1,4 +1,5 @@
-// Seconds since a time point: the stages' times (StageRun, stage.json).
+// Seconds since a time point, for the times stages report (StageRun, stage.json, the graph,
+// backbone and refinement statistics).
 #pragma once
 
 #include <chrono>

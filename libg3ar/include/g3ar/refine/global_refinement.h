@@ -46,9 +46,9 @@ struct RefineOptions {
   bool refine_focal = true;
   bool refine_principal_point = false;
   bool refine_distortion = true;  // k1 (COLMAP's SIMPLE_RADIAL)
-  // The refined model is kept only if the reprojection RMSE over the points it shares with the
-  // unrefined one does not grow (a diverged adjustment is rejected and reported).
-  int num_threads = -1;  // Ceres threads (<= 0: all cores)
+  // (A round whose solver fails or whose robust cost goes up rejects the refinement: the merged
+  // model is kept and the reason reported.)
+  int num_threads = -1;  // Ceres threads and triangulation threads (<= 0: all cores)
   void Check() const;
 };
 

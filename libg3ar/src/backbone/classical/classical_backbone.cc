@@ -13,13 +13,10 @@
 #include "g3ar/core/error.h"
 #include "g3ar/core/geodesy.h"
 #include "g3ar/core/logging.h"
+#include "g3ar/core/stopwatch.h"
 
 namespace g3ar {
 namespace {
-
-double Seconds(std::chrono::steady_clock::time_point since) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
-}
 
 // Chunk pairs the graph never tried, with their number of common neighbours inside the chunk.
 std::vector<std::pair<size_t, size_t>> NewPairs(const std::vector<image_t>& members, const ProximityGraph& graph,
@@ -191,7 +188,7 @@ ChunkPrediction ClassicalBackbone::Predict(const ImageCollection& images, const 
   // Features (keypoints; descriptors only for the pairs verified here).
   std::vector<ImageFeatures> features(members.size());
   for (size_t k = 0; k < members.size(); ++k) features[k] = features_.Get(images, members[k]);
-  report.seconds_features = Seconds(start);
+  report.seconds_features = SecondsSince(start);
 
   // Cameras: one per (size, prior).
   std::vector<MapperCamera> cameras;
@@ -291,7 +288,7 @@ ChunkPrediction ClassicalBackbone::Predict(const ImageCollection& images, const 
       report.match_components = num_components;
     }
   }
-  report.seconds_verification = Seconds(verify_start);
+  report.seconds_verification = SecondsSince(verify_start);
   for (ImageFeatures& f : features) f.descriptors.resize(0, 0);
 
   const auto map_start = std::chrono::steady_clock::now();
@@ -303,7 +300,7 @@ ChunkPrediction ClassicalBackbone::Predict(const ImageCollection& images, const 
     G3AR_THROW_RUNTIME("classical backbone, chunk {} ({} images, {} matched pairs): {}", chunk.chunk_id,
                        members.size(), pairs.size(), error.what());
   }
-  report.seconds_mapping = Seconds(map_start);
+  report.seconds_mapping = SecondsSince(map_start);
   LogDebug("classical: chunk {}: initialisation {:.2f} s, registration {:.2f} s, bundle adjustment {:.2f} s ({} global, "
            "{} local)",
            chunk.chunk_id, mapped.seconds_initialization, mapped.seconds_registration, mapped.seconds_bundle_adjustment,
@@ -367,7 +364,7 @@ ChunkPrediction ClassicalBackbone::Predict(const ImageCollection& images, const 
   report.points = mapped.points.size();
   report.mean_reprojection_error_px = mapped.mean_reprojection_error_px;
   report.cameras = mapped.cameras;
-  report.seconds_total = Seconds(start);
+  report.seconds_total = SecondsSince(start);
   last_report_ = report;
   LogDebug("classical: chunk {}: {}/{} registered, {} points, {:.2f} px, {:.1f} s", chunk.chunk_id, report.registered,
            report.images, report.points, report.mean_reprojection_error_px, report.seconds_total);

@@ -13,16 +13,13 @@
 
 #include "g3ar/core/error.h"
 #include "g3ar/core/logging.h"
+#include "g3ar/core/stopwatch.h"
 #include "g3ar/estimators/triangulation.h"
 
 namespace g3ar {
 namespace {
 
 constexpr double kDegrees = 180.0 / M_PI;
-
-double Seconds(std::chrono::steady_clock::time_point since) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
-}
 
 double Median(std::vector<double> values) {
   if (values.empty()) return 0;
@@ -131,12 +128,12 @@ class Mapper {
   MapperResult Run() {
     const auto start = std::chrono::steady_clock::now();
     Initialize();
-    result_.seconds_initialization = Seconds(start);
+    result_.seconds_initialization = SecondsSince(start);
     size_t last_global = num_registered_;
     while (true) {
       const auto register_start = std::chrono::steady_clock::now();
       const bool added = RegisterNext() || RegisterFromPair();
-      result_.seconds_registration += Seconds(register_start);
+      result_.seconds_registration += SecondsSince(register_start);
       if (!added) break;
       if (num_registered_ >= options_.global_ba_growth * last_global) {
         GlobalAdjust(options_.global_ba_iterations, options_.global_ba_tolerance, options_.intermediate_ba_max_points);
@@ -694,7 +691,7 @@ class Mapper {
     const auto start = std::chrono::steady_clock::now();
     const BundleAdjustmentSummary summary =
         BundleAdjust(observations, CameraOfImage(), &cameras_, &poses_, &positions, options, gauge);
-    result_.seconds_bundle_adjustment += Seconds(start);
+    result_.seconds_bundle_adjustment += SecondsSince(start);
     LogDebug("classical: adjustment of {} poses ({} variable), {} points, {} residuals: {} iterations, {:.3f} s, rmse "
              "{:.3f} -> {:.3f} px",
              num_registered_, gauge.variable_poses.empty() ? num_registered_ : gauge.variable_poses.size(),
