@@ -14,6 +14,7 @@
 #include "g3ar/core/error.h"
 #include "g3ar/core/logging.h"
 #include "g3ar/core/stopwatch.h"
+#include "g3ar/estimators/absolute_pose.h"
 #include "g3ar/estimators/triangulation.h"
 
 namespace g3ar {
@@ -26,41 +27,6 @@ double Median(std::vector<double> values) {
   const size_t mid = values.size() / 2;
   std::nth_element(values.begin(), values.begin() + mid, values.end());
   return values[mid];
-}
-
-// PnP RANSAC (AP3P) on normalised image coordinates within `threshold`, the consensus set solved
-// again with SQPnP (OpenCV's own re-solve uses EPnP, which breaks down on (near-)planar points such
-// as flat terrain; SQPnP is globally optimal, planar or not) and, with `refine`, refined by
-// Levenberg-Marquardt. Nothing when RANSAC fails, keeps fewer than `min_inliers`, or OpenCV throws.
-std::optional<Rigid3d> SolvePnP(const std::vector<cv::Point3d>& object, const std::vector<cv::Point2d>& rays,
-                                double threshold, int iterations, double confidence, size_t min_inliers, bool refine) {
-  const cv::Mat K = cv::Mat::eye(3, 3, CV_64F);
-  cv::Mat rvec, tvec;
-  std::vector<int> inliers;
-  try {
-    if (!cv::solvePnPRansac(object, rays, K, cv::noArray(), rvec, tvec, false, iterations,
-                            static_cast<float>(threshold), confidence, inliers, cv::SOLVEPNP_AP3P) ||
-        inliers.size() < min_inliers) {
-      return std::nullopt;
-    }
-    std::vector<cv::Point3d> object_inliers;
-    std::vector<cv::Point2d> ray_inliers;
-    for (int m : inliers) {
-      object_inliers.push_back(object[m]);
-      ray_inliers.push_back(rays[m]);
-    }
-    cv::solvePnP(object_inliers, ray_inliers, K, cv::noArray(), rvec, tvec, false, cv::SOLVEPNP_SQPNP);
-    if (refine) cv::solvePnPRefineLM(object_inliers, ray_inliers, K, cv::noArray(), rvec, tvec);
-  } catch (const cv::Exception&) {
-    return std::nullopt;
-  }
-  cv::Mat R;
-  cv::Rodrigues(rvec, R);
-  Eigen::Matrix3d rotation;
-  for (int r = 0; r < 3; ++r) {
-    for (int c = 0; c < 3; ++c) rotation(r, c) = R.at<double>(r, c);
-  }
-  return Rigid3d(Eigen::Quaterniond(rotation), Eigen::Vector3d(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2)));
 }
 
 struct TrackState {
@@ -479,27 +445,28 @@ class Mapper {
   }
 
   bool Register(size_t image) {
-    std::vector<cv::Point3d> object;
-    std::vector<cv::Point2d> rays;
+    std::vector<Eigen::Vector3d> object;
+    std::vector<Eigen::Vector2d> rays;
     std::vector<uint32_t> keypoints;
     for (uint32_t k = 0; k < track_of_[image].size(); ++k) {
       const int32_t t = track_of_[image][k];
       if (t < 0 || !tracks_[t].triangulated) continue;
-      const Eigen::Vector3d& X = tracks_[t].position;
-      object.emplace_back(X.x(), X.y(), X.z());
-      rays.emplace_back(normalized_[image][k].x(), normalized_[image][k].y());
+      object.push_back(tracks_[t].position);
+      rays.push_back(normalized_[image][k]);
       keypoints.push_back(k);
     }
     if (object.size() < static_cast<size_t>(options_.min_pnp_inliers)) return false;
     const double threshold = options_.ransac_error_px / Focal(image);
-    const std::optional<Rigid3d> solved =
-        SolvePnP(object, rays, threshold, 1000, 0.9999, static_cast<size_t>(options_.min_pnp_inliers), true);
+    AbsolutePoseOptions pnp;
+    pnp.max_error = threshold;
+    pnp.min_inliers = static_cast<size_t>(options_.min_pnp_inliers);
+    const std::optional<Rigid3d> solved = EstimateAbsolutePose(object, rays, pnp);
     if (!solved) return false;
     const Rigid3d& pose = *solved;
     size_t count = 0;
     for (size_t m = 0; m < object.size(); ++m) {
-      const Eigen::Vector3d p = pose * Eigen::Vector3d(object[m].x, object[m].y, object[m].z);
-      if (p.z() > 0 && (p.head<2>() / p.z() - Eigen::Vector2d(rays[m].x, rays[m].y)).norm() <= threshold) ++count;
+      const Eigen::Vector3d p = pose * object[m];
+      if (p.z() > 0 && (p.head<2>() / p.z() - rays[m]).norm() <= threshold) ++count;
     }
     if (count < static_cast<size_t>(options_.min_pnp_inliers) || count < options_.min_pnp_inlier_ratio * object.size()) {
       return false;
@@ -633,14 +600,13 @@ class Mapper {
     }
     // (b) PnP on those few points, then held to the pair's epipolar geometry below.
     if (world.size() >= 4) {
-      std::vector<cv::Point3d> object;
-      std::vector<cv::Point2d> image_points;
-      for (size_t m = 0; m < world.size(); ++m) {
-        object.emplace_back(world[m].x(), world[m].y(), world[m].z());
-        image_points.emplace_back(rays[m].x(), rays[m].y());
-      }
-      if (const auto pose = SolvePnP(object, image_points, threshold, 500, 0.999,
-                                     static_cast<size_t>(options_.min_two_view_points), false)) {
+      AbsolutePoseOptions pnp;
+      pnp.max_error = threshold;
+      pnp.max_iterations = 500;
+      pnp.confidence = 0.999;
+      pnp.min_inliers = static_cast<size_t>(options_.min_two_view_points);
+      pnp.refine = false;
+      if (const auto pose = EstimateAbsolutePose(world, rays, pnp)) {
         candidates.emplace_back(*pose, "few-point PnP");
       }
     }
