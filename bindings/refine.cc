@@ -31,6 +31,8 @@ void BindRefine(py::module_& m) {
       .def_readwrite("refine_focal", &RefineOptions::refine_focal)
       .def_readwrite("refine_principal_point", &RefineOptions::refine_principal_point)
       .def_readwrite("refine_distortion", &RefineOptions::refine_distortion)
+      .def_readwrite("register_leftovers", &RefineOptions::register_leftovers)
+      .def_readwrite("min_registration_inliers", &RefineOptions::min_registration_inliers)
       .def_readwrite("num_threads", &RefineOptions::num_threads)
       .def("check", &RefineOptions::Check);
   MakeDataclass(options);
@@ -63,6 +65,8 @@ void BindRefine(py::module_& m) {
       .def_readonly("final_rmse_px", &RefineSummary::final_rmse_px)
       .def_readonly("mean_error_px", &RefineSummary::mean_error_px)
       .def_readonly("rounds", &RefineSummary::rounds)
+      .def_readonly("registered_images", &RefineSummary::registered_images)
+      .def_readonly("unplaced", &RefineSummary::unplaced)
       .def_readonly("seconds", &RefineSummary::seconds);
 
   m.def(

@@ -351,6 +351,10 @@ MergeResult MergePredictions(const MergeInputs& inputs, const MergeStageOptions&
   if (options.refine.mode != RefineMode::kNone && inputs.matches != nullptr && inputs.keypoints) {
     merge.refinement =
         RefineReconstruction(&merge.reconstruction, inputs.images, *inputs.matches, inputs.keypoints, options.refine);
+    for (image_t id : merge.refinement->registered_images) {
+      merge.unplaced_images.erase(std::remove(merge.unplaced_images.begin(), merge.unplaced_images.end(), id),
+                                  merge.unplaced_images.end());
+    }
   }
   merge.missing_chunks = files.Missing(chunks);
   return merge;

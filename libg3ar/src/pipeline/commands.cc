@@ -93,6 +93,13 @@ void PrintSummary(const Pipeline& pipeline, const MergeResult* merge, double sec
                   r.applied ? "kept" : "rejected", r.points, r.observations, r.initial_rmse_px, r.final_rmse_px,
                   r.mean_error_px, r.rounds.size(), r.cameras, filtered, r.seconds, r.message.empty() ? "" : "; ",
                   r.message.c_str());
+      if (!r.registered_images.empty()) {
+        std::printf("placed by the refinement (PnP on the refined model): %zu images (%s)\n", r.registered_images.size(),
+                    fmt::format("{}", fmt::join(r.registered_images, ", ")).c_str());
+      }
+      for (const auto& [image, reason] : r.unplaced) {
+        std::printf("not placed: image %u: %s\n", image, reason.c_str());
+      }
     }
   }
 }

@@ -15,7 +15,8 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineRound, iterations, points,
                                                 final_rmse_px, filtered_observations, filtered_points, seconds)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineSummary, applied, message, tracks, cameras, tracks_in_model,
                                                 nonfinite_observations, triangulated, points, observations,
-                                                initial_rmse_px, final_rmse_px, mean_error_px, rounds, seconds)
+                                                initial_rmse_px, final_rmse_px, mean_error_px, rounds,
+                                                registered_images, unplaced, seconds)
 
 namespace {
 

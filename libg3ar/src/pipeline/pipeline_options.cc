@@ -92,7 +92,8 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GeoreferenceOptions, huber_m, mi
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(TriangulationOptions, max_reprojection_px, min_angle_deg, max_pairs)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineOptions, mode, rounds, max_iterations, function_tolerance,
                                                 loss_scale_px, max_reprojection_px, triangulation, share_intrinsics,
-                                                refine_focal, refine_principal_point, refine_distortion, num_threads)
+                                                refine_focal, refine_principal_point, refine_distortion,
+                                                register_leftovers, min_registration_inliers, num_threads)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(MergeStageOptions, topology, assembler, max_points, georeference,
                                                 georeference_options, refine)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(PipelineOptions, preset, images, features, retrieval, graph, chunking,

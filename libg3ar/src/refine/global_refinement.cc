@@ -12,6 +12,7 @@
 #include "g3ar/core/logging.h"
 #include "g3ar/core/stopwatch.h"
 #include "g3ar/core/threading.h"
+#include "g3ar/estimators/absolute_pose.h"
 #include "g3ar/estimators/bundle_adjustment.h"
 
 namespace g3ar {
@@ -37,31 +38,47 @@ struct GlobalTrack {
   Eigen::Vector3d position = Eigen::Vector3d::Zero();
 };
 
-// The working model: one camera per intrinsics group, one pose per registered image.
+// A physical camera: image size and the priors that name the lens.
+using CameraKey = std::tuple<int, int, double, double, double>;
+
+CameraKey KeyOf(const IntrinsicsPrior& prior, int width, int height) {
+  return std::make_tuple(width, height, prior.focal_mm.value_or(-1), prior.focal_35mm.value_or(-1),
+                         prior.sensor_width_mm.value_or(-1));
+}
+
+// The working model: one camera per intrinsics group, one pose per registered image (those of the
+// reconstruction first, in its order, then any registered here).
 struct Model {
-  std::vector<Camera> cameras;          // integer-centre convention
+  std::vector<Camera> cameras;            // integer-centre convention
+  std::vector<CameraKey> camera_keys;     // per camera
   std::vector<uint32_t> camera_of_image;  // per registered image
   std::vector<Rigid3d> poses;
+  std::vector<image_t> image_ids;
+  std::vector<uint32_t> components;
 };
 
 // Physical cameras: images of one size whose priors name the same lens (EXIF focal length, 35 mm
 // equivalent, sensor width); without priors, one camera per image size.
 Model GroupCameras(const Reconstruction& reconstruction, const ImageCollection& images, bool share) {
   Model model;
-  std::map<std::tuple<int, int, double, double, double>, uint32_t> group_of;
+  std::map<CameraKey, uint32_t> group_of;
   std::vector<std::vector<Camera>> members;
   for (size_t i = 0; i < reconstruction.images.size(); ++i) {
     const RegisteredImage& image = reconstruction.images[i];
     const Camera camera = image.camera.WithConvention(PixelConvention::kIntegerCenters);
-    const IntrinsicsPrior& prior = images.Image(image.image_id).intrinsics;
-    auto key = std::make_tuple(camera.width, camera.height, prior.focal_mm.value_or(-1),
-                               prior.focal_35mm.value_or(-1), prior.sensor_width_mm.value_or(-1));
-    if (!share) key = std::make_tuple(static_cast<int>(i), -1, 0.0, 0.0, 0.0);
-    const auto [it, inserted] = group_of.emplace(key, static_cast<uint32_t>(members.size()));
-    if (inserted) members.emplace_back();
+    CameraKey key = KeyOf(images.Image(image.image_id).intrinsics, camera.width, camera.height);
+    const auto [it, inserted] =
+        group_of.emplace(share ? key : std::make_tuple(static_cast<int>(i), -1, 0.0, 0.0, 0.0),
+                         static_cast<uint32_t>(members.size()));
+    if (inserted) {
+      members.emplace_back();
+      model.camera_keys.push_back(key);
+    }
     members[it->second].push_back(camera);
     model.camera_of_image.push_back(it->second);
     model.poses.push_back(image.cam_from_world);
+    model.image_ids.push_back(image.image_id);
+    model.components.push_back(image.component);
   }
   for (const std::vector<Camera>& group : members) {
     const auto median = [&](auto field) {
@@ -159,9 +176,8 @@ std::vector<GlobalTrack> MakeTracks(const Reconstruction& reconstruction, const 
 
 class Refiner {
  public:
-  Refiner(const Reconstruction& reconstruction, Model model, std::vector<GlobalTrack> tracks,
-          const RefineOptions& options)
-      : reconstruction_(reconstruction), model_(std::move(model)), tracks_(std::move(tracks)), options_(options),
+  Refiner(Model model, std::vector<GlobalTrack> tracks, const RefineOptions& options)
+      : model_(std::move(model)), tracks_(std::move(tracks)), options_(options),
         threads_(ResolveNumThreads(options.num_threads)) {}
 
   // Triangulates every track (all: from scratch; else those with registered views that do not
@@ -288,7 +304,7 @@ class Refiner {
         if (!track.inlier[e]) continue;
         const double err = Error(track, e);
         error += err;
-        point.track.push_back({reconstruction_.images[track.image[e]].image_id, track.keypoint[e],
+        point.track.push_back({model_.image_ids[track.image[e]], track.keypoint[e],
                                track.pixel[e].cast<float>()});
       }
       if (point.track.size() < 2) continue;
@@ -302,9 +318,147 @@ class Refiner {
     return points;
   }
 
+  // Places the images the model lacks by PnP on the triangulated tracks their verified matches
+  // with registered images reach, each in the component most of those tracks belong to, with the
+  // camera of its best-matched registered image when the priors name the same lens; the placed
+  // image's agreeing keypoints join the tracks. The images it cannot place, with the reason.
+  std::vector<std::pair<image_t, std::string>> RegisterLeftovers(const ImageCollection& images,
+                                                                 const PairInlierMatches& matches,
+                                                                 const KeypointSource& keypoints,
+                                                                 std::vector<image_t>* placed) {
+    std::unordered_map<image_t, uint32_t> index_of;
+    for (uint32_t i = 0; i < model_.image_ids.size(); ++i) index_of.emplace(model_.image_ids[i], i);
+    std::unordered_map<uint64_t, uint32_t> track_of;  // (model image << 32 | keypoint) -> track
+    for (uint32_t t = 0; t < tracks_.size(); ++t) {
+      const GlobalTrack& track = tracks_[t];
+      if (!track.triangulated) continue;
+      for (size_t e = 0; e < track.image.size(); ++e) {
+        if (track.inlier[e]) track_of.emplace((uint64_t{track.image[e]} << 32) | track.keypoint[e], t);
+      }
+    }
+    // Per leftover image: (pair key, whether it is the pair's first image).
+    std::map<image_t, std::vector<std::pair<uint64_t, bool>>> leftover_pairs;
+    for (const auto& [key, list] : matches) {
+      const auto id1 = static_cast<image_t>(key >> 32), id2 = static_cast<image_t>(key & 0xffffffffu);
+      const bool in1 = index_of.count(id1) > 0, in2 = index_of.count(id2) > 0;
+      if (in1 != in2 && !list.empty()) leftover_pairs[in1 ? id2 : id1].emplace_back(key, !in1);
+    }
+    std::vector<std::pair<image_t, std::string>> unplaced;
+    for (const ImageInfo& info : images.images()) {
+      if (index_of.count(info.image_id) == 0 && leftover_pairs.count(info.image_id) == 0) {
+        unplaced.emplace_back(info.image_id, "no verified match with a registered image");
+      }
+    }
+    for (const auto& [image_id, pairs] : leftover_pairs) {
+      std::string reason;
+      if (!RegisterLeftover(images, matches, keypoints, image_id, pairs, track_of, &reason)) {
+        unplaced.emplace_back(image_id, reason);
+      } else {
+        placed->push_back(image_id);
+      }
+    }
+    std::sort(unplaced.begin(), unplaced.end());
+    return unplaced;
+  }
+
   const Model& model() const { return model_; }
 
  private:
+  bool RegisterLeftover(const ImageCollection& images, const PairInlierMatches& matches, const KeypointSource& keypoints,
+                        image_t image_id, const std::vector<std::pair<uint64_t, bool>>& pairs,
+                        const std::unordered_map<uint64_t, uint32_t>& track_of, std::string* reason) {
+    Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor> points;
+    try {
+      points = keypoints(image_id);
+    } catch (const std::exception& error) {
+      *reason = fmt::format("its keypoints cannot be read ({})", error.what());
+      return false;
+    }
+    // 2-D / 3-D correspondences: one per keypoint and per track.
+    std::vector<uint32_t> corr_track, corr_keypoint;
+    std::unordered_map<uint32_t, size_t> per_partner;
+    std::unordered_map<uint32_t, bool> keypoint_used, track_used;
+    for (const auto& [key, first] : pairs) {
+      const auto other = static_cast<image_t>(first ? (key & 0xffffffffu) : (key >> 32));
+      const uint32_t partner = static_cast<uint32_t>(
+          std::find(model_.image_ids.begin(), model_.image_ids.end(), other) - model_.image_ids.begin());
+      for (const auto& [k1, k2] : matches.at(key)) {
+        const uint32_t mine = first ? k1 : k2, theirs = first ? k2 : k1;
+        G3AR_CHECK_ARG(mine < points.rows(), "refine: image {} has {} keypoints, a match names keypoint {}", image_id,
+                       points.rows(), mine);
+        const auto it = track_of.find((uint64_t{partner} << 32) | theirs);
+        if (it == track_of.end() || !points.row(mine).allFinite()) continue;
+        if (!keypoint_used.emplace(mine, true).second || !track_used.emplace(it->second, true).second) continue;
+        corr_track.push_back(it->second);
+        corr_keypoint.push_back(mine);
+        ++per_partner[partner];
+      }
+    }
+    const auto min_points = static_cast<size_t>(options_.min_registration_inliers);
+    if (corr_track.size() < min_points) {
+      *reason = fmt::format("{} of its verified matches reach triangulated points, {} needed", corr_track.size(),
+                            min_points);
+      return false;
+    }
+    const uint32_t partner = std::max_element(per_partner.begin(), per_partner.end(), [](const auto& a, const auto& b) {
+                               return a.second < b.second;
+                             })->first;
+    const uint32_t camera = model_.camera_of_image[partner];
+    const CameraKey& key = model_.camera_keys[camera];
+    const IntrinsicsPrior& prior = images.Image(image_id).intrinsics;
+    if (std::get<2>(key) != prior.focal_mm.value_or(-1) || std::get<3>(key) != prior.focal_35mm.value_or(-1)) {
+      *reason = "its lens priors match no registered camera";
+      return false;
+    }
+    const Camera& intrinsics = model_.cameras[camera];
+    std::vector<Eigen::Vector3d> world;
+    std::vector<Eigen::Vector2d> rays;
+    for (size_t m = 0; m < corr_track.size(); ++m) {
+      world.push_back(tracks_[corr_track[m]].position);
+      rays.push_back(intrinsics.CamFromImg(points.row(corr_keypoint[m]).cast<double>().transpose()));
+    }
+    AbsolutePoseOptions pnp;
+    pnp.max_error = options_.max_reprojection_px / intrinsics.fx;
+    pnp.min_inliers = min_points;
+    const std::optional<Rigid3d> pose = EstimateAbsolutePose(world, rays, pnp);
+    if (!pose) {
+      *reason = fmt::format("PnP found no pose with {} of its {} correspondences", min_points, corr_track.size());
+      return false;
+    }
+    // The inliers, and the component most of them lie in.
+    std::vector<size_t> inliers;
+    std::map<uint32_t, size_t> votes;
+    for (size_t m = 0; m < corr_track.size(); ++m) {
+      const Eigen::Vector2d pixel = points.row(corr_keypoint[m]).cast<double>().transpose();
+      if (ReprojectionError(intrinsics, *pose, world[m], pixel) <= options_.max_reprojection_px) {
+        inliers.push_back(m);
+        ++votes[tracks_[corr_track[m]].component];
+      }
+    }
+    if (inliers.size() < min_points || inliers.size() < 0.25 * static_cast<double>(corr_track.size())) {
+      *reason = fmt::format("its pose agrees with {} of {} correspondences", inliers.size(), corr_track.size());
+      return false;
+    }
+    const uint32_t component =
+        std::max_element(votes.begin(), votes.end(), [](const auto& a, const auto& b) { return a.second < b.second; })
+            ->first;
+    const auto index = static_cast<uint32_t>(model_.image_ids.size());
+    model_.image_ids.push_back(image_id);
+    model_.components.push_back(component);
+    model_.camera_of_image.push_back(camera);
+    model_.poses.push_back(*pose);
+    for (size_t m : inliers) {
+      GlobalTrack& track = tracks_[corr_track[m]];
+      if (track.component != component) continue;
+      track.image.push_back(index);
+      track.keypoint.push_back(corr_keypoint[m]);
+      track.pixel.push_back(points.row(corr_keypoint[m]).cast<double>().transpose());
+      track.inlier.push_back(1);
+    }
+    LogInfo("refine: image {} placed by PnP from {} of {} correspondences", image_id, inliers.size(), corr_track.size());
+    return true;
+  }
+
   double Error(const GlobalTrack& track, size_t e) const {
     const uint32_t i = track.image[e];
     return ReprojectionError(model_.cameras[model_.camera_of_image[i]], model_.poses[i], track.position,
@@ -318,7 +472,7 @@ class Refiner {
     BundleAdjustmentGauge gauge;
     std::map<uint32_t, std::vector<uint32_t>> by_component;
     for (size_t i = 0; i < per_image.size(); ++i) {
-      if (per_image[i] > 0) by_component[reconstruction_.images[i].component].push_back(static_cast<uint32_t>(i));
+      if (per_image[i] > 0) by_component[model_.components[i]].push_back(static_cast<uint32_t>(i));
     }
     size_t largest = 0;
     for (const auto& [component, members] : by_component) largest = std::max(largest, members.size());
@@ -344,7 +498,6 @@ class Refiner {
     return gauge;
   }
 
-  const Reconstruction& reconstruction_;
   Model model_;
   std::vector<GlobalTrack> tracks_;
   const RefineOptions& options_;
@@ -374,6 +527,8 @@ void RefineOptions::Check() const {
   G3AR_CHECK_ARG(mode == RefineMode::kNone || mode == RefineMode::kBundleAdjustment, "unknown refinement mode {}",
                  static_cast<int>(mode));
   G3AR_CHECK_ARG(rounds > 0, "refine.rounds must be positive, got {}", rounds);
+  G3AR_CHECK_ARG(min_registration_inliers >= 4, "refine.min_registration_inliers must be >= 4, got {}",
+                 min_registration_inliers);
   G3AR_CHECK_ARG(max_iterations > 0, "refine.max_iterations must be positive, got {}", max_iterations);
   G3AR_CHECK_ARG(function_tolerance > 0, "refine.function_tolerance must be positive, got {}", function_tolerance);
   G3AR_CHECK_ARG(loss_scale_px >= 0 && std::isfinite(loss_scale_px), "refine.loss_scale_px must be >= 0, got {}",
@@ -396,8 +551,7 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
   }
   Model model = GroupCameras(*reconstruction, images, options.share_intrinsics);
   summary.cameras = model.cameras.size();
-  Refiner refiner(*reconstruction, std::move(model), MakeTracks(*reconstruction, matches, keypoints, &summary),
-                  options);
+  Refiner refiner(std::move(model), MakeTracks(*reconstruction, matches, keypoints, &summary), options);
   summary.triangulated = refiner.Triangulate(true);
   double mean_error = 0;
   size_t observations = 0;
@@ -408,21 +562,31 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
   LogInfo("refine: {} tracks over {} images ({} inconsistent), {} triangulated, {} cameras", summary.tracks_in_model,
           reconstruction->NumImages(), summary.tracks.inconsistent_tracks, summary.triangulated, summary.cameras);
 
-  bool diverged = false;
-  for (int r = 0; r < options.rounds && !diverged; ++r) {
+  // One round: adjust, filter, then (unless it is the last) re-triangulate; false when it diverged.
+  const auto round = [&](bool retriangulate) {
     const auto round_start = std::chrono::steady_clock::now();
-    RefineRound round;
-    if (!refiner.Adjust(&round)) {
-      diverged = true;
-    } else {
-      refiner.Filter(&round);
-      if (r + 1 < options.rounds) refiner.Triangulate(false);
+    RefineRound result;
+    const bool ok = refiner.Adjust(&result);
+    if (ok) {
+      refiner.Filter(&result);
+      if (retriangulate) refiner.Triangulate(false);
     }
-    round.seconds = SecondsSince(round_start);
+    result.seconds = SecondsSince(round_start);
     LogInfo("refine: round {}: {} points, {} observations, {:.3f} -> {:.3f} px in {} iterations, {} observations "
-            "and {} points filtered ({:.1f} s)", r + 1, round.points, round.observations, round.initial_rmse_px,
-            round.final_rmse_px, round.iterations, round.filtered_observations, round.filtered_points, round.seconds);
-    summary.rounds.push_back(round);
+            "and {} points filtered ({:.1f} s)", summary.rounds.size() + 1, result.points, result.observations,
+            result.initial_rmse_px, result.final_rmse_px, result.iterations, result.filtered_observations,
+            result.filtered_points, result.seconds);
+    summary.rounds.push_back(result);
+    return ok;
+  };
+  bool diverged = false;
+  for (int r = 0; r < options.rounds && !diverged; ++r) diverged = !round(r + 1 < options.rounds);
+  // Images no chunk placed, by PnP on the refined model, then adjusted with it once more.
+  if (!diverged && options.register_leftovers) {
+    std::vector<image_t> placed;
+    summary.unplaced = refiner.RegisterLeftovers(images, matches, keypoints, &placed);
+    if (!placed.empty()) diverged = !round(false);
+    if (!diverged) summary.registered_images = std::move(placed);
   }
   if (!summary.rounds.empty()) {
     summary.initial_rmse_px = summary.rounds.front().initial_rmse_px;
@@ -439,13 +603,25 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     reconstruction->sparse_points = std::move(unrefined_points);
     summary.mean_error_px = unrefined_error;
     summary.observations = unrefined_observations;
+    summary.registered_images.clear();
   } else {
-    for (size_t i = 0; i < reconstruction->images.size(); ++i) {
+    const size_t merged = reconstruction->images.size();
+    for (size_t i = 0; i < refined.poses.size(); ++i) {
+      if (i >= merged) {  // placed here: a camera in the merge's convention, no source chunk
+        RegisteredImage image;
+        image.image_id = refined.image_ids[i];
+        image.camera.convention = reconstruction->images.front().camera.convention;
+        image.component = refined.components[i];
+        reconstruction->images.push_back(image);
+        ++reconstruction->components.at(image.component).num_images;
+      }
       RegisteredImage& image = reconstruction->images[i];
       const PixelConvention convention = image.camera.convention;
       image.camera = refined.cameras[refined.camera_of_image[i]].WithConvention(convention);
       image.cam_from_world = refined.poses[i];
     }
+    std::sort(reconstruction->images.begin(), reconstruction->images.end(),
+              [](const RegisteredImage& a, const RegisteredImage& b) { return a.image_id < b.image_id; });
     reconstruction->sparse_points = refiner.Points(&summary.mean_error_px, &summary.observations);
     summary.applied = true;
   }

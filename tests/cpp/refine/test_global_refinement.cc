@@ -162,6 +162,50 @@ TEST_CASE("global refinement brings perturbed poses and a wrong focal length bac
   reconstruction.Check();
 }
 
+TEST_CASE("global refinement places images no chunk registered and says why others stay out", "[refine]") {
+  Scene scene(0.3);
+  // Image 7 was not registered by any chunk; image 20 has no verified match at all.
+  for (image_t other = 0; other < scene.truth.size(); ++other) {
+    if (other != 20) scene.matches.erase(PairKey(20, other));
+  }
+  Reconstruction reconstruction = scene.Perturbed(0.1, 0.1, scene.camera.k1);
+  reconstruction.images.erase(reconstruction.images.begin() + 20);
+  reconstruction.images.erase(reconstruction.images.begin() + 7);
+  reconstruction.components[0].num_images = reconstruction.images.size();
+  RefineOptions options;
+  options.num_threads = 2;
+  options.refine_distortion = false;
+  const RefineSummary summary =
+      RefineReconstruction(&reconstruction, scene.images, scene.matches, scene.Source(), options);
+  REQUIRE(summary.applied);
+  CHECK(summary.registered_images == std::vector<image_t>{7});
+  REQUIRE(summary.unplaced.size() == 1);
+  CHECK(summary.unplaced[0].first == 20);
+  CHECK(summary.unplaced[0].second == "no verified match with a registered image");
+  CHECK(summary.rounds.size() == 4);  // three, and one more with the placed image
+  REQUIRE(reconstruction.images.size() == 23);
+  CHECK(reconstruction.components[0].num_images == 23);
+  const RegisteredImage* placed = reconstruction.FindImage(7);
+  REQUIRE(placed != nullptr);
+  CHECK(placed->source_chunk == kInvalidChunkId);
+  CHECK(placed->camera.camera_id == reconstruction.images[0].camera.camera_id);
+  CHECK(scene.Ate(reconstruction) < 0.03);  // image 7 included
+  size_t observations = 0;
+  for (const SparsePoint& point : reconstruction.sparse_points) {
+    for (const PointObservation& observation : point.track) observations += observation.image_id == 7 ? 1 : 0;
+  }
+  CHECK(observations > 200);
+  reconstruction.Check();
+
+  // Without the option the image stays out and is not reported as placed.
+  Reconstruction again = scene.Perturbed(0.1, 0.1, scene.camera.k1);
+  again.images.erase(again.images.begin() + 7);
+  options.register_leftovers = false;
+  const RefineSummary off = RefineReconstruction(&again, scene.images, scene.matches, scene.Source(), options);
+  CHECK(off.registered_images.empty());
+  CHECK(again.FindImage(7) == nullptr);
+}
+
 TEST_CASE("global refinement drops non-finite keypoints and wrong matches, and reports them", "[refine]") {
   Scene scene(0.3);
   // NaN keypoints in image 5 and a wrong match chain (image 0's keypoint 0 matched to a random

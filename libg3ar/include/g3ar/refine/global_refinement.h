@@ -46,6 +46,11 @@ struct RefineOptions {
   bool refine_focal = true;
   bool refine_principal_point = false;
   bool refine_distortion = true;  // k1 (COLMAP's SIMPLE_RADIAL)
+  // After the rounds, images no chunk registered are placed by PnP on the refined model's
+  // triangulated tracks that their verified matches reach (at least min_registration_inliers
+  // agreeing correspondences, a quarter of them), then adjusted with it once more.
+  bool register_leftovers = true;
+  int min_registration_inliers = 30;
   // (A round whose solver fails or whose robust cost goes up rejects the refinement: the merged
   // model is kept and the reason reported.)
   int num_threads = -1;  // Ceres threads and triangulation threads (<= 0: all cores)
@@ -72,6 +77,8 @@ struct RefineSummary {
   double initial_rmse_px = 0, final_rmse_px = 0;  // first and last adjustment
   double mean_error_px = 0;  // mean reprojection error of the final observations
   std::vector<RefineRound> rounds;
+  std::vector<image_t> registered_images;  // placed by the refinement (register_leftovers)
+  std::vector<std::pair<image_t, std::string>> unplaced;  // images still not placed, and why
   double seconds = 0;
 };
 
@@ -81,7 +88,8 @@ using PairInlierMatches = std::unordered_map<uint64_t, std::vector<std::pair<uin
 // The keypoints of an image (first pixel centre at (0, 0)), one per row, as the matches index them.
 using KeypointSource = std::function<Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor>(image_t)>;
 
-// Refines `reconstruction` in place and fills its sparse_points. Images keep their components
+// Refines `reconstruction` in place and fills its sparse_points; images placed here join it.
+// Images keep their components
 // (each is adjusted in its own gauge: one image's pose and one coordinate of another's held).
 // A keypoint index beyond an image's keypoints throws std::invalid_argument; a keypoint source
 // that throws for an image leaves that image's observations out (reported in message).
