@@ -345,7 +345,11 @@ TEST_CASE("end to end on tiny: stages are reused, an interrupted inference resum
 
 TEST_CASE("a subset of chunks, a merge that reports the missing ones, and clear errors") {
   const fs::path workspace = PreparedWorkspace("pipeline_subset");
-  Pipeline pipeline(workspace, TinyDataset(), SimulatedOptions());
+  // The merge's own report of what is missing: the refinement would place the missing chunks'
+  // images by PnP (tested in refine/), so it does not here.
+  PipelineOptions options = SimulatedOptions();
+  options.merge.refine.register_leftovers = false;
+  Pipeline pipeline(workspace, TinyDataset(), options);
   const size_t num_chunks = pipeline.Plan().chunks.size();
   REQUIRE_THROWS_WITH(pipeline.Infer({static_cast<chunk_t>(num_chunks)}), Catch::Contains("does not exist"));
   const InferenceSummary summary = pipeline.Infer({0, 1});
@@ -446,6 +450,7 @@ TEST_CASE("the images a failed chunk leaves behind are rescued and merged") {
   // Without rescue the same failure leaves those images out.
   PipelineOptions no_rescue = SimulatedOptions();
   no_rescue.backbone.rescue = false;
+  no_rescue.merge.refine.register_leftovers = false;  // the refinement would place them by PnP
   Pipeline plain(PreparedWorkspace("pipeline_no_rescue"), TinyDataset(), no_rescue);
   plain.UseBackbones({&backbone});
   REQUIRE(plain.Infer().rescue_chunks.empty());
