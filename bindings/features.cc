@@ -116,6 +116,7 @@ void BindFeatures(py::module_& m) {
       .def_readwrite("retrieval", &GraphBuilderOptions::retrieval)
       .def_readwrite("propagation", &GraphBuilderOptions::propagation)
       .def_readwrite("reconnect", &GraphBuilderOptions::reconnect)
+      .def_readwrite("min_weak_pair_inliers", &GraphBuilderOptions::min_weak_pair_inliers)
       .def_readwrite("verification", &GraphBuilderOptions::verification)
       .def_readwrite("num_threads", &GraphBuilderOptions::num_threads)
       .def_readwrite("feature_memory_mb", &GraphBuilderOptions::feature_memory_mb)
@@ -148,7 +149,25 @@ void BindFeatures(py::module_& m) {
              for (size_t k = 0; k < it->second.size(); ++k) pairs.row(k) << it->second[k].first, it->second[k].second;
              return pairs;
            },
-           py::arg("image_id1"), py::arg("image_id2"), "(M, 2) keypoint indices, smaller image id first");
+           py::arg("image_id1"), py::arg("image_id2"), "(M, 2) keypoint indices, smaller image id first")
+      .def_property_readonly(
+          "weak_pairs",
+          [](const GraphBuildResult& r) {
+            std::vector<std::pair<image_t, image_t>> pairs;
+            for (const auto& [key, matches] : r.weak_matches) {
+              pairs.emplace_back(static_cast<image_t>(key >> 32), static_cast<image_t>(key & 0xffffffffu));
+            }
+            std::sort(pairs.begin(), pairs.end());
+            return pairs;
+          },
+          "The verified pairs below tau whose inlier matches were kept for tracks, (smaller id, larger id)")
+      .def("track_matches",
+           [](const GraphBuildResult& r) {
+             auto all = r.inlier_matches;
+             all.insert(r.weak_matches.begin(), r.weak_matches.end());
+             return all;
+           },
+           "The edges' and the weak pairs' inlier matches, as refine_reconstruction takes them");
   m.def("build_proximity_graph", &BuildProximityGraph, py::arg("images"), py::arg("store"), py::arg("matcher"),
         py::arg("retriever") = nullptr, py::arg_v("options", GraphBuilderOptions(), "GraphBuilderOptions()"),
         py::call_guard<py::gil_scoped_release>());

@@ -93,6 +93,7 @@ GraphBuilderOptions GraphBuilderOptions::Preset(const std::string& name) {
 
 void GraphBuilderOptions::Check() const {
   G3AR_CHECK_ARG(temporal_window >= 0, "temporal_window must be >= 0, got {}", temporal_window);
+  G3AR_CHECK_ARG(min_weak_pair_inliers >= 0, "min_weak_pair_inliers must be >= 0, got {}", min_weak_pair_inliers);
   G3AR_CHECK_ARG(feature_memory_mb >= 1, "feature_memory_mb must be >= 1, got {}", feature_memory_mb);
   retrieval.Check();
   verification.Check();
@@ -258,6 +259,14 @@ GraphBuildResult BuildProximityGraph(const ImageCollection& images, const Featur
       label = result.graph.ComponentLabels();
     }
   }
+  if (options.min_weak_pair_inliers > 0) {
+    for (auto& [key, r] : failed) {
+      if (r.inliers.size() >= static_cast<size_t>(options.min_weak_pair_inliers) &&
+          result.inlier_matches.count(key) == 0) {
+        result.weak_matches.emplace(key, std::move(r.inliers));
+      }
+    }
+  }
   stats.verification_seconds = SecondsSince(start);
   stats.components = result.graph.Components().size();
   LogInfo("proximity graph: {} images, {} edges ({} temporal, {} retrieval, {} propagation), {} pairs verified "
@@ -272,7 +281,42 @@ GraphBuildResult BuildProximityGraph(const ImageCollection& images, const Featur
 namespace g3ar {
 namespace {
 constexpr char kMatchesMagic[] = "G3ARMTCH";
-constexpr uint32_t kMatchesVersion = 1;
+constexpr uint32_t kMatchesVersion = 2;  // 2: weak pairs' matches after the edges'
+
+// Matches sorted by key, so the file does not depend on hash-map order.
+void WriteMatches(const std::unordered_map<uint64_t, std::vector<std::pair<uint32_t, uint32_t>>>& all,
+                  BinaryWriter* writer) {
+  writer->Write<uint64_t>(all.size());
+  std::vector<uint64_t> keys;
+  for (const auto& [key, matches] : all) keys.push_back(key);
+  std::sort(keys.begin(), keys.end());
+  for (uint64_t key : keys) {
+    writer->Write<uint64_t>(key);
+    const auto& matches = all.at(key);
+    std::vector<uint32_t> flat;
+    flat.reserve(2 * matches.size());
+    for (const auto& [a, b] : matches) {
+      flat.push_back(a);
+      flat.push_back(b);
+    }
+    writer->WriteVector(flat);
+  }
+}
+
+void ReadMatches(BinaryReader* reader, uint64_t num_images, const std::filesystem::path& path,
+                 std::unordered_map<uint64_t, std::vector<std::pair<uint32_t, uint32_t>>>* all) {
+  const uint64_t num_pairs = reader->ReadCount("matches", 16);
+  for (uint64_t p = 0; p < num_pairs; ++p) {
+    const uint64_t key = reader->Read<uint64_t>("pair key");
+    const auto first = static_cast<image_t>(key >> 32), second = static_cast<image_t>(key & 0xffffffffu);
+    G3AR_CHECK_ARG(first < second && second < num_images, "{}: bad pair ({}, {})", path.string(), first, second);
+    const std::vector<uint32_t> flat = reader->ReadVector<uint32_t>("inliers");
+    G3AR_CHECK_ARG(flat.size() % 2 == 0, "{}: odd inlier list for pair ({}, {})", path.string(), first, second);
+    auto& matches = (*all)[key];
+    matches.reserve(flat.size() / 2);
+    for (size_t k = 0; k < flat.size(); k += 2) matches.emplace_back(flat[k], flat[k + 1]);
+  }
+}
 }  // namespace
 
 void SaveGraphBuildResult(const GraphBuildResult& result, const std::filesystem::path& folder) {
@@ -280,22 +324,8 @@ void SaveGraphBuildResult(const GraphBuildResult& result, const std::filesystem:
   result.graph.Save(folder / "graph.g3g");
   BinaryWriter writer;
   writer.Write<uint64_t>(result.graph.NumImages());
-  // Matches in edge order, so the file does not depend on hash-map order.
-  writer.Write<uint64_t>(result.inlier_matches.size());
-  std::vector<uint64_t> keys;
-  for (const auto& [key, matches] : result.inlier_matches) keys.push_back(key);
-  std::sort(keys.begin(), keys.end());
-  for (uint64_t key : keys) {
-    writer.Write<uint64_t>(key);
-    const auto& matches = result.inlier_matches.at(key);
-    std::vector<uint32_t> flat;
-    flat.reserve(2 * matches.size());
-    for (const auto& [a, b] : matches) {
-      flat.push_back(a);
-      flat.push_back(b);
-    }
-    writer.WriteVector(flat);
-  }
+  WriteMatches(result.inlier_matches, &writer);
+  WriteMatches(result.weak_matches, &writer);
   writer.Write<uint64_t>(result.attempts.size());
   for (const PairAttempt& attempt : result.attempts) {
     writer.Write<uint32_t>(attempt.image_id1);
@@ -328,16 +358,11 @@ GraphBuildResult LoadGraphBuildResult(const std::filesystem::path& folder) {
   const uint64_t num_images = reader.Read<uint64_t>("num_images");
   G3AR_CHECK_ARG(num_images == result.graph.NumImages(), "{}: matches for {} images, graph of {}", path.string(),
                  num_images, result.graph.NumImages());
-  const uint64_t num_pairs = reader.ReadCount("matches", 16);
-  for (uint64_t p = 0; p < num_pairs; ++p) {
-    const uint64_t key = reader.Read<uint64_t>("pair key");
-    const auto first = static_cast<image_t>(key >> 32), second = static_cast<image_t>(key & 0xffffffffu);
-    G3AR_CHECK_ARG(first < second && second < num_images, "{}: bad pair ({}, {})", path.string(), first, second);
-    const std::vector<uint32_t> flat = reader.ReadVector<uint32_t>("inliers");
-    G3AR_CHECK_ARG(flat.size() % 2 == 0, "{}: odd inlier list for pair ({}, {})", path.string(), first, second);
-    auto& matches = result.inlier_matches[key];
-    matches.reserve(flat.size() / 2);
-    for (size_t k = 0; k < flat.size(); k += 2) matches.emplace_back(flat[k], flat[k + 1]);
+  ReadMatches(&reader, num_images, path, &result.inlier_matches);
+  if (version >= 2) ReadMatches(&reader, num_images, path, &result.weak_matches);
+  for (const auto& [key, matches] : result.weak_matches) {
+    G3AR_CHECK_ARG(result.inlier_matches.count(key) == 0, "{}: pair ({}, {}) is both an edge and a weak pair",
+                   path.string(), key >> 32, key & 0xffffffffu);
   }
   const uint64_t num_attempts = reader.ReadCount("attempts", 26);
   result.attempts.resize(num_attempts);

@@ -247,13 +247,19 @@ const MergeResult& Pipeline::Merge() {
     if (merge_options.refine.num_threads == -1) merge_options.refine.num_threads = options_.num_threads;
     const std::vector<Chunk> rescue = workspace_.ReadRescuePlan(infer_fingerprint).value_or(std::vector<Chunk>());
     FeatureStore& store = Features();
+    // The refinement's tracks: the edges' inlier matches and the weak pairs'.
+    PairInlierMatches track_matches;
+    if (merge_options.refine.mode != RefineMode::kNone) {
+      track_matches = graph.inlier_matches;
+      track_matches.insert(graph.weak_matches.begin(), graph.weak_matches.end());
+    }
     const MergeInputs inputs{images,
                              graph.graph,
                              plan.chunks,
                              rescue,
                              present,
                              [this](chunk_t id) { return workspace_.PredictionPath(id); },
-                             &graph.inlier_matches,
+                             &track_matches,
                              [&store, &images](image_t id) { return store.Get(images, id).keypoints; }};
     state_->merge = MergePredictions(inputs, merge_options);
     state_->merge->reconstruction.Save(workspace_.ReconstructionPath());

@@ -58,7 +58,8 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(VerificationOptions, max_epipola
                                                 guided_distance_quantile, guided_neighbours,
                                                 guided_neighbour_radius)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GraphBuilderOptions, temporal_window, retrieval, propagation,
-                                                reconnect, verification, num_threads, feature_memory_mb)
+                                                reconnect, min_weak_pair_inliers, verification, num_threads,
+                                                feature_memory_mb)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ChunkingStageOptions, partition_budget, chunk_budget, metis_seed,
                                                 method, overlap, similarity_neighbours)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(BundleAdjustmentOptions, loss_scale_px, refine_focal,

@@ -143,6 +143,25 @@ TEST_CASE("on the tiny survey the graph links the overlapping pairs and no blind
   REQUIRE(result.stats.verified[static_cast<int>(EdgeKind::kTemporal)] > 0);
   REQUIRE(result.stats.verified[static_cast<int>(EdgeKind::kRetrieval)] > 0);
   REQUIRE(result.inlier_matches.size() == graph.NumEdges());
+  // The weak pairs: verified below tau with >= 15 inliers, none an edge, each a tried pair.
+  const GraphBuilderOptions defaults;
+  for (const auto& [key, matches] : result.weak_matches) {
+    const auto a = static_cast<image_t>(key >> 32), b = static_cast<image_t>(key & 0xffffffffu);
+    CAPTURE(a, b);
+    REQUIRE_FALSE(graph.FindEdge(a, b).has_value());
+    REQUIRE(matches.size() >= static_cast<size_t>(defaults.min_weak_pair_inliers));
+    const auto attempt = std::find_if(result.attempts.begin(), result.attempts.end(), [&](const PairAttempt& t) {
+      return t.image_id1 == a && t.image_id2 == b;
+    });
+    REQUIRE(attempt != result.attempts.end());
+    REQUIRE(attempt->num_inliers == matches.size());
+  }
+  size_t weak_attempts = 0;
+  for (const PairAttempt& t : result.attempts) {
+    weak_attempts += !graph.FindEdge(t.image_id1, t.image_id2) &&
+                     t.num_inliers >= static_cast<uint32_t>(defaults.min_weak_pair_inliers);
+  }
+  REQUIRE(result.weak_matches.size() == weak_attempts);
 
   // With room for only one image's features in memory the graph is the same, pair for pair.
   GraphBuilderOptions small_cache;
@@ -157,4 +176,5 @@ TEST_CASE("on the tiny survey the graph links the overlapping pairs and no blind
   }
   REQUIRE(again.graph.NumEdges() == graph.NumEdges());
   REQUIRE(again.inlier_matches == result.inlier_matches);
+  REQUIRE(again.weak_matches == result.weak_matches);
 }

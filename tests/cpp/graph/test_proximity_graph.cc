@@ -82,6 +82,7 @@ TEST_CASE("a graph build result round-trips through its folder, every field") {
   result.graph.AddEdge({1, 3, EdgeKind::kPropagation, 40, 0.25, 10.0});
   result.inlier_matches[PairKey(0, 2)] = {{1, 2}, {5, 7}, {9, 4}};
   result.inlier_matches[PairKey(1, 3)] = {{0, 0}};
+  result.weak_matches[PairKey(0, 1)] = {{3, 4}, {8, 1}};
   result.attempts = {{0, 2, EdgeKind::kRetrieval, 300, 120, 60.0, false}, {1, 3, EdgeKind::kPropagation, 90, 40, 10.0, true},
                      {0, 1, EdgeKind::kTemporal, 20, 0, 0.0, false}};
   result.stats.proposed = {3, 2, 1, 0};
@@ -101,6 +102,7 @@ TEST_CASE("a graph build result round-trips through its folder, every field") {
             std::tie(b.image_id1, b.image_id2, b.kind, b.num_inliers, b.coverage, b.weight));
   }
   REQUIRE(loaded.inlier_matches == result.inlier_matches);
+  REQUIRE(loaded.weak_matches == result.weak_matches);
   REQUIRE(loaded.attempts.size() == result.attempts.size());
   for (size_t k = 0; k < result.attempts.size(); ++k) {
     const PairAttempt &a = result.attempts[k], &b = loaded.attempts[k];
@@ -113,6 +115,12 @@ TEST_CASE("a graph build result round-trips through its folder, every field") {
   REQUIRE(loaded.stats.feature_seconds == 1.5);
   REQUIRE(loaded.stats.verification_seconds == 2.25);
   REQUIRE(loaded.stats.components == 2);
+  // A pair that is both an edge and a weak pair is refused.
+  GraphBuildResult twice = result;
+  twice.weak_matches[PairKey(0, 2)] = {{1, 1}};
+  SaveGraphBuildResult(twice, folder);
+  REQUIRE_THROWS_WITH(LoadGraphBuildResult(folder), Catch::Contains("both an edge and a weak pair"));
+  SaveGraphBuildResult(result, folder);
   // A damaged matches file is an error, not a silent empty result.
   {
     std::fstream file(folder / "matches.g3m", std::ios::in | std::ios::out | std::ios::binary);

@@ -43,6 +43,11 @@ struct GraphBuilderOptions {
   // The paper's optional reconnection: join components through their best sub-threshold
   // verified pair, strongest first.
   bool reconnect = false;
+  // Pairs verified with a fundamental matrix but below tau keep their inlier matches (not as
+  // edges) when they have at least this many inliers (COLMAP's two-view min_num_inliers): the
+  // global refinement builds its tracks from them too, so images that only tau-weak pairs tie
+  // to their neighbours are still observed. 0: none kept.
+  int min_weak_pair_inliers = 15;
   VerificationOptions verification;  // how a candidate pair is verified and weighted (w_ij, tau)
   int num_threads = -1;  // feature extraction and verification threads (<= 0: all cores)
   // Features held in memory while verifying (MiB; least recently used leave first). Pairs are
@@ -79,6 +84,9 @@ struct GraphBuildResult {
   ProximityGraph graph;
   // Inlier matches of every edge, keyed by (min id << 32 | max id), indices (smaller id first).
   std::unordered_map<uint64_t, std::vector<std::pair<uint32_t, uint32_t>>> inlier_matches;
+  // Inlier matches of the verified pairs below tau (GraphBuilderOptions::min_weak_pair_inliers),
+  // keyed and ordered as inlier_matches; no key is in both.
+  std::unordered_map<uint64_t, std::vector<std::pair<uint32_t, uint32_t>>> weak_matches;
   std::vector<PairAttempt> attempts;  // every pair verified, in verification order
   GraphStats stats;
 };
@@ -96,7 +104,8 @@ GraphBuildResult BuildProximityGraph(const ImageCollection& images, const Featur
                                      const GraphBuilderOptions& options = {});
 
 // A graph stage's result on disk: FOLDER/graph.g3g (ProximityGraph::Save) and FOLDER/matches.g3m
-// (inlier matches of every edge, every attempt, the statistics; docs/formats.md). Load throws
+// (inlier matches of every edge and of the weak pairs, every attempt, the statistics;
+// docs/formats.md; version 1 files, without weak pairs, still load). Load throws
 // std::invalid_argument on a damaged or mismatched file.
 void SaveGraphBuildResult(const GraphBuildResult& result, const std::filesystem::path& folder);
 GraphBuildResult LoadGraphBuildResult(const std::filesystem::path& folder);
