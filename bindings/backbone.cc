@@ -244,6 +244,7 @@ void BindClassicalBackbone(py::module_& m) {
       .def_readwrite("refine_distortion", &BundleAdjustmentOptions::refine_distortion)
       .def_readwrite("max_iterations", &BundleAdjustmentOptions::max_iterations)
       .def_readwrite("function_tolerance", &BundleAdjustmentOptions::function_tolerance)
+      .def_readwrite("prior_loss_scale", &BundleAdjustmentOptions::prior_loss_scale)
       .def_readwrite("num_threads", &BundleAdjustmentOptions::num_threads)
       .def("check", &BundleAdjustmentOptions::Check);
   MakeDataclass(ba);

@@ -33,6 +33,9 @@ void BindRefine(py::module_& m) {
       .def_readwrite("refine_distortion", &RefineOptions::refine_distortion)
       .def_readwrite("register_leftovers", &RefineOptions::register_leftovers)
       .def_readwrite("min_registration_inliers", &RefineOptions::min_registration_inliers)
+      .def_readwrite("position_prior", &RefineOptions::position_prior)
+      .def_readwrite("prior_sigma_horizontal_m", &RefineOptions::prior_sigma_horizontal_m)
+      .def_readwrite("prior_sigma_vertical_m", &RefineOptions::prior_sigma_vertical_m)
       .def_readwrite("num_threads", &RefineOptions::num_threads)
       .def("check", &RefineOptions::Check);
   MakeDataclass(options);
@@ -48,6 +51,9 @@ void BindRefine(py::module_& m) {
       .def_readonly("observations", &RefineRound::observations)
       .def_readonly("initial_rmse_px", &RefineRound::initial_rmse_px)
       .def_readonly("final_rmse_px", &RefineRound::final_rmse_px)
+      .def_readonly("priors", &RefineRound::priors)
+      .def_readonly("initial_prior_rmse_m", &RefineRound::initial_prior_rmse_m)
+      .def_readonly("final_prior_rmse_m", &RefineRound::final_prior_rmse_m)
       .def_readonly("filtered_observations", &RefineRound::filtered_observations)
       .def_readonly("filtered_points", &RefineRound::filtered_points)
       .def_readonly("seconds", &RefineRound::seconds);
@@ -56,6 +62,7 @@ void BindRefine(py::module_& m) {
       .def_readonly("message", &RefineSummary::message)
       .def_readonly("tracks", &RefineSummary::tracks)
       .def_readonly("cameras", &RefineSummary::cameras)
+      .def_readonly("prior_components", &RefineSummary::prior_components)
       .def_readonly("tracks_in_model", &RefineSummary::tracks_in_model)
       .def_readonly("nonfinite_observations", &RefineSummary::nonfinite_observations)
       .def_readonly("triangulated", &RefineSummary::triangulated)
@@ -72,14 +79,20 @@ void BindRefine(py::module_& m) {
   m.def(
       "refine_reconstruction",
       [](Reconstruction& reconstruction, const ImageCollection& images, const PairInlierMatches& matches,
-         const KeypointSource& keypoints, const RefineOptions& options) {
+         const KeypointSource& keypoints, const RefineOptions& options,
+         const std::unordered_map<image_t, Eigen::Vector3d>& position_priors,
+         const std::vector<uint32_t>& prior_components) {
+        PositionPriors priors{position_priors, prior_components};
         py::gil_scoped_release release;
-        return RefineReconstruction(&reconstruction, images, matches, keypoints, options);
+        return RefineReconstruction(&reconstruction, images, matches, keypoints, options, priors);
       },
       py::arg("reconstruction"), py::arg("images"), py::arg("matches"), py::arg("keypoints"),
       py::arg_v("options", RefineOptions(), "RefineOptions()"),
+      py::arg_v("position_priors", std::unordered_map<image_t, Eigen::Vector3d>(), "{}"),
+      py::arg_v("prior_components", std::vector<uint32_t>(), "[]"),
       "Tracks from the verified matches ({min_id << 32 | max_id: [(keypoint1, keypoint2), ...]}), triangulation and "
-      "global bundle adjustment, in place; keypoints(image_id) returns an (N, 2) float32 array.");
+      "global bundle adjustment, in place; keypoints(image_id) returns an (N, 2) float32 array. position_priors: "
+      "{image_id: camera centre} in the frame of the components listed in prior_components (e.g. GPS in ENU).");
 }
 
 }  // namespace g3ar::bindings

@@ -77,3 +77,35 @@ def test_refine_reconstruction_from_python(rng):
     assert g3ar.RefineOptions(mode="none").mode == g3ar.RefineMode.none
     with pytest.raises(ValueError, match="unknown refinement 'lm'"):
         g3ar.RefineMode("lm")
+
+
+def test_refine_reconstruction_gps_priors_from_python(rng):
+    """Priors on the centres, given as a dict, move a model that is 5 m off into their frame."""
+    camera, truth, keypoints, matches = nadir_block(rng)
+    images = g3ar.ImageCollection.from_images(
+        [g3ar.ImageInfo(name=f"{i}.jpg", sequence_id=0, frame=i) for i in range(len(truth))], ["block"])
+    reconstruction = g3ar.Reconstruction()
+    component = g3ar.ReconstructionComponent()
+    component.num_images = len(truth)
+    reconstruction.components = [component]
+    shift = np.array([4.0, -3.0, 0.0])
+    registered = []
+    for i, pose in enumerate(truth):
+        image = g3ar.RegisteredImage()
+        image.image_id, image.camera = i, camera
+        image.cam_from_world = g3ar.Rigid3d.from_quat_wxyz(
+            [0.0, 1.0, 0.0, 0.0], -np.diag([1.0, -1.0, -1.0]) @ (pose.inverse().translation + shift))
+        registered.append(image)
+    reconstruction.images = registered
+    priors = {i: pose.inverse().translation + rng.normal(scale=0.5, size=3) for i, pose in enumerate(truth)}
+    options = g3ar.RefineOptions(refine_distortion=False, num_threads=2)
+    summary = g3ar.refine_reconstruction(reconstruction, images, matches, lambda i: keypoints[i], options,
+                                         position_priors=priors, prior_components=[0])
+    assert summary.applied, summary.message
+    assert list(summary.prior_components) == [0] and summary.rounds[0].priors == len(truth)
+    centres = reconstruction.projection_centers()
+    reference = np.array([truth[i.image_id].inverse().translation for i in reconstruction.images])
+    error = np.sqrt(((centres - reference) ** 2).sum(axis=1).mean())
+    assert error < 1.0, error  # from 5 m
+    with pytest.raises(ValueError, match="prior_sigma"):
+        g3ar.RefineOptions(prior_sigma_horizontal_m=-1.0).check()

@@ -79,6 +79,23 @@ class ReprojectionCost : public ceres::SizedCostFunction<2, 4, 7, 3> {
   double aspect_, k2_;
 };
 
+// A camera centre -R^T t against a position, whitened by sigma per axis.
+struct PositionPriorCost {
+  PositionPriorCost(const Eigen::Vector3d& position, const Eigen::Vector3d& sigma)
+      : position_(position), inverse_sigma_(sigma.cwiseInverse()) {}
+  template <typename T>
+  bool operator()(const T* pose, T* residuals) const {
+    const Eigen::Map<const Eigen::Quaternion<T>> q(pose);
+    const Eigen::Map<const Eigen::Matrix<T, 3, 1>> t(pose + 4);
+    const Eigen::Matrix<T, 3, 1> center = -(q.conjugate() * t);
+    for (int axis = 0; axis < 3; ++axis) {
+      residuals[axis] = (center[axis] - T(position_[axis])) * T(inverse_sigma_[axis]);
+    }
+    return true;
+  }
+  Eigen::Vector3d position_, inverse_sigma_;
+};
+
 // Quaternion (x, y, z, w) then translation.
 using PoseParameters = std::array<double, 7>;
 
@@ -100,13 +117,32 @@ void QuietCeresLogging() {
   });
 }
 
-double Rmse(ceres::Problem& problem) {
+// The RMS of the blocks' plain residuals (no loss).
+double Rmse(ceres::Problem& problem, const std::vector<ceres::ResidualBlockId>& blocks) {
+  if (blocks.empty()) return 0.0;
   double cost = 0;
   ceres::Problem::EvaluateOptions options;
-  options.apply_loss_function = false;  // the plain reprojection error
-  problem.Evaluate(options, &cost, nullptr, nullptr, nullptr);
-  const int n = problem.NumResiduals();
-  return n > 0 ? std::sqrt(2 * cost / n) : 0.0;
+  options.apply_loss_function = false;
+  options.residual_blocks = blocks;
+  std::vector<double> residuals;
+  problem.Evaluate(options, &cost, &residuals, nullptr, nullptr);
+  return std::sqrt(2 * cost / static_cast<double>(residuals.size()));
+}
+
+// RMS distance of the prior poses' centres from their positions.
+double PriorRmse(const std::vector<BundlePositionPrior>& priors, const std::vector<std::array<double, 7>>& poses,
+                 const std::vector<bool>& used) {
+  double sum = 0;
+  size_t count = 0;
+  for (const BundlePositionPrior& prior : priors) {
+    if (!used[prior.image]) continue;
+    const std::array<double, 7>& p = poses[prior.image];
+    const Eigen::Quaterniond q(p[3], p[0], p[1], p[2]);
+    const Eigen::Vector3d center = -(q.conjugate() * Eigen::Vector3d(p[4], p[5], p[6]));
+    sum += (center - prior.position).squaredNorm();
+    ++count;
+  }
+  return count > 0 ? std::sqrt(sum / static_cast<double>(count)) : 0.0;
 }
 
 }  // namespace
@@ -117,12 +153,15 @@ void BundleAdjustmentOptions::Check() const {
   G3AR_CHECK_ARG(max_iterations > 0, "max_iterations must be positive, got {}", max_iterations);
   G3AR_CHECK_ARG(function_tolerance > 0, "function_tolerance must be positive, got {}", function_tolerance);
   G3AR_CHECK_ARG(num_threads > 0, "num_threads must be positive, got {}", num_threads);
+  G3AR_CHECK_ARG(prior_loss_scale > 0 && std::isfinite(prior_loss_scale), "prior_loss_scale must be positive, got {}",
+                 prior_loss_scale);
 }
 
 BundleAdjustmentSummary BundleAdjust(const std::vector<BundleObservation>& observations,
                                      const std::vector<uint32_t>& camera_of_image, std::vector<Camera>* cameras,
                                      std::vector<Rigid3d>* cam_from_world, std::vector<Eigen::Vector3d>* points,
-                                     const BundleAdjustmentOptions& options, const BundleAdjustmentGauge& gauge) {
+                                     const BundleAdjustmentOptions& options, const BundleAdjustmentGauge& gauge,
+                                     const std::vector<BundlePositionPrior>& priors) {
   options.Check();
   QuietCeresLogging();
   const auto start = std::chrono::steady_clock::now();
@@ -130,6 +169,12 @@ BundleAdjustmentSummary BundleAdjust(const std::vector<BundleObservation>& obser
                  camera_of_image.size(), cam_from_world->size());
   for (uint32_t c : camera_of_image) {
     G3AR_CHECK_ARG(c < cameras->size(), "camera index {} out of range ({} cameras)", c, cameras->size());
+  }
+  for (const BundlePositionPrior& prior : priors) {
+    G3AR_CHECK_ARG(prior.image < cam_from_world->size(), "position prior on pose {} out of range ({} poses)",
+                   prior.image, cam_from_world->size());
+    G3AR_CHECK_ARG(prior.position.allFinite() && prior.sigma.allFinite() && (prior.sigma.array() > 0).all(),
+                   "position prior on pose {}: position and sigma must be finite, sigma > 0", prior.image);
   }
 
   std::vector<std::array<double, 4>> camera_parameters(cameras->size());
@@ -146,6 +191,8 @@ BundleAdjustmentSummary BundleAdjust(const std::vector<BundleObservation>& obser
   ceres::Problem problem(problem_options);
   std::unique_ptr<ceres::LossFunction> loss;
   if (options.loss_scale_px > 0) loss = std::make_unique<ceres::CauchyLoss>(options.loss_scale_px);
+  std::vector<ceres::ResidualBlockId> reprojection_blocks, prior_blocks;
+  reprojection_blocks.reserve(observations.size());
 
   for (const BundleObservation& observation : observations) {
     G3AR_CHECK_ARG(observation.image < cam_from_world->size() && observation.point < points->size(),
@@ -159,12 +206,20 @@ BundleAdjustmentSummary BundleAdjust(const std::vector<BundleObservation>& obser
     camera_used[c] = true;
     point_used[observation.point] = true;
     const Camera& camera = (*cameras)[c];
-    problem.AddResidualBlock(new ReprojectionCost(observation.pixel, camera.fy / camera.fx, camera.k2), loss.get(),
-                             camera_parameters[c].data(), pose_parameters[observation.image].data(),
-                             (*points)[observation.point].data());
+    reprojection_blocks.push_back(problem.AddResidualBlock(
+        new ReprojectionCost(observation.pixel, camera.fy / camera.fx, camera.k2), loss.get(),
+        camera_parameters[c].data(), pose_parameters[observation.image].data(), (*points)[observation.point].data()));
   }
   BundleAdjustmentSummary summary;
   summary.residuals = static_cast<size_t>(problem.NumResiduals());
+  ceres::HuberLoss prior_loss(options.prior_loss_scale);
+  for (const BundlePositionPrior& prior : priors) {
+    if (!pose_used[prior.image]) continue;
+    prior_blocks.push_back(problem.AddResidualBlock(
+        new ceres::AutoDiffCostFunction<PositionPriorCost, 3, 7>(new PositionPriorCost(prior.position, prior.sigma)),
+        &prior_loss, pose_parameters[prior.image].data()));
+  }
+  summary.priors = prior_blocks.size();
   if (observations.empty()) {
     summary.usable = true;
     return summary;
@@ -220,7 +275,8 @@ BundleAdjustmentSummary BundleAdjust(const std::vector<BundleObservation>& obser
   solver.logging_type = ceres::SILENT;
   solver.minimizer_progress_to_stdout = false;
 
-  summary.initial_rmse_px = Rmse(problem);
+  summary.initial_rmse_px = Rmse(problem, reprojection_blocks);
+  summary.initial_prior_rmse = PriorRmse(priors, pose_parameters, pose_used);
   ceres::Solver::Summary result;
   ceres::Solve(solver, &problem, &result);
   summary.usable = result.IsSolutionUsable();
@@ -229,7 +285,8 @@ BundleAdjustmentSummary BundleAdjust(const std::vector<BundleObservation>& obser
   summary.initial_cost = result.initial_cost;
   summary.final_cost = result.final_cost;
   if (summary.usable) {
-    summary.final_rmse_px = Rmse(problem);
+    summary.final_rmse_px = Rmse(problem, reprojection_blocks);
+    summary.final_prior_rmse = PriorRmse(priors, pose_parameters, pose_used);
     for (size_t i = 0; i < cam_from_world->size(); ++i) {
       if (pose_used[i]) (*cam_from_world)[i] = FromParameters(pose_parameters[i]);
     }

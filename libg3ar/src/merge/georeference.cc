@@ -19,6 +19,20 @@ void GeoreferenceOptions::Check() const {
   G3AR_CHECK_ARG(min_cross_spread_m >= 0, "min_cross_spread_m must be >= 0, got {}", min_cross_spread_m);
 }
 
+std::unordered_map<image_t, Eigen::Vector3d> GpsEnuPositions(const ImageCollection& images) {
+  std::unordered_map<image_t, Eigen::Vector3d> positions;
+  bool any_gps = false;
+  for (const ImageInfo& image : images.images()) any_gps = any_gps || image.gps.has_value();
+  if (!any_gps) return positions;
+  const EnuFrame enu(EnuOriginOf(images));
+  for (const ImageInfo& image : images.images()) {
+    if (!image.gps) continue;
+    const GpsPosition& gps = *image.gps;
+    positions.emplace(image.image_id, enu.EnuFromGeodetic(Eigen::Vector3d(gps.latitude, gps.longitude, gps.altitude)));
+  }
+  return positions;
+}
+
 std::vector<GeoreferenceResult> Georeference(Reconstruction* reconstruction, const ImageCollection& images,
                                              const GeoreferenceOptions& options) {
   options.Check();
@@ -27,7 +41,7 @@ std::vector<GeoreferenceResult> Georeference(Reconstruction* reconstruction, con
   for (const ImageInfo& image : images.images()) any_gps = any_gps || image.gps.has_value();
   if (!any_gps) return results;
   const Eigen::Vector3d origin = EnuOriginOf(images);
-  const EnuFrame enu(origin);
+  const std::unordered_map<image_t, Eigen::Vector3d> gps_enu = GpsEnuPositions(images);
   std::map<uint32_t, std::vector<size_t>> by_component;
   for (size_t k = 0; k < reconstruction->images.size(); ++k) {
     const RegisteredImage& image = reconstruction->images[k];
@@ -38,9 +52,8 @@ std::vector<GeoreferenceResult> Georeference(Reconstruction* reconstruction, con
     Points3d source(members.size(), 3), target(members.size(), 3);
     for (size_t m = 0; m < members.size(); ++m) {
       const RegisteredImage& image = reconstruction->images[members[m]];
-      const GpsPosition& gps = *images.Image(image.image_id).gps;
       source.row(m) = image.ProjectionCenter().transpose();
-      target.row(m) = enu.EnuFromGeodetic(Eigen::Vector3d(gps.latitude, gps.longitude, gps.altitude)).transpose();
+      target.row(m) = gps_enu.at(image.image_id).transpose();
     }
     // Robust spread across the main direction: the median distance to the main line through
     // the median position (a GPS outlier must not make a strip look two-dimensional).

@@ -347,10 +347,14 @@ MergeResult MergePredictions(const MergeInputs& inputs, const MergeStageOptions&
   if (options.georeference) {
     merge.georeference = Georeference(&merge.reconstruction, inputs.images, options.georeference_options);
   }
-  // In the georeferenced frame: the adjustment holds each component's gauge where it is.
+  // In the georeferenced frame, with the GPS positions as priors on the georeferenced components'
+  // centres (the others keep their gauge where it is).
   if (options.refine.mode != RefineMode::kNone && inputs.matches != nullptr && inputs.keypoints) {
-    merge.refinement =
-        RefineReconstruction(&merge.reconstruction, inputs.images, *inputs.matches, inputs.keypoints, options.refine);
+    PositionPriors priors;
+    if (!merge.georeference.empty()) priors.positions = GpsEnuPositions(inputs.images);
+    for (const GeoreferenceResult& result : merge.georeference) priors.components.push_back(result.component);
+    merge.refinement = RefineReconstruction(&merge.reconstruction, inputs.images, *inputs.matches, inputs.keypoints,
+                                            options.refine, priors);
     for (image_t id : merge.refinement->registered_images) {
       merge.unplaced_images.erase(std::remove(merge.unplaced_images.begin(), merge.unplaced_images.end(), id),
                                   merge.unplaced_images.end());

@@ -12,8 +12,10 @@ namespace g3ar {
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(TrackStats, observations, tracks, inconsistent_tracks,
                                                 dropped_observations)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineRound, iterations, points, observations, initial_rmse_px,
-                                                final_rmse_px, filtered_observations, filtered_points, seconds)
-NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineSummary, applied, message, tracks, cameras, tracks_in_model,
+                                                final_rmse_px, priors, initial_prior_rmse_m, final_prior_rmse_m,
+                                                filtered_observations, filtered_points, seconds)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineSummary, applied, message, tracks, cameras, prior_components,
+                                                tracks_in_model,
                                                 nonfinite_observations, triangulated, points, observations,
                                                 initial_rmse_px, final_rmse_px, mean_error_px, rounds,
                                                 registered_images, unplaced, seconds)

@@ -64,7 +64,7 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ChunkingStageOptions, partition_
                                                 method, overlap, similarity_neighbours)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(BundleAdjustmentOptions, loss_scale_px, refine_focal,
                                                 refine_principal_point, refine_distortion, max_iterations,
-                                                function_tolerance, num_threads)
+                                                function_tolerance, prior_loss_scale, num_threads)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(MapperOptions, min_init_inliers, min_init_angle_deg, max_init_pairs,
                                                 min_pnp_inliers, min_pnp_inlier_ratio, min_two_view_inliers,
                                                 min_two_view_points, ransac_error_px,
@@ -94,7 +94,8 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(TriangulationOptions, max_reproj
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineOptions, mode, rounds, max_iterations, function_tolerance,
                                                 loss_scale_px, max_reprojection_px, triangulation, share_intrinsics,
                                                 refine_focal, refine_principal_point, refine_distortion,
-                                                register_leftovers, min_registration_inliers, num_threads)
+                                                register_leftovers, min_registration_inliers, position_prior,
+                                                prior_sigma_horizontal_m, prior_sigma_vertical_m, num_threads)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(MergeStageOptions, topology, assembler, max_points, georeference,
                                                 georeference_options, refine)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(PipelineOptions, preset, images, features, retrieval, graph, chunking,

@@ -4,7 +4,10 @@
 #include <chrono>
 #include <cmath>
 #include <map>
+#include <set>
 #include <tuple>
+
+#include <Eigen/SVD>
 
 #include <fmt/format.h>
 
@@ -174,11 +177,38 @@ std::vector<GlobalTrack> MakeTracks(const Reconstruction& reconstruction, const 
   return result;
 }
 
+// The components whose gauge the priors can hold: three or more positions on registered images,
+// spread across their main horizontal direction by at least the horizontal sigma.
+std::set<uint32_t> PriorComponents(const Model& model, const PositionPriors& priors, const RefineOptions& options) {
+  std::set<uint32_t> result;
+  if (!options.position_prior) return result;
+  for (uint32_t component : priors.components) {
+    std::vector<Eigen::Vector2d> horizontal;
+    for (size_t i = 0; i < model.image_ids.size(); ++i) {
+      const auto it = priors.positions.find(model.image_ids[i]);
+      if (model.components[i] == component && it != priors.positions.end() && it->second.allFinite()) {
+        horizontal.push_back(it->second.head<2>());
+      }
+    }
+    if (horizontal.size() < 3) continue;
+    Eigen::MatrixXd centred(horizontal.size(), 2);
+    for (size_t k = 0; k < horizontal.size(); ++k) centred.row(k) = horizontal[k].transpose();
+    centred.rowwise() -= centred.colwise().mean();
+    const Eigen::JacobiSVD<Eigen::MatrixXd> svd(centred);
+    const double across = svd.singularValues()(1) / std::sqrt(static_cast<double>(horizontal.size()));
+    if (across >= options.prior_sigma_horizontal_m) result.insert(component);
+  }
+  return result;
+}
+
 class Refiner {
  public:
-  Refiner(Model model, std::vector<GlobalTrack> tracks, const RefineOptions& options)
+  Refiner(Model model, std::vector<GlobalTrack> tracks, const RefineOptions& options, const PositionPriors& priors)
       : model_(std::move(model)), tracks_(std::move(tracks)), options_(options),
-        threads_(ResolveNumThreads(options.num_threads)) {}
+        threads_(ResolveNumThreads(options.num_threads)), priors_(priors),
+        prior_components_(PriorComponents(model_, priors, options)) {}
+
+  const std::set<uint32_t>& prior_components() const { return prior_components_; }
 
   // Triangulates every track (all: from scratch; else those with registered views that do not
   // agree, keeping the new point only when more views agree). Returns the tracks triangulated.
@@ -241,9 +271,22 @@ class Refiner {
     ba.max_iterations = options_.max_iterations;
     ba.function_tolerance = options_.function_tolerance;
     ba.num_threads = threads_;
+    std::vector<BundlePositionPrior> priors;
+    const Eigen::Vector3d sigma(options_.prior_sigma_horizontal_m, options_.prior_sigma_horizontal_m,
+                                options_.prior_sigma_vertical_m);
+    for (size_t i = 0; i < model_.poses.size(); ++i) {
+      if (prior_components_.count(model_.components[i]) == 0) continue;
+      const auto it = priors_.positions.find(model_.image_ids[i]);
+      if (it != priors_.positions.end() && it->second.allFinite()) {
+        priors.push_back({static_cast<uint32_t>(i), it->second, sigma});
+      }
+    }
     const BundleAdjustmentSummary result = BundleAdjust(observations, model_.camera_of_image, &model_.cameras,
-                                                        &model_.poses, &points, ba, Gauge(per_image));
+                                                        &model_.poses, &points, ba, Gauge(per_image), priors);
     round->iterations = result.iterations;
+    round->priors = result.priors;
+    round->initial_prior_rmse_m = result.initial_prior_rmse;
+    round->final_prior_rmse_m = result.final_prior_rmse;
     round->initial_rmse_px = result.initial_rmse_px;
     round->final_rmse_px = result.final_rmse_px;
     if (!result.usable || !(result.final_cost <= result.initial_cost * (1 + 1e-9))) return false;
@@ -465,14 +508,16 @@ class Refiner {
                              track.pixel[e]);
   }
 
-  // Each component's gauge: its best-observed image's pose held, and for the scale one
-  // coordinate of the pose of the image farthest from it (the largest component) or that
-  // whole pose (the others; BundleAdjustmentGauge holds one scale image).
+  // Each component's gauge: its position priors, else its best-observed image's pose held and,
+  // for the scale, one coordinate of the pose of the image farthest from it (the largest such
+  // component) or that whole pose (the others; BundleAdjustmentGauge holds one scale image).
   BundleAdjustmentGauge Gauge(const std::vector<size_t>& per_image) const {
     BundleAdjustmentGauge gauge;
     std::map<uint32_t, std::vector<uint32_t>> by_component;
     for (size_t i = 0; i < per_image.size(); ++i) {
-      if (per_image[i] > 0) by_component[model_.components[i]].push_back(static_cast<uint32_t>(i));
+      if (per_image[i] > 0 && prior_components_.count(model_.components[i]) == 0) {
+        by_component[model_.components[i]].push_back(static_cast<uint32_t>(i));
+      }
     }
     size_t largest = 0;
     for (const auto& [component, members] : by_component) largest = std::max(largest, members.size());
@@ -502,6 +547,8 @@ class Refiner {
   std::vector<GlobalTrack> tracks_;
   const RefineOptions& options_;
   int threads_;
+  const PositionPriors& priors_;
+  std::set<uint32_t> prior_components_;
 };
 
 }  // namespace
@@ -527,6 +574,10 @@ void RefineOptions::Check() const {
   G3AR_CHECK_ARG(mode == RefineMode::kNone || mode == RefineMode::kBundleAdjustment, "unknown refinement mode {}",
                  static_cast<int>(mode));
   G3AR_CHECK_ARG(rounds > 0, "refine.rounds must be positive, got {}", rounds);
+  G3AR_CHECK_ARG(prior_sigma_horizontal_m > 0 && std::isfinite(prior_sigma_horizontal_m) &&
+                     prior_sigma_vertical_m > 0 && std::isfinite(prior_sigma_vertical_m),
+                 "refine.prior_sigma_horizontal_m / prior_sigma_vertical_m must be positive, got {} / {}",
+                 prior_sigma_horizontal_m, prior_sigma_vertical_m);
   G3AR_CHECK_ARG(min_registration_inliers >= 4, "refine.min_registration_inliers must be >= 4, got {}",
                  min_registration_inliers);
   G3AR_CHECK_ARG(max_iterations > 0, "refine.max_iterations must be positive, got {}", max_iterations);
@@ -540,7 +591,7 @@ void RefineOptions::Check() const {
 
 RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCollection& images,
                                    const PairInlierMatches& matches, const KeypointSource& keypoints,
-                                   const RefineOptions& options) {
+                                   const RefineOptions& options, const PositionPriors& priors) {
   options.Check();
   G3AR_CHECK_ARG(reconstruction != nullptr, "refine: no reconstruction");
   const auto start = std::chrono::steady_clock::now();
@@ -551,7 +602,8 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
   }
   Model model = GroupCameras(*reconstruction, images, options.share_intrinsics);
   summary.cameras = model.cameras.size();
-  Refiner refiner(std::move(model), MakeTracks(*reconstruction, matches, keypoints, &summary), options);
+  Refiner refiner(std::move(model), MakeTracks(*reconstruction, matches, keypoints, &summary), options, priors);
+  summary.prior_components.assign(refiner.prior_components().begin(), refiner.prior_components().end());
   summary.triangulated = refiner.Triangulate(true);
   double mean_error = 0;
   size_t observations = 0;
@@ -573,9 +625,13 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     }
     result.seconds = SecondsSince(round_start);
     LogInfo("refine: round {}: {} points, {} observations, {:.3f} -> {:.3f} px in {} iterations, {} observations "
-            "and {} points filtered ({:.1f} s)", summary.rounds.size() + 1, result.points, result.observations,
+            "and {} points filtered{} ({:.1f} s)", summary.rounds.size() + 1, result.points, result.observations,
             result.initial_rmse_px, result.final_rmse_px, result.iterations, result.filtered_observations,
-            result.filtered_points, result.seconds);
+            result.filtered_points,
+            result.priors > 0 ? fmt::format(", {} centres {:.2f} -> {:.2f} m from their priors", result.priors,
+                                            result.initial_prior_rmse_m, result.final_prior_rmse_m)
+                              : std::string(),
+            result.seconds);
     summary.rounds.push_back(result);
     return ok;
   };

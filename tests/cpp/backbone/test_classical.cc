@@ -223,6 +223,57 @@ TEST_CASE("bundle adjustment recovers poses, points and the focal length from a 
   std::vector<BundleObservation> bad = {{0, static_cast<uint32_t>(points.size()), {0, 0}}};
   REQUIRE_THROWS_AS(BundleAdjust(bad, std::vector<uint32_t>(poses.size(), 0), &cameras, &poses, &points, options),
                     std::invalid_argument);
+  for (const BundlePositionPrior& prior : {BundlePositionPrior{99, {0, 0, 0}, {1, 1, 1}},
+                                           BundlePositionPrior{0, {NAN, 0, 0}, {1, 1, 1}},
+                                           BundlePositionPrior{0, {0, 0, 0}, {1, 0, 1}}}) {
+    REQUIRE_THROWS_AS(BundleAdjust(observations, std::vector<uint32_t>(poses.size(), 0), &cameras, &poses, &points,
+                                   options, gauge, {prior}),
+                      std::invalid_argument);
+  }
+}
+
+TEST_CASE("bundle adjustment: position priors alone hold the gauge, and the fit reports them") {
+  const TestScene scene = MakeScene(3, 4, 1500, 3);
+  std::vector<MapperImage> images;
+  std::vector<PairMatches> pairs;
+  std::vector<std::vector<int>> point_of_keypoint;
+  Observe(scene, 0.0, 0.0, 4, &images, &pairs, &point_of_keypoint);
+  std::vector<BundleObservation> observations;
+  for (size_t i = 0; i < images.size(); ++i) {
+    for (size_t k = 0; k < images[i].keypoints.size(); ++k) {
+      observations.push_back({static_cast<uint32_t>(i), static_cast<uint32_t>(point_of_keypoint[i][k]),
+                              images[i].keypoints[k]});
+    }
+  }
+  // Every pose and point moved by one similarity (no gauge held): exact priors on the true centres
+  // bring them back; the reprojection error stays zero throughout.
+  const Sim3d moved(1.2, Eigen::Quaterniond(Eigen::AngleAxisd(0.1, Eigen::Vector3d(1, 2, 3).normalized())),
+                    Eigen::Vector3d(2, -1, 0.5));
+  std::vector<Rigid3d> poses;
+  std::vector<BundlePositionPrior> priors;
+  for (size_t i = 0; i < scene.cam_from_world.size(); ++i) {
+    const Rigid3d& truth = scene.cam_from_world[i];
+    const Eigen::Vector3d center = moved * truth.Inverse().translation;
+    const Eigen::Quaterniond rotation = truth.rotation * moved.rotation.conjugate();
+    poses.emplace_back(rotation, -(rotation * center));
+    priors.push_back({static_cast<uint32_t>(i), truth.Inverse().translation, Eigen::Vector3d(0.5, 0.5, 1.0)});
+  }
+  std::vector<Eigen::Vector3d> points;
+  for (const Eigen::Vector3d& p : scene.points) points.push_back(moved * p);
+  std::vector<Camera> cameras = {scene.camera};
+  BundleAdjustmentOptions options;
+  options.refine_focal = options.refine_distortion = false;
+  const BundleAdjustmentSummary summary = BundleAdjust(
+      observations, std::vector<uint32_t>(poses.size(), 0), &cameras, &poses, &points, options, {}, priors);
+  REQUIRE(summary.usable);
+  CHECK(summary.priors == priors.size());
+  CHECK(summary.initial_rmse_px < 1e-6);  // the similarity leaves the images as they were
+  CHECK(summary.initial_prior_rmse > 1.0);
+  CHECK(summary.final_prior_rmse < 1e-3);
+  CHECK(summary.final_rmse_px < 1e-3);
+  for (size_t i = 0; i < poses.size(); ++i) {
+    CHECK((poses[i].Inverse().translation - scene.cam_from_world[i].Inverse().translation).norm() < 1e-3);
+  }
 }
 
 TEST_CASE("the focal length that makes F essential is the true one") {

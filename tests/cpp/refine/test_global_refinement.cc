@@ -162,6 +162,72 @@ TEST_CASE("global refinement brings perturbed poses and a wrong focal length bac
   reconstruction.Check();
 }
 
+TEST_CASE("global refinement: GPS priors on the centres fix the gauge; collinear or unlisted ones do not", "[refine]") {
+  const Scene scene(0.3);
+  // The merged model 8 m and 2 degrees off the GPS frame (a georeferencing error), and GPS
+  // positions 1 m off the true centres.
+  const Rigid3d gauge_error(Eigen::Quaterniond(Eigen::AngleAxisd(2 * M_PI / 180, Eigen::Vector3d::UnitZ())),
+                            Eigen::Vector3d(6, -4, 4));
+  Reconstruction reconstruction = scene.Perturbed(0.1, 0.1, scene.camera.k1);
+  for (RegisteredImage& image : reconstruction.images) image.cam_from_world = image.cam_from_world * gauge_error.Inverse();
+  std::mt19937 rng(11);
+  std::normal_distribution<double> gps_noise(0, 1.0);
+  PositionPriors priors;
+  priors.components = {0};
+  for (image_t i = 0; i < scene.truth.size(); ++i) {
+    priors.positions[i] = scene.truth[i].Inverse().translation +
+                          Eigen::Vector3d(gps_noise(rng), gps_noise(rng), gps_noise(rng));
+  }
+  const auto absolute_error = [&](const Reconstruction& model) {  // no alignment
+    double sum = 0;
+    for (const RegisteredImage& image : model.images) {
+      sum += (image.ProjectionCenter() - scene.truth[image.image_id].Inverse().translation).squaredNorm();
+    }
+    return std::sqrt(sum / static_cast<double>(model.images.size()));
+  };
+  RefineOptions options;
+  options.num_threads = 2;
+  options.refine_distortion = false;
+  Reconstruction with_priors = reconstruction;
+  const double before = absolute_error(with_priors);
+  const RefineSummary summary =
+      RefineReconstruction(&with_priors, scene.images, scene.matches, scene.Source(), options, priors);
+  REQUIRE(summary.applied);
+  CHECK(summary.prior_components == std::vector<uint32_t>{0});
+  CHECK(summary.rounds.front().priors == scene.truth.size());
+  CHECK(summary.rounds.front().initial_prior_rmse_m > 3.0);
+  CHECK(summary.rounds.back().final_prior_rmse_m < 2.0);  // the GPS noise, about sqrt(3) m
+  CHECK(summary.final_rmse_px < 0.4);                    // the priors do not bend the model
+  const double after = absolute_error(with_priors);
+  INFO("centres " << before << " m from the truth before, " << after << " m after");
+  CHECK(before > 7.0);
+  // 24 GPS fixes of 1 m noise over a 40 x 30 m block hold position, heading and scale to well
+  // under a metre (the centres' mean error from the GPS noise alone is about 0.35 m).
+  CHECK(after < 1.0);
+  CHECK(scene.Ate(with_priors) < 0.03);  // and the shape is the vision's
+
+  // Unlisted component, priors off, or all on one line: the gauge stays where it was.
+  for (int variant = 0; variant < 3; ++variant) {
+    Reconstruction model = reconstruction;
+    PositionPriors other = priors;
+    RefineOptions other_options = options;
+    if (variant == 0) other.components.clear();
+    if (variant == 1) other_options.position_prior = false;
+    if (variant == 2) {
+      for (auto& [id, position] : other.positions) position.y() = 0.01 * position.x();
+    }
+    const RefineSummary held =
+        RefineReconstruction(&model, scene.images, scene.matches, scene.Source(), other_options, other);
+    REQUIRE(held.applied);
+    CHECK(held.prior_components.empty());
+    CHECK(held.rounds.front().priors == 0);
+    CHECK(absolute_error(model) > 7.0);
+  }
+  RefineOptions bad;
+  bad.prior_sigma_vertical_m = 0;
+  CHECK_THROWS_WITH(bad.Check(), Catch::Contains("prior_sigma"));
+}
+
 TEST_CASE("global refinement places images no chunk registered and says why others stay out", "[refine]") {
   Scene scene(0.3);
   // Image 7 was not registered by any chunk; image 20 has no verified match at all.

@@ -1,7 +1,8 @@
 // Bundle adjustment of the classical backbone (Ceres): camera poses, 3-D points and the shared
 // intrinsics of each camera (one focal length with a fixed aspect ratio, optionally the principal
 // point and the first radial coefficient k1, as COLMAP's SIMPLE_RADIAL) minimise the robust
-// reprojection error of every observation.
+// reprojection error of every observation, plus optional robust priors on camera centres (GPS in
+// a local metric frame).
 #pragma once
 
 #include <cstdint>
@@ -20,6 +21,15 @@ struct BundleObservation {
   Eigen::Vector2d pixel = Eigen::Vector2d::Zero();
 };
 
+// A prior on the centre of camera `image` (e.g. its GPS position in local ENU metres): the
+// residual (centre - position) / sigma, axis by axis, under a Huber loss of
+// BundleAdjustmentOptions::prior_loss_scale.
+struct BundlePositionPrior {
+  uint32_t image = 0;  // index into the poses
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();
+  Eigen::Vector3d sigma = Eigen::Vector3d::Ones();  // per axis, > 0
+};
+
 struct BundleAdjustmentOptions {
   // Cauchy loss scale in pixels (residuals well above it weigh little); 0: plain least squares.
   double loss_scale_px = 1.0;
@@ -28,6 +38,9 @@ struct BundleAdjustmentOptions {
   bool refine_distortion = true;  // k1
   int max_iterations = 50;              // Ceres iterations (the mapper sets its own per adjustment)
   double function_tolerance = 1e-6;     // stop when the cost changes by less than this fraction
+  // Huber scale of the position priors' whitened residuals (in sigmas): a GPS fix that far off
+  // weighs linearly, not quadratically.
+  double prior_loss_scale = 2.0;
   int num_threads = 1;                  // Ceres solver threads
   void Check() const;
 };
@@ -45,17 +58,21 @@ struct BundleAdjustmentSummary {
   bool usable = false;  // the solver finished without numerical failure
   int iterations = 0;
   size_t residuals = 0;
-  double initial_rmse_px = 0, final_rmse_px = 0;
-  double initial_cost = 0, final_cost = 0;  // Ceres' robust cost (the loss applied)
+  double initial_rmse_px = 0, final_rmse_px = 0;  // of the reprojection residuals alone
+  double initial_cost = 0, final_cost = 0;  // Ceres' robust cost (the loss applied), priors included
+  size_t priors = 0;                        // position priors on poses the observations reach
+  double initial_prior_rmse = 0, final_prior_rmse = 0;  // centre-to-prior distance (metres), RMS
   double seconds = 0;
 };
 
 // Adjusts in place. `camera_of_image[i]` is the camera of pose i. Points that no observation
 // references and poses that no observation references are left untouched. Throws
-// std::invalid_argument on out-of-range indices.
+// std::invalid_argument on out-of-range indices, non-finite priors or sigmas <= 0. Priors on poses
+// no observation references are ignored; where priors hold the gauge, `gauge` may leave it open.
 BundleAdjustmentSummary BundleAdjust(const std::vector<BundleObservation>& observations,
                                      const std::vector<uint32_t>& camera_of_image, std::vector<Camera>* cameras,
                                      std::vector<Rigid3d>* cam_from_world, std::vector<Eigen::Vector3d>* points,
-                                     const BundleAdjustmentOptions& options, const BundleAdjustmentGauge& gauge = {});
+                                     const BundleAdjustmentOptions& options, const BundleAdjustmentGauge& gauge = {},
+                                     const std::vector<BundlePositionPrior>& priors = {});
 
 }  // namespace g3ar

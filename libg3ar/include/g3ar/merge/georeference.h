@@ -5,6 +5,7 @@
 #pragma once
 
 #include <cstdint>
+#include <unordered_map>
 #include <vector>
 
 #include <Eigen/Core>
@@ -36,6 +37,9 @@ struct GeoreferenceResult {
 // Fits and applies the alignment to every component that qualifies (poses, camera centres and the
 // component's points); components without enough GPS, or collinear, are left as they are and
 // absent from the result.
+// The GPS positions of the images that have one, in the local ENU frame Georeference fits to.
+std::unordered_map<image_t, Eigen::Vector3d> GpsEnuPositions(const ImageCollection& images);
+
 std::vector<GeoreferenceResult> Georeference(Reconstruction* reconstruction, const ImageCollection& images,
                                              const GeoreferenceOptions& options = {});
 

@@ -51,6 +51,14 @@ struct RefineOptions {
   // agreeing correspondences, a quarter of them), then adjusted with it once more.
   bool register_leftovers = true;
   int min_registration_inliers = 30;
+  // Weak, robust priors on camera centres where the caller gives positions in the model's frame
+  // (the merge: GPS in the local ENU frame of each georeferenced component). They fix that
+  // component's gauge instead of held poses and keep long strips and nadir blocks from bending
+  // (drift, doming); consumer GPS is metres off, so sigma is metres, under a Huber loss of
+  // 2 sigma. Off: the gauge is held by poses and GPS only georeferences.
+  bool position_prior = true;
+  double prior_sigma_horizontal_m = 5.0;
+  double prior_sigma_vertical_m = 10.0;
   // (A round whose solver fails or whose robust cost goes up rejects the refinement: the merged
   // model is kept and the reason reported.)
   int num_threads = -1;  // Ceres threads and triangulation threads (<= 0: all cores)
@@ -59,6 +67,8 @@ struct RefineOptions {
 
 struct RefineRound {
   int iterations = 0;
+  size_t priors = 0;                                   // position priors in the adjustment
+  double initial_prior_rmse_m = 0, final_prior_rmse_m = 0;  // centre-to-prior distance, RMS
   size_t points = 0, observations = 0;                 // in the adjustment
   double initial_rmse_px = 0, final_rmse_px = 0;       // before and after it (plain, no loss)
   size_t filtered_observations = 0, filtered_points = 0;  // dropped afterwards
@@ -70,6 +80,7 @@ struct RefineSummary {
   std::string message;   // why not, or what was unusual
   TrackStats tracks;     // of the union-find over the graph's inlier matches
   size_t cameras = 0;    // intrinsics groups adjusted
+  std::vector<uint32_t> prior_components;  // components whose gauge the position priors fixed
   size_t tracks_in_model = 0;  // tracks with two or more registered images of one component
   size_t nonfinite_observations = 0;  // keypoints with NaN / infinite pixels, dropped
   size_t triangulated = 0;  // tracks that gave a point at the first triangulation
@@ -88,13 +99,19 @@ using PairInlierMatches = std::unordered_map<uint64_t, std::vector<std::pair<uin
 // The keypoints of an image (first pixel centre at (0, 0)), one per row, as the matches index them.
 using KeypointSource = std::function<Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor>(image_t)>;
 
+// Camera-centre priors for the refinement: positions in the frame of the listed components.
+struct PositionPriors {
+  std::unordered_map<image_t, Eigen::Vector3d> positions;
+  std::vector<uint32_t> components;  // components in the positions' frame (georeferenced)
+};
+
 // Refines `reconstruction` in place and fills its sparse_points; images placed here join it.
-// Images keep their components
-// (each is adjusted in its own gauge: one image's pose and one coordinate of another's held).
+// Images keep their components, each adjusted in its own gauge: that of its position priors
+// (three or more, not on one line), else one image's pose and one coordinate of another's held.
 // A keypoint index beyond an image's keypoints throws std::invalid_argument; a keypoint source
 // that throws for an image leaves that image's observations out (reported in message).
 RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCollection& images,
                                    const PairInlierMatches& matches, const KeypointSource& keypoints,
-                                   const RefineOptions& options = {});
+                                   const RefineOptions& options = {}, const PositionPriors& priors = {});
 
 }  // namespace g3ar
