@@ -13,6 +13,7 @@
 #include "g3ar/core/error.h"
 #include "g3ar/core/logging.h"
 #include "g3ar/core/progress.h"
+#include "g3ar/core/threading.h"
 
 namespace g3ar {
 namespace fs = std::filesystem;
@@ -36,6 +37,32 @@ ChunkAssembler::SparseColor SparseColorFromImages(const ImageCollection& images)
     const cv::Vec3b value = bgr.at<cv::Vec3b>(y, x);
     return Eigen::Matrix<uint8_t, 3, 1>(value[2], value[1], value[0]);
   };
+}
+
+// The colours of the refinement's sparse points: each from its first observation, every image
+// decoded once at a quarter of its size, images in parallel. Points whose pixel cannot be read
+// keep zeros (unknown). Returns the points coloured.
+size_t ColorSparsePoints(Reconstruction* reconstruction, const ImageCollection& images, int num_threads) {
+  std::map<image_t, std::vector<size_t>> by_image;
+  std::vector<SparsePoint>& points = reconstruction->sparse_points;
+  for (size_t p = 0; p < points.size(); ++p) {
+    if (!points[p].track.empty()) by_image[points[p].track.front().image_id].push_back(p);
+  }
+  const std::vector<std::pair<image_t, std::vector<size_t>>> work(by_image.begin(), by_image.end());
+  std::vector<size_t> coloured(work.size(), 0);
+  ParallelFor(work.size(), ResolveNumThreads(num_threads), [&](size_t w) {
+    const ChunkAssembler::SparseColor sample = SparseColorFromImages(images);
+    for (size_t p : work[w].second) {
+      const PointObservation& observation = points[p].track.front();
+      const auto color = sample(observation.image_id, observation.pixel.cast<double>());
+      if (!color) continue;
+      points[p].color = {(*color)[0], (*color)[1], (*color)[2]};
+      ++coloured[w];
+    }
+  });
+  size_t total = 0;
+  for (size_t count : coloured) total += count;
+  return total;
 }
 
 // Points the cloud would get from one image at stride 1.
@@ -355,6 +382,11 @@ MergeResult MergePredictions(const MergeInputs& inputs, const MergeStageOptions&
     for (const GeoreferenceResult& result : merge.georeference) priors.components.push_back(result.component);
     merge.refinement = RefineReconstruction(&merge.reconstruction, inputs.images, *inputs.matches, inputs.keypoints,
                                             options.refine, priors);
+    const size_t coloured = ColorSparsePoints(&merge.reconstruction, inputs.images, options.refine.num_threads);
+    if (coloured < merge.reconstruction.sparse_points.size()) {
+      LogWarning("merge: {} of {} sparse points have no colour (their image could not be read)",
+                 merge.reconstruction.sparse_points.size() - coloured, merge.reconstruction.sparse_points.size());
+    }
     for (image_t id : merge.refinement->registered_images) {
       merge.unplaced_images.erase(std::remove(merge.unplaced_images.begin(), merge.unplaced_images.end(), id),
                                   merge.unplaced_images.end());

@@ -12,6 +12,7 @@
 #include <stdexcept>
 
 #include <catch2/catch.hpp>
+#include <opencv2/imgcodecs.hpp>
 
 #include "g3ar/io/colmap_text.h"
 #include "g3ar/pipeline/command_line.h"
@@ -303,6 +304,32 @@ TEST_CASE("end to end on tiny: stages are reused, an interrupted inference resum
   REQUIRE(evaluation.coverage == 1.0);
   REQUIRE(evaluation.num_components == 1);
   REQUIRE(evaluation.ate_rmse < 1.0);  // metres, over a 240 m scene
+
+  // The refinement's sparse points carry the photos' colours: each near its first observation's
+  // full-resolution pixel (sampled at a quarter of the size), and not one flat colour.
+  REQUIRE(reference.sparse_points.size() > 1000);
+  {
+    std::map<image_t, cv::Mat> decoded;
+    std::set<std::array<uint8_t, 3>> distinct;
+    double difference = 0;
+    size_t samples = 0;
+    for (size_t p = 0; p < reference.sparse_points.size(); p += 10) {
+      const SparsePoint& point = reference.sparse_points[p];
+      const PointObservation& observation = point.track.front();
+      cv::Mat& bgr = decoded[observation.image_id];
+      if (bgr.empty()) bgr = cv::imread(straight.Images().ImagePath(observation.image_id).string(), cv::IMREAD_COLOR);
+      REQUIRE_FALSE(bgr.empty());
+      const int x = std::clamp(static_cast<int>(std::lround(observation.pixel.x())), 0, bgr.cols - 1);
+      const int y = std::clamp(static_cast<int>(std::lround(observation.pixel.y())), 0, bgr.rows - 1);
+      const cv::Vec3b value = bgr.at<cv::Vec3b>(y, x);
+      for (int c = 0; c < 3; ++c) difference += std::abs(static_cast<int>(point.color[c]) - value[2 - c]);
+      distinct.insert(point.color);
+      samples += 3;
+    }
+    CAPTURE(difference / static_cast<double>(samples), distinct.size());
+    REQUIRE(difference / static_cast<double>(samples) < 25.0);
+    REQUIRE(distinct.size() > 20);
+  }
 
   // A second pipeline on the same workspace reuses every stage.
   Pipeline again = Pipeline::Open(straight_ws);
