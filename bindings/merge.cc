@@ -167,6 +167,7 @@ void BindAssembler(py::module_& m) {
       .def_readwrite("merge_points", &ChunkAssemblerOptions::merge_points)
       .def_readwrite("point_stride", &ChunkAssemblerOptions::point_stride)
       .def_readwrite("min_point_confidence", &ChunkAssemblerOptions::min_point_confidence)
+      .def_readwrite("max_alternative_edges", &ChunkAssemblerOptions::max_alternative_edges)
       .def_readwrite("num_threads", &ChunkAssemblerOptions::num_threads)
       .def_readwrite("pose_graph", &ChunkAssemblerOptions::pose_graph)
       .def("check", &ChunkAssemblerOptions::Check);

@@ -97,6 +97,8 @@ void ChunkAssemblerOptions::Check() const {
   pose_graph.Check();
   G3AR_CHECK_ARG(pixel_stride >= 1, "ChunkAssemblerOptions.pixel_stride must be >= 1, got {}",
                  pixel_stride);
+  G3AR_CHECK_ARG(max_alternative_edges >= 0, "ChunkAssemblerOptions.max_alternative_edges must be >= 0, got {}",
+                 max_alternative_edges);
   G3AR_CHECK_ARG(min_correspondences >= 3,
                  "ChunkAssemblerOptions.min_correspondences must be >= 3, got {}",
                  min_correspondences);
@@ -294,6 +296,93 @@ std::vector<ChunkPair> ChunkAssembler::LoopPairs(const ChunkGraph& graph, const 
     pairs.push_back({graph.edges()[e].chunk_index1, graph.edges()[e].chunk_index2, e});
   }
   return pairs;
+}
+
+size_t ChunkAssembler::ReattachFailedEdges(const ChunkGraph& graph, AlignmentForest* forest,
+                                           std::vector<EdgeAlignment>* alignments,
+                                           const std::function<EdgeAlignment(const ChunkPair&)>& align) const {
+  if (options_.max_alternative_edges <= 0) return 0;
+  const size_t n = forest->parent.size();
+  std::vector<int> alignment_of(n, -1);  // index into alignments of each chunk's parent edge
+  for (size_t a = 0; a < alignments->size(); ++a) {
+    const ChunkGraphEdge& edge = graph.edges()[(*alignments)[a].graph_edge];
+    for (uint32_t end : {edge.chunk_index1, edge.chunk_index2}) {
+      if (forest->parent_edge[end] == (*alignments)[a].graph_edge) alignment_of[end] = static_cast<int>(a);
+    }
+  }
+  // Placed: the chunk's path to its root aligned all the way.
+  const auto placed = [&]() {
+    std::vector<uint8_t> result(n, 0);
+    for (uint32_t chunk : forest->order) {
+      const int parent = forest->parent[chunk];
+      result[chunk] = parent < 0 || (result[parent] && alignment_of[chunk] >= 0 &&
+                                     (*alignments)[alignment_of[chunk]].ok());
+    }
+    return result;
+  };
+  const auto in_subtree = [&](uint32_t chunk, uint32_t root) {
+    for (int k = static_cast<int>(chunk); k >= 0; k = forest->parent[k]) {
+      if (k == static_cast<int>(root)) return true;
+    }
+    return false;
+  };
+  size_t reattached = 0;
+  const std::vector<uint32_t> order = forest->order;
+  for (uint32_t chunk : order) {
+    if (forest->parent[chunk] < 0 || alignment_of[chunk] < 0 || (*alignments)[alignment_of[chunk]].ok()) continue;
+    const std::vector<uint8_t> is_placed = placed();
+    std::vector<uint32_t> candidates;
+    for (uint32_t e : graph.IncidentEdges(chunk)) {
+      const ChunkGraphEdge& edge = graph.edges()[e];
+      const uint32_t other = edge.chunk_index1 == chunk ? edge.chunk_index2 : edge.chunk_index1;
+      if (static_cast<int>(e) == forest->parent_edge[chunk] || !is_placed[other] || in_subtree(other, chunk)) continue;
+      candidates.push_back(e);
+    }
+    std::stable_sort(candidates.begin(), candidates.end(),
+                     [&](uint32_t a, uint32_t b) { return graph.edges()[a].eta > graph.edges()[b].eta; });
+    if (candidates.size() > static_cast<size_t>(options_.max_alternative_edges)) {
+      candidates.resize(static_cast<size_t>(options_.max_alternative_edges));
+    }
+    const EdgeAlignment& failed = (*alignments)[alignment_of[chunk]];
+    for (uint32_t e : candidates) {
+      const ChunkGraphEdge& edge = graph.edges()[e];
+      const uint32_t other = edge.chunk_index1 == chunk ? edge.chunk_index2 : edge.chunk_index1;
+      EdgeAlignment alternative = align({other, chunk, e});
+      if (!alternative.ok()) {
+        LogInfo("merge: chunk {}: alternative edge to chunk {} failed too ({}: {})", alternative.child_chunk,
+                alternative.parent_chunk, AlignmentStatusName(alternative.status), alternative.message);
+        continue;
+      }
+      LogInfo("merge: chunk {} not aligned to chunk {} ({}); aligned to chunk {} instead (eta {:.3g})",
+              failed.child_chunk, failed.parent_chunk, AlignmentStatusName(failed.status), alternative.parent_chunk,
+              edge.eta);
+      alternative.graph_edge = static_cast<int>(e);
+      forest->parent[chunk] = static_cast<int>(other);
+      forest->parent_edge[chunk] = static_cast<int>(e);
+      (*alignments)[alignment_of[chunk]] = std::move(alternative);
+      ++reattached;
+      break;
+    }
+  }
+  if (reattached == 0) return 0;
+  // Parents before children again, and depths, per tree from its root.
+  std::vector<std::vector<uint32_t>> children(n);
+  for (uint32_t k = 0; k < n; ++k) {
+    if (forest->parent[k] >= 0) children[forest->parent[k]].push_back(k);
+  }
+  forest->order.clear();
+  for (uint32_t root : forest->roots) {
+    forest->depth[root] = 0;
+    forest->order.push_back(root);
+    for (size_t next = forest->order.size() - 1; next < forest->order.size(); ++next) {
+      const uint32_t k = forest->order[next];
+      for (uint32_t child : children[k]) {
+        forest->depth[child] = forest->depth[k] + 1;
+        forest->order.push_back(child);
+      }
+    }
+  }
+  return reattached;
 }
 
 std::vector<EdgeAlignment> ChunkAssembler::AlignEdges(
@@ -621,9 +710,14 @@ AssemblyResult ChunkAssembler::Assemble(const std::vector<Chunk>& chunks, const 
     }
   }
   const auto compose = [&](const std::vector<ChunkPrediction>& checked) {
+    AlignmentForest tree = forest;
+    std::vector<EdgeAlignment> alignments = AlignEdges(graph, tree, checked);
+    InMemoryPredictions source(graph, checked);
+    ReattachFailedEdges(graph, &tree, &alignments,
+                        [&](const ChunkPair& pair) { return AlignChunkPairs(graph, {pair}, source).front(); });
     std::vector<EdgeAlignment> loops;
-    if (options_.pose_graph.enabled) loops = AlignLoopEdges(graph, forest, checked);
-    return Compose(chunks, graph, forest, checked, AlignEdges(graph, forest, checked), std::move(loops));
+    if (options_.pose_graph.enabled) loops = AlignLoopEdges(graph, tree, checked);
+    return Compose(chunks, graph, tree, checked, std::move(alignments), std::move(loops));
   };
   if (rejected.empty()) return compose(predictions);
   std::vector<ChunkPrediction> valid;

@@ -332,7 +332,7 @@ MergeResult MergePredictions(const MergeInputs& inputs, const MergeStageOptions&
                "other chunks hold them", missing.size(), chunks.chunks.size() + chunks.superseded_missing.size(),
                fmt::join(missing, ","));
   }
-  const AlignmentForest forest = BuildForest(chunks, chunk_graph, inputs.graph, files, options.topology);
+  AlignmentForest forest = BuildForest(chunks, chunk_graph, inputs.graph, files, options.topology);
 
   // Pass 2: the tree edges' alignments, then (pose graph) the other adjacent pairs in a tree.
   const ChunkAssembler assembler(options.assembler);
@@ -352,6 +352,24 @@ MergeResult MergePredictions(const MergeInputs& inputs, const MergeStageOptions&
   std::vector<EdgeAlignment> loop_alignments(std::make_move_iterator(alignments.begin() + tree_pairs.size()),
                                              std::make_move_iterator(alignments.end()));
   alignments.resize(tree_pairs.size());
+  // A failed tree edge: the failed chunk's next best edges (G3AR's tree only; the baselines keep
+  // their chains as those methods do).
+  if (options.topology == AlignmentTopology::kMaximumSpanningTree &&
+      assembler.ReattachFailedEdges(chunk_graph, &forest, &alignments, [&](const ChunkPair& pair) {
+        const std::vector<image_t>& shared = chunk_graph.edges()[pair.graph_edge].shared_images;
+        files.ShareRasters(pair.parent_index, shared);
+        files.ShareRasters(pair.child_index, shared);
+        files.ClearCache();  // read again with those rasters
+        EdgeAlignment alignment = assembler.AlignChunkPairs(chunk_graph, {pair}, files).front();
+        files.ClearCache();
+        return alignment;
+      }) > 0) {
+    // An edge now in the tree is no loop edge.
+    std::set<int> tree_edges(forest.parent_edge.begin(), forest.parent_edge.end());
+    loop_alignments.erase(std::remove_if(loop_alignments.begin(), loop_alignments.end(),
+                                         [&](const EdgeAlignment& a) { return tree_edges.count(a.graph_edge) > 0; }),
+                          loop_alignments.end());
+  }
 
   // Pass 3: cameras along the trees, then each placed chunk's points.
   ChunkAssemblerOptions compose_options = options.assembler;

@@ -88,7 +88,8 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(PoseGraphOptions, enabled, max_i
                                                 translation_weight, scale_weight)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ChunkAssemblerOptions, sim3, pixel_stride, min_correspondences,
                                                 max_relative_residual, merge_points, point_stride,
-                                                min_point_confidence, num_threads, pose_graph)
+                                                min_point_confidence, num_threads, max_alternative_edges,
+                                                pose_graph)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GeoreferenceOptions, huber_m, min_images, min_cross_spread_m)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(TriangulationOptions, max_reprojection_px, min_angle_deg, max_pairs)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineOptions, mode, rounds, max_iterations, function_tolerance,

@@ -192,6 +192,86 @@ TEST_CASE("an edge too weak to align cuts off its subtree as a separate componen
   REQUIRE(result.reconstruction.NumImages() == 24);
 }
 
+TEST_CASE("a failed tree edge is replaced by the failed chunk's next best chunk-graph edge") {
+  const RandomTree tree = MakeRandomTree(12, 8);
+  const ChunkGraph graph(tree.chunks, tree.graph);
+  const AlignmentForest forest = BuildAlignmentForest(graph, AlignmentTopology::kMaximumSpanningTree);
+  const auto in_subtree = [&](int chunk, int root) {
+    for (int k = chunk; k >= 0; k = forest.parent[k]) {
+      if (k == root) return true;
+    }
+    return false;
+  };
+  // A chunk with another edge to a chunk outside its subtree (siblings share their parent's
+  // images); its tree alignment is made to fail.
+  int weak = -1;
+  uint32_t expected_edge = 0;
+  for (int k = 0; k < 12 && weak < 0; ++k) {
+    if (forest.parent[k] < 0) continue;
+    double best = -1;
+    for (uint32_t e : graph.IncidentEdges(k)) {
+      const ChunkGraphEdge& edge = graph.edges()[e];
+      const int other = static_cast<int>(edge.chunk_index1) == k ? edge.chunk_index2 : edge.chunk_index1;
+      if (static_cast<int>(e) == forest.parent_edge[k] || in_subtree(other, k) || edge.eta <= best) continue;
+      best = edge.eta;
+      expected_edge = e;
+      weak = k;
+    }
+  }
+  REQUIRE(weak >= 0);
+  const ChunkAssembler assembler;
+  std::vector<EdgeAlignment> alignments = assembler.AlignEdges(graph, forest, tree.predictions);
+  const auto failed = std::find_if(alignments.begin(), alignments.end(),
+                                   [&](const EdgeAlignment& a) { return a.graph_edge == forest.parent_edge[weak]; });
+  REQUIRE(failed != alignments.end());
+  failed->status = AlignmentStatus::kTooFewPoints;
+  failed->message = "made to fail";
+  std::vector<ChunkPair> tried;
+  const auto align = [&](const ChunkPair& pair) {
+    tried.push_back(pair);
+    return assembler.AlignPair(tree.predictions[pair.child_index], tree.predictions[pair.parent_index],
+                               graph.edges()[pair.graph_edge].shared_images);
+  };
+
+  // Without alternatives the chunk's subtree is a component of its own.
+  ChunkAssemblerOptions none;
+  none.max_alternative_edges = 0;
+  AlignmentForest unchanged = forest;
+  std::vector<EdgeAlignment> kept = alignments;
+  REQUIRE(ChunkAssembler(none).ReattachFailedEdges(graph, &unchanged, &kept, align) == 0);
+  REQUIRE(tried.empty());
+  REQUIRE(assembler.Compose(tree.chunks, graph, unchanged, tree.predictions, kept).reconstruction.components.size() == 2);
+
+  AlignmentForest reattached = forest;
+  REQUIRE(assembler.ReattachFailedEdges(graph, &reattached, &alignments, align) == 1);
+  REQUIRE(tried.size() == 1);  // the best alternative aligned at once
+  CHECK(tried[0].child_index == static_cast<uint32_t>(weak));
+  CHECK(tried[0].graph_edge == expected_edge);
+  CHECK(reattached.parent_edge[weak] == static_cast<int>(expected_edge));
+  CHECK(reattached.parent[weak] == static_cast<int>(tried[0].parent_index));
+  // Parents before children, depths from the roots.
+  std::vector<int> position(12, -1);
+  for (size_t i = 0; i < reattached.order.size(); ++i) position[reattached.order[i]] = static_cast<int>(i);
+  REQUIRE(reattached.order.size() == 12);
+  for (int k = 0; k < 12; ++k) {
+    REQUIRE(position[k] >= 0);
+    if (reattached.parent[k] < 0) continue;
+    CHECK(position[reattached.parent[k]] < position[k]);
+    CHECK(reattached.depth[k] == reattached.depth[reattached.parent[k]] + 1);
+  }
+  const AssemblyResult result = assembler.Compose(tree.chunks, graph, reattached, tree.predictions, alignments);
+  REQUIRE(result.reconstruction.components.size() == 1);
+  REQUIRE(result.NumFailedAlignments() == 0);
+  const int ref = static_cast<int>(result.reconstruction.components[0].reference_chunk - 100);
+  for (int k = 0; k < 12; ++k) {
+    const Sim3d expected = tree.chunk_from_world[ref] * tree.chunk_from_world[k].Inverse();
+    REQUIRE(MatrixError(*result.world_from_chunk[k], expected) < 1e-9);
+  }
+  ChunkAssemblerOptions bad;
+  bad.max_alternative_edges = -1;
+  REQUIRE_THROWS_WITH(bad.Check(), Catch::Contains("max_alternative_edges"));
+}
+
 TEST_CASE("dense noisy chunks of a synthetic survey merge into one consistent frame") {
   SyntheticChunksOptions options;
   options.dense = true;

@@ -41,6 +41,11 @@ struct ChunkAssemblerOptions {
   double min_point_confidence = 0.0;  // normalised confidence a cloud point needs
   // Threads for the per-edge Sim(3) solves (<= 0: all cores).
   int num_threads = -1;
+  // A forest edge that fails to align: up to this many of the failed chunk's other chunk-graph
+  // edges (best eta first, to chunks outside its subtree that are placed) are tried before its
+  // subtree starts a component of its own (ReattachFailedEdges; 0: none). The pipeline's merge
+  // does this for G3AR's maximum spanning tree only, not for the baselines' chains.
+  int max_alternative_edges = 3;
   // Optional global refinement after the tree composition (an ablation; off by default): the
   // tree's alignments plus every other adjacent chunk pair's (loop edges) in a Sim(3) pose graph.
   PoseGraphOptions pose_graph;
@@ -142,6 +147,14 @@ class ChunkAssembler {
   // Step 1: the Sim(3) of each forest edge (parallel over edges).
   std::vector<EdgeAlignment> AlignEdges(const ChunkGraph& graph, const AlignmentForest& forest,
                                         const std::vector<ChunkPrediction>& predictions) const;
+  // Step 1b: for each failed alignment of `alignments` (one per forest edge), in composition
+  // order, the failed chunk's next best chunk-graph edges (options().max_alternative_edges, by
+  // eta) to chunks outside its subtree whose own path to the root aligned are aligned with
+  // `align` until one succeeds; that edge then replaces the failed one in `forest` (parent,
+  // parent_edge, depth, order) and its alignment the failed one. Returns the chunks re-attached.
+  size_t ReattachFailedEdges(const ChunkGraph& graph, AlignmentForest* forest,
+                             std::vector<EdgeAlignment>* alignments,
+                             const std::function<EdgeAlignment(const ChunkPair&)>& align) const;
   // Steps 2-3 on given alignments (one per forest edge, as AlignEdges returns them). With
   // options().pose_graph.enabled, `loop_alignments` (other chunk-graph edges, LoopEdges) that
   // aligned join the tree's in a pose graph that refines the chunks' poses before the cameras.
