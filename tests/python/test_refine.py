@@ -33,6 +33,17 @@ def nadir_block(rng, noise=0.3):
     return camera, truth, keypoints, matches
 
 
+def block_collection(num_images):
+    """The block's images (one flight) and an empty model with one component of them all."""
+    images = g3ar.ImageCollection.from_images(
+        [g3ar.ImageInfo(name=f"{i}.jpg", sequence_id=0, frame=i) for i in range(num_images)], ["block"])
+    reconstruction = g3ar.Reconstruction()
+    component = g3ar.ReconstructionComponent()
+    component.num_images = num_images
+    reconstruction.components = [component]
+    return images, reconstruction
+
+
 def ate(reconstruction, truth):
     estimated = reconstruction.projection_centers()
     reference = np.array([truth[i.image_id].inverse().translation for i in reconstruction.images])
@@ -41,12 +52,7 @@ def ate(reconstruction, truth):
 
 def test_refine_reconstruction_from_python(rng):
     camera, truth, keypoints, matches = nadir_block(rng)
-    images = g3ar.ImageCollection.from_images(
-        [g3ar.ImageInfo(name=f"{i}.jpg", sequence_id=0, frame=i) for i in range(len(truth))], ["block"])
-    reconstruction = g3ar.Reconstruction()
-    component = g3ar.ReconstructionComponent()
-    component.num_images = len(truth)
-    reconstruction.components = [component]
+    images, reconstruction = block_collection(len(truth))
     registered = []
     for i, pose in enumerate(truth):
         image = g3ar.RegisteredImage()
@@ -82,12 +88,7 @@ def test_refine_reconstruction_from_python(rng):
 def test_refine_reconstruction_gps_priors_from_python(rng):
     """Priors on the centres, given as a dict, move a model that is 5 m off into their frame."""
     camera, truth, keypoints, matches = nadir_block(rng)
-    images = g3ar.ImageCollection.from_images(
-        [g3ar.ImageInfo(name=f"{i}.jpg", sequence_id=0, frame=i) for i in range(len(truth))], ["block"])
-    reconstruction = g3ar.Reconstruction()
-    component = g3ar.ReconstructionComponent()
-    component.num_images = len(truth)
-    reconstruction.components = [component]
+    images, reconstruction = block_collection(len(truth))
     shift = np.array([4.0, -3.0, 0.0])
     registered = []
     for i, pose in enumerate(truth):
