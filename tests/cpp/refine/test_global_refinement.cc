@@ -136,7 +136,7 @@ TEST_CASE("global refinement brings perturbed poses and a wrong focal length bac
   REQUIRE(summary.applied);
   CHECK(summary.cameras == 1);  // one physical camera: one size, no priors
   CHECK(summary.tracks.inconsistent_tracks == 0);
-  CHECK(summary.rounds.size() == 3);
+  CHECK(summary.rounds.size() == 2);
   CHECK(summary.rounds.front().initial_rmse_px > 1.0);
   // The noise is 0.5 px per coordinate, what a refined model's RMSE per coordinate comes to.
   CHECK(summary.final_rmse_px < 0.55);
@@ -248,7 +248,7 @@ TEST_CASE("global refinement places images no chunk registered and says why othe
   REQUIRE(summary.unplaced.size() == 1);
   CHECK(summary.unplaced[0].first == 20);
   CHECK(summary.unplaced[0].second == "no verified match with a registered image");
-  CHECK(summary.rounds.size() == 4);  // three, and one more with the placed image
+  CHECK(summary.rounds.size() == 3);  // two, and one more with the placed image
   REQUIRE(reconstruction.images.size() == 23);
   CHECK(reconstruction.components[0].num_images == 23);
   const RegisteredImage* placed = reconstruction.FindImage(7);

@@ -33,7 +33,7 @@ RefineMode RefineModeFromName(const std::string& name);
 struct RefineOptions {
   RefineMode mode = RefineMode::kBundleAdjustment;
   // Rounds of adjust -> filter -> re-triangulate; each round's adjustment starts from the last.
-  int rounds = 3;
+  int rounds = 2;  // odm_seneca: a third round changed the ATE by 0.4 mm and took 12% more time
   int max_iterations = 30;            // Ceres iterations of each round's adjustment
   double function_tolerance = 1e-6;   // stop a round when the cost changes by less than this fraction
   double loss_scale_px = 1.0;         // Cauchy loss scale (pixels)
