@@ -18,7 +18,9 @@ python_packages=(
   "matplotlib>=3.7" "nbclient>=0.8" "nbformat>=5.9" "ipykernel>=6"
   # torch 2.x: the TorchScript backbone links the libtorch inside this wheel (docs/toolchain.md).
   # PyPI's default is the CUDA build (~4 GB with its nvidia-* wheels, ~2 min to install here).
-  "torch>=2.7"
+  # Below 2.16: torch 2.16 removed torch.jit.script and torch.jit.trace, which g3ar.export and
+  # depth-anything-3 (import time) need.
+  "torch>=2.7,<2.16"
   # ray: chunk inference spread over a cluster (g3ar.backbones.ray_scheduler), tested on a local instance.
   "ray>=2.9"
   # pycolmap: the real COLMAP reads g3ar's exported models back in the tests.
