@@ -130,13 +130,13 @@ double Rmse(ceres::Problem& problem, const std::vector<ceres::ResidualBlockId>& 
 }
 
 // RMS distance of the prior poses' centres from their positions.
-double PriorRmse(const std::vector<BundlePositionPrior>& priors, const std::vector<std::array<double, 7>>& poses,
+double PriorRmse(const std::vector<BundlePositionPrior>& priors, const std::vector<PoseParameters>& poses,
                  const std::vector<bool>& used) {
   double sum = 0;
   size_t count = 0;
   for (const BundlePositionPrior& prior : priors) {
     if (!used[prior.image]) continue;
-    const std::array<double, 7>& p = poses[prior.image];
+    const PoseParameters& p = poses[prior.image];
     const Eigen::Quaterniond q(p[3], p[0], p[1], p[2]);
     const Eigen::Vector3d center = -(q.conjugate() * Eigen::Vector3d(p[4], p[5], p[6]));
     sum += (center - prior.position).squaredNorm();
