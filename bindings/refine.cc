@@ -31,6 +31,11 @@ void BindRefine(py::module_& m) {
       .def_readwrite("refine_focal", &RefineOptions::refine_focal)
       .def_readwrite("refine_principal_point", &RefineOptions::refine_principal_point)
       .def_readwrite("refine_distortion", &RefineOptions::refine_distortion)
+      .def_readwrite("guided_matching", &RefineOptions::guided_matching)
+      .def_readwrite("guided_neighbors", &RefineOptions::guided_neighbors)
+      .def_readwrite("guided_min_overlap", &RefineOptions::guided_min_overlap)
+      .def_readwrite("guided_max_epipolar_px", &RefineOptions::guided_max_epipolar_px)
+      .def_readwrite("guided_min_matches", &RefineOptions::guided_min_matches)
       .def_readwrite("register_leftovers", &RefineOptions::register_leftovers)
       .def_readwrite("min_registration_inliers", &RefineOptions::min_registration_inliers)
       .def_readwrite("position_prior", &RefineOptions::position_prior)
@@ -57,6 +62,12 @@ void BindRefine(py::module_& m) {
       .def_readonly("filtered_observations", &RefineRound::filtered_observations)
       .def_readonly("filtered_points", &RefineRound::filtered_points)
       .def_readonly("seconds", &RefineRound::seconds);
+  py::class_<GuidedMatchingSummary>(m, "GuidedMatchingSummary", "What the refinement's pose-guided matching found.")
+      .def_readonly("candidate_pairs", &GuidedMatchingSummary::candidate_pairs)
+      .def_readonly("matched_pairs", &GuidedMatchingSummary::matched_pairs)
+      .def_readonly("matches", &GuidedMatchingSummary::matches)
+      .def_readonly("failed_images", &GuidedMatchingSummary::failed_images)
+      .def_readonly("seconds", &GuidedMatchingSummary::seconds);
   py::class_<RefineSummary>(m, "RefineSummary", "What the global refinement did.")
       .def_readonly("applied", &RefineSummary::applied)
       .def_readonly("message", &RefineSummary::message)
@@ -72,6 +83,7 @@ void BindRefine(py::module_& m) {
       .def_readonly("final_rmse_px", &RefineSummary::final_rmse_px)
       .def_readonly("mean_error_px", &RefineSummary::mean_error_px)
       .def_readonly("rounds", &RefineSummary::rounds)
+      .def_readonly("guided", &RefineSummary::guided)
       .def_readonly("registered_images", &RefineSummary::registered_images)
       .def_readonly("unplaced", &RefineSummary::unplaced)
       .def_readonly("seconds", &RefineSummary::seconds);
@@ -81,18 +93,25 @@ void BindRefine(py::module_& m) {
       [](Reconstruction& reconstruction, const ImageCollection& images, const PairInlierMatches& matches,
          const KeypointSource& keypoints, const RefineOptions& options,
          const std::unordered_map<image_t, Eigen::Vector3d>& position_priors,
-         const std::vector<uint32_t>& prior_components) {
+         const std::vector<uint32_t>& prior_components, std::function<ImageFeatures(image_t)> features,
+         const Matcher* matcher) {
+        G3AR_CHECK_ARG(static_cast<bool>(features) == (matcher != nullptr),
+                       "refine_reconstruction: pose-guided matching needs both features and matcher");
         PositionPriors priors{position_priors, prior_components};
+        const FeatureAccess access{std::move(features), matcher};
         py::gil_scoped_release release;
-        return RefineReconstruction(&reconstruction, images, matches, keypoints, options, priors);
+        return RefineReconstruction(&reconstruction, images, matches, keypoints, options, priors, access);
       },
       py::arg("reconstruction"), py::arg("images"), py::arg("matches"), py::arg("keypoints"),
       py::arg_v("options", RefineOptions(), "RefineOptions()"),
       py::arg_v("position_priors", std::unordered_map<image_t, Eigen::Vector3d>(), "{}"),
-      py::arg_v("prior_components", std::vector<uint32_t>(), "[]"),
+      py::arg_v("prior_components", std::vector<uint32_t>(), "[]"), py::arg("features") = py::none(),
+      py::arg("matcher") = py::none(),
       "Tracks from the verified matches ({min_id << 32 | max_id: [(keypoint1, keypoint2), ...]}), triangulation and "
       "global bundle adjustment, in place; keypoints(image_id) returns an (N, 2) float32 array. position_priors: "
-      "{image_id: camera centre} in the frame of the components listed in prior_components (e.g. GPS in ENU).");
+      "{image_id: camera centre} in the frame of the components listed in prior_components (e.g. GPS in ENU). "
+      "features(image_id) -> ImageFeatures and matcher (e.g. FeatureStore.get and its SiftMatcher) enable the "
+      "pose-guided matching of options.guided_matching.");
 }
 
 }  // namespace g3ar::bindings

@@ -30,7 +30,7 @@ def nadir_block(rng, noise=0.3):
             shared = sorted((seen[a][p], seen[b][p]) for p in seen[a] if p in seen[b])
             if len(shared) >= 20:
                 matches[(a << 32) | b] = shared
-    return camera, truth, keypoints, matches
+    return camera, truth, keypoints, matches, seen
 
 
 def block_collection(num_images):
@@ -51,7 +51,7 @@ def ate(reconstruction, truth):
 
 
 def test_refine_reconstruction_from_python(rng):
-    camera, truth, keypoints, matches = nadir_block(rng)
+    camera, truth, keypoints, matches, _ = nadir_block(rng)
     images, reconstruction = block_collection(len(truth))
     registered = []
     for i, pose in enumerate(truth):
@@ -87,7 +87,7 @@ def test_refine_reconstruction_from_python(rng):
 
 def test_refine_reconstruction_gps_priors_from_python(rng):
     """Priors on the centres, given as a dict, move a model that is 5 m off into their frame."""
-    camera, truth, keypoints, matches = nadir_block(rng)
+    camera, truth, keypoints, matches, _ = nadir_block(rng)
     images, reconstruction = block_collection(len(truth))
     shift = np.array([4.0, -3.0, 0.0])
     registered = []
@@ -112,3 +112,48 @@ def test_refine_reconstruction_gps_priors_from_python(rng):
     assert error < 1.5, error
     with pytest.raises(ValueError, match="prior_sigma"):
         g3ar.RefineOptions(prior_sigma_horizontal_m=-1.0).check()
+
+
+def test_refine_reconstruction_pose_guided_matching_from_python(rng):
+    """Features and a matcher let the refinement match the pairs the graph left out: longer tracks."""
+    camera, truth, keypoints, matches, seen = nadir_block(rng)
+    # The graph verified neighbours along a row only, and found 40% of their matches.
+    sparse = {}
+    for key, shared in matches.items():
+        a, b = key >> 32, key & 0xFFFFFFFF
+        if b == a + 1 and a // 4 == b // 4:
+            sparse[key] = [m for m in shared if rng.uniform() < 0.4]
+    point_descriptors = rng.normal(size=(800, 32))
+    features = []
+    for i, pixels in enumerate(keypoints):
+        f = g3ar.ImageFeatures()
+        f.width, f.height, f.keypoints = 800, 600, pixels
+        f.scales = np.full(len(pixels), 2.0, dtype=np.float32)
+        d = np.zeros((len(pixels), 32))
+        for p, k in seen[i].items():
+            d[k] = point_descriptors[p] + rng.normal(scale=0.05, size=32)
+        f.descriptors = (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32)
+        features.append(f)
+
+    def run(with_features):
+        images, reconstruction = block_collection(len(truth))
+        registered = []
+        for i, pose in enumerate(truth):
+            image = g3ar.RegisteredImage()
+            image.image_id, image.camera, image.cam_from_world = i, camera, pose
+            registered.append(image)
+        reconstruction.images = registered
+        options = g3ar.RefineOptions(refine_distortion=False, num_threads=2)
+        extra = dict(features=lambda i: features[i], matcher=g3ar.SiftMatcher()) if with_features else {}
+        summary = g3ar.refine_reconstruction(reconstruction, images, sparse, lambda i: keypoints[i], options, **extra)
+        assert summary.applied, summary.message
+        return summary
+
+    plain, guided = run(False), run(True)
+    assert plain.guided.candidate_pairs == 0
+    assert guided.guided.matched_pairs > 10 and guided.guided.failed_images == 0
+    assert guided.observations > 1.3 * plain.observations, (plain.observations, guided.observations)
+    assert guided.tracks.inconsistent_tracks == 0
+    images, reconstruction = block_collection(len(truth))
+    with pytest.raises(ValueError, match="needs both features and matcher"):
+        g3ar.refine_reconstruction(reconstruction, images, sparse, lambda i: keypoints[i], features=lambda i: features[i])

@@ -399,7 +399,7 @@ MergeResult MergePredictions(const MergeInputs& inputs, const MergeStageOptions&
     if (!merge.georeference.empty()) priors.positions = GpsEnuPositions(inputs.images);
     for (const GeoreferenceResult& result : merge.georeference) priors.components.push_back(result.component);
     merge.refinement = RefineReconstruction(&merge.reconstruction, inputs.images, *inputs.matches, inputs.keypoints,
-                                            options.refine, priors);
+                                            options.refine, priors, inputs.features);
     const size_t coloured = ColorSparsePoints(&merge.reconstruction, inputs.images, options.refine.num_threads);
     if (coloured < merge.reconstruction.sparse_points.size()) {
       LogWarning("merge: {} of {} sparse points have no colour (their image could not be read)",

@@ -14,10 +14,12 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(TrackStats, observations, tracks
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineRound, iterations, points, observations, initial_rmse_px,
                                                 final_rmse_px, priors, initial_prior_rmse_m, final_prior_rmse_m,
                                                 filtered_observations, filtered_points, seconds)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GuidedMatchingSummary, candidate_pairs, matched_pairs, matches,
+                                                failed_images, seconds)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineSummary, applied, message, tracks, cameras, prior_components,
                                                 tracks_in_model,
                                                 nonfinite_observations, triangulated, points, observations,
-                                                initial_rmse_px, final_rmse_px, mean_error_px, rounds,
+                                                initial_rmse_px, final_rmse_px, mean_error_px, rounds, guided,
                                                 registered_images, unplaced, seconds)
 
 namespace {

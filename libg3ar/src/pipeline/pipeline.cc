@@ -260,7 +260,8 @@ const MergeResult& Pipeline::Merge() {
                              present,
                              [this](chunk_t id) { return workspace_.PredictionPath(id); },
                              &track_matches,
-                             [&store, &images](image_t id) { return store.Get(images, id).keypoints; }};
+                             [&store, &images](image_t id) { return store.Get(images, id).keypoints; },
+                             {[&store, &images](image_t id) { return store.Get(images, id); }, &store.matcher()}};
     state_->merge = MergePredictions(inputs, merge_options);
     state_->merge->reconstruction.Save(workspace_.ReconstructionPath());
     WriteMergeReport(report, *state_->merge);

@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <map>
+#include <optional>
 #include <set>
 #include <tuple>
 
@@ -406,6 +407,65 @@ class Refiner {
 
   const Model& model() const { return model_; }
 
+  // Per registered image (model index): the triangulated point of each keypoint that observes one.
+  std::vector<std::unordered_map<uint32_t, Eigen::Vector3d>> KeypointPoints() const {
+    std::vector<std::unordered_map<uint32_t, Eigen::Vector3d>> result(model_.poses.size());
+    for (const GlobalTrack& track : tracks_) {
+      if (!track.triangulated) continue;
+      for (size_t e = 0; e < track.image.size(); ++e) {
+        if (track.inlier[e]) result[track.image[e]].emplace(track.keypoint[e], track.position);
+      }
+    }
+    return result;
+  }
+
+  // Pairs of registered images (model indices, the smaller image id first) for pose-guided
+  // matching: for each image, the images of its component into which the most of its triangulated
+  // points project (in front, inside the image), guided_neighbors at most, each taking at least
+  // guided_min_overlap of them; pairs in `known` (the graph's) are left out: matching them again
+  // under the poses adds matches, but looser ones (odm_seneca: ATE 0.162 m with them, 0.157 m
+  // without).
+  std::vector<std::pair<uint32_t, uint32_t>> GuidedCandidates(const PairInlierMatches& known) const {
+    const size_t n = model_.poses.size();
+    std::vector<std::vector<uint32_t>> points_of(n);  // triangulated tracks each image observes
+    for (uint32_t t = 0; t < tracks_.size(); ++t) {
+      if (!tracks_[t].triangulated) continue;
+      for (size_t e = 0; e < tracks_[t].image.size(); ++e) {
+        if (tracks_[t].inlier[e]) points_of[tracks_[t].image[e]].push_back(t);
+      }
+    }
+    std::vector<std::vector<uint32_t>> chosen(n);
+    ParallelFor(n, threads_, [&](size_t i) {
+      if (points_of[i].empty()) return;
+      std::vector<std::pair<double, uint32_t>> overlap;
+      for (uint32_t j = 0; j < n; ++j) {
+        if (j == i || model_.components[j] != model_.components[i]) continue;
+        const Camera& camera = model_.cameras[model_.camera_of_image[j]];
+        size_t inside = 0;
+        for (uint32_t t : points_of[i]) {
+          const Eigen::Vector3d p = model_.poses[j] * tracks_[t].position;
+          if (p.z() <= 0) continue;
+          const Eigen::Vector2d x = camera.ImgFromCam(p);
+          inside += x.x() >= -0.5 && x.y() >= -0.5 && x.x() <= camera.width - 0.5 && x.y() <= camera.height - 0.5;
+        }
+        const double fraction = static_cast<double>(inside) / static_cast<double>(points_of[i].size());
+        if (fraction >= options_.guided_min_overlap) overlap.emplace_back(-fraction, j);
+      }
+      std::sort(overlap.begin(), overlap.end());
+      if (overlap.size() > static_cast<size_t>(options_.guided_neighbors)) overlap.resize(options_.guided_neighbors);
+      for (const auto& [fraction, j] : overlap) chosen[i].push_back(j);
+    });
+    std::set<std::pair<uint32_t, uint32_t>> pairs;
+    for (uint32_t i = 0; i < n; ++i) {
+      for (uint32_t j : chosen[i]) {
+        const bool ordered = model_.image_ids[i] < model_.image_ids[j];
+        const uint32_t a = ordered ? i : j, b = ordered ? j : i;
+        if (known.count((uint64_t{model_.image_ids[a]} << 32) | model_.image_ids[b]) == 0) pairs.emplace(a, b);
+      }
+    }
+    return {pairs.begin(), pairs.end()};
+  }
+
  private:
   bool RegisterLeftover(const ImageCollection& images, const PairInlierMatches& matches, const KeypointSource& keypoints,
                         image_t image_id, const std::vector<std::pair<uint64_t, bool>>& pairs,
@@ -551,6 +611,124 @@ class Refiner {
   std::set<uint32_t> prior_components_;
 };
 
+// Keypoints without distortion: pixels of the camera's pinhole part (focal and principal point).
+Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor> Undistorted(
+    const Camera& camera, const Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor>& pixels) {
+  Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor> result(pixels.rows(), 2);
+  for (Eigen::Index k = 0; k < pixels.rows(); ++k) {
+    const Eigen::Vector2d ray = camera.CamFromImg(pixels.row(k).cast<double>().transpose());
+    result.row(k) << static_cast<float>(camera.fx * ray.x() + camera.cx),
+        static_cast<float>(camera.fy * ray.y() + camera.cy);
+  }
+  return result;
+}
+
+// Pose-guided matching of `pairs` (model indices, first image's id the smaller): F from the
+// model's poses between undistorted keypoints. A match whose keypoint observes a triangulated
+// point (`points`) must see that point within max_reprojection_px in the other image; the
+// others must be as alike as nine in ten of those (the graph stage's guided distance quantile),
+// so that a keypoint whose partner was not detected does not pair with whatever lies on its
+// epipolar line and join two tracks. Pairs with enough matches are returned keyed as
+// PairInlierMatches; an image whose features cannot be read leaves its pairs out.
+PairInlierMatches MatchGuidedPairs(const Model& model, const std::vector<std::pair<uint32_t, uint32_t>>& pairs,
+                                   const std::vector<std::unordered_map<uint32_t, Eigen::Vector3d>>& points,
+                                   const FeatureAccess& access, const RefineOptions& options, int threads,
+                                   GuidedMatchingSummary* summary) {
+  // Grouped by first image, so that each is read once per group.
+  std::map<uint32_t, std::vector<uint32_t>> by_first;
+  for (const auto& [a, b] : pairs) by_first[a].push_back(b);
+  const std::vector<std::pair<uint32_t, std::vector<uint32_t>>> groups(by_first.begin(), by_first.end());
+  std::vector<std::vector<std::pair<uint64_t, std::vector<std::pair<uint32_t, uint32_t>>>>> found(groups.size());
+  std::vector<std::set<uint32_t>> unreadable(groups.size());
+  using Pixels = Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor>;
+  // The features with undistorted keypoints, and the keypoints as they were.
+  const auto load = [&](uint32_t i, ImageFeatures* features, Pixels* pixels) {
+    *features = access.features(model.image_ids[i]);
+    *pixels = features->keypoints;
+    features->keypoints = Undistorted(model.cameras[model.camera_of_image[i]], *pixels);
+  };
+  ParallelFor(groups.size(), threads, [&](size_t g) {
+    const uint32_t a = groups[g].first;
+    ImageFeatures first;
+    Pixels first_pixels;
+    try {
+      load(a, &first, &first_pixels);
+    } catch (const std::exception&) {
+      unreadable[g].insert(a);
+      return;
+    }
+    const Camera& camera_a = model.cameras[model.camera_of_image[a]];
+    for (uint32_t b : groups[g].second) {
+      ImageFeatures second;
+      Pixels second_pixels;
+      try {
+        load(b, &second, &second_pixels);
+      } catch (const std::exception&) {
+        unreadable[g].insert(b);
+        continue;
+      }
+      const Camera& camera_b = model.cameras[model.camera_of_image[b]];
+      const Rigid3d b_from_a = model.poses[b] * model.poses[a].Inverse();
+      const Eigen::Vector3d& t = b_from_a.translation;
+      Eigen::Matrix3d cross;
+      cross << 0, -t.z(), t.y(), t.z(), 0, -t.x(), -t.y(), t.x(), 0;
+      const Eigen::Matrix3d E = cross * b_from_a.rotation.toRotationMatrix();
+      Eigen::Matrix3d Ka = Eigen::Matrix3d::Identity(), Kb = Eigen::Matrix3d::Identity();
+      Ka << camera_a.fx, 0, camera_a.cx, 0, camera_a.fy, camera_a.cy, 0, 0, 1;
+      Kb << camera_b.fx, 0, camera_b.cx, 0, camera_b.fy, camera_b.cy, 0, 0, 1;
+      GuidedMatchingPrior prior;
+      prior.F = Kb.inverse().transpose() * E * Ka.inverse();
+      prior.max_epipolar_error = options.guided_max_epipolar_px;
+      const std::vector<FeatureMatch> matches = access.matcher->MatchGuided(first, second, prior);
+      // The matches the points vouch for, and how alike their descriptors are.
+      std::vector<std::pair<uint32_t, uint32_t>> list;
+      std::vector<float> distances;
+      std::vector<const FeatureMatch*> unanchored;
+      const auto sees = [&](uint32_t image, uint32_t keypoint, uint32_t other, const Eigen::Vector2f& pixel,
+                            bool* anchored) {
+        const auto it = points[image].find(keypoint);
+        if (it == points[image].end()) return true;
+        *anchored = true;
+        return ReprojectionError(model.cameras[model.camera_of_image[other]], model.poses[other], it->second,
+                                 pixel.cast<double>()) <= options.max_reprojection_px;
+      };
+      for (const FeatureMatch& m : matches) {
+        bool anchored = false;
+        const bool agrees = sees(a, m.index1, b, second_pixels.row(m.index2).transpose(), &anchored) &&
+                            sees(b, m.index2, a, first_pixels.row(m.index1).transpose(), &anchored);
+        if (!anchored) {
+          unanchored.push_back(&m);
+        } else if (agrees) {
+          list.emplace_back(m.index1, m.index2);
+          distances.push_back(m.distance);
+        }
+      }
+      if (distances.size() >= 10) {
+        const size_t q = (distances.size() - 1) * 9 / 10;
+        std::nth_element(distances.begin(), distances.begin() + static_cast<std::ptrdiff_t>(q), distances.end());
+        for (const FeatureMatch* m : unanchored) {
+          if (m->distance <= distances[q]) list.emplace_back(m->index1, m->index2);
+        }
+      }
+      if (list.size() < static_cast<size_t>(options.guided_min_matches)) continue;
+      std::sort(list.begin(), list.end());
+      found[g].emplace_back((uint64_t{model.image_ids[a]} << 32) | model.image_ids[b], std::move(list));
+    }
+  });
+  PairInlierMatches result;
+  std::set<uint32_t> failed;
+  for (size_t g = 0; g < groups.size(); ++g) {
+    failed.insert(unreadable[g].begin(), unreadable[g].end());
+    for (auto& [key, list] : found[g]) {
+      result.emplace(key, std::move(list));
+    }
+  }
+  summary->candidate_pairs += pairs.size();
+  summary->matched_pairs += result.size();
+  summary->failed_images += failed.size();
+  return result;
+}
+
 }  // namespace
 
 const char* RefineModeName(RefineMode mode) {
@@ -586,12 +764,20 @@ void RefineOptions::Check() const {
                  loss_scale_px);
   G3AR_CHECK_ARG(max_reprojection_px > 0 && std::isfinite(max_reprojection_px),
                  "refine.max_reprojection_px must be positive, got {}", max_reprojection_px);
+  G3AR_CHECK_ARG(guided_neighbors >= 1 && guided_min_matches >= 1,
+                 "refine.guided_neighbors and guided_min_matches must be positive, got {} / {}", guided_neighbors,
+                 guided_min_matches);
+  G3AR_CHECK_ARG(guided_min_overlap >= 0 && guided_min_overlap <= 1, "refine.guided_min_overlap must be in [0, 1], got {}",
+                 guided_min_overlap);
+  G3AR_CHECK_ARG(guided_max_epipolar_px > 0 && std::isfinite(guided_max_epipolar_px),
+                 "refine.guided_max_epipolar_px must be positive, got {}", guided_max_epipolar_px);
   triangulation.Check();
 }
 
 RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCollection& images,
                                    const PairInlierMatches& matches, const KeypointSource& keypoints,
-                                   const RefineOptions& options, const PositionPriors& priors) {
+                                   const RefineOptions& options, const PositionPriors& priors,
+                                   const FeatureAccess& features) {
   options.Check();
   G3AR_CHECK_ARG(reconstruction != nullptr, "refine: no reconstruction");
   const auto start = std::chrono::steady_clock::now();
@@ -602,26 +788,28 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
   }
   Model model = GroupCameras(*reconstruction, images, options.share_intrinsics);
   summary.cameras = model.cameras.size();
-  Refiner refiner(std::move(model), MakeTracks(*reconstruction, matches, keypoints, &summary), options, priors);
-  summary.prior_components.assign(refiner.prior_components().begin(), refiner.prior_components().end());
-  summary.triangulated = refiner.Triangulate(true);
+  std::optional<Refiner> refiner;  // rebuilt when pose-guided matching adds tracks
+  refiner.emplace(std::move(model), MakeTracks(*reconstruction, matches, keypoints, &summary), options, priors);
+  summary.prior_components.assign(refiner->prior_components().begin(), refiner->prior_components().end());
+  summary.triangulated = refiner->Triangulate(true);
   double mean_error = 0;
   size_t observations = 0;
   // What is kept if the adjustment fails: the merged poses with points triangulated from them.
-  std::vector<SparsePoint> unrefined_points = refiner.Points(&mean_error, &observations);
+  std::vector<SparsePoint> unrefined_points = refiner->Points(&mean_error, &observations);
   const double unrefined_error = mean_error;
   const size_t unrefined_observations = observations;
-  LogInfo("refine: {} tracks over {} images ({} inconsistent), {} triangulated, {} cameras", summary.tracks_in_model,
-          reconstruction->NumImages(), summary.tracks.inconsistent_tracks, summary.triangulated, summary.cameras);
+  LogInfo("refine: {} tracks over {} images ({} inconsistent), {} triangulated, {} cameras ({:.1f} s)",
+          summary.tracks_in_model, reconstruction->NumImages(), summary.tracks.inconsistent_tracks,
+          summary.triangulated, summary.cameras, SecondsSince(start));
 
   // One round: adjust, filter, then (unless it is the last) re-triangulate; false when it diverged.
   const auto round = [&](bool retriangulate) {
     const auto round_start = std::chrono::steady_clock::now();
     RefineRound result;
-    const bool ok = refiner.Adjust(&result);
+    const bool ok = refiner->Adjust(&result);
     if (ok) {
-      refiner.Filter(&result);
-      if (retriangulate) refiner.Triangulate(false);
+      refiner->Filter(&result);
+      if (retriangulate) refiner->Triangulate(false);
     }
     result.seconds = SecondsSince(round_start);
     LogInfo("refine: round {}: {} points, {} observations, {:.3f} -> {:.3f} px in {} iterations, {} observations "
@@ -635,12 +823,47 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     summary.rounds.push_back(result);
     return ok;
   };
+  // Pose-guided matching after the first round: the new pairs' matches join the graph's, the
+  // tracks are rebuilt over both and triangulated from the adjusted model.
+  PairInlierMatches guided_and_graph;
+  const PairInlierMatches* all_matches = &matches;
+  const auto match_guided = [&]() {
+    const auto guided_start = std::chrono::steady_clock::now();
+    const std::vector<std::pair<uint32_t, uint32_t>> candidates = refiner->GuidedCandidates(matches);
+    PairInlierMatches guided = MatchGuidedPairs(refiner->model(), candidates, refiner->KeypointPoints(), features, options,
+                                                ResolveNumThreads(options.num_threads), &summary.guided);
+    if (summary.guided.failed_images > 0) {
+      summary.message += fmt::format("the features of {} images could not be read for pose-guided matching. ",
+                                     summary.guided.failed_images);
+    }
+    guided_and_graph = matches;
+    for (auto& [key, list] : guided) {
+      summary.guided.matches += list.size();
+      guided_and_graph.emplace(key, std::move(list));
+    }
+    all_matches = &guided_and_graph;
+    Model adjusted = refiner->model();
+    const size_t nonfinite = summary.nonfinite_observations;
+    refiner.emplace(std::move(adjusted), MakeTracks(*reconstruction, *all_matches, keypoints, &summary), options,
+                    priors);
+    summary.nonfinite_observations = nonfinite;  // counted again by MakeTracks
+    const size_t triangulated = refiner->Triangulate(true);
+    summary.guided.seconds = SecondsSince(guided_start);
+    LogInfo("refine: pose-guided matching: {} of {} candidate pairs gave {} matches; {} tracks, {} triangulated "
+            "({:.1f} s)", summary.guided.matched_pairs, summary.guided.candidate_pairs, summary.guided.matches,
+            summary.tracks_in_model, triangulated, summary.guided.seconds);
+  };
+  const bool guided_matching = options.guided_matching && features && options.rounds >= 2;
   bool diverged = false;
-  for (int r = 0; r < options.rounds && !diverged; ++r) diverged = !round(r + 1 < options.rounds);
+  for (int r = 0; r < options.rounds && !diverged; ++r) {
+    const bool guided_next = r == 0 && guided_matching;  // triangulates every track itself
+    diverged = !round(r + 1 < options.rounds && !guided_next);
+    if (!diverged && guided_next) match_guided();
+  }
   // Images no chunk placed, by PnP on the refined model, then adjusted with it once more.
   if (!diverged && options.register_leftovers) {
     std::vector<image_t> placed;
-    summary.unplaced = refiner.RegisterLeftovers(images, matches, keypoints, &placed);
+    summary.unplaced = refiner->RegisterLeftovers(images, *all_matches, keypoints, &placed);
     if (!placed.empty()) diverged = !round(false);
     if (!diverged) summary.registered_images = std::move(placed);
   }
@@ -648,7 +871,7 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     summary.initial_rmse_px = summary.rounds.front().initial_rmse_px;
     summary.final_rmse_px = summary.rounds.back().final_rmse_px;
   }
-  const Model& refined = refiner.model();
+  const Model& refined = refiner->model();
   for (const Rigid3d& pose : refined.poses) {
     diverged = diverged || !pose.translation.allFinite() || !pose.rotation.coeffs().allFinite();
   }
@@ -678,7 +901,7 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     }
     std::sort(reconstruction->images.begin(), reconstruction->images.end(),
               [](const RegisteredImage& a, const RegisteredImage& b) { return a.image_id < b.image_id; });
-    reconstruction->sparse_points = refiner.Points(&summary.mean_error_px, &summary.observations);
+    reconstruction->sparse_points = refiner->Points(&summary.mean_error_px, &summary.observations);
     summary.applied = true;
   }
   summary.points = reconstruction->sparse_points.size();

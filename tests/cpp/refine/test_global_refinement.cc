@@ -4,6 +4,7 @@
 #include <catch2/catch.hpp>
 
 #include "g3ar/eval/metrics.h"
+#include "g3ar/features/sift_matcher.h"
 #include "g3ar/refine/global_refinement.h"
 #include "test_utils.h"
 
@@ -77,6 +78,33 @@ struct Scene {
   KeypointSource Source() const {
     return [this](image_t id) { return keypoints.at(id); };
   }
+
+  // Features for pose-guided matching: each keypoint's descriptor is its point's (random, unit
+  // norm, 32 values) with a little noise, so matching finds the true correspondences.
+  FeatureAccess Features(const Matcher& matcher) {
+    if (descriptors.empty()) {
+      std::mt19937 rng(99);
+      std::normal_distribution<float> normal(0, 1);
+      for (size_t i = 0; i < keypoints.size(); ++i) {
+        ImageFeatures features;
+        features.width = camera.width;
+        features.height = camera.height;
+        features.keypoints = keypoints[i];
+        features.scales = Eigen::VectorXf::Constant(keypoints[i].rows(), 2.0f);
+        features.descriptors.resize(keypoints[i].rows(), 32);
+        for (Eigen::Index k = 0; k < keypoints[i].rows(); ++k) {
+          std::mt19937 point_rng(static_cast<uint32_t>(point_of_keypoint[i][k]));  // the point's descriptor
+          std::normal_distribution<float> point_normal(0, 1);
+          Eigen::RowVectorXf d(32);
+          for (int c = 0; c < 32; ++c) d[c] = point_normal(point_rng) + 0.05f * normal(rng);
+          features.descriptors.row(k) = d.normalized();
+        }
+        descriptors.push_back(std::move(features));
+      }
+    }
+    return {[this](image_t id) { return descriptors.at(id); }, &matcher};
+  }
+  std::vector<ImageFeatures> descriptors;
 
   // The truth with every camera moved and turned a little, and a focal length 3% off (what a
   // merge of chunk predictions leaves).
@@ -337,6 +365,94 @@ TEST_CASE("global refinement off leaves the model as it is; bad options are refu
   bad = RefineOptions();
   bad.triangulation.min_angle_deg = -1;
   CHECK_THROWS_WITH(bad.Check(), Catch::Contains("min_angle_deg"));
+}
+
+TEST_CASE("global refinement: pose-guided matching joins the pairs the graph left out into longer tracks",
+          "[refine]") {
+  Scene scene(0.3);
+  // The graph verified only neighbours along a row and across one row, and found 40% of their
+  // matches (as SIFT's ratio test over a whole image does): tracks are short and broken.
+  const auto neighbours = [](image_t a, image_t b) {
+    const int ra = static_cast<int>(a) / 6, ca = static_cast<int>(a) % 6;
+    const int rb = static_cast<int>(b) / 6, cb = static_cast<int>(b) % 6;
+    return std::abs(ra - rb) + std::abs(ca - cb) == 1;
+  };
+  PairInlierMatches sparse;
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> keep(0, 1);
+  for (const auto& [key, list] : scene.matches) {
+    if (!neighbours(static_cast<image_t>(key >> 32), static_cast<image_t>(key & 0xffffffffu))) continue;
+    std::vector<std::pair<uint32_t, uint32_t>>& kept = sparse[key];
+    for (const auto& match : list) {
+      if (keep(rng) < 0.4) kept.push_back(match);
+    }
+  }
+  REQUIRE(sparse.size() < scene.matches.size() / 2);
+  const SiftMatcher matcher;
+  const FeatureAccess features = scene.Features(matcher);
+  RefineOptions options;
+  options.num_threads = 2;
+  options.refine_distortion = false;
+  const auto mean_track = [](const Reconstruction& model) {
+    size_t observations = 0;
+    for (const SparsePoint& point : model.sparse_points) observations += point.track.size();
+    return static_cast<double>(observations) / static_cast<double>(model.sparse_points.size());
+  };
+  Reconstruction plain = scene.Perturbed(0.1, 0.1, scene.camera.k1);
+  const RefineSummary without = RefineReconstruction(&plain, scene.images, sparse, scene.Source(), options);
+  Reconstruction guided = scene.Perturbed(0.1, 0.1, scene.camera.k1);
+  const RefineSummary with =
+      RefineReconstruction(&guided, scene.images, sparse, scene.Source(), options, {}, features);
+  REQUIRE(without.applied);
+  REQUIRE(with.applied);
+  CHECK(without.guided.candidate_pairs == 0);  // no features: no pose-guided matching
+  INFO("guided: " << with.guided.matched_pairs << " of " << with.guided.candidate_pairs << " pairs, "
+                  << with.guided.matches << " matches; mean track " << mean_track(plain) << " -> "
+                  << mean_track(guided));
+  // Every pair the model says overlaps enough and the graph left out (the diagonals and the
+  // images two apart) is tried, and nearly all give matches.
+  CHECK(with.guided.candidate_pairs > 40);
+  for (const auto& [key, list] : sparse) CHECK(list.size() > 0);
+  CHECK(with.guided.matched_pairs >= with.guided.candidate_pairs * 9 / 10);
+  CHECK(with.guided.failed_images == 0);
+  CHECK(with.tracks.inconsistent_tracks == 0);
+  CHECK(mean_track(guided) > 1.3 * mean_track(plain));
+  CHECK(with.observations > 1.3 * without.observations);
+  // The tracks join true correspondences only: every observation of a point is of one 3-D point.
+  size_t mixed = 0;
+  for (const SparsePoint& point : guided.sparse_points) {
+    const int first = scene.point_of_keypoint[point.track[0].image_id][point.track[0].keypoint];
+    for (const PointObservation& observation : point.track) {
+      mixed += scene.point_of_keypoint[observation.image_id][observation.keypoint] != first ? 1 : 0;
+    }
+  }
+  CHECK(mixed == 0);
+  CHECK(with.final_rmse_px < 0.4);
+  CHECK(scene.Ate(guided) <= scene.Ate(plain) * 1.05);
+  CHECK(scene.Ate(guided) < 0.03);
+  guided.Check();
+
+  // An image whose features cannot be read loses its guided pairs only; one round: none tried.
+  const FeatureAccess failing{[&](image_t id) {
+                                if (id == 9) throw std::runtime_error("9.jpg: damaged");
+                                return features.features(id);
+                              },
+                              &matcher};
+  Reconstruction partial = scene.Perturbed(0.1, 0.1, scene.camera.k1);
+  const RefineSummary damaged =
+      RefineReconstruction(&partial, scene.images, sparse, scene.Source(), options, {}, failing);
+  CHECK(damaged.applied);
+  CHECK(damaged.guided.failed_images == 1);
+  CHECK_THAT(damaged.message, Catch::Contains("features of 1 images could not be read"));
+  CHECK(damaged.guided.matched_pairs < with.guided.matched_pairs);
+  CHECK(damaged.guided.matched_pairs > with.guided.matched_pairs / 2);
+  options.rounds = 1;
+  Reconstruction single = scene.Perturbed(0.1, 0.1, scene.camera.k1);
+  CHECK(RefineReconstruction(&single, scene.images, sparse, scene.Source(), options, {}, features)
+            .guided.candidate_pairs == 0);
+  RefineOptions bad;
+  bad.guided_max_epipolar_px = 0;
+  CHECK_THROWS_WITH(bad.Check(), Catch::Contains("guided_max_epipolar_px"));
 }
 
 }  // namespace g3ar

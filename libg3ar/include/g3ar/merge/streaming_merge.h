@@ -79,6 +79,7 @@ struct MergeInputs {
   // index. Without them the merged model is not refined.
   const PairInlierMatches* matches = nullptr;
   KeypointSource keypoints;
+  FeatureAccess features;  // for the refinement's pose-guided matching (empty: none)
 };
 
 // The whole merge. A prediction that cannot be read, breaks the contract or does not match its

@@ -19,6 +19,7 @@
 #include "g3ar/core/image_collection.h"
 #include "g3ar/core/reconstruction.h"
 #include "g3ar/estimators/triangulation.h"
+#include "g3ar/features/matcher.h"
 #include "g3ar/features/tracks.h"
 
 namespace g3ar {
@@ -46,6 +47,18 @@ struct RefineOptions {
   bool refine_focal = true;
   bool refine_principal_point = false;
   bool refine_distortion = true;  // k1 (COLMAP's SIMPLE_RADIAL)
+  // Pose-guided matching after the first round (COLMAP's spatial matching, with the poses known):
+  // each registered image is matched with the images of its component that see the most of its
+  // points (guided_neighbors at most, each seeing at least guided_min_overlap of them) and whose
+  // pair the graph did not verify, among the keypoint pairs within guided_max_epipolar_px of the
+  // adjusted poses' epipolar geometry (distortion removed). Pairs with guided_min_matches or more
+  // matches join the tracks, which are then rebuilt and triangulated again. Needs the features
+  // (RefineReconstruction's `features`) and two or more rounds.
+  bool guided_matching = true;
+  int guided_neighbors = 15;  // COLMAP's spatial matcher: 15 nearest
+  double guided_min_overlap = 0.1;
+  double guided_max_epipolar_px = 2.0;
+  int guided_min_matches = 15;  // COLMAP's two-view minimum
   // After the rounds, images no chunk registered are placed by PnP on the refined model's
   // triangulated tracks that their verified matches reach (at least min_registration_inliers
   // agreeing correspondences, a quarter of them), then adjusted with it once more.
@@ -75,6 +88,15 @@ struct RefineRound {
   double seconds = 0;
 };
 
+// What pose-guided matching found (RefineOptions::guided_matching).
+struct GuidedMatchingSummary {
+  size_t candidate_pairs = 0;  // pairs tried: overlapping by the model, not verified by the graph
+  size_t matched_pairs = 0;    // with guided_min_matches or more matches, added to the tracks
+  size_t matches = 0;          // in those pairs
+  size_t failed_images = 0;    // whose features could not be read (their pairs left out)
+  double seconds = 0;
+};
+
 struct RefineSummary {
   bool applied = false;  // the refined cameras, poses and points replaced the merged ones
   std::string message;   // why not, or what was unusual
@@ -88,6 +110,7 @@ struct RefineSummary {
   double initial_rmse_px = 0, final_rmse_px = 0;  // first and last adjustment
   double mean_error_px = 0;  // mean reprojection error of the final observations
   std::vector<RefineRound> rounds;
+  GuidedMatchingSummary guided;
   std::vector<image_t> registered_images;  // placed by the refinement (register_leftovers)
   std::vector<std::pair<image_t, std::string>> unplaced;  // images still not placed, and why
   double seconds = 0;
@@ -99,6 +122,14 @@ using PairInlierMatches = std::unordered_map<uint64_t, std::vector<std::pair<uin
 // The keypoints of an image (first pixel centre at (0, 0)), one per row, as the matches index them.
 using KeypointSource = std::function<Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor>(image_t)>;
 
+// Features for pose-guided matching: an image's keypoints (as KeypointSource's) and descriptors,
+// and the matcher that extracted them. Empty: the tracks come from the given matches only.
+struct FeatureAccess {
+  std::function<ImageFeatures(image_t)> features;
+  const Matcher* matcher = nullptr;
+  explicit operator bool() const { return features && matcher != nullptr; }
+};
+
 // Camera-centre priors for the refinement: positions in the frame of the listed components.
 struct PositionPriors {
   std::unordered_map<image_t, Eigen::Vector3d> positions;
@@ -109,9 +140,11 @@ struct PositionPriors {
 // Images keep their components, each adjusted in its own gauge: that of its position priors
 // (three or more, not on one line), else one image's pose and one coordinate of another's held.
 // A keypoint index beyond an image's keypoints throws std::invalid_argument; a keypoint source
-// that throws for an image leaves that image's observations out (reported in message).
+// that throws for an image leaves that image's observations out (reported in message), as does a
+// feature source that throws (its pose-guided pairs are left out).
 RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCollection& images,
                                    const PairInlierMatches& matches, const KeypointSource& keypoints,
-                                   const RefineOptions& options = {}, const PositionPriors& priors = {});
+                                   const RefineOptions& options = {}, const PositionPriors& priors = {},
+                                   const FeatureAccess& features = {});
 
 }  // namespace g3ar
