@@ -17,6 +17,17 @@ set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
 set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+# ccache, when installed (scripts/setup.sh installs it): the C++ build (build/cpp) and pip's build
+# of the Python module (build/python-*) compile the same library sources with the same flags, so
+# the second build takes the first one's objects (scripts/build.sh and test.sh set CCACHE_BASEDIR
+# to the checkout, so the two build folders' paths do not tell the objects apart).
+option(G3AR_CCACHE "Compile through ccache when it is found" ON)
+if(G3AR_CCACHE AND NOT CMAKE_CXX_COMPILER_LAUNCHER)
+  find_program(G3AR_CCACHE_PROGRAM ccache)
+  if(G3AR_CCACHE_PROGRAM)
+    set(CMAKE_CXX_COMPILER_LAUNCHER "${G3AR_CCACHE_PROGRAM}")
+  endif()
+endif()
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()

@@ -4,6 +4,10 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 jobs="${G3AR_JOBS:-$(nproc)}"
+# ccache (CMakeLists.txt, G3AR_CCACHE): paths under the checkout are hashed relative to the build
+# folder, so pip's build of the Python module reuses these objects.
+export CCACHE_BASEDIR="${CCACHE_BASEDIR:-$root}"
+export CCACHE_DIR="${CCACHE_DIR:-$root/build/ccache}"  # with the build, always writable
 # The TorchScript backbone is built when the project's venv has torch (scripts/setup.sh installs
 # it); G3AR_WITH_TORCH=OFF skips it.
 venv_python="${G3AR_VENV:-$root/.venv}/bin/python"

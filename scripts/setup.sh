@@ -7,7 +7,7 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 venv="${G3AR_VENV:-$root/.venv}"
 
 debian_packages=(
-  cmake ninja-build g++ pkg-config
+  cmake ninja-build g++ pkg-config ccache
   libeigen3-dev libfmt-dev catch2 nlohmann-json3-dev libopencv-dev libmetis-dev
   libceres-dev libexiv2-dev libcli11-dev
   python3-dev python3-venv

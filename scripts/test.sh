@@ -7,5 +7,10 @@ cd "$root"
 bash scripts/setup.sh
 bash scripts/build.sh
 ctest --test-dir build/cpp --output-on-failure -j "${G3AR_JOBS:-$(nproc)}"
-.venv/bin/python -m pip install -q --no-build-isolation .
+# The Python module's build (build/python-*) takes the objects scripts/build.sh compiled from ccache.
+CCACHE_BASEDIR="${CCACHE_BASEDIR:-$root}" CCACHE_DIR="${CCACHE_DIR:-$root/build/ccache}" \
+  .venv/bin/python -m pip install -q --no-build-isolation .
+if command -v ccache >/dev/null; then
+  CCACHE_DIR="${CCACHE_DIR:-$root/build/ccache}" ccache --show-stats | grep -iE "hits|misses" || true
+fi
 .venv/bin/python -m pytest tests/python

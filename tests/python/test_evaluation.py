@@ -111,12 +111,14 @@ def test_tables_mark_partial_registrations_and_failures():
 
 
 def test_a_baseline_and_g3ar_run_end_to_end_on_tiny(tiny, tmp_path):
-    g3ar_options = runner.pipeline_options("paper", "simulated:pi3", {}, harness.QUICK_BUDGET)
+    # The fast preset (as the C++ pipeline tests): the paper preset's 4,096-feature graph alone
+    # took minutes of CI here, and the harness's plumbing is the same.
+    g3ar_options = runner.pipeline_options("fast", "simulated:pi3", {}, harness.QUICK_BUDGET)
     full = runner.run_g3ar(tiny, tmp_path / "g3ar", g3ar_options, gt=tiny / "gt")
     assert full.ok, full.error
     assert full.registered == 67 and full.chunks >= 4 and full.pairs_verified > 0
     assert full.metrics["ate"]["rmse"] < 1.0
-    chain = runner.pipeline_options("paper", "simulated:pi3", BY_KEY["topology_temporal"].overrides, harness.QUICK_BUDGET)
+    chain = runner.pipeline_options("fast", "simulated:pi3", BY_KEY["topology_temporal"].overrides, harness.QUICK_BUDGET)
     shared = runner.run_g3ar(tiny, tmp_path / "chain", chain, gt=tiny / "gt", shares=tmp_path / "g3ar")
     assert shared.ok, shared.error
     assert shared.stage_reused["graph"] and shared.stage_reused["infer"] and not shared.stage_reused["merge"]

@@ -110,6 +110,14 @@ PoseEvaluation Evaluate(const std::vector<Rigid3d>& estimate, const std::vector<
 }
 
 // The tiny survey rendered into ROOT/ds with points every 5 m (texture enough for SIFT).
+// SIFT for the rendered tiny survey's tests: 2,048 features (tau scales with them) match a quarter
+// of the descriptor products of the default 4,096 and leave the tests' figures in bounds.
+SiftMatcherOptions TinySift() {
+  SiftMatcherOptions options;
+  options.max_features = 2048;
+  return options;
+}
+
 SyntheticSurvey RenderTiny(const fs::path& root) {
   SyntheticSurvey survey = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1));
   DatasetWriteOptions write;
@@ -417,7 +425,7 @@ TEST_CASE("the classical backbone reconstructs the rendered tiny survey") {
   const fs::path root = testing::FreshTempDir("classical_tiny");
   const SyntheticSurvey survey = RenderTiny(root);
   const ImageCollection images = ImageCollection::FromDataset(root / "ds");
-  const SiftMatcher matcher;
+  const SiftMatcher matcher(TinySift());
   const FeatureStore store(root / "features", matcher);
   const VladRetriever retriever(store);
   const GraphBuildResult graph = BuildProximityGraph(images, store, matcher, &retriever);
@@ -538,7 +546,7 @@ TEST_CASE("an image the graph ties only by rejected pairs registers through weak
   const fs::path root = testing::FreshTempDir("classical_weak");
   const SyntheticSurvey survey = RenderTiny(root);
   const ImageCollection images = ImageCollection::FromDataset(root / "ds");
-  const SiftMatcher matcher;
+  const SiftMatcher matcher(TinySift());
   const FeatureStore store(root / "features", matcher);
   const GraphBuildResult full = BuildProximityGraph(images, store, matcher, nullptr);
   // The same graph with the edges of one image turned down (as if their w_ij fell below tau):

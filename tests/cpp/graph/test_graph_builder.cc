@@ -112,7 +112,7 @@ TEST_CASE("on the tiny survey the graph links the overlapping pairs and no blind
   survey.WriteDataset(root / "ds", write);
   const ImageCollection images = ImageCollection::FromDataset(root / "ds");
   SiftMatcherOptions sift;
-  sift.max_features = 4096;
+  sift.max_features = 2048;  // tau scales with it (SiftMatcher::CalibratedMinWeight); a quarter of the matching work
   const SiftMatcher matcher(sift);
   const FeatureStore store(root / "features", matcher);
   const VladRetriever retriever(store);
