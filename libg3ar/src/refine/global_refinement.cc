@@ -642,31 +642,28 @@ PairInlierMatches MatchGuidedPairs(const Model& model, const std::vector<std::pa
   std::vector<std::set<uint32_t>> unreadable(groups.size());
   using Pixels = Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor>;
   // The features with undistorted keypoints, and the keypoints as they were.
-  const auto load = [&](uint32_t i, ImageFeatures* features, Pixels* pixels) {
-    *features = access.features(model.image_ids[i]);
+  // false (the image noted in `failed`) when the features cannot be read.
+  const auto load = [&](uint32_t i, ImageFeatures* features, Pixels* pixels, std::set<uint32_t>* failed) {
+    try {
+      *features = access.features(model.image_ids[i]);
+    } catch (const std::exception&) {
+      failed->insert(i);
+      return false;
+    }
     *pixels = features->keypoints;
     features->keypoints = Undistorted(model.cameras[model.camera_of_image[i]], *pixels);
+    return true;
   };
   ParallelFor(groups.size(), threads, [&](size_t g) {
     const uint32_t a = groups[g].first;
     ImageFeatures first;
     Pixels first_pixels;
-    try {
-      load(a, &first, &first_pixels);
-    } catch (const std::exception&) {
-      unreadable[g].insert(a);
-      return;
-    }
+    if (!load(a, &first, &first_pixels, &unreadable[g])) return;
     const Camera& camera_a = model.cameras[model.camera_of_image[a]];
     for (uint32_t b : groups[g].second) {
       ImageFeatures second;
       Pixels second_pixels;
-      try {
-        load(b, &second, &second_pixels);
-      } catch (const std::exception&) {
-        unreadable[g].insert(b);
-        continue;
-      }
+      if (!load(b, &second, &second_pixels, &unreadable[g])) continue;
       const Camera& camera_b = model.cameras[model.camera_of_image[b]];
       const Rigid3d b_from_a = model.poses[b] * model.poses[a].Inverse();
       const Eigen::Vector3d& t = b_from_a.translation;
