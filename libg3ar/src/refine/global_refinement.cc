@@ -434,12 +434,29 @@ class Refiner {
         if (tracks_[t].inlier[e]) points_of[tracks_[t].image[e]].push_back(t);
       }
     }
+    // Where each image looks: the centroid of its points. Only the images looking nearest (four
+    // times guided_neighbors) are projected into, so the cost grows with the images, not with
+    // their square.
+    std::vector<Eigen::Vector3d> looks_at(n, Eigen::Vector3d::Zero());
+    for (size_t i = 0; i < n; ++i) {
+      for (uint32_t t : points_of[i]) looks_at[i] += tracks_[t].position;
+      if (!points_of[i].empty()) looks_at[i] /= static_cast<double>(points_of[i].size());
+    }
+    const size_t nearest = 4 * static_cast<size_t>(options_.guided_neighbors);
     std::vector<std::vector<uint32_t>> chosen(n);
     ParallelFor(n, threads_, [&](size_t i) {
       if (points_of[i].empty()) return;
-      std::vector<std::pair<double, uint32_t>> overlap;
+      std::vector<std::pair<double, uint32_t>> near;
       for (uint32_t j = 0; j < n; ++j) {
-        if (j == i || model_.components[j] != model_.components[i]) continue;
+        if (j == i || points_of[j].empty() || model_.components[j] != model_.components[i]) continue;
+        near.emplace_back((looks_at[j] - looks_at[i]).squaredNorm(), j);
+      }
+      if (near.size() > nearest) {
+        std::nth_element(near.begin(), near.begin() + static_cast<std::ptrdiff_t>(nearest), near.end());
+        near.resize(nearest);
+      }
+      std::vector<std::pair<double, uint32_t>> overlap;
+      for (const auto& [distance, j] : near) {
         const Camera& camera = model_.cameras[model_.camera_of_image[j]];
         size_t inside = 0;
         for (uint32_t t : points_of[i]) {

@@ -446,6 +446,14 @@ TEST_CASE("global refinement: pose-guided matching joins the pairs the graph lef
   CHECK_THAT(damaged.message, Catch::Contains("features of 1 images could not be read"));
   CHECK(damaged.guided.matched_pairs < with.guided.matched_pairs);
   CHECK(damaged.guided.matched_pairs > with.guided.matched_pairs / 2);
+  // Fewer neighbours: each image is tried with at most two (of the eight looking nearest).
+  RefineOptions few = options;
+  few.guided_neighbors = 2;
+  Reconstruction narrow = scene.Perturbed(0.1, 0.1, scene.camera.k1);
+  const RefineSummary fewer = RefineReconstruction(&narrow, scene.images, sparse, scene.Source(), few, {}, features);
+  CHECK(fewer.guided.candidate_pairs > 0);
+  CHECK(fewer.guided.candidate_pairs <= 2 * scene.truth.size());
+  CHECK(fewer.guided.matched_pairs > 0);
   options.rounds = 1;
   Reconstruction single = scene.Perturbed(0.1, 0.1, scene.camera.k1);
   CHECK(RefineReconstruction(&single, scene.images, sparse, scene.Source(), options, {}, features)
