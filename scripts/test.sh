@@ -7,8 +7,11 @@ cd "$root"
 bash scripts/setup.sh
 bash scripts/build.sh
 ctest --test-dir build/cpp --output-on-failure -j "${G3AR_JOBS:-$(nproc)}"
-# The Python module's build (build/python-*) takes the objects scripts/build.sh compiled from ccache.
-CCACHE_BASEDIR="${CCACHE_BASEDIR:-$root}" CCACHE_DIR="${CCACHE_DIR:-$root/build/ccache}" \
+# The Python module's build (build/python-*) takes the objects scripts/build.sh compiled from
+# ccache. It must name the same compiler (ccache hashes its name): without CXX, scikit-build-core
+# takes Python's sysconfig one (g++ where build/cpp has c++; 13 of 266 hits in CI then).
+cxx="$(sed -n 's/^CMAKE_CXX_COMPILER:FILEPATH=//p' build/cpp/CMakeCache.txt)"
+CXX="${CXX:-$cxx}" CCACHE_BASEDIR="${CCACHE_BASEDIR:-$root}" CCACHE_DIR="${CCACHE_DIR:-$root/build/ccache}" \
   .venv/bin/python -m pip install -q --no-build-isolation .
 if command -v ccache >/dev/null; then
   CCACHE_DIR="${CCACHE_DIR:-$root/build/ccache}" ccache --show-stats | grep -iE "hits|misses" || true

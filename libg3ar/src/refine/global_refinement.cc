@@ -434,38 +434,46 @@ class Refiner {
         if (tracks_[t].inlier[e]) points_of[tracks_[t].image[e]].push_back(t);
       }
     }
-    // Where each image looks: the centroid of its points. Only the images looking nearest (four
-    // times guided_neighbors) are projected into, so the cost grows with the images, not with
-    // their square.
-    std::vector<Eigen::Vector3d> looks_at(n, Eigen::Vector3d::Zero());
+    // Which images can see one another's points: j is compared with i only when i's points lie
+    // within j's viewing range (the farthest of j's points from its centre), and the overlap is
+    // estimated from at most 256 of i's points. The cost then grows with the images that see
+    // one another, not with the square of their number, while a wide oblique view still meets
+    // the small nadir footprints it covers (cutting by the nearest point centroids instead, 60
+    // per image, lost those pairs that tie odm_seneca's flights: ATE 0.1695 m against 0.1573 m).
+    std::vector<Eigen::Vector3d> centre(n, Eigen::Vector3d::Zero()), camera_centre(n);
+    std::vector<double> radius(n, 0.0), range(n, 0.0);
     for (size_t i = 0; i < n; ++i) {
-      for (uint32_t t : points_of[i]) looks_at[i] += tracks_[t].position;
-      if (!points_of[i].empty()) looks_at[i] /= static_cast<double>(points_of[i].size());
+      camera_centre[i] = model_.poses[i].Inverse().translation;
+      if (points_of[i].empty()) continue;
+      for (uint32_t t : points_of[i]) centre[i] += tracks_[t].position;
+      centre[i] /= static_cast<double>(points_of[i].size());
+      for (uint32_t t : points_of[i]) {
+        radius[i] = std::max(radius[i], (tracks_[t].position - centre[i]).norm());
+        range[i] = std::max(range[i], (tracks_[t].position - camera_centre[i]).norm());
+      }
     }
-    const size_t nearest = 4 * static_cast<size_t>(options_.guided_neighbors);
     std::vector<std::vector<uint32_t>> chosen(n);
     ParallelFor(n, threads_, [&](size_t i) {
       if (points_of[i].empty()) return;
-      std::vector<std::pair<double, uint32_t>> near;
+      std::vector<uint32_t> sample;
+      const size_t stride = (points_of[i].size() + 255) / 256;
+      for (size_t k = 0; k < points_of[i].size(); k += stride) sample.push_back(points_of[i][k]);
+      std::vector<std::pair<double, uint32_t>> overlap;
       for (uint32_t j = 0; j < n; ++j) {
         if (j == i || points_of[j].empty() || model_.components[j] != model_.components[i]) continue;
-        near.emplace_back((looks_at[j] - looks_at[i]).squaredNorm(), j);
-      }
-      if (near.size() > nearest) {
-        std::nth_element(near.begin(), near.begin() + static_cast<std::ptrdiff_t>(nearest), near.end());
-        near.resize(nearest);
-      }
-      std::vector<std::pair<double, uint32_t>> overlap;
-      for (const auto& [distance, j] : near) {
+        if ((camera_centre[j] - centre[i]).norm() > radius[i] + range[j]) continue;
         const Camera& camera = model_.cameras[model_.camera_of_image[j]];
+        // Far outside the field of view, radial distortion folds rays back into the image: those
+        // are left out before it is applied.
+        const double max_x = 0.75 * camera.width / camera.fx, max_y = 0.75 * camera.height / camera.fy;
         size_t inside = 0;
-        for (uint32_t t : points_of[i]) {
+        for (uint32_t t : sample) {
           const Eigen::Vector3d p = model_.poses[j] * tracks_[t].position;
-          if (p.z() <= 0) continue;
+          if (p.z() <= 0 || std::abs(p.x()) > max_x * p.z() || std::abs(p.y()) > max_y * p.z()) continue;
           const Eigen::Vector2d x = camera.ImgFromCam(p);
           inside += x.x() >= -0.5 && x.y() >= -0.5 && x.x() <= camera.width - 0.5 && x.y() <= camera.height - 0.5;
         }
-        const double fraction = static_cast<double>(inside) / static_cast<double>(points_of[i].size());
+        const double fraction = static_cast<double>(inside) / static_cast<double>(sample.size());
         if (fraction >= options_.guided_min_overlap) overlap.emplace_back(-fraction, j);
       }
       std::sort(overlap.begin(), overlap.end());

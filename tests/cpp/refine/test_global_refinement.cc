@@ -446,7 +446,7 @@ TEST_CASE("global refinement: pose-guided matching joins the pairs the graph lef
   CHECK_THAT(damaged.message, Catch::Contains("features of 1 images could not be read"));
   CHECK(damaged.guided.matched_pairs < with.guided.matched_pairs);
   CHECK(damaged.guided.matched_pairs > with.guided.matched_pairs / 2);
-  // Fewer neighbours: each image is tried with at most two (of the eight looking nearest).
+  // Fewer neighbours: each image is tried with at most two.
   RefineOptions few = options;
   few.guided_neighbors = 2;
   Reconstruction narrow = scene.Perturbed(0.1, 0.1, scene.camera.k1);

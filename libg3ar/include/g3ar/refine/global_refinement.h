@@ -49,8 +49,8 @@ struct RefineOptions {
   bool refine_distortion = true;  // k1 (COLMAP's SIMPLE_RADIAL)
   // Pose-guided matching after the first round (COLMAP's spatial matching, with the poses known):
   // each registered image is matched with the images of its component that see the most of its
-  // points (guided_neighbors at most, each seeing at least guided_min_overlap of them, among the
-  // 4 x guided_neighbors images whose points' centroid lies nearest its own) and whose
+  // points (guided_neighbors at most, each seeing at least guided_min_overlap of up to 256 of
+  // them; only images whose viewing range reaches them are compared) and whose
   // pair the graph did not verify, among the keypoint pairs within guided_max_epipolar_px of the
   // adjusted poses' epipolar geometry (distortion removed). Pairs with guided_min_matches or more
   // matches join the tracks, which are then rebuilt and triangulated again. Needs the features
