@@ -423,8 +423,8 @@ class Refiner {
   // matching: for each image, the images of its component into which the most of its triangulated
   // points project (in front, inside the image), guided_neighbors at most, each taking at least
   // guided_min_overlap of them; pairs in `known` (the graph's) are left out: matching them again
-  // under the poses adds matches, but looser ones (odm_seneca: ATE 0.162 m with them, 0.157 m
-  // without).
+  // under the poses adds matches, but looser ones (odm_seneca, with an earlier candidate scan:
+  // ATE 0.162 m with them, 0.157 m without).
   std::vector<std::pair<uint32_t, uint32_t>> GuidedCandidates(const PairInlierMatches& known) const {
     const size_t n = model_.poses.size();
     std::vector<std::vector<uint32_t>> points_of(n);  // triangulated tracks each image observes
@@ -438,8 +438,7 @@ class Refiner {
     // within j's viewing range (the farthest of j's points from its centre), and the overlap is
     // estimated from at most 256 of i's points. The cost then grows with the images that see
     // one another, not with the square of their number, while a wide oblique view still meets
-    // the small nadir footprints it covers (cutting by the nearest point centroids instead, 60
-    // per image, lost those pairs that tie odm_seneca's flights: ATE 0.1695 m against 0.1573 m).
+    // the small nadir footprints it covers (a cut to the 60 nearest point centroids would not).
     std::vector<Eigen::Vector3d> centre(n, Eigen::Vector3d::Zero()), camera_centre(n);
     std::vector<double> radius(n, 0.0), range(n, 0.0);
     for (size_t i = 0; i < n; ++i) {
