@@ -694,11 +694,8 @@ PairInlierMatches MatchGuidedPairs(const Model& model, const std::vector<std::pa
       Eigen::Matrix3d cross;
       cross << 0, -t.z(), t.y(), t.z(), 0, -t.x(), -t.y(), t.x(), 0;
       const Eigen::Matrix3d E = cross * b_from_a.rotation.toRotationMatrix();
-      Eigen::Matrix3d Ka = Eigen::Matrix3d::Identity(), Kb = Eigen::Matrix3d::Identity();
-      Ka << camera_a.fx, 0, camera_a.cx, 0, camera_a.fy, camera_a.cy, 0, 0, 1;
-      Kb << camera_b.fx, 0, camera_b.cx, 0, camera_b.fy, camera_b.cy, 0, 0, 1;
       GuidedMatchingPrior prior;
-      prior.F = Kb.inverse().transpose() * E * Ka.inverse();
+      prior.F = camera_b.K().inverse().transpose() * E * camera_a.K().inverse();
       prior.max_epipolar_error = options.guided_max_epipolar_px;
       const std::vector<FeatureMatch> matches = access.matcher->MatchGuided(first, second, prior);
       // The matches the points vouch for, and how alike their descriptors are.
