@@ -110,6 +110,37 @@ def test_tables_mark_partial_registrations_and_failures():
     assert "| Temporal + retrieval + propagation edges | 3/4 | 100.0% | 0.500 |" in text  # relabelled; one component
 
 
+def test_the_global_table_sets_the_bundle_adjustment_against_the_merge_alone_and_the_pose_graph():
+    base = {"case": "small / simulated:pi3", "images": 411, "budget": {"partition_budget": 75, "chunk_budget": 95,
+                                                                        "overlap": 35}}
+    def row(key, merge_seconds, **fields):
+        variant = BY_KEY[key]
+        out = dict(base, key=key, variant=variant.name, groups=list(variant.groups), ok=True, error="",
+                   registered=411, coverage=1.0, components=1, chunks=6, registered_partitions=6, ate_rmse=1.2,
+                   ate_mean=1.1, ate_median=1.0, chamfer_l1=3.8, total_seconds=180.0, peak_rss_gib=1.1,
+                   stage_seconds={"graph": 140.0, "infer": 27.0, "merge": merge_seconds}, pose_graph=None,
+                   refinement=None)
+        out.update(fields)
+        return out
+    refinement = {"rounds": 2, "points": 41234, "observations": 170000, "initial_rmse_px": 3.5, "final_rmse_px": 0.41,
+                  "seconds": 75.0}
+    pose_graph = {"edges": 9, "nodes": 6, "fixed_nodes": 1, "initial_cost": 0.5, "final_cost": 0.01, "iterations": 4}
+    text = tables.synthetic_tables([row("g3ar", 90.0, ate_rmse=0.3, refinement=refinement),
+                                    row("g3ar_merge_only", 14.0), row("g3ar_lm", 15.5, pose_graph=pose_graph)])
+    section = text[text.index("**Global optimisation**"):]
+    assert "| G3AR + bundle adjustment (the global refinement, on by default) | 6/6 | 100.0% | 0.300 |" in section
+    assert "| G3AR without the global refinement (the merge alone) | 6/6 | 100.0% | 1.200 |" in section
+    assert "Bundle adjustment: 2 rounds over 41,234 points and 170,000 observations, reprojection RMSE 3.500 -> " \
+           "0.410 px in 1 min 15 s." in section
+    assert "Pose graph: 9 alignments (6 chunks, 1 fixed), cost 0.5 -> 0.01 in 4 iterations." in section
+    assert "Merge time: G3AR + bundle adjustment (the global refinement, on by default) 1 min 30 s; G3AR without " \
+           "the global refinement (the merge alone) 14.0 s; G3AR + Levenberg-Marquardt (pose graph) 15.5 s." in section
+    # The ablations without bundle adjustment turn the refinement off; the default keeps it.
+    assert BY_KEY["g3ar_merge_only"].overrides["merge"]["refine"]["mode"] == "none"
+    assert BY_KEY["g3ar_lm"].overrides["merge"]["refine"]["mode"] == "none"
+    assert runner.pipeline_options("paper", "simulated:pi3", {})["merge"]["refine"]["mode"] == "ba"
+
+
 def test_a_baseline_and_g3ar_run_end_to_end_on_tiny(tiny, tmp_path):
     # The fast preset (as the C++ pipeline tests): the paper preset's 4,096-feature graph alone
     # took minutes of CI here, and the harness's plumbing is the same.
@@ -123,6 +154,12 @@ def test_a_baseline_and_g3ar_run_end_to_end_on_tiny(tiny, tmp_path):
     assert shared.ok, shared.error
     assert shared.stage_reused["graph"] and shared.stage_reused["infer"] and not shared.stage_reused["merge"]
     assert shared.stage_seconds["graph"] == pytest.approx(full.stage_seconds["graph"])
+    # The refinement is on by default and reported; the merge-alone ablation has none.
+    assert full.refinement["rounds"] >= 1 and full.refinement["points"] > 0
+    assert full.refinement["final_rmse_px"] < full.refinement["initial_rmse_px"]
+    alone = runner.pipeline_options("fast", "simulated:pi3", BY_KEY["g3ar_merge_only"].overrides, harness.QUICK_BUDGET)
+    merge_only = runner.run_g3ar(tiny, tmp_path / "merge_only", alone, gt=tiny / "gt", shares=tmp_path / "g3ar")
+    assert merge_only.ok and merge_only.refinement is None and merge_only.registered == 67
     bad = runner.run_g3ar(tiny, tmp_path / "bad", dict(g3ar_options, backbone={"spec": "torchscript:/nonexistent.pt"}))
     assert not bad.ok and bad.error
 

@@ -68,6 +68,7 @@ def _row_from_run(run, **labels) -> Dict:
         "stage_seconds": run.stage_seconds, "stage_reused": run.stage_reused, "total_seconds": run.total_seconds,
         "wall_seconds": run.wall_seconds, "peak_rss_gib": run.peak_rss_bytes / 2**30,
         "graph_edges": run.graph_edges, "pairs_verified": run.pairs_verified, "pose_graph": run.pose_graph,
+        "refinement": run.refinement,
         "failed_alignments": run.failed_alignments,
     })
     return row

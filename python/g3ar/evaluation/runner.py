@@ -76,6 +76,7 @@ class G3arRun:
     pairs_verified: int = 0
     metrics: Dict = field(default_factory=dict)  # eval/metrics.json
     pose_graph: Optional[Dict] = None
+    refinement: Optional[Dict] = None      # merge.json's global refinement, in brief (None when off)
 
     @property
     def total_seconds(self) -> float:
@@ -155,6 +156,11 @@ def read_workspace(workspace: Path, result: G3arRun) -> G3arRun:
         result.rescue_chunks = len(merge.get("rescue_chunks", []))
         result.largest_component_images = max((c["num_images"] for c in merge["components"]), default=0)
         result.pose_graph = merge.get("pose_graph")
+        refinement = merge.get("refinement")
+        if refinement and refinement.get("rounds"):
+            result.refinement = {key: refinement.get(key) for key in (
+                "seconds", "initial_rmse_px", "final_rmse_px", "points", "observations", "message")}
+            result.refinement["rounds"] = len(refinement["rounds"])
     metrics = workspace / "eval" / "metrics.json"
     if metrics.exists():
         result.metrics = json.loads(metrics.read_text())

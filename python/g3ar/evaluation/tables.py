@@ -85,21 +85,31 @@ def synthetic_tables(rows: List[Dict]) -> str:
                 out.append("Time per stage:\n")
                 out.append(_table(["Variant"] + list(STAGE_ORDER), stage_rows) + "\n")
             if group == "global":
-                for r in members:
-                    if r.get("pose_graph"):
-                        p = r["pose_graph"]
-                        out.append(f"Pose graph: {p['edges']} alignments ({p['nodes']} chunks, {p['fixed_nodes']} fixed), "
-                                   f"cost {p['initial_cost']:.4g} -> {p['final_cost']:.4g} in {p['iterations']} "
-                                   f"iterations. Merge time: G3AR {_duration(_merge_time(members, 'g3ar'))}, "
-                                   f"with the pose graph {_duration(r['stage_seconds'].get('merge'))}.\n")
+                out.append(_global_note(members))
     return "\n".join(out)
 
 
-def _merge_time(rows, key):
-    for r in rows:
-        if r["key"] == key and r["ok"]:
-            return r["stage_seconds"].get("merge")
-    return None
+def _global_note(members: List[Dict]) -> str:
+    """The global-optimisation table's note: what the bundle adjustment and the pose graph did and
+    each row's merge time (the refinement runs inside the merge stage)."""
+    notes = []
+    for r in members:
+        if not r["ok"]:
+            continue
+        if r.get("refinement"):
+            b = r["refinement"]
+            notes.append(f"Bundle adjustment: {b['rounds']} rounds over {b['points']:,} points and "
+                         f"{b['observations']:,} observations, reprojection RMSE {b['initial_rmse_px']:.3f} -> "
+                         f"{b['final_rmse_px']:.3f} px in {_duration(b['seconds'])}.")
+        if r.get("pose_graph"):
+            p = r["pose_graph"]
+            notes.append(f"Pose graph: {p['edges']} alignments ({p['nodes']} chunks, {p['fixed_nodes']} fixed), "
+                         f"cost {p['initial_cost']:.4g} -> {p['final_cost']:.4g} in {p['iterations']} iterations.")
+    times = [f"{GROUP_LABELS['global'] if r['key'] == 'g3ar' else r['variant']} "
+             f"{_duration(r['stage_seconds'].get('merge'))}" for r in members if r["ok"]]
+    if times:
+        notes.append("Merge time: " + "; ".join(times) + ".")
+    return " ".join(notes) + "\n" if notes else ""
 
 
 def scaling_table(rows: List[Dict]) -> str:

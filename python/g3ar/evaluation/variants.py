@@ -34,8 +34,12 @@ VARIANTS = [
             {"merge": {"topology": "temporal_chain"}}, shares="g3ar"),
     Variant("Similarity Hamiltonian path", "topology_similarity", ("topology",),
             {"merge": {"topology": "similarity_path"}}, shares="g3ar"),
+    Variant("G3AR without the global refinement (the merge alone)", "g3ar_merge_only", ("global",),
+            {"merge": {"refine": {"mode": "none"}}}, shares="g3ar",
+            note="the chunks composed along the tree, as the paper's Ours"),
     Variant("G3AR + Levenberg-Marquardt (pose graph)", "g3ar_lm", ("global",),
-            {"merge": {"assembler": {"pose_graph": {"enabled": True}}}}, shares="g3ar"),
+            {"merge": {"assembler": {"pose_graph": {"enabled": True}}, "refine": {"mode": "none"}}}, shares="g3ar",
+            note="the paper's Ours + LM: a Sim(3) pose graph over every chunk alignment, no bundle adjustment"),
     Variant("Temporal edges only", "edges_temporal", ("candidates",),
             {"retrieval": {"method": "none"}, "graph": {"propagation": False}}, shares="g3ar"),
     Variant("Temporal + retrieval edges", "edges_retrieval", ("candidates",),
@@ -58,6 +62,7 @@ GROUP_TITLES = {
 }
 GROUP_LABELS = {
     "topology": "Maximum spanning tree",
+    "global": "G3AR + bundle adjustment (the global refinement, on by default)",
     "candidates": "Temporal + retrieval + propagation edges",
     "temporal_order": "Temporal + retrieval + propagation",
 }
