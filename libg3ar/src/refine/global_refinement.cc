@@ -369,7 +369,9 @@ class Refiner {
   std::vector<std::pair<image_t, std::string>> RegisterLeftovers(const ImageCollection& images,
                                                                  const PairInlierMatches& matches,
                                                                  const KeypointSource& keypoints,
-                                                                 std::vector<image_t>* placed) {
+                                                                 const FeatureAccess& features,
+                                                                 std::vector<image_t>* placed,
+                                                                 size_t* spatial_pairs) {
     std::unordered_map<image_t, uint32_t> index_of;
     for (uint32_t i = 0; i < model_.image_ids.size(); ++i) index_of.emplace(model_.image_ids[i], i);
     std::unordered_map<uint64_t, uint32_t> track_of;  // (model image << 32 | keypoint) -> track
@@ -390,12 +392,16 @@ class Refiner {
     std::vector<std::pair<image_t, std::string>> unplaced;
     for (const ImageInfo& info : images.images()) {
       if (index_of.count(info.image_id) == 0 && leftover_pairs.count(info.image_id) == 0) {
-        unplaced.emplace_back(info.image_id, "no verified match with a registered image");
+        if (features) {
+          leftover_pairs[info.image_id];  // matched with its nearest registered images below
+        } else {
+          unplaced.emplace_back(info.image_id, "no verified match with a registered image");
+        }
       }
     }
     for (const auto& [image_id, pairs] : leftover_pairs) {
       std::string reason;
-      if (!RegisterLeftover(images, matches, keypoints, image_id, pairs, track_of, &reason)) {
+      if (!RegisterLeftover(images, matches, keypoints, features, image_id, pairs, track_of, &reason, spatial_pairs)) {
         unplaced.emplace_back(image_id, reason);
       } else {
         placed->push_back(image_id);
@@ -492,8 +498,10 @@ class Refiner {
 
  private:
   bool RegisterLeftover(const ImageCollection& images, const PairInlierMatches& matches, const KeypointSource& keypoints,
-                        image_t image_id, const std::vector<std::pair<uint64_t, bool>>& pairs,
-                        const std::unordered_map<uint64_t, uint32_t>& track_of, std::string* reason) {
+                        const FeatureAccess& features, image_t image_id,
+                        const std::vector<std::pair<uint64_t, bool>>& pairs,
+                        const std::unordered_map<uint64_t, uint32_t>& track_of, std::string* reason,
+                        size_t* spatial_pairs) {
     Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor> points;
     try {
       points = keypoints(image_id);
@@ -505,26 +513,32 @@ class Refiner {
     std::vector<uint32_t> corr_track, corr_keypoint;
     std::unordered_map<uint32_t, size_t> per_partner;
     std::unordered_map<uint32_t, bool> keypoint_used, track_used;
+    const auto add = [&](uint32_t partner, uint32_t mine, uint32_t theirs) {
+      G3AR_CHECK_ARG(mine < points.rows(), "refine: image {} has {} keypoints, a match names keypoint {}", image_id,
+                     points.rows(), mine);
+      const auto it = track_of.find((uint64_t{partner} << 32) | theirs);
+      if (it == track_of.end() || !points.row(mine).allFinite()) return;
+      if (!keypoint_used.emplace(mine, true).second || !track_used.emplace(it->second, true).second) return;
+      corr_track.push_back(it->second);
+      corr_keypoint.push_back(mine);
+      ++per_partner[partner];
+    };
+    std::set<uint32_t> verified_partners;
     for (const auto& [key, first] : pairs) {
       const auto other = static_cast<image_t>(first ? (key & 0xffffffffu) : (key >> 32));
-      const uint32_t partner = static_cast<uint32_t>(
-          std::find(model_.image_ids.begin(), model_.image_ids.end(), other) - model_.image_ids.begin());
-      for (const auto& [k1, k2] : matches.at(key)) {
-        const uint32_t mine = first ? k1 : k2, theirs = first ? k2 : k1;
-        G3AR_CHECK_ARG(mine < points.rows(), "refine: image {} has {} keypoints, a match names keypoint {}", image_id,
-                       points.rows(), mine);
-        const auto it = track_of.find((uint64_t{partner} << 32) | theirs);
-        if (it == track_of.end() || !points.row(mine).allFinite()) continue;
-        if (!keypoint_used.emplace(mine, true).second || !track_used.emplace(it->second, true).second) continue;
-        corr_track.push_back(it->second);
-        corr_keypoint.push_back(mine);
-        ++per_partner[partner];
-      }
+      const uint32_t partner = IndexOf(other);
+      verified_partners.insert(partner);
+      for (const auto& [k1, k2] : matches.at(key)) add(partner, first ? k1 : k2, first ? k2 : k1);
     }
     const auto min_points = static_cast<size_t>(options_.min_registration_inliers);
+    const size_t verified = corr_track.size();
+    std::string spatial;
+    if (verified < min_points && features) {
+      spatial = MatchLeftoverSpatially(images, features, image_id, verified_partners, add, spatial_pairs);
+    }
     if (corr_track.size() < min_points) {
-      *reason = fmt::format("{} of its verified matches reach triangulated points, {} needed", corr_track.size(),
-                            min_points);
+      *reason = fmt::format("{} of its verified matches reach triangulated points{}, {} needed", verified,
+                            spatial.empty() ? std::string() : ", " + spatial, min_points);
       return false;
     }
     const uint32_t partner = std::max_element(per_partner.begin(), per_partner.end(), [](const auto& a, const auto& b) {
@@ -584,6 +598,69 @@ class Refiner {
     }
     LogInfo("refine: image {} placed by PnP from {} of {} correspondences", image_id, inliers.size(), corr_track.size());
     return true;
+  }
+
+  uint32_t IndexOf(image_t image_id) const {
+    return static_cast<uint32_t>(std::find(model_.image_ids.begin(), model_.image_ids.end(), image_id) -
+                                 model_.image_ids.begin());
+  }
+
+  // A leftover's registered partners without a verified pair: the leftover_partners nearest by
+  // GPS (both positions from the priors), else by capture order in its flight.
+  std::vector<uint32_t> SpatialPartners(const ImageCollection& images, image_t image_id,
+                                        const std::set<uint32_t>& exclude) const {
+    std::vector<std::pair<double, uint32_t>> ranked;
+    const auto gps = priors_.positions.find(image_id);
+    const ImageInfo& info = images.Image(image_id);
+    for (uint32_t i = 0; i < model_.image_ids.size(); ++i) {
+      if (exclude.count(i) > 0) continue;
+      if (gps != priors_.positions.end() && gps->second.allFinite()) {
+        const auto other = priors_.positions.find(model_.image_ids[i]);
+        if (other != priors_.positions.end() && other->second.allFinite()) {
+          ranked.emplace_back((other->second - gps->second).norm(), i);
+        }
+      } else {
+        const ImageInfo& other = images.Image(model_.image_ids[i]);
+        if (other.sequence_id == info.sequence_id) ranked.emplace_back(std::abs(other.frame - info.frame), i);
+      }
+    }
+    const auto count = std::min(ranked.size(), static_cast<size_t>(options_.leftover_partners));
+    std::partial_sort(ranked.begin(), ranked.begin() + static_cast<std::ptrdiff_t>(count), ranked.end());
+    std::vector<uint32_t> partners;
+    for (size_t k = 0; k < count; ++k) partners.push_back(ranked[k].second);
+    return partners;
+  }
+
+  // Matches a leftover with its spatial partners (the matcher's ratio and mutual tests; PnP
+  // verifies) and passes each match to `add`; says what it found.
+  template <typename Add>
+  std::string MatchLeftoverSpatially(const ImageCollection& images, const FeatureAccess& features, image_t image_id,
+                                     const std::set<uint32_t>& verified_partners, const Add& add,
+                                     size_t* spatial_pairs) {
+    const std::vector<uint32_t> partners = SpatialPartners(images, image_id, verified_partners);
+    if (partners.empty()) return "no registered image near it to match with";
+    ImageFeatures mine;
+    try {
+      mine = features.features(image_id);
+    } catch (const std::exception& error) {
+      return fmt::format("its features cannot be read ({})", error.what());
+    }
+    size_t matched = 0, unreadable = 0;
+    for (uint32_t partner : partners) {
+      ImageFeatures theirs;
+      try {
+        theirs = features.features(model_.image_ids[partner]);
+      } catch (const std::exception&) {
+        ++unreadable;
+        continue;
+      }
+      const std::vector<FeatureMatch> list = features.matcher->Match(mine, theirs);
+      ++*spatial_pairs;
+      matched += list.size();
+      for (const FeatureMatch& match : list) add(partner, match.index1, match.index2);
+    }
+    return fmt::format("{} matches with {} images near it{}", matched, partners.size() - unreadable,
+                       unreadable > 0 ? fmt::format(" ({} unreadable)", unreadable) : std::string());
   }
 
   double Error(const GlobalTrack& track, size_t e) const {
@@ -776,6 +853,7 @@ void RefineOptions::Check() const {
                  prior_sigma_horizontal_m, prior_sigma_vertical_m);
   G3AR_CHECK_ARG(min_registration_inliers >= 4, "refine.min_registration_inliers must be >= 4, got {}",
                  min_registration_inliers);
+  G3AR_CHECK_ARG(leftover_partners >= 0, "refine.leftover_partners must be >= 0, got {}", leftover_partners);
   G3AR_CHECK_ARG(max_iterations > 0, "refine.max_iterations must be positive, got {}", max_iterations);
   G3AR_CHECK_ARG(function_tolerance > 0, "refine.function_tolerance must be positive, got {}", function_tolerance);
   G3AR_CHECK_ARG(loss_scale_px >= 0 && std::isfinite(loss_scale_px), "refine.loss_scale_px must be >= 0, got {}",
@@ -881,7 +959,8 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
   // Images no chunk placed, by PnP on the refined model, then adjusted with it once more.
   if (!diverged && options.register_leftovers) {
     std::vector<image_t> placed;
-    summary.unplaced = refiner->RegisterLeftovers(images, *all_matches, keypoints, &placed);
+    summary.unplaced =
+        refiner->RegisterLeftovers(images, *all_matches, keypoints, features, &placed, &summary.leftover_spatial_pairs);
     if (!placed.empty()) diverged = !round(false);
     if (!diverged) summary.registered_images = std::move(placed);
   }

@@ -367,6 +367,80 @@ TEST_CASE("global refinement off leaves the model as it is; bad options are refu
   CHECK_THROWS_WITH(bad.Check(), Catch::Contains("min_angle_deg"));
 }
 
+TEST_CASE("global refinement places leftovers the graph left without verified matches by matching near images",
+          "[refine]") {
+  Scene scene(0.3);
+  // Image 20 has no verified match; image 9 keeps ten (its pairs rejected by the graph but one).
+  for (image_t other = 0; other < scene.truth.size(); ++other) {
+    if (other != 20) scene.matches.erase(PairKey(20, other));
+    if (other != 9 && other != 10) scene.matches.erase(PairKey(9, other));
+  }
+  scene.matches.at(PairKey(9, 10)).resize(10);
+  const auto merged = [&] {
+    Reconstruction reconstruction = scene.Perturbed(0.1, 0.1, scene.camera.k1);
+    reconstruction.images.erase(reconstruction.images.begin() + 20);
+    reconstruction.images.erase(reconstruction.images.begin() + 9);
+    reconstruction.components[0].num_images = reconstruction.images.size();
+    return reconstruction;
+  };
+  const SiftMatcher matcher;
+  const FeatureAccess features = scene.Features(matcher);
+  RefineOptions options;
+  options.num_threads = 2;
+  options.refine_distortion = false;
+  options.guided_matching = false;
+  // Without the features they stay out, with the reason.
+  Reconstruction plain = merged();
+  const RefineSummary without = RefineReconstruction(&plain, scene.images, scene.matches, scene.Source(), options);
+  REQUIRE(without.unplaced.size() == 2);
+  CHECK(without.unplaced[0].second == "10 of its verified matches reach triangulated points, 30 needed");
+  CHECK(without.unplaced[1].second == "no verified match with a registered image");
+  CHECK(without.leftover_spatial_pairs == 0);
+
+  // No GPS: matched with the ten images nearest in capture order, and placed where they are.
+  Reconstruction spatial = merged();
+  const RefineSummary with =
+      RefineReconstruction(&spatial, scene.images, scene.matches, scene.Source(), options, {}, features);
+  REQUIRE(with.applied);
+  CHECK(with.registered_images == std::vector<image_t>{9, 20});
+  CHECK(with.unplaced.empty());
+  CHECK(with.leftover_spatial_pairs == 20);
+  REQUIRE(spatial.images.size() == 24);
+  CHECK(scene.Ate(spatial) < 0.03);
+  for (image_t id : {9u, 20u}) {
+    const RegisteredImage* image = spatial.FindImage(id);
+    REQUIRE(image != nullptr);
+    CHECK((image->ProjectionCenter() - scene.truth[id].Inverse().translation).norm() < 0.1);
+  }
+  spatial.Check();
+
+  // With GPS the partners are the nearest by it (three each here).
+  PositionPriors gps;
+  for (image_t id = 0; id < scene.truth.size(); ++id) gps.positions[id] = scene.truth[id].Inverse().translation;
+  options.leftover_partners = 3;
+  Reconstruction near = merged();
+  const RefineSummary by_gps =
+      RefineReconstruction(&near, scene.images, scene.matches, scene.Source(), options, gps, features);
+  CHECK(by_gps.registered_images == std::vector<image_t>{9, 20});
+  CHECK(by_gps.leftover_spatial_pairs == 6);
+  // An image whose features cannot be read stays out and says so.
+  const FeatureAccess failing{[&](image_t id) {
+                                if (id == 20) throw std::runtime_error("20.jpg: damaged");
+                                return features.features(id);
+                              },
+                              &matcher};
+  Reconstruction damaged = merged();
+  const RefineSummary unreadable =
+      RefineReconstruction(&damaged, scene.images, scene.matches, scene.Source(), options, {}, failing);
+  CHECK(unreadable.registered_images == std::vector<image_t>{9});
+  REQUIRE(unreadable.unplaced.size() == 1);
+  CHECK_THAT(unreadable.unplaced[0].second, Catch::Contains("its features cannot be read (20.jpg: damaged)"));
+
+  RefineOptions bad;
+  bad.leftover_partners = -1;
+  CHECK_THROWS_WITH(bad.Check(), Catch::Contains("leftover_partners"));
+}
+
 TEST_CASE("global refinement: pose-guided matching joins the pairs the graph left out into longer tracks",
           "[refine]") {
   Scene scene(0.3);

@@ -62,9 +62,14 @@ struct RefineOptions {
   int guided_min_matches = 15;  // COLMAP's two-view minimum
   // After the rounds, images no chunk registered are placed by PnP on the refined model's
   // triangulated tracks that their verified matches reach (at least min_registration_inliers
-  // agreeing correspondences, a quarter of them), then adjusted with it once more.
+  // agreeing correspondences, a quarter of them), then adjusted with it once more. Where those
+  // reach too few points and the features are given, the image is also matched (ratio and mutual
+  // tests, no geometry: PnP verifies) with the leftover_partners registered images nearest to it
+  // by GPS, else by capture order in its flight, as COLMAP's mapper finds 2-D / 3-D matches for
+  // an image two-view geometry left out.
   bool register_leftovers = true;
   int min_registration_inliers = 30;
+  int leftover_partners = 10;
   // Weak, robust priors on camera centres where the caller gives positions in the model's frame
   // (the merge: GPS in the local ENU frame of each georeferenced component). They fix that
   // component's gauge instead of held poses and keep long strips and nadir blocks from bending
@@ -113,6 +118,7 @@ struct RefineSummary {
   std::vector<RefineRound> rounds;
   GuidedMatchingSummary guided;
   std::vector<image_t> registered_images;  // placed by the refinement (register_leftovers)
+  size_t leftover_spatial_pairs = 0;  // leftover / registered pairs matched for them (no verified pair)
   std::vector<std::pair<image_t, std::string>> unplaced;  // images still not placed, and why
   double seconds = 0;
 };
