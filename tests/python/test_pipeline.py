@@ -37,9 +37,11 @@ def tiny(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def classical_run(tiny, tmp_path_factory):
-    """`g3ar run` with the classical backbone (the README's main job, on tiny)."""
+    """`g3ar run` with the classical backbone (the README's main job, on tiny), with the fast
+    preset: the paper preset's 4,096-feature graph took most of this module's 11 minutes in CI
+    (the evaluation harness's quick mode runs brighton_beach with the paper preset)."""
     workspace = tmp_path_factory.mktemp("ws") / "classical"
-    result = run([native(), "run", tiny, "--workspace", workspace, "--backbone", "classical"])
+    result = run([native(), "run", tiny, "--workspace", workspace, "--backbone", "classical", "--preset", "fast"])
     assert result.returncode == 0, result.stderr
     return workspace, result
 
@@ -165,8 +167,8 @@ def test_python_m_g3ar_with_a_python_backbone_and_partial_inference(classical_ru
                                    "backbone": {"spec": "python:tiny_backbone.TinySimulated"}}))
     python_m = [sys.executable, "-m", "g3ar"]
     # Prepare the plan, predict chunks 0-1 only, then the rest with `run`.
-    result = run(python_m + ["run", tiny, "--workspace", workspace, "--options", options, "--no-export", "--from",
-                             "chunk"], pythonpath=str(tmp_path), timeout=600)
+    result = run(python_m + ["run", tiny, "--workspace", workspace, "--options", options, "--preset", "fast",
+                             "--no-export", "--from", "chunk"], pythonpath=str(tmp_path), timeout=600)
     assert result.returncode == 0, result.stderr
     assert "(0 missing, 0 rescue)" in result.stdout
     chunks = sorted(workspace.glob("predictions/chunk_*.g3p"))
