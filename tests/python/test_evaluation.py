@@ -111,8 +111,8 @@ def test_tables_mark_partial_registrations_and_failures():
 
 
 def test_the_global_table_sets_the_bundle_adjustment_against_the_merge_alone_and_the_pose_graph():
-    base = {"case": "small / simulated:pi3", "images": 411, "budget": {"partition_budget": 75, "chunk_budget": 95,
-                                                                        "overlap": 35}}
+    base = {"case": "small / simulated:pi3", "images": 411, "preset": "paper",
+            "budget": {"partition_budget": 75, "chunk_budget": 95, "overlap": 35}}
     def row(key, merge_seconds, **fields):
         variant = BY_KEY[key]
         out = dict(base, key=key, variant=variant.name, groups=list(variant.groups), ok=True, error="",
@@ -127,6 +127,7 @@ def test_the_global_table_sets_the_bundle_adjustment_against_the_merge_alone_and
     pose_graph = {"edges": 9, "nodes": 6, "fixed_nodes": 1, "initial_cost": 0.5, "final_cost": 0.01, "iterations": 4}
     text = tables.synthetic_tables([row("g3ar", 90.0, ate_rmse=0.3, refinement=refinement),
                                     row("g3ar_merge_only", 14.0), row("g3ar_lm", 15.5, pose_graph=pose_graph)])
+    assert "411 images; preset paper; chunk budget b_p = 75, b_c = 95" in text
     section = text[text.index("**Global optimisation**"):]
     assert "| G3AR + bundle adjustment (the global refinement, on by default) | 6/6 | 100.0% | 0.300 |" in section
     assert "| G3AR without the global refinement (the merge alone) | 6/6 | 100.0% | 1.200 |" in section

@@ -38,6 +38,10 @@ SYNTHETIC_CASES = {
             ("city", "simulated:pi3", ("comparison", "topology", "global")),
             ("large", "simulated:pi3", ("comparison",))],
 }
+# The quick cases take the fast preset (1,024 features at 1,200 px): with the paper preset the graph
+# of each variant that builds its own took minutes of CI (the quick mode 30 of CI's minutes in
+# all). The real suite's g3ar run keeps the paper preset, the default of `g3ar run`.
+SYNTHETIC_PRESET = {True: "fast", False: "paper"}
 SCALING = {True: ("tiny", [20, 40, 67]), False: ("large", [500, 1000, 2000, 5000])}
 REAL = {True: "brighton_beach", False: "odm_seneca"}
 
@@ -100,14 +104,15 @@ def run_synthetic(settings: Settings, only_scenes=None, only_variants=None) -> L
         case_rows = []
         for variant in variants:
             settings.log(f"[synthetic] {case}: {variant.name}")
-            options = pipeline_options("paper", backbone, variant.overrides, QUICK_BUDGET if settings.quick else None)
+            preset = SYNTHETIC_PRESET[settings.quick]
+            options = pipeline_options(preset, backbone, variant.overrides, QUICK_BUDGET if settings.quick else None)
             shares = folder / variant.shares if variant.shares else None
             run = run_g3ar(dataset, folder / variant.key, options, gt=dataset / "gt", shares=shares,
                            threads=settings.threads, log=settings.log, resume=settings.resume)
             row = _row_from_run(run, suite="synthetic", case=case, scene=scene, backbone=backbone,
                                 variant=variant.name, key=variant.key,
                                 groups=[g for g in variant.groups if g in groups], note=variant.note,
-                                budget=options["chunking"])
+                                budget=options["chunking"], preset=preset)
             case_rows.append(row)
             settings.log(f"  {_brief(row)}")
             rows = _save_rows(rows_path, [row], {"case": case, "key": variant.key})  # kept as it goes

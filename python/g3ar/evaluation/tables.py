@@ -38,7 +38,8 @@ def synthetic_tables(rows: List[Dict]) -> str:
         case_rows = sorted([r for r in rows if r["case"] == case], key=lambda r: order.get(r["key"], 99))
         budget = case_rows[0].get("budget", {})
         out.append(f"### {case}\n")
-        out.append(f"{case_rows[0]['images']} images; chunk budget b_p = {budget.get('partition_budget')}, "
+        preset = f"preset {case_rows[0]['preset']}; " if case_rows[0].get("preset") else ""
+        out.append(f"{case_rows[0]['images']} images; {preset}chunk budget b_p = {budget.get('partition_budget')}, "
                    f"b_c = {budget.get('chunk_budget')}, window overlap {budget.get('overlap')} (baselines). "
                    "ATE and Chamfer-L1 in metres after Sim(3) alignment to the ground truth; times are the sum of "
                    "the stage times (a stage shared with the G3AR row counts its own time); peak memory is the "
