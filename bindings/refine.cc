@@ -83,6 +83,7 @@ void BindRefine(py::module_& m) {
       .def_readonly("initial_rmse_px", &RefineSummary::initial_rmse_px)
       .def_readonly("final_rmse_px", &RefineSummary::final_rmse_px)
       .def_readonly("mean_error_px", &RefineSummary::mean_error_px)
+      .def_readonly("dense_points_moved", &RefineSummary::dense_points_moved)
       .def_readonly("rounds", &RefineSummary::rounds)
       .def_readonly("guided", &RefineSummary::guided)
       .def_readonly("registered_images", &RefineSummary::registered_images)

@@ -19,7 +19,7 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GuidedMatchingSummary, candidate
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineSummary, applied, message, tracks, cameras, prior_components,
                                                 tracks_in_model,
                                                 nonfinite_observations, triangulated, points, observations,
-                                                initial_rmse_px, final_rmse_px, mean_error_px, rounds, guided,
+                                                initial_rmse_px, final_rmse_px, mean_error_px, dense_points_moved, rounds, guided,
                                                 registered_images, leftover_spatial_pairs, unplaced, seconds)
 
 namespace {

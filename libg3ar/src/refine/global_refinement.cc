@@ -824,6 +824,49 @@ PairInlierMatches MatchGuidedPairs(const Model& model, const std::vector<std::pa
   return result;
 }
 
+// The backbone's dense points were predicted in the merged cameras' frames; after the refinement
+// each follows the camera it came from (Reconstruction::point_image): kept in that camera's frame,
+// its depth scaled by its component's change of scale (the spread of the camera centres), so
+// the cloud stays where the refined cameras see it. Points of images not in `merged_pose` stay.
+// Returns how many points moved.
+size_t CarryDensePoints(Reconstruction* reconstruction, const std::unordered_map<image_t, Rigid3d>& merged_pose) {
+  if (reconstruction->point_image.size() != reconstruction->NumPoints()) return 0;
+  std::map<uint32_t, std::pair<std::vector<Eigen::Vector3d>, std::vector<Eigen::Vector3d>>> centres;
+  std::unordered_map<image_t, const RegisteredImage*> refined;
+  for (const RegisteredImage& image : reconstruction->images) {
+    const auto it = merged_pose.find(image.image_id);
+    if (it == merged_pose.end()) continue;
+    refined.emplace(image.image_id, &image);
+    centres[image.component].first.push_back(it->second.Inverse().translation);
+    centres[image.component].second.push_back(image.ProjectionCenter());
+  }
+  const auto spread = [](const std::vector<Eigen::Vector3d>& points) {
+    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+    for (const Eigen::Vector3d& p : points) mean += p / static_cast<double>(points.size());
+    double sum = 0;
+    for (const Eigen::Vector3d& p : points) sum += (p - mean).squaredNorm();
+    return std::sqrt(sum);
+  };
+  std::map<uint32_t, double> scale;
+  for (const auto& [component, pair] : centres) {
+    const double before = spread(pair.first), after = spread(pair.second);
+    scale[component] = before > 0 && after > 0 && std::isfinite(after / before) ? after / before : 1.0;
+  }
+  size_t moved = 0;
+  for (size_t k = 0; k < reconstruction->NumPoints(); ++k) {
+    const auto it = refined.find(reconstruction->point_image[k]);
+    if (it == refined.end()) continue;
+    const RegisteredImage& image = *it->second;
+    const Eigen::Vector3d in_camera = merged_pose.at(image.image_id) *
+                                      reconstruction->points.row(static_cast<Eigen::Index>(k)).transpose().cast<double>();
+    const Eigen::Vector3d world = image.cam_from_world.Inverse() * (scale.at(image.component) * in_camera);
+    if (!world.allFinite()) continue;
+    reconstruction->points.row(static_cast<Eigen::Index>(k)) = world.cast<float>().transpose();
+    ++moved;
+  }
+  return moved;
+}
+
 }  // namespace
 
 const char* RefineModeName(RefineMode mode) {
@@ -981,6 +1024,8 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     summary.observations = unrefined_observations;
     summary.registered_images.clear();
   } else {
+    std::unordered_map<image_t, Rigid3d> merged_pose;
+    for (const RegisteredImage& image : reconstruction->images) merged_pose.emplace(image.image_id, image.cam_from_world);
     const size_t merged = reconstruction->images.size();
     for (size_t i = 0; i < refined.poses.size(); ++i) {
       if (i >= merged) {  // placed here: a camera in the merge's convention, no source chunk
@@ -999,6 +1044,7 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     std::sort(reconstruction->images.begin(), reconstruction->images.end(),
               [](const RegisteredImage& a, const RegisteredImage& b) { return a.image_id < b.image_id; });
     reconstruction->sparse_points = refiner->Points(&summary.mean_error_px, &summary.observations);
+    summary.dense_points_moved = CarryDensePoints(reconstruction, merged_pose);
     summary.applied = true;
   }
   summary.points = reconstruction->sparse_points.size();

@@ -25,6 +25,7 @@ struct Scene {
   std::vector<std::vector<int>> point_of_keypoint;
   PairInlierMatches matches;
   ImageCollection images;
+  std::vector<Eigen::Vector3d> points;  // the ground
 
   explicit Scene(double pixel_noise, uint32_t seed = 7) {
     camera = Camera::FromFieldOfView(800, 600, 70.0);
@@ -32,7 +33,6 @@ struct Scene {
     std::mt19937 rng(seed);
     std::uniform_real_distribution<double> uniform(-1, 1);
     std::normal_distribution<double> noise(0, pixel_noise);
-    std::vector<Eigen::Vector3d> points;
     for (int k = 0; k < 3000; ++k) {
       const double x = 70 * uniform(rng) + 20, y = 50 * uniform(rng) + 15;
       points.emplace_back(x, y, 10 * std::sin(x / 15) * std::cos(y / 11));
@@ -188,6 +188,70 @@ TEST_CASE("global refinement brings perturbed poses and a wrong focal length bac
     }
   }
   reconstruction.Check();
+}
+
+TEST_CASE("global refinement carries the backbone's dense points with the cameras they came from", "[refine]") {
+  const Scene scene(0.5);
+  Reconstruction reconstruction = scene.Perturbed(0.3, 0.3, scene.camera.k1);
+  // The Sim(3) that aligns a model's cameras with the truth.
+  const auto to_truth = [&](const Reconstruction& model) {
+    Points3d estimated(model.images.size(), 3), reference(model.images.size(), 3);
+    for (size_t i = 0; i < model.images.size(); ++i) {
+      estimated.row(static_cast<Eigen::Index>(i)) = model.images[i].ProjectionCenter().transpose();
+      reference.row(static_cast<Eigen::Index>(i)) = scene.truth[model.images[i].image_id].Inverse().translation.transpose();
+    }
+    return ComputeAte(estimated, reference).reference_from_estimate;
+  };
+  // Each image's dense points are every 10th ground point it sees, at its true depth (in the
+  // perturbed model's units) in the perturbed camera's frame: what a backbone predicts, depth in
+  // its own camera, so they are as wrong as that camera's pose.
+  const double units = to_truth(reconstruction).scale;
+  std::vector<Eigen::Vector3d> dense, truth;
+  std::vector<image_t> source;
+  for (const RegisteredImage& image : reconstruction.images) {
+    for (size_t k = 0; k < scene.point_of_keypoint[image.image_id].size(); k += 10) {
+      const Eigen::Vector3d& point = scene.points[scene.point_of_keypoint[image.image_id][k]];
+      dense.push_back(image.cam_from_world.Inverse() * ((scene.truth[image.image_id] * point) / units));
+      truth.push_back(point);
+      source.push_back(image.image_id);
+    }
+  }
+  const Eigen::Index n = static_cast<Eigen::Index>(dense.size());
+  reconstruction.points.resize(n, 3);
+  for (Eigen::Index k = 0; k < n; ++k) reconstruction.points.row(k) = dense[k].cast<float>().transpose();
+  reconstruction.colors = Eigen::Matrix<uint8_t, Eigen::Dynamic, 3, Eigen::RowMajor>::Zero(n, 3);
+  reconstruction.point_confidence = Eigen::VectorXf::Ones(n);
+  reconstruction.point_image = source;
+  reconstruction.point_component.assign(dense.size(), 0);
+  // Mean distance to the truth after the Sim(3) that aligns the cameras with it.
+  const auto error = [&](const Reconstruction& model) {
+    const Sim3d alignment = to_truth(model);
+    double sum = 0;
+    for (Eigen::Index k = 0; k < n; ++k) {
+      sum += (alignment * model.points.row(k).transpose().cast<double>() - truth[static_cast<size_t>(k)]).norm();
+    }
+    return sum / static_cast<double>(n);
+  };
+  const double before = error(reconstruction);
+  RefineOptions options;
+  options.num_threads = 2;
+  options.refine_distortion = false;
+  Reconstruction unrefined = reconstruction;
+  const RefineSummary summary = RefineReconstruction(&reconstruction, scene.images, scene.matches, scene.Source(), options);
+  REQUIRE(summary.applied);
+  CHECK(summary.dense_points_moved == static_cast<size_t>(n));
+  const double after = error(reconstruction);
+  INFO("dense points " << before << " m from the ground before the refinement, " << after << " m after; camera ATE "
+                       << scene.Ate(reconstruction) << " m");
+  CHECK(before > 0.3);
+  CHECK(after < 0.05);
+  CHECK(reconstruction.point_image == source);
+  reconstruction.Check();
+  // Off: the dense points stay as the merge left them.
+  options.mode = RefineMode::kNone;
+  const RefineSummary none = RefineReconstruction(&unrefined, scene.images, scene.matches, scene.Source(), options);
+  CHECK(none.dense_points_moved == 0);
+  CHECK(error(unrefined) == Approx(before));
 }
 
 TEST_CASE("global refinement: GPS priors on the centres fix the gauge; collinear or unlisted ones do not", "[refine]") {

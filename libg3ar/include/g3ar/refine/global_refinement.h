@@ -115,6 +115,8 @@ struct RefineSummary {
   size_t points = 0, observations = 0;  // in the final model
   double initial_rmse_px = 0, final_rmse_px = 0;  // first and last adjustment
   double mean_error_px = 0;  // mean reprojection error of the final observations
+  // The backbone's dense points carried with the camera they came from (applied only).
+  size_t dense_points_moved = 0;
   std::vector<RefineRound> rounds;
   GuidedMatchingSummary guided;
   std::vector<image_t> registered_images;  // placed by the refinement (register_leftovers)
@@ -143,7 +145,8 @@ struct PositionPriors {
   std::vector<uint32_t> components;  // components in the positions' frame (georeferenced)
 };
 
-// Refines `reconstruction` in place and fills its sparse_points; images placed here join it.
+// Refines `reconstruction` in place and fills its sparse_points; images placed here join it, and
+// its dense points follow the cameras they came from (point_image).
 // Images keep their components, each adjusted in its own gauge: that of its position priors
 // (three or more, not on one line), else one image's pose and one coordinate of another's held.
 // A keypoint index beyond an image's keypoints throws std::invalid_argument; a keypoint source
