@@ -36,6 +36,9 @@ void BindEval(py::module_& m) {
   chamfer.def(py::init<>())
       .def_readwrite("accuracy", &ChamferDistance::accuracy)
       .def_readwrite("completeness", &ChamferDistance::completeness)
+      .def_readwrite("accuracy_median", &ChamferDistance::accuracy_median)
+      .def_readwrite("beyond_2m", &ChamferDistance::beyond_2m)
+      .def_readwrite("beyond_5m", &ChamferDistance::beyond_5m)
       .def_readwrite("chamfer_l1", &ChamferDistance::chamfer_l1)
       .def_readwrite("num_estimated", &ChamferDistance::num_estimated)
       .def_readwrite("num_reference", &ChamferDistance::num_reference);

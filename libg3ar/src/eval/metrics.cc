@@ -129,7 +129,13 @@ ChamferDistance ComputeChamferL1(const Points3d& estimated, const Points3d& refe
   chamfer.num_reference = static_cast<size_t>(reference.rows());
   const KdTree3 reference_tree(reference);
   const KdTree3 estimated_tree(estimated);
-  chamfer.accuracy = reference_tree.NearestDistances(estimated, num_threads).mean();
+  Eigen::VectorXd distances = reference_tree.NearestDistances(estimated, num_threads);
+  chamfer.accuracy = distances.mean();
+  chamfer.beyond_2m = static_cast<double>((distances.array() > 2.0).count()) / static_cast<double>(distances.size());
+  chamfer.beyond_5m = static_cast<double>((distances.array() > 5.0).count()) / static_cast<double>(distances.size());
+  const Eigen::Index mid = distances.size() / 2;
+  std::nth_element(distances.data(), distances.data() + mid, distances.data() + distances.size());
+  chamfer.accuracy_median = distances[mid];
   chamfer.completeness = estimated_tree.NearestDistances(reference, num_threads).mean();
   chamfer.chamfer_l1 = 0.5 * (chamfer.accuracy + chamfer.completeness);
   return chamfer;
@@ -164,6 +170,9 @@ std::string PoseEvaluationToJson(const PoseEvaluation& evaluation,
     json["chamfer"] = {{"accuracy", chamfer->accuracy},
                        {"completeness", chamfer->completeness},
                        {"chamfer_l1", chamfer->chamfer_l1},
+                       {"accuracy_median", chamfer->accuracy_median},
+                       {"beyond_2m", chamfer->beyond_2m},
+                       {"beyond_5m", chamfer->beyond_5m},
                        {"num_estimated", chamfer->num_estimated},
                        {"num_reference", chamfer->num_reference}};
   }

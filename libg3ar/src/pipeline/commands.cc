@@ -55,7 +55,11 @@ void PrintEvaluation(const EvaluationResult& result) {
               "rotation error %.3f deg mean / %.3f max",
               100.0 * poses.coverage, poses.num_registered, poses.num_reference, poses.ate_rmse,
               100.0 * result.ate_relative, result.extent, poses.rotation_error_mean_deg, poses.rotation_error_max_deg);
-  if (result.chamfer) std::printf(", Chamfer-L1 %.4g", result.chamfer->chamfer_l1);
+  if (result.chamfer) {
+    std::printf(", Chamfer-L1 %.4g (points to the surface: median %.3g, %.1f%% beyond 2, %.1f%% beyond 5)",
+                result.chamfer->chamfer_l1, result.chamfer->accuracy_median, 100.0 * result.chamfer->beyond_2m,
+                100.0 * result.chamfer->beyond_5m);
+  }
   std::printf("\n");
 }
 

@@ -69,6 +69,7 @@ def _row_from_run(run, **labels) -> Dict:
         "ate_rmse": ate.get("rmse"), "ate_mean": ate.get("mean"), "ate_median": ate.get("median"),
         "ate_relative": metrics.get("ate_relative"), "rotation_error_deg": metrics.get("rotation_error_deg", {}).get("mean"),
         "chamfer_l1": metrics.get("chamfer", {}).get("chamfer_l1"), "extent": metrics.get("extent"),
+        "cloud_beyond_2m": metrics.get("chamfer", {}).get("beyond_2m"),
         "stage_seconds": run.stage_seconds, "stage_reused": run.stage_reused, "total_seconds": run.total_seconds,
         "wall_seconds": run.wall_seconds, "peak_rss_gib": run.peak_rss_bytes / 2**30,
         "graph_edges": run.graph_edges, "pairs_verified": run.pairs_verified, "pose_graph": run.pose_graph,

@@ -126,12 +126,22 @@ TEST_CASE("Chamfer-L1 is the symmetric mean of nearest-neighbour distances") {
   REQUIRE(chamfer.completeness == Approx((0.5 + 0 + 2) / 3));
   REQUIRE(chamfer.chamfer_l1 == Approx(0.5 * (0.25 + 2.5 / 3)));
   REQUIRE_THROWS_WITH(ComputeChamferL1(Points3d(0, 3), b), Contains("non-empty"));
+  // Estimated points at 0, 1, 3 and 6 m from the reference's one point.
+  Points3d near(4, 3), one(1, 3);
+  near << 0, 0, 0, 1, 0, 0, 0, 3, 0, 0, 0, 6;
+  one << 0, 0, 0;
+  const ChamferDistance spread = ComputeChamferL1(near, one);
+  CHECK(spread.accuracy == Approx(2.5));
+  CHECK(spread.accuracy_median == Approx(3));  // the upper of the two middle values
+  CHECK(spread.beyond_2m == Approx(0.5));
+  CHECK(spread.beyond_5m == Approx(0.25));
 
   const auto dir = testing::FreshTempDir("metrics");
   WriteEvaluationJson(dir / "eval.json", PoseEvaluation{}, chamfer);
   std::ifstream stream(dir / "eval.json");
   const std::string text((std::istreambuf_iterator<char>(stream)), {});
   REQUIRE(text.find("\"chamfer_l1\": 0.5416666") != std::string::npos);
+  REQUIRE(text.find("\"beyond_2m\": 0.0") != std::string::npos);
 }
 
 TEST_CASE("k-d tree nearest neighbours match brute force") {

@@ -47,6 +47,10 @@ struct ChamferDistance {
   double accuracy = 0;      // mean distance from estimated points to the reference cloud
   double completeness = 0;  // mean distance from reference points to the estimate
   double chamfer_l1 = 0;    // (accuracy + completeness) / 2
+  // The estimated points' distances to the reference cloud: median, and the fractions farther
+  // than 2 m and 5 m (in the reference's units: how much of an exported cloud is off the surface).
+  double accuracy_median = 0;
+  double beyond_2m = 0, beyond_5m = 0;
   size_t num_estimated = 0, num_reference = 0;  // points compared in each cloud
 };
 
