@@ -925,6 +925,47 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     summary.message = options.mode == RefineMode::kNone ? "refinement off" : "no registered images";
     return summary;
   }
+  // A merged image whose pose or camera is not finite cannot be adjusted: it leaves the model here
+  // and is placed again with the images no chunk placed (register_leftovers), else reported; if
+  // the refinement is rejected it returns as the merge left it.
+  std::vector<RegisteredImage> nonfinite_images;
+  {
+    const auto finite = [](const RegisteredImage& image) {
+      const Camera& c = image.camera;
+      return image.cam_from_world.translation.allFinite() && image.cam_from_world.rotation.coeffs().allFinite() &&
+             std::isfinite(c.fx) && std::isfinite(c.fy) && std::isfinite(c.cx) && std::isfinite(c.cy) &&
+             std::isfinite(c.k1) && std::isfinite(c.k2) && c.fx > 0 && c.fy > 0;
+    };
+    std::vector<RegisteredImage> kept;
+    for (RegisteredImage& image : reconstruction->images) {
+      if (finite(image)) {
+        kept.push_back(std::move(image));
+        continue;
+      }
+      summary.message += fmt::format("image {}: its merged pose or camera is not finite, so it was left out of the "
+                                     "adjustment and placed again as a leftover; ",
+                                     image.image_id);
+      LogWarning("refine: image {} has a non-finite merged pose or camera; it is placed again as a leftover",
+                 image.image_id);
+      --reconstruction->components.at(image.component).num_images;
+      nonfinite_images.push_back(std::move(image));
+    }
+    reconstruction->images = std::move(kept);
+  }
+  const auto restore_nonfinite = [&]() {
+    for (RegisteredImage& image : nonfinite_images) {
+      ++reconstruction->components.at(image.component).num_images;
+      reconstruction->images.push_back(std::move(image));
+    }
+    nonfinite_images.clear();
+    std::sort(reconstruction->images.begin(), reconstruction->images.end(),
+              [](const RegisteredImage& a, const RegisteredImage& b) { return a.image_id < b.image_id; });
+  };
+  if (reconstruction->images.empty()) {
+    restore_nonfinite();
+    summary.message += "no registered image with a finite pose and camera";
+    return summary;
+  }
   Model model = GroupCameras(*reconstruction, images, options.share_intrinsics);
   summary.cameras = model.cameras.size();
   std::optional<Refiner> refiner;  // rebuilt when pose-guided matching adds tracks
@@ -1007,6 +1048,22 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     if (!placed.empty()) diverged = !round(false);
     if (!diverged) summary.registered_images = std::move(placed);
   }
+  // A non-finite merged image not placed again is reported with the others.
+  for (const RegisteredImage& image : nonfinite_images) {
+    const image_t id = image.image_id;
+    if (std::find(summary.registered_images.begin(), summary.registered_images.end(), id) !=
+        summary.registered_images.end()) {
+      continue;
+    }
+    const std::string why = "its merged pose or camera was not finite";
+    const auto it = std::find_if(summary.unplaced.begin(), summary.unplaced.end(),
+                                 [&](const std::pair<image_t, std::string>& entry) { return entry.first == id; });
+    if (it == summary.unplaced.end()) {
+      summary.unplaced.emplace_back(id, why);
+    } else {
+      it->second = why + "; " + it->second;
+    }
+  }
   if (!summary.rounds.empty()) {
     summary.initial_rmse_px = summary.rounds.front().initial_rmse_px;
     summary.final_rmse_px = summary.rounds.back().final_rmse_px;
@@ -1019,6 +1076,7 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     summary.message += "the adjustment diverged (solver failure, cost up or non-finite poses): the merged model is "
                        "kept, with points triangulated from it";
     LogWarning("refine: {}", summary.message);
+    restore_nonfinite();
     reconstruction->sparse_points = std::move(unrefined_points);
     summary.mean_error_px = unrefined_error;
     summary.observations = unrefined_observations;

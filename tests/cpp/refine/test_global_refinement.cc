@@ -385,6 +385,47 @@ TEST_CASE("global refinement drops non-finite keypoints and wrong matches, and r
   }
 }
 
+TEST_CASE("global refinement: an image whose merged pose or camera is not finite is placed again or reported",
+          "[refine]") {
+  const Scene scene(0.3);
+  RefineOptions options;
+  options.num_threads = 2;
+  const bool bad_camera = GENERATE(false, true);
+  Reconstruction reconstruction = scene.Perturbed(0.1, 0.1);
+  if (bad_camera) {
+    reconstruction.images[6].camera.fx = std::numeric_limits<double>::quiet_NaN();
+  } else {
+    reconstruction.images[6].cam_from_world.translation.x() = std::numeric_limits<double>::quiet_NaN();
+  }
+  const Reconstruction merged = reconstruction;
+  const RefineSummary summary = RefineReconstruction(&reconstruction, scene.images, scene.matches, scene.Source(), options);
+  INFO("message: " << summary.message << "; bad camera: " << bad_camera);
+  REQUIRE(summary.applied);
+  CHECK_THAT(summary.message, Catch::Contains("image 6: its merged pose or camera is not finite"));
+  // Placed again by PnP on the refined model, with finite intrinsics, near the truth.
+  CHECK(summary.registered_images == std::vector<image_t>{6});
+  CHECK(summary.unplaced.empty());
+  const RegisteredImage* six = reconstruction.FindImage(6);
+  REQUIRE(six != nullptr);
+  CHECK(std::isfinite(six->camera.fx));
+  CHECK(scene.Ate(reconstruction) < 0.1);  // merged 0.1 m / 0.1 deg off; k1 refined from 0 (see the first case)
+  CHECK(reconstruction.components.at(0).num_images == merged.images.size());
+  reconstruction.Check();
+
+  // Without the leftover registration it stays out and is reported; the rest is refined.
+  Reconstruction again = merged;
+  options.register_leftovers = false;
+  const RefineSummary out = RefineReconstruction(&again, scene.images, scene.matches, scene.Source(), options);
+  REQUIRE(out.applied);
+  REQUIRE(out.unplaced.size() == 1);
+  CHECK(out.unplaced[0].first == 6);
+  CHECK_THAT(out.unplaced[0].second, Catch::Contains("not finite"));
+  CHECK(again.FindImage(6) == nullptr);
+  CHECK(again.images.size() == merged.images.size() - 1);
+  CHECK(again.components.at(0).num_images == merged.images.size() - 1);
+  again.Check();
+}
+
 TEST_CASE("global refinement: an unreadable image is left out and named, bad indices throw", "[refine]") {
   const Scene scene(0.3);
   RefineOptions options;
