@@ -5,6 +5,10 @@ add_executable(g3ar_bench_synth bench_synth.cc)
 target_link_libraries(g3ar_bench_synth PRIVATE g3ar::g3ar)
 add_executable(g3ar_bench_graph bench_graph.cc)
 target_link_libraries(g3ar_bench_graph PRIVATE g3ar::g3ar)
+# The descriptor search's implementations against each other (features/nearest_neighbours.h).
+add_executable(g3ar_bench_matching bench_matching.cc)
+target_link_libraries(g3ar_bench_matching PRIVATE g3ar::g3ar)
+target_include_directories(g3ar_bench_matching PRIVATE ${PROJECT_SOURCE_DIR}/libg3ar/src)
 if(G3AR_WITH_TORCH)
   # Used by bench_backbone_overhead.py: the C++ side of the TorchScript backbone, per chunk.
   add_executable(g3ar_bench_torch bench_torch.cc)

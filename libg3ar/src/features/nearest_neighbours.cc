@@ -96,15 +96,16 @@ float QuantizeRow(const DescriptorMatrix& descriptors, Eigen::Index k, float lev
   return top / levels;
 }
 
-// Empty when a descriptor is negative or not finite.
-std::optional<NearestTwo> Quantized(const DescriptorMatrix& first, const DescriptorMatrix& second) {
+// Empty when a descriptor is negative or not finite. `vnni`: the VPDPBUSD kernel, whose unsigned
+// side (the second image) takes 8 bits; else the AVX-512BW one, 7 bits on both sides.
+std::optional<NearestTwo> Quantized(const DescriptorMatrix& first, const DescriptorMatrix& second, bool vnni) {
   const int n1 = static_cast<int>(first.rows()), n2 = static_cast<int>(second.rows());
   const int groups = (static_cast<int>(first.cols()) + 3) / 4, blocks = (n2 + 15) / 16, padded2 = 16 * blocks;
   std::vector<uint8_t> packed(static_cast<size_t>(blocks) * groups * 64, 0);
   std::vector<float> unit_second(padded2, 0.0f), unit_first(n1, 0.0f);
   for (int j = 0; j < n2; ++j) {
     uint8_t* base = packed.data() + static_cast<size_t>(j / 16) * groups * 64 + (j % 16) * 4;
-    unit_second[j] = QuantizeRow(second, j, 255.0f, base, 64);
+    unit_second[j] = QuantizeRow(second, j, vnni ? 255.0f : 127.0f, base, 64);
     if (unit_second[j] < 0) return std::nullopt;
   }
   std::vector<uint8_t> rows(static_cast<size_t>(n1) * 4 * groups, 0);
@@ -118,8 +119,9 @@ std::optional<NearestTwo> Quantized(const DescriptorMatrix& first, const Descrip
   out.best.resize(n1);
   out.second.resize(n1);
   out.best_i.resize(padded2);
-  NearestTwoVnni(packed.data(), unit_second.data(), n2, rows.data(), unit_first.data(), n1, groups,
-                 out.best_j.data(), out.best.data(), out.second.data(), out.best_i.data(), column_best.data());
+  (vnni ? NearestTwoVnni : NearestTwoAvx512Bw)(packed.data(), unit_second.data(), n2, rows.data(), unit_first.data(),
+                                               n1, groups, out.best_j.data(), out.best.data(), out.second.data(),
+                                               out.best_i.data(), column_best.data());
   out.best_i.resize(n2);
   return out;
 }
@@ -137,17 +139,28 @@ bool CpuHasVnni() {
 #endif
 }
 
+bool CpuHasAvx512Bw() {
+#if defined(G3AR_HAVE_VNNI_KERNEL)
+  static const bool has = __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw");
+  return has;
+#else
+  return false;
+#endif
+}
+
 NearestTwo FindNearestTwo(const DescriptorMatrix& first, const DescriptorMatrix& second, NearestTwoImpl impl) {
   G3AR_CHECK_ARG(first.cols() == second.cols(), "descriptor sizes differ: {} and {}", first.cols(), second.cols());
   if (impl != NearestTwoImpl::kPortable && first.rows() > 0 && second.rows() > 0) {
 #if defined(G3AR_HAVE_VNNI_KERNEL)
-    if (CpuHasVnni()) {
-      std::optional<NearestTwo> quantized = Quantized(first, second);
+    const bool vnni = impl != NearestTwoImpl::kQuantizedBw && CpuHasVnni();
+    if (vnni || CpuHasAvx512Bw()) {
+      std::optional<NearestTwo> quantized = Quantized(first, second, vnni);
       if (quantized) return std::move(*quantized);
     }
 #endif
     G3AR_CHECK_ARG(impl == NearestTwoImpl::kAuto,
-                   "the quantized nearest-neighbour search needs AVX-512 VNNI and non-negative finite descriptors");
+                   "the quantized nearest-neighbour search needs AVX-512 (VNNI or BW) and non-negative finite "
+                   "descriptors");
   }
   return Portable(first, second);
 }

@@ -3,9 +3,12 @@
 // similar first-image one (for the mutual test). Two implementations, chosen at run time:
 // - portable: the similarity matrix from one float matrix product (AVX2 + FMA when present),
 //   then one scan;
-// - quantized (CPUs with AVX-512 VNNI, non-negative descriptors such as (Root)SIFT): descriptors
-//   scaled to 7-bit integers, exact integer dot products with VPDPBUSD, and the scan fused into
-//   the product, so the n1 x n2 matrix is never stored.
+// - quantized (CPUs with AVX-512, non-negative descriptors such as (Root)SIFT): descriptors
+//   scaled to 7-bit integers (8 for the second image with VNNI), exact integer dot products with
+//   VPDPBUSD (VNNI) or VPMADDUBSW + VPMADDWD (AVX-512BW), and the scan fused into the product, so
+//   the n1 x n2 matrix is never stored. Xeon without VNNI, 4,096 x 4,096 RootSIFT-like
+//   descriptors: 102 ms per pair with AVX-512BW, 302 ms with the float product
+//   (g3ar_bench_matching, one run).
 // Guided matching (only pairs that satisfy an epipolar constraint) has its own search: second
 // keypoints bucketed on a grid, and for each first keypoint only the buckets along its epipolar
 // band are compared, so it costs a small fraction of the full search.
@@ -41,10 +44,12 @@ struct NearestTwo {
   std::vector<int32_t> best_i;  // per second descriptor; -1 when no candidate
 };
 
-enum class NearestTwoImpl { kAuto, kPortable, kQuantized };
+// kQuantized: the VNNI kernel where the CPU has it, else the AVX-512BW one; kQuantizedBw: the
+// AVX-512BW one even with VNNI (tests, benchmarks).
+enum class NearestTwoImpl { kAuto, kPortable, kQuantized, kQuantizedBw };
 
-// Throws std::invalid_argument when kQuantized is asked for and the CPU lacks AVX-512 VNNI or
-// the descriptors are negative or not finite; kAuto falls back to the portable search then.
+// Throws std::invalid_argument when a quantized search is asked for and the CPU lacks AVX-512BW
+// or the descriptors are negative or not finite; kAuto falls back to the portable search then.
 NearestTwo FindNearestTwo(const DescriptorMatrix& first, const DescriptorMatrix& second,
                           NearestTwoImpl impl = NearestTwoImpl::kAuto);
 
@@ -54,5 +59,6 @@ NearestTwo FindNearestTwoGuided(const DescriptorMatrix& first, const DescriptorM
                                 const EpipolarGuide& guide, bool exhaustive = false);
 
 bool CpuHasVnni();
+bool CpuHasAvx512Bw();
 
 }  // namespace g3ar::internal

@@ -17,5 +17,10 @@ constexpr float kNoCandidate = -2.0f;
 void NearestTwoVnni(const uint8_t* packed_second, const float* unit_second, int n2, const uint8_t* first,
                     const float* unit_first, int n1, int groups, int32_t* best_j, float* best,
                     float* second, int32_t* best_i, float* col_best);
+// The same on AVX-512BW without VNNI (nearest_neighbours_avx512bw.cc): `packed_second` must be
+// quantized to 0..127 like `first`.
+void NearestTwoAvx512Bw(const uint8_t* packed_second, const float* unit_second, int n2, const uint8_t* first,
+                        const float* unit_first, int n1, int groups, int32_t* best_j, float* best,
+                        float* second, int32_t* best_i, float* col_best);
 
 }  // namespace g3ar::internal

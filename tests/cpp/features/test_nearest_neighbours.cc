@@ -1,5 +1,5 @@
-// The two nearest-neighbour searches behind descriptor matching (portable float and quantized
-// AVX-512 VNNI) and guided matching under an epipolar constraint.
+// The nearest-neighbour searches behind descriptor matching (portable float, quantized AVX-512
+// VNNI and AVX-512BW) and guided matching under an epipolar constraint.
 #include <algorithm>
 #include <limits>
 #include <random>
@@ -42,20 +42,23 @@ Descriptors PlantCopies(const Descriptors& first, int n2, std::mt19937_64& rng) 
 
 }  // namespace
 
-TEST_CASE("the quantized search agrees with the float search (when the CPU has AVX-512 VNNI)") {
-  if (!internal::CpuHasVnni()) {
-    WARN("no AVX-512 VNNI on this CPU: only the portable search is used, nothing to compare");
+TEST_CASE("the quantized search agrees with the float search (when the CPU has AVX-512)") {
+  if (!internal::CpuHasAvx512Bw()) {
+    WARN("no AVX-512BW on this CPU: only the portable search is used, nothing to compare");
     REQUIRE_THROWS_WITH(internal::FindNearestTwo(Descriptors::Ones(2, 8), Descriptors::Ones(2, 8),
                                                  NearestTwoImpl::kQuantized),
-                        Contains("AVX-512 VNNI"));
+                        Contains("AVX-512 (VNNI or BW)"));
     return;
   }
+  // The VNNI kernel where the CPU has it, and the AVX-512BW one (on every AVX-512 CPU).
+  const NearestTwoImpl kernel = GENERATE(NearestTwoImpl::kQuantized, NearestTwoImpl::kQuantizedBw);
+  INFO("kernel: " << (kernel == NearestTwoImpl::kQuantizedBw || !internal::CpuHasVnni() ? "AVX-512BW" : "VNNI"));
   std::mt19937_64 rng(11);
   // Sizes that are not multiples of the kernel's blocks (4 rows, 16 columns, 4 bytes).
   const Descriptors first = RandomPositiveRows(203, 130, rng);
   const Descriptors second = PlantCopies(first, 617, rng);
   const NearestTwo portable = internal::FindNearestTwo(first, second, NearestTwoImpl::kPortable);
-  const NearestTwo quantized = internal::FindNearestTwo(first, second, NearestTwoImpl::kQuantized);
+  const NearestTwo quantized = internal::FindNearestTwo(first, second, kernel);
   REQUIRE(quantized.best_j.size() == 203);
   REQUIRE(quantized.best_i.size() == 617);
   for (int i = 0; i < 203; ++i) {
@@ -78,24 +81,29 @@ TEST_CASE("the quantized search agrees with the float search (when the CPU has A
   // Negative descriptors are refused by the quantized search and handled by the portable one.
   Descriptors signed_first = first;
   signed_first(0, 0) = -0.1f;
-  REQUIRE_THROWS_WITH(internal::FindNearestTwo(signed_first, second, NearestTwoImpl::kQuantized),
+  REQUIRE_THROWS_WITH(internal::FindNearestTwo(signed_first, second, kernel),
                       Contains("non-negative"));
   REQUIRE(internal::FindNearestTwo(signed_first, second).best_j[5] == 16);
   // So are NaN and infinite ones, in either image; -0 is zero and keeps the quantized search.
   Descriptors nan_first = first, infinite_second = second, negative_zero = first;
   nan_first(7, 129) = std::numeric_limits<float>::quiet_NaN();
   infinite_second(600, 64) = std::numeric_limits<float>::infinity();
-  REQUIRE_THROWS_WITH(internal::FindNearestTwo(nan_first, second, NearestTwoImpl::kQuantized), Contains("finite"));
-  REQUIRE_THROWS_WITH(internal::FindNearestTwo(first, infinite_second, NearestTwoImpl::kQuantized),
+  REQUIRE_THROWS_WITH(internal::FindNearestTwo(nan_first, second, kernel), Contains("finite"));
+  REQUIRE_THROWS_WITH(internal::FindNearestTwo(first, infinite_second, kernel),
                       Contains("finite"));
   Descriptors zero = first;
   zero(3, 0) = 0.0f;
   negative_zero(3, 0) = -0.0f;
-  const NearestTwo with_zero = internal::FindNearestTwo(zero, second, NearestTwoImpl::kQuantized);
-  const NearestTwo with_negative_zero = internal::FindNearestTwo(negative_zero, second, NearestTwoImpl::kQuantized);
+  const NearestTwo with_zero = internal::FindNearestTwo(zero, second, kernel);
+  const NearestTwo with_negative_zero = internal::FindNearestTwo(negative_zero, second, kernel);
   REQUIRE(with_negative_zero.best_j == with_zero.best_j);
   REQUIRE(with_negative_zero.best == with_zero.best);
   REQUIRE(with_negative_zero.best_i == with_zero.best_i);
+  // Rows at their maximum everywhere (every byte 127): the AVX-512BW kernel's byte-pair sums reach
+  // 2 x 127 x 127 and must not saturate.
+  const Descriptors flat = Descriptors(Descriptors::Ones(5, 128).rowwise().normalized());
+  const NearestTwo top = internal::FindNearestTwo(flat, flat, kernel);
+  for (int i = 0; i < 5; ++i) CHECK(top.best[i] == Approx(1.0f).margin(5e-3));
 }
 
 TEST_CASE("the bucketed epipolar search visits exactly the admissible pairs, for any line direction") {

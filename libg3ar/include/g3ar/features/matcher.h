@@ -69,9 +69,9 @@ class Matcher {
 using DescriptorMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
 // Nearest-neighbour matching of unit-norm descriptors (|a - b|^2 = 2 - 2 a.b): the ratio test on
-// distances, optional mutual check. On CPUs with AVX-512 VNNI, non-negative descriptors (SIFT,
-// RootSIFT) are compared as 7-bit integers (similarities within ~1e-3 of the float ones);
-// otherwise from one float matrix product.
+// distances, optional mutual check. On CPUs with AVX-512 (VNNI, or BW without it), non-negative
+// descriptors (SIFT, RootSIFT) are compared as 7-bit integers (similarities within ~1e-3 of the
+// float ones); otherwise from one float matrix product.
 std::vector<FeatureMatch> MatchDescriptors(const DescriptorMatrix& first, const DescriptorMatrix& second,
                                            double ratio, bool mutual);
 
