@@ -532,52 +532,70 @@ class Refiner {
     }
     const auto min_points = static_cast<size_t>(options_.min_registration_inliers);
     const size_t verified = corr_track.size();
+    // The near images' matches: first when the verified ones reach too few points, else when
+    // those give no pose (a pair the graph verified can still hold mostly wrong matches).
     std::string spatial;
-    if (verified < min_points && features) {
-      spatial = MatchLeftoverSpatially(images, features, image_id, verified_partners, add, spatial_pairs);
-    }
-    if (corr_track.size() < min_points) {
-      *reason = fmt::format("{} of its verified matches reach triangulated points{}, {} needed", verified,
-                            spatial.empty() ? std::string() : ", " + spatial, min_points);
-      return false;
-    }
-    const uint32_t partner = std::max_element(per_partner.begin(), per_partner.end(), [](const auto& a, const auto& b) {
-                               return a.second < b.second;
-                             })->first;
-    const uint32_t camera = model_.camera_of_image[partner];
-    const CameraKey& key = model_.camera_keys[camera];
-    const IntrinsicsPrior& prior = images.Image(image_id).intrinsics;
-    if (std::get<2>(key) != prior.focal_mm.value_or(-1) || std::get<3>(key) != prior.focal_35mm.value_or(-1)) {
-      *reason = "its lens priors match no registered camera";
-      return false;
-    }
-    const Camera& intrinsics = model_.cameras[camera];
-    std::vector<Eigen::Vector3d> world;
-    std::vector<Eigen::Vector2d> rays;
-    for (size_t m = 0; m < corr_track.size(); ++m) {
-      world.push_back(tracks_[corr_track[m]].position);
-      rays.push_back(intrinsics.CamFromImg(points.row(corr_keypoint[m]).cast<double>().transpose()));
-    }
-    AbsolutePoseOptions pnp;
-    pnp.max_error = options_.max_reprojection_px / intrinsics.fx;
-    pnp.min_inliers = min_points;
-    const std::optional<Rigid3d> pose = EstimateAbsolutePose(world, rays, pnp);
-    if (!pose) {
-      *reason = fmt::format("PnP found no pose with {} of its {} correspondences", min_points, corr_track.size());
-      return false;
-    }
-    // The inliers, and the component most of them lie in.
+    bool spatial_tried = false;
+    const auto match_near = [&]() {
+      spatial_tried = true;
+      if (features) spatial = MatchLeftoverSpatially(images, features, image_id, verified_partners, add, spatial_pairs);
+    };
+    if (verified < min_points && features) match_near();
+    std::optional<Rigid3d> pose;
     std::vector<size_t> inliers;
     std::map<uint32_t, size_t> votes;
-    for (size_t m = 0; m < corr_track.size(); ++m) {
-      const Eigen::Vector2d pixel = points.row(corr_keypoint[m]).cast<double>().transpose();
-      if (ReprojectionError(intrinsics, *pose, world[m], pixel) <= options_.max_reprojection_px) {
-        inliers.push_back(m);
-        ++votes[tracks_[corr_track[m]].component];
+    uint32_t camera = 0;
+    while (true) {
+      if (corr_track.size() < min_points) {
+        *reason = fmt::format("{} of its verified matches reach triangulated points{}, {} needed", verified,
+                              spatial.empty() ? std::string() : ", " + spatial, min_points);
+        return false;
       }
-    }
-    if (inliers.size() < min_points || inliers.size() < 0.25 * static_cast<double>(corr_track.size())) {
-      *reason = fmt::format("its pose agrees with {} of {} correspondences", inliers.size(), corr_track.size());
+      const uint32_t partner = std::max_element(per_partner.begin(), per_partner.end(),
+                                                [](const auto& a, const auto& b) { return a.second < b.second; })
+                                   ->first;
+      camera = model_.camera_of_image[partner];
+      const CameraKey& key = model_.camera_keys[camera];
+      const IntrinsicsPrior& prior = images.Image(image_id).intrinsics;
+      if (std::get<2>(key) != prior.focal_mm.value_or(-1) || std::get<3>(key) != prior.focal_35mm.value_or(-1)) {
+        *reason = "its lens priors match no registered camera";
+        return false;
+      }
+      const Camera& intrinsics = model_.cameras[camera];
+      std::vector<Eigen::Vector3d> world;
+      std::vector<Eigen::Vector2d> rays;
+      for (size_t m = 0; m < corr_track.size(); ++m) {
+        world.push_back(tracks_[corr_track[m]].position);
+        rays.push_back(intrinsics.CamFromImg(points.row(corr_keypoint[m]).cast<double>().transpose()));
+      }
+      AbsolutePoseOptions pnp;
+      pnp.max_error = options_.max_reprojection_px / intrinsics.fx;
+      pnp.min_inliers = min_points;
+      pose = EstimateAbsolutePose(world, rays, pnp);
+      // The inliers, and the component most of them lie in.
+      inliers.clear();
+      votes.clear();
+      if (pose) {
+        for (size_t m = 0; m < corr_track.size(); ++m) {
+          const Eigen::Vector2d pixel = points.row(corr_keypoint[m]).cast<double>().transpose();
+          if (ReprojectionError(intrinsics, *pose, world[m], pixel) <= options_.max_reprojection_px) {
+            inliers.push_back(m);
+            ++votes[tracks_[corr_track[m]].component];
+          }
+        }
+      }
+      const bool agreed = pose && inliers.size() >= min_points &&
+                          inliers.size() >= 0.25 * static_cast<double>(corr_track.size());
+      if (agreed) break;
+      if (!spatial_tried && features) {
+        match_near();
+        continue;
+      }
+      const std::string near = spatial.empty() ? std::string() : " (" + spatial + ")";
+      *reason = pose ? fmt::format("its pose agrees with {} of {} correspondences{}", inliers.size(), corr_track.size(),
+                                   near)
+                     : fmt::format("PnP found no pose with {} of its {} correspondences{}", min_points,
+                                   corr_track.size(), near);
       return false;
     }
     const uint32_t component =

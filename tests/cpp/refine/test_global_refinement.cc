@@ -546,6 +546,50 @@ TEST_CASE("global refinement places leftovers the graph left without verified ma
   CHECK_THROWS_WITH(bad.Check(), Catch::Contains("leftover_partners"));
 }
 
+TEST_CASE("global refinement: a leftover whose verified matches give no pose is matched with near images",
+          "[refine]") {
+  Scene scene(0.3);
+  // Image 9 keeps one verified pair, with 10, whose 60 matches all pair the wrong keypoints (each
+  // of 9's with the keypoint of another match): they reach 60 triangulated points and no pose.
+  for (image_t other = 0; other < scene.truth.size(); ++other) {
+    if (other != 10) scene.matches.erase(PairKey(9, other));
+  }
+  auto& wrong = scene.matches.at(PairKey(9, 10));
+  wrong.resize(60);
+  std::vector<std::pair<uint32_t, uint32_t>> rotated = wrong;
+  for (size_t m = 0; m < wrong.size(); ++m) rotated[m].second = wrong[(m + 17) % wrong.size()].second;
+  wrong = rotated;
+  const auto merged = [&] {
+    Reconstruction reconstruction = scene.Perturbed(0.1, 0.1, scene.camera.k1);
+    reconstruction.images.erase(reconstruction.images.begin() + 9);
+    reconstruction.components[0].num_images = reconstruction.images.size();
+    return reconstruction;
+  };
+  const SiftMatcher matcher;
+  const FeatureAccess features = scene.Features(matcher);
+  RefineOptions options;
+  options.num_threads = 2;
+  options.refine_distortion = false;
+  options.guided_matching = false;
+  Reconstruction plain = merged();
+  const RefineSummary without = RefineReconstruction(&plain, scene.images, scene.matches, scene.Source(), options);
+  REQUIRE(without.unplaced.size() == 1);
+  CHECK(without.unplaced[0].first == 9);
+  CHECK_THAT(without.unplaced[0].second, Catch::Contains("of its 60 correspondences"));
+  CHECK(without.leftover_spatial_pairs == 0);
+  // With the features its ten nearest images in capture order are matched too: placed.
+  Reconstruction near = merged();
+  const RefineSummary with =
+      RefineReconstruction(&near, scene.images, scene.matches, scene.Source(), options, {}, features);
+  INFO("unplaced: " << (with.unplaced.empty() ? std::string("none") : with.unplaced[0].second));
+  CHECK(with.registered_images == std::vector<image_t>{9});
+  CHECK(with.leftover_spatial_pairs == 10);
+  const RegisteredImage* nine = near.FindImage(9);
+  REQUIRE(nine != nullptr);
+  CHECK((nine->ProjectionCenter() - scene.truth[9].Inverse().translation).norm() < 0.1);
+  near.Check();
+}
+
 TEST_CASE("global refinement: pose-guided matching joins the pairs the graph left out into longer tracks",
           "[refine]") {
   Scene scene(0.3);
