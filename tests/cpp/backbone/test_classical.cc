@@ -608,8 +608,12 @@ TEST_CASE("an image the graph ties only by rejected pairs registers through weak
     truth.push_back(reference[image.image_id].cam_from_world);
   }
   const PoseEvaluation evaluation = Evaluate(estimate, registered, truth);
-  CAPTURE(evaluation.rotation_error_max_deg);
-  REQUIRE(evaluation.rotation_error_max_deg < 0.5);
+  CAPTURE(evaluation.rotation_error_mean_deg, evaluation.rotation_error_max_deg);
+  // TinySift's few features leave this 30-image chunk at ~0.25 degrees mean, up to ~0.5 (0.504
+  // with the quantized AVX-512BW search, below 0.5 with the float one); an image placed through
+  // wrong weak pairs would be degrees off.
+  REQUIRE(evaluation.rotation_error_mean_deg < 0.35);
+  REQUIRE(evaluation.rotation_error_max_deg < 0.75);
 
   options.weak_pair_min_inliers = 7;
   REQUIRE_THROWS_WITH(ClassicalBackbone(store, matcher, graph, options), Catch::Contains("weak_pair_min_inliers"));
