@@ -131,6 +131,15 @@ struct Scene {
     return reconstruction;
   }
 
+  // Perturbed (k1 known) with the listed images left out, as a merge that did not place them.
+  Reconstruction PerturbedWithout(std::vector<image_t> left_out) const {
+    Reconstruction reconstruction = Perturbed(0.1, 0.1, camera.k1);
+    std::sort(left_out.rbegin(), left_out.rend());
+    for (image_t id : left_out) reconstruction.images.erase(reconstruction.images.begin() + id);
+    reconstruction.components[0].num_images = reconstruction.images.size();
+    return reconstruction;
+  }
+
   double Ate(const Reconstruction& reconstruction) const {
     Points3d estimated(reconstruction.images.size(), 3), reference(reconstruction.images.size(), 3);
     for (size_t i = 0; i < reconstruction.images.size(); ++i) {
@@ -472,6 +481,17 @@ TEST_CASE("global refinement off leaves the model as it is; bad options are refu
   CHECK_THROWS_WITH(bad.Check(), Catch::Contains("min_angle_deg"));
 }
 
+namespace {
+// The leftover tests' refinement: k1 held, no pose-guided matching.
+RefineOptions LeftoverOptions() {
+  RefineOptions options;
+  options.num_threads = 2;
+  options.refine_distortion = false;
+  options.guided_matching = false;
+  return options;
+}
+}  // namespace
+
 TEST_CASE("global refinement places leftovers the graph left without verified matches by matching near images",
           "[refine]") {
   Scene scene(0.3);
@@ -481,19 +501,10 @@ TEST_CASE("global refinement places leftovers the graph left without verified ma
     if (other != 9 && other != 10) scene.matches.erase(PairKey(9, other));
   }
   scene.matches.at(PairKey(9, 10)).resize(10);
-  const auto merged = [&] {
-    Reconstruction reconstruction = scene.Perturbed(0.1, 0.1, scene.camera.k1);
-    reconstruction.images.erase(reconstruction.images.begin() + 20);
-    reconstruction.images.erase(reconstruction.images.begin() + 9);
-    reconstruction.components[0].num_images = reconstruction.images.size();
-    return reconstruction;
-  };
+  const auto merged = [&] { return scene.PerturbedWithout({9, 20}); };
   const SiftMatcher matcher;
   const FeatureAccess features = scene.Features(matcher);
-  RefineOptions options;
-  options.num_threads = 2;
-  options.refine_distortion = false;
-  options.guided_matching = false;
+  RefineOptions options = LeftoverOptions();
   // Without the features they stay out, with the reason.
   Reconstruction plain = merged();
   const RefineSummary without = RefineReconstruction(&plain, scene.images, scene.matches, scene.Source(), options);
@@ -559,18 +570,10 @@ TEST_CASE("global refinement: a leftover whose verified matches give no pose is 
   std::vector<std::pair<uint32_t, uint32_t>> rotated = wrong;
   for (size_t m = 0; m < wrong.size(); ++m) rotated[m].second = wrong[(m + 17) % wrong.size()].second;
   wrong = rotated;
-  const auto merged = [&] {
-    Reconstruction reconstruction = scene.Perturbed(0.1, 0.1, scene.camera.k1);
-    reconstruction.images.erase(reconstruction.images.begin() + 9);
-    reconstruction.components[0].num_images = reconstruction.images.size();
-    return reconstruction;
-  };
+  const auto merged = [&] { return scene.PerturbedWithout({9}); };
   const SiftMatcher matcher;
   const FeatureAccess features = scene.Features(matcher);
-  RefineOptions options;
-  options.num_threads = 2;
-  options.refine_distortion = false;
-  options.guided_matching = false;
+  const RefineOptions options = LeftoverOptions();
   Reconstruction plain = merged();
   const RefineSummary without = RefineReconstruction(&plain, scene.images, scene.matches, scene.Source(), options);
   REQUIRE(without.unplaced.size() == 1);
