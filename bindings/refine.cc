@@ -38,6 +38,7 @@ void BindRefine(py::module_& m) {
       .def_readwrite("guided_min_matches", &RefineOptions::guided_min_matches)
       .def_readwrite("register_leftovers", &RefineOptions::register_leftovers)
       .def_readwrite("min_registration_inliers", &RefineOptions::min_registration_inliers)
+      .def_readwrite("min_gps_registration_inliers", &RefineOptions::min_gps_registration_inliers)
       .def_readwrite("leftover_partners", &RefineOptions::leftover_partners)
       .def_readwrite("position_prior", &RefineOptions::position_prior)
       .def_readwrite("prior_sigma_horizontal_m", &RefineOptions::prior_sigma_horizontal_m)
@@ -88,6 +89,7 @@ void BindRefine(py::module_& m) {
       .def_readonly("guided", &RefineSummary::guided)
       .def_readonly("registered_images", &RefineSummary::registered_images)
       .def_readonly("leftover_spatial_pairs", &RefineSummary::leftover_spatial_pairs)
+      .def_readonly("gps_checked_images", &RefineSummary::gps_checked_images)
       .def_readonly("unplaced", &RefineSummary::unplaced)
       .def_readonly("seconds", &RefineSummary::seconds);
 

@@ -98,8 +98,12 @@ void PrintSummary(const Pipeline& pipeline, const MergeResult* merge, double sec
                   r.mean_error_px, r.rounds.size(), r.cameras, filtered, r.seconds, r.message.empty() ? "" : "; ",
                   r.message.c_str());
       if (!r.registered_images.empty()) {
-        std::printf("placed by the refinement (PnP on the refined model): %zu images (%s)\n", r.registered_images.size(),
-                    fmt::format("{}", fmt::join(r.registered_images, ", ")).c_str());
+        std::printf("placed by the refinement (PnP on the refined model): %zu images (%s)%s\n", r.registered_images.size(),
+                    fmt::format("{}", fmt::join(r.registered_images, ", ")).c_str(),
+                    r.gps_checked_images.empty()
+                        ? ""
+                        : fmt::format("; with fewer points, checked by GPS: {}", fmt::join(r.gps_checked_images, ", "))
+                              .c_str());
       }
       for (const auto& [image, reason] : r.unplaced) {
         std::printf("not placed: image %u: %s\n", image, reason.c_str());

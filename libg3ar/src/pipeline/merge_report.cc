@@ -20,7 +20,8 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineSummary, applied, message,
                                                 tracks_in_model,
                                                 nonfinite_observations, triangulated, points, observations,
                                                 initial_rmse_px, final_rmse_px, mean_error_px, dense_points_moved, rounds, guided,
-                                                registered_images, leftover_spatial_pairs, unplaced, seconds)
+                                                registered_images, gps_checked_images, leftover_spatial_pairs, unplaced,
+                                                seconds)
 
 namespace {
 

@@ -97,7 +97,8 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineOptions, mode, rounds, max
                                                 refine_focal, refine_principal_point, refine_distortion,
                                                 guided_matching, guided_neighbors, guided_min_overlap,
                                                 guided_max_epipolar_px, guided_min_matches, register_leftovers,
-                                                min_registration_inliers, leftover_partners, position_prior,
+                                                min_registration_inliers, min_gps_registration_inliers, leftover_partners,
+                                                position_prior,
                                                 prior_sigma_horizontal_m, prior_sigma_vertical_m, num_threads)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(MergeStageOptions, topology, assembler, max_points, georeference,
                                                 georeference_options, refine)

@@ -371,6 +371,7 @@ class Refiner {
                                                                  const KeypointSource& keypoints,
                                                                  const FeatureAccess& features,
                                                                  std::vector<image_t>* placed,
+                                                                 std::vector<image_t>* gps_checked,
                                                                  size_t* spatial_pairs) {
     std::unordered_map<image_t, uint32_t> index_of;
     for (uint32_t i = 0; i < model_.image_ids.size(); ++i) index_of.emplace(model_.image_ids[i], i);
@@ -401,10 +402,13 @@ class Refiner {
     }
     for (const auto& [image_id, pairs] : leftover_pairs) {
       std::string reason;
-      if (!RegisterLeftover(images, matches, keypoints, features, image_id, pairs, track_of, &reason, spatial_pairs)) {
+      bool by_gps = false;
+      if (!RegisterLeftover(images, matches, keypoints, features, image_id, pairs, track_of, &reason, &by_gps,
+                            spatial_pairs)) {
         unplaced.emplace_back(image_id, reason);
       } else {
         placed->push_back(image_id);
+        if (by_gps) gps_checked->push_back(image_id);
       }
     }
     std::sort(unplaced.begin(), unplaced.end());
@@ -501,7 +505,7 @@ class Refiner {
                         const FeatureAccess& features, image_t image_id,
                         const std::vector<std::pair<uint64_t, bool>>& pairs,
                         const std::unordered_map<uint64_t, uint32_t>& track_of, std::string* reason,
-                        size_t* spatial_pairs) {
+                        bool* by_gps, size_t* spatial_pairs) {
     Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor> points;
     try {
       points = keypoints(image_id);
@@ -531,6 +535,12 @@ class Refiner {
       for (const auto& [k1, k2] : matches.at(key)) add(partner, first ? k1 : k2, first ? k2 : k1);
     }
     const auto min_points = static_cast<size_t>(options_.min_registration_inliers);
+    // Its GPS position, where a georeferenced component gives the frame: fewer points may do.
+    const auto gps = priors_.positions.find(image_id);
+    const bool has_gps = options_.min_gps_registration_inliers > 0 && !priors_.components.empty() &&
+                         gps != priors_.positions.end() && gps->second.allFinite();
+    const size_t min_accepted =
+        has_gps ? std::min(min_points, static_cast<size_t>(options_.min_gps_registration_inliers)) : min_points;
     const size_t verified = corr_track.size();
     // The near images' matches: first when the verified ones reach too few points, else when
     // those give no pose (a pair the graph verified can still hold mostly wrong matches).
@@ -545,10 +555,12 @@ class Refiner {
     std::vector<size_t> inliers;
     std::map<uint32_t, size_t> votes;
     uint32_t camera = 0;
+    std::string gps_note;
+    double gps_distance = 0;
     while (true) {
-      if (corr_track.size() < min_points) {
+      if (corr_track.size() < min_accepted) {
         *reason = fmt::format("{} of its verified matches reach triangulated points{}, {} needed", verified,
-                              spatial.empty() ? std::string() : ", " + spatial, min_points);
+                              spatial.empty() ? std::string() : ", " + spatial, min_accepted);
         return false;
       }
       const uint32_t partner = std::max_element(per_partner.begin(), per_partner.end(),
@@ -570,7 +582,7 @@ class Refiner {
       }
       AbsolutePoseOptions pnp;
       pnp.max_error = options_.max_reprojection_px / intrinsics.fx;
-      pnp.min_inliers = min_points;
+      pnp.min_inliers = min_accepted;
       pose = EstimateAbsolutePose(world, rays, pnp);
       // The inliers, and the component most of them lie in.
       inliers.clear();
@@ -584,17 +596,30 @@ class Refiner {
           }
         }
       }
-      const bool agreed = pose && inliers.size() >= min_points &&
-                          inliers.size() >= 0.25 * static_cast<double>(corr_track.size());
+      const bool quarter = inliers.size() >= 0.25 * static_cast<double>(corr_track.size());
+      bool agreed = pose && inliers.size() >= min_points && quarter;
+      gps_note.clear();
+      if (pose && !agreed && has_gps && inliers.size() >= min_accepted && quarter) {
+        const uint32_t joined = std::max_element(votes.begin(), votes.end(), [](const auto& a, const auto& b) {
+                                  return a.second < b.second;
+                                })->first;
+        const std::optional<double> allowed = GpsRadius(joined);
+        if (allowed) {
+          gps_distance = (pose->Inverse().translation - gps->second).norm();
+          agreed = gps_distance <= *allowed;
+          *by_gps = agreed;
+          if (!agreed) gps_note = fmt::format(", {:.1f} m from its GPS position ({:.1f} m allowed)", gps_distance, *allowed);
+        }
+      }
       if (agreed) break;
       if (!spatial_tried && features) {
         match_near();
         continue;
       }
       const std::string near = spatial.empty() ? std::string() : " (" + spatial + ")";
-      *reason = pose ? fmt::format("its pose agrees with {} of {} correspondences{}", inliers.size(), corr_track.size(),
-                                   near)
-                     : fmt::format("PnP found no pose with {} of its {} correspondences{}", min_points,
+      *reason = pose ? fmt::format("its pose agrees with {} of {} correspondences{}{}", inliers.size(),
+                                   corr_track.size(), gps_note, near)
+                     : fmt::format("PnP found no pose with {} of its {} correspondences{}", min_accepted,
                                    corr_track.size(), near);
       return false;
     }
@@ -614,8 +639,28 @@ class Refiner {
       track.pixel.push_back(points.row(corr_keypoint[m]).cast<double>().transpose());
       track.inlier.push_back(1);
     }
-    LogInfo("refine: image {} placed by PnP from {} of {} correspondences", image_id, inliers.size(), corr_track.size());
+    LogInfo("refine: image {} placed by PnP from {} of {} correspondences{}", image_id, inliers.size(),
+            corr_track.size(), *by_gps ? fmt::format(", {:.2f} m from its GPS position", gps_distance) : std::string());
     return true;
+  }
+
+  // How far a centre placed with few points may lie from its GPS position in `component`: 3
+  // times the median distance between that component's registered centres and their GPS
+  // positions (the GPS noise and the georeferencing's error), at least 1 m; none when the
+  // component is not in the priors' frame or fewer than three of its images have one.
+  std::optional<double> GpsRadius(uint32_t component) const {
+    if (std::find(priors_.components.begin(), priors_.components.end(), component) == priors_.components.end()) {
+      return std::nullopt;
+    }
+    std::vector<double> distances;
+    for (size_t i = 0; i < model_.image_ids.size(); ++i) {
+      if (model_.components[i] != component) continue;
+      const auto it = priors_.positions.find(model_.image_ids[i]);
+      if (it == priors_.positions.end() || !it->second.allFinite()) continue;
+      distances.push_back((model_.poses[i].Inverse().translation - it->second).norm());
+    }
+    if (distances.size() < 3) return std::nullopt;
+    return std::max(1.0, 3.0 * Median(distances));
   }
 
   uint32_t IndexOf(image_t image_id) const {
@@ -914,6 +959,8 @@ void RefineOptions::Check() const {
                  prior_sigma_horizontal_m, prior_sigma_vertical_m);
   G3AR_CHECK_ARG(min_registration_inliers >= 4, "refine.min_registration_inliers must be >= 4, got {}",
                  min_registration_inliers);
+  G3AR_CHECK_ARG(min_gps_registration_inliers == 0 || min_gps_registration_inliers >= 4,
+                 "refine.min_gps_registration_inliers must be 0 (off) or >= 4, got {}", min_gps_registration_inliers);
   G3AR_CHECK_ARG(leftover_partners >= 0, "refine.leftover_partners must be >= 0, got {}", leftover_partners);
   G3AR_CHECK_ARG(max_iterations > 0, "refine.max_iterations must be positive, got {}", max_iterations);
   G3AR_CHECK_ARG(function_tolerance > 0, "refine.function_tolerance must be positive, got {}", function_tolerance);
@@ -1062,9 +1109,14 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
   if (!diverged && options.register_leftovers) {
     std::vector<image_t> placed;
     summary.unplaced =
-        refiner->RegisterLeftovers(images, *all_matches, keypoints, features, &placed, &summary.leftover_spatial_pairs);
+        refiner->RegisterLeftovers(images, *all_matches, keypoints, features, &placed, &summary.gps_checked_images,
+                                   &summary.leftover_spatial_pairs);
     if (!placed.empty()) diverged = !round(false);
-    if (!diverged) summary.registered_images = std::move(placed);
+    if (!diverged) {
+      summary.registered_images = std::move(placed);
+    } else {
+      summary.gps_checked_images.clear();
+    }
   }
   // A non-finite merged image not placed again is reported with the others.
   for (const RegisteredImage& image : nonfinite_images) {
@@ -1099,6 +1151,7 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     summary.mean_error_px = unrefined_error;
     summary.observations = unrefined_observations;
     summary.registered_images.clear();
+    summary.gps_checked_images.clear();
   } else {
     std::unordered_map<image_t, Rigid3d> merged_pose;
     for (const RegisteredImage& image : reconstruction->images) merged_pose.emplace(image.image_id, image.cam_from_world);

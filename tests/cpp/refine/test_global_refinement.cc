@@ -140,13 +140,14 @@ struct Scene {
     return reconstruction;
   }
 
-  double Ate(const Reconstruction& reconstruction) const {
+  double Ate(const Reconstruction& reconstruction) const { return Trajectory(reconstruction).rmse; }
+  TrajectoryError Trajectory(const Reconstruction& reconstruction) const {
     Points3d estimated(reconstruction.images.size(), 3), reference(reconstruction.images.size(), 3);
     for (size_t i = 0; i < reconstruction.images.size(); ++i) {
       estimated.row(static_cast<Eigen::Index>(i)) = reconstruction.images[i].ProjectionCenter().transpose();
       reference.row(static_cast<Eigen::Index>(i)) = truth[reconstruction.images[i].image_id].Inverse().translation.transpose();
     }
-    return ComputeAte(estimated, reference).rmse;
+    return ComputeAte(estimated, reference);
   }
 };
 
@@ -591,6 +592,71 @@ TEST_CASE("global refinement: a leftover whose verified matches give no pose is 
   REQUIRE(nine != nullptr);
   CHECK((nine->ProjectionCenter() - scene.truth[9].Inverse().translation).norm() < 0.1);
   near.Check();
+}
+
+TEST_CASE("global refinement: with GPS a leftover reaching few points is placed where its GPS agrees", "[refine]") {
+  Scene scene(0.3);
+  // Image 9 keeps one verified pair, with 10, and 20 of its matches: below the 30 PnP needs.
+  for (image_t other = 0; other < scene.truth.size(); ++other) {
+    if (other != 10) scene.matches.erase(PairKey(9, other));
+  }
+  scene.matches.at(PairKey(9, 10)).resize(20);
+  const auto merged = [&] { return scene.PerturbedWithout({9}); };
+  std::mt19937 rng(5);
+  std::normal_distribution<double> gps_noise(0, 0.5);
+  PositionPriors gps;
+  gps.components = {0};
+  for (image_t id = 0; id < scene.truth.size(); ++id) {
+    gps.positions[id] = scene.truth[id].Inverse().translation +
+                        Eigen::Vector3d(gps_noise(rng), gps_noise(rng), gps_noise(rng));
+  }
+  const RefineOptions options = LeftoverOptions();
+  // No GPS: 30 needed.
+  Reconstruction plain = merged();
+  const RefineSummary without = RefineReconstruction(&plain, scene.images, scene.matches, scene.Source(), options);
+  REQUIRE(without.unplaced.size() == 1);
+  CHECK(without.unplaced[0].second == "20 of its verified matches reach triangulated points, 30 needed");
+  CHECK(without.gps_checked_images.empty());
+  // GPS where the image was: placed, and said to be placed on the GPS check.
+  Reconstruction near = merged();
+  const RefineSummary with = RefineReconstruction(&near, scene.images, scene.matches, scene.Source(), options, gps);
+  INFO("unplaced: " << (with.unplaced.empty() ? std::string("none") : with.unplaced[0].second));
+  REQUIRE(with.applied);
+  CHECK(with.registered_images == std::vector<image_t>{9});
+  CHECK(with.gps_checked_images == std::vector<image_t>{9});
+  const RegisteredImage* nine = near.FindImage(9);
+  REQUIRE(nine != nullptr);
+  // The GPS now holds the gauge (0.1 m off the truth): every centre, 9's too, where the truth
+  // puts it once the frames are aligned.
+  const TrajectoryError error = scene.Trajectory(near);
+  CHECK(error.num_cameras == 24);
+  CHECK(error.max < 0.06);
+  near.Check();
+  // Its GPS 40 m away from where its points put it: refused, with the distance.
+  PositionPriors far = gps;
+  far.positions[9] += Eigen::Vector3d(30, 0, 26);
+  Reconstruction refused = merged();
+  const RefineSummary away = RefineReconstruction(&refused, scene.images, scene.matches, scene.Source(), options, far);
+  REQUIRE(away.unplaced.size() == 1);
+  CHECK_THAT(away.unplaced[0].second, Catch::Contains("its pose agrees with 20 of 20 correspondences, 40.") &&
+                                          Catch::Contains("m from its GPS position (2."));
+  CHECK(away.registered_images.empty());
+  CHECK(refused.FindImage(9) == nullptr);
+  // GPS outside the components' frame (not georeferenced), or the check off: 30 needed again.
+  for (int variant = 0; variant < 2; ++variant) {
+    PositionPriors other = gps;
+    RefineOptions other_options = options;
+    if (variant == 0) other.components.clear();
+    if (variant == 1) other_options.min_gps_registration_inliers = 0;
+    Reconstruction model = merged();
+    const RefineSummary held =
+        RefineReconstruction(&model, scene.images, scene.matches, scene.Source(), other_options, other);
+    REQUIRE(held.unplaced.size() == 1);
+    CHECK(held.unplaced[0].second == "20 of its verified matches reach triangulated points, 30 needed");
+  }
+  RefineOptions bad;
+  bad.min_gps_registration_inliers = 3;
+  CHECK_THROWS_WITH(bad.Check(), Catch::Contains("min_gps_registration_inliers"));
 }
 
 TEST_CASE("global refinement: pose-guided matching joins the pairs the graph left out into longer tracks",

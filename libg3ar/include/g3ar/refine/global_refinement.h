@@ -67,8 +67,14 @@ struct RefineOptions {
   // tests, no geometry: PnP verifies) with the leftover_partners registered images nearest to it
   // by GPS, else by capture order in its flight, as COLMAP's mapper finds 2-D / 3-D matches for
   // an image two-view geometry left out.
+  // With a GPS position in the frame of a georeferenced component (PositionPriors), a pose with
+  // fewer agreeing correspondences, at least min_gps_registration_inliers (and a quarter), is
+  // accepted when its centre lies within 3 times that component's median centre-to-GPS distance
+  // (at least 1 m) of the image's GPS position: a low-texture frame (water, sand) reaches few
+  // tracks, and a wrong PnP pose lands far from where the aircraft was. 0: off.
   bool register_leftovers = true;
   int min_registration_inliers = 30;
+  int min_gps_registration_inliers = 12;
   int leftover_partners = 10;
   // Weak, robust priors on camera centres where the caller gives positions in the model's frame
   // (the merge: GPS in the local ENU frame of each georeferenced component). They fix that
@@ -121,6 +127,7 @@ struct RefineSummary {
   GuidedMatchingSummary guided;
   std::vector<image_t> registered_images;  // placed by the refinement (register_leftovers)
   size_t leftover_spatial_pairs = 0;  // leftover / registered pairs matched for them (no verified pair)
+  std::vector<image_t> gps_checked_images;  // of registered_images, those min_gps_registration_inliers let in
   std::vector<std::pair<image_t, std::string>> unplaced;  // images still not placed, and why
   double seconds = 0;
 };
