@@ -426,8 +426,8 @@ double Scene::RayCast(const Eigen::Vector3d& origin, const Eigen::Vector3d& dire
   return best;
 }
 
-void Scene::SamplePoints(double spacing, std::vector<Eigen::Vector3d>* points,
-                         std::vector<Eigen::Vector3f>* colors) const {
+void Scene::SamplePoints(double spacing, std::vector<Eigen::Vector3d>* points, std::vector<Eigen::Vector3f>* colors,
+                         const std::function<bool(const Eigen::Vector3d&)>& also) const {
   G3AR_CHECK_ARG(spacing > 0, "point spacing must be positive, got {}", spacing);
   points->clear();
   colors->clear();
@@ -439,7 +439,8 @@ void Scene::SamplePoints(double spacing, std::vector<Eigen::Vector3d>* points,
     const Eigen::Vector3d& b = vertices_[t.v1];
     const Eigen::Vector3d& c = vertices_[t.v2];
     const Eigen::Vector3d centroid = (a + b + c) / 3.0;
-    if (std::abs(centroid.x()) > half_x || std::abs(centroid.y()) > half_y) continue;
+    const bool surveyed = std::abs(centroid.x()) <= half_x && std::abs(centroid.y()) <= half_y;
+    if (!surveyed && !(also && also(centroid))) continue;
     const double area = 0.5 * (b - a).cross(c - a).norm();
     const double expected = area / (spacing * spacing);
     const int count = static_cast<int>(expected) + (rng.Uniform() < expected - std::floor(expected));

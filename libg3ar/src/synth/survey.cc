@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <functional>
 #include <numeric>
 #include <unordered_map>
 
@@ -24,6 +25,64 @@ namespace g3ar {
 namespace fs = std::filesystem;
 
 namespace {
+
+// Which ground a camera sees: a grid over the scene and its margin (cells of the terrain's
+// resolution), a cell seen when its centre on the terrain lies in front of a camera and inside
+// its image (occlusion ignored), and one cell around each seen one added. The ground truth
+// samples the margin's triangles whose centroid falls in a seen cell, so that what the outer
+// lines' nadir footprints and the oblique views show beyond the surveyed area has a surface to
+// be compared with (without it, points there counted as metres off).
+class SeenGround {
+ public:
+  SeenGround(const Scene& scene, const Camera& camera, const std::vector<SurveyImage>& images) {
+    const SceneOptions& options = scene.options();
+    cell_ = options.terrain_resolution;
+    x0_ = -0.5 * options.size_x - options.margin;
+    y0_ = -0.5 * options.size_y - options.margin;
+    nx_ = static_cast<int>(std::ceil((options.size_x + 2 * options.margin) / cell_));
+    ny_ = static_cast<int>(std::ceil((options.size_y + 2 * options.margin) / cell_));
+    std::vector<uint8_t> seen(static_cast<size_t>(nx_) * ny_, 0);
+    ParallelFor(static_cast<size_t>(ny_), -1, [&](size_t row) {
+      for (int i = 0; i < nx_; ++i) {
+        const double x = x0_ + (i + 0.5) * cell_, y = y0_ + (static_cast<double>(row) + 0.5) * cell_;
+        const Eigen::Vector3d ground(x, y, scene.TerrainHeight(x, y));
+        for (const SurveyImage& image : images) {
+          const Eigen::Vector3d in_camera = image.cam_from_world * ground;
+          if (in_camera.z() <= 0) continue;
+          const Eigen::Vector2d pixel = camera.ImgFromCam(in_camera);
+          if (pixel.x() >= -0.5 && pixel.y() >= -0.5 && pixel.x() < camera.width - 0.5 &&
+              pixel.y() < camera.height - 0.5) {
+            seen[row * nx_ + i] = 1;
+            break;
+          }
+        }
+      }
+    });
+    seen_.assign(seen.size(), 0);
+    for (int j = 0; j < ny_; ++j) {
+      for (int i = 0; i < nx_; ++i) {
+        if (!seen[static_cast<size_t>(j) * nx_ + i]) continue;
+        for (int dj = -1; dj <= 1; ++dj) {
+          for (int di = -1; di <= 1; ++di) {
+            const int a = i + di, b = j + dj;
+            if (a >= 0 && b >= 0 && a < nx_ && b < ny_) seen_[static_cast<size_t>(b) * nx_ + a] = 1;
+          }
+        }
+      }
+    }
+  }
+
+  bool operator()(const Eigen::Vector3d& point) const {
+    const auto i = static_cast<int>(std::floor((point.x() - x0_) / cell_));
+    const auto j = static_cast<int>(std::floor((point.y() - y0_) / cell_));
+    return i >= 0 && j >= 0 && i < nx_ && j < ny_ && seen_[static_cast<size_t>(j) * nx_ + i] != 0;
+  }
+
+ private:
+  double cell_ = 1, x0_ = 0, y0_ = 0;
+  int nx_ = 0, ny_ = 0;
+  std::vector<uint8_t> seen_;
+};
 
 FlightSpec Lawnmower(const std::string& name, double heading, double altitude, double half_x,
                      double half_y, double front, double side) {
@@ -279,7 +338,8 @@ size_t SyntheticSurvey::WriteDataset(const fs::path& root, const DatasetWriteOpt
   {
     std::vector<Eigen::Vector3d> points;
     std::vector<Eigen::Vector3f> colors;
-    scene_.SamplePoints(options.point_spacing, &points, &colors);
+    const SeenGround seen(scene_, camera_, images_);
+    scene_.SamplePoints(options.point_spacing, &points, &colors, std::cref(seen));
     PointCloud cloud;
     cloud.points.reserve(points.size());
     for (size_t k = 0; k < points.size(); ++k) {

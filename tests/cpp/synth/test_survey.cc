@@ -136,3 +136,43 @@ TEST_CASE("a written dataset reads back: manifest, COLMAP ground truth, points, 
            survey.images()[*survey.FindImage(collection.Image(0).name)].cam_from_world.translation)
               .norm() == 0.0);
 }
+
+TEST_CASE("the ground-truth points cover what the cameras see, beyond the surveyed area too") {
+  const fs::path root = testing::FreshTempDir("coverage");
+  SurveyOptions options = SurveyOptions::Preset("tiny", 4);
+  options.flights = {options.flights[1]};  // the oblique lines, which look past the area's edges
+  options.image_width = 160;
+  options.image_height = 120;
+  const SyntheticSurvey survey = SyntheticSurvey::Make(options);
+  DatasetWriteOptions write;
+  write.point_spacing = 3.0;
+  survey.WriteDataset(root, write);
+  const PointCloud cloud = ReadPly(root / "gt" / "points.ply");
+  REQUIRE(cloud.points.size() > 1000);
+  // Rays through a grid of pixels of every third view: each surface they hit has ground-truth
+  // points near it (random samples 3 m apart: the nearest is within 6 m but for one in ~10^5).
+  const Camera& camera = survey.camera();
+  const double half_x = 0.5 * options.scene.size_x, half_y = 0.5 * options.scene.size_y;
+  size_t hits = 0, beyond = 0;
+  double worst = 0;
+  for (size_t i = 0; i < survey.images().size(); i += 3) {
+    const Rigid3d world_from_cam = survey.images()[i].cam_from_world.Inverse();
+    for (double u = 8; u < camera.width; u += 24) {
+      for (double v = 8; v < camera.height; v += 24) {
+        const Eigen::Vector3d ray = world_from_cam.rotation * camera.CamFromImg({u, v}).homogeneous().normalized();
+        const double distance = survey.scene().RayCast(world_from_cam.translation, ray);
+        if (distance < 0) continue;
+        const Eigen::Vector3d hit = world_from_cam.translation + distance * ray;
+        double nearest = 1e9;
+        for (const Eigen::Vector3f& point : cloud.points) nearest = std::min(nearest, (point.cast<double>() - hit).norm());
+        ++hits;
+        beyond += std::abs(hit.x()) > half_x || std::abs(hit.y()) > half_y;
+        worst = std::max(worst, nearest);
+      }
+    }
+  }
+  INFO(hits << " hits, " << beyond << " beyond the surveyed area, farthest from a ground-truth point " << worst << " m");
+  CHECK(hits > 50);
+  CHECK(beyond > 10);
+  CHECK(worst < 6.0);
+}

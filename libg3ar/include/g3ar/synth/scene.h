@@ -5,6 +5,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <vector>
 
 #include <Eigen/Core>
@@ -55,9 +56,10 @@ class Scene {
   double RayCast(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction,
                  size_t* triangle = nullptr) const;
 
-  // Points on the surfaces of the surveyed area, about `spacing` metres apart, with colour.
-  void SamplePoints(double spacing, std::vector<Eigen::Vector3d>* points,
-                    std::vector<Eigen::Vector3f>* colors) const;
+  // Points on the surfaces of the surveyed area, about `spacing` metres apart, with colour; with
+  // `also`, the margin's triangles whose centroid it accepts too (what the cameras see of it).
+  void SamplePoints(double spacing, std::vector<Eigen::Vector3d>* points, std::vector<Eigen::Vector3f>* colors,
+                    const std::function<bool(const Eigen::Vector3d&)>& also = {}) const;
 
  private:
   void AddTerrain();
