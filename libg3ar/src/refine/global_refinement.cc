@@ -599,7 +599,9 @@ class Refiner {
       const bool quarter = inliers.size() >= 0.25 * static_cast<double>(corr_track.size());
       bool agreed = pose && inliers.size() >= min_points && quarter;
       gps_note.clear();
-      if (pose && !agreed && has_gps && inliers.size() >= min_accepted && quarter) {
+      // GPS vouches for a pose with fewer points, or with enough of them but under a quarter of
+      // the correspondences (the near images' matches, unverified, bring many wrong ones).
+      if (pose && !agreed && has_gps && inliers.size() >= min_accepted && (quarter || inliers.size() >= min_points)) {
         const uint32_t joined = std::max_element(votes.begin(), votes.end(), [](const auto& a, const auto& b) {
                                   return a.second < b.second;
                                 })->first;
@@ -888,19 +890,22 @@ PairInlierMatches MatchGuidedPairs(const Model& model, const std::vector<std::pa
 }
 
 // The backbone's dense points were predicted in the merged cameras' frames; after the refinement
-// each follows the camera it came from (Reconstruction::point_image): kept in that camera's frame,
-// its depth scaled by its component's change of scale (the spread of the camera centres), so
-// the cloud stays where the refined cameras see it. Points of images not in `merged_pose` stay.
+// each follows the camera it came from (Reconstruction::point_image): it keeps its pixel and its
+// depth in that camera, the pixel seen through the refined intrinsics (a focal length 1% off
+// moves a point at the edge of a 70-degree view by 0.7% of its depth) and the depth scaled by
+// its component's change of scale (the spread of the camera centres), so the cloud stays where
+// the refined cameras see it. Points of images not in `merged` stay.
 // Returns how many points moved.
-size_t CarryDensePoints(Reconstruction* reconstruction, const std::unordered_map<image_t, Rigid3d>& merged_pose) {
+size_t CarryDensePoints(Reconstruction* reconstruction,
+                        const std::unordered_map<image_t, std::pair<Rigid3d, Camera>>& merged) {
   if (reconstruction->point_image.size() != reconstruction->NumPoints()) return 0;
   std::map<uint32_t, std::pair<std::vector<Eigen::Vector3d>, std::vector<Eigen::Vector3d>>> centres;
   std::unordered_map<image_t, const RegisteredImage*> refined;
   for (const RegisteredImage& image : reconstruction->images) {
-    const auto it = merged_pose.find(image.image_id);
-    if (it == merged_pose.end()) continue;
+    const auto it = merged.find(image.image_id);
+    if (it == merged.end()) continue;
     refined.emplace(image.image_id, &image);
-    centres[image.component].first.push_back(it->second.Inverse().translation);
+    centres[image.component].first.push_back(it->second.first.Inverse().translation);
     centres[image.component].second.push_back(image.ProjectionCenter());
   }
   const auto spread = [](const std::vector<Eigen::Vector3d>& points) {
@@ -920,8 +925,14 @@ size_t CarryDensePoints(Reconstruction* reconstruction, const std::unordered_map
     const auto it = refined.find(reconstruction->point_image[k]);
     if (it == refined.end()) continue;
     const RegisteredImage& image = *it->second;
-    const Eigen::Vector3d in_camera = merged_pose.at(image.image_id) *
-                                      reconstruction->points.row(static_cast<Eigen::Index>(k)).transpose().cast<double>();
+    const auto& [pose, camera] = merged.at(image.image_id);
+    Eigen::Vector3d in_camera =
+        pose * reconstruction->points.row(static_cast<Eigen::Index>(k)).transpose().cast<double>();
+    // Its pixel under the merged camera, seen through the refined one at the same depth.
+    if (in_camera.z() > 0) {
+      const Eigen::Vector2d ray = image.camera.CamFromImg(camera.ImgFromCam(in_camera));
+      if (ray.allFinite()) in_camera = in_camera.z() * ray.homogeneous();
+    }
     const Eigen::Vector3d world = image.cam_from_world.Inverse() * (scale.at(image.component) * in_camera);
     if (!world.allFinite()) continue;
     reconstruction->points.row(static_cast<Eigen::Index>(k)) = world.cast<float>().transpose();
@@ -1153,8 +1164,10 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     summary.registered_images.clear();
     summary.gps_checked_images.clear();
   } else {
-    std::unordered_map<image_t, Rigid3d> merged_pose;
-    for (const RegisteredImage& image : reconstruction->images) merged_pose.emplace(image.image_id, image.cam_from_world);
+    std::unordered_map<image_t, std::pair<Rigid3d, Camera>> merged_views;
+    for (const RegisteredImage& image : reconstruction->images) {
+      merged_views.emplace(image.image_id, std::make_pair(image.cam_from_world, image.camera));
+    }
     const size_t merged = reconstruction->images.size();
     for (size_t i = 0; i < refined.poses.size(); ++i) {
       if (i >= merged) {  // placed here: a camera in the merge's convention, no source chunk
@@ -1173,7 +1186,7 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     std::sort(reconstruction->images.begin(), reconstruction->images.end(),
               [](const RegisteredImage& a, const RegisteredImage& b) { return a.image_id < b.image_id; });
     reconstruction->sparse_points = refiner->Points(&summary.mean_error_px, &summary.observations);
-    summary.dense_points_moved = CarryDensePoints(reconstruction, merged_pose);
+    summary.dense_points_moved = CarryDensePoints(reconstruction, merged_views);
     summary.applied = true;
   }
   summary.points = reconstruction->sparse_points.size();

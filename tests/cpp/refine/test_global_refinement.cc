@@ -213,15 +213,18 @@ TEST_CASE("global refinement carries the backbone's dense points with the camera
     return ComputeAte(estimated, reference).reference_from_estimate;
   };
   // Each image's dense points are every 10th ground point it sees, at its true depth (in the
-  // perturbed model's units) in the perturbed camera's frame: what a backbone predicts, depth in
-  // its own camera, so they are as wrong as that camera's pose.
+  // perturbed model's units) along its pixel's ray through the perturbed camera (focal length 3%
+  // off): what a backbone predicts, a depth per pixel of its own camera, so they are as wrong as
+  // that camera's pose and intrinsics.
   const double units = to_truth(reconstruction).scale;
   std::vector<Eigen::Vector3d> dense, truth;
   std::vector<image_t> source;
   for (const RegisteredImage& image : reconstruction.images) {
     for (size_t k = 0; k < scene.point_of_keypoint[image.image_id].size(); k += 10) {
       const Eigen::Vector3d& point = scene.points[scene.point_of_keypoint[image.image_id][k]];
-      dense.push_back(image.cam_from_world.Inverse() * ((scene.truth[image.image_id] * point) / units));
+      const Eigen::Vector3d in_camera = scene.truth[image.image_id] * point;
+      const Eigen::Vector2d ray = image.camera.CamFromImg(scene.camera.ImgFromCam(in_camera));
+      dense.push_back(image.cam_from_world.Inverse() * (in_camera.z() * ray.homogeneous() / units));
       truth.push_back(point);
       source.push_back(image.image_id);
     }
@@ -654,6 +657,32 @@ TEST_CASE("global refinement: with GPS a leftover reaching few points is placed 
     REQUIRE(held.unplaced.size() == 1);
     CHECK(held.unplaced[0].second == "20 of its verified matches reach triangulated points, 30 needed");
   }
+
+  // Enough agreeing points (40) but under a quarter of the correspondences (wrong matches with
+  // image 11 swamp them, as the near images' unverified ones can): refused without GPS, placed
+  // with it.
+  Scene crowd(0.3);
+  for (image_t other = 0; other < crowd.truth.size(); ++other) {
+    if (other != 10 && other != 11) crowd.matches.erase(PairKey(9, other));
+  }
+  crowd.matches.at(PairKey(9, 10)).resize(40);
+  auto& wrong = crowd.matches.at(PairKey(9, 11));
+  wrong.resize(230);
+  std::vector<std::pair<uint32_t, uint32_t>> rotated = wrong;
+  for (size_t m = 0; m < wrong.size(); ++m) rotated[m].second = wrong[(m + 17) % wrong.size()].second;
+  wrong = rotated;
+  const auto crowd_merged = [&] { return crowd.PerturbedWithout({9}); };
+  Reconstruction unsure = crowd_merged();
+  const RefineSummary few = RefineReconstruction(&unsure, crowd.images, crowd.matches, crowd.Source(), options);
+  REQUIRE(few.unplaced.size() == 1);
+  CHECK_THAT(few.unplaced[0].second, Catch::StartsWith("its pose agrees with 4"));
+  Reconstruction vouched = crowd_merged();
+  const RefineSummary crowded =
+      RefineReconstruction(&vouched, crowd.images, crowd.matches, crowd.Source(), options, gps);
+  INFO("unplaced: " << (crowded.unplaced.empty() ? std::string("none") : crowded.unplaced[0].second));
+  CHECK(crowded.gps_checked_images == std::vector<image_t>{9});
+  CHECK(crowd.Trajectory(vouched).max < 0.06);
+
   RefineOptions bad;
   bad.min_gps_registration_inliers = 3;
   CHECK_THROWS_WITH(bad.Check(), Catch::Contains("min_gps_registration_inliers"));

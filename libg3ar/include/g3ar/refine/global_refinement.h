@@ -68,8 +68,8 @@ struct RefineOptions {
   // by GPS, else by capture order in its flight, as COLMAP's mapper finds 2-D / 3-D matches for
   // an image two-view geometry left out.
   // With a GPS position in the frame of a georeferenced component (PositionPriors), a pose with
-  // fewer agreeing correspondences, at least min_gps_registration_inliers (and a quarter), is
-  // accepted when its centre lies within 3 times that component's median centre-to-GPS distance
+  // fewer agreeing correspondences, at least min_gps_registration_inliers (and a quarter), or
+  // with min_registration_inliers but under a quarter of them, is accepted when its centre lies within 3 times that component's median centre-to-GPS distance
   // (at least 1 m) of the image's GPS position: a low-texture frame (water, sand) reaches few
   // tracks, and a wrong PnP pose lands far from where the aircraft was. 0: off.
   bool register_leftovers = true;
