@@ -44,7 +44,7 @@ void BindEval(py::module_& m) {
       .def_readwrite("num_reference", &ChamferDistance::num_reference);
   MakeDataclass(chamfer);
   m.def("compute_chamfer_l1", &ComputeChamferL1, py::arg("estimated"), py::arg("reference"),
-        py::arg("num_threads") = -1, py::call_guard<py::gil_scoped_release>());
+        py::arg("num_threads") = -1, py::arg("max_queries") = 0, py::call_guard<py::gil_scoped_release>());
   m.def("pose_evaluation_to_json", &PoseEvaluationToJson, py::arg("evaluation"),
         py::arg("chamfer") = std::optional<ChamferDistance>());
   m.def("write_evaluation_json", &WriteEvaluationJson, py::arg("path"), py::arg("evaluation"),

@@ -46,9 +46,11 @@ EvaluationResult EvaluateAgainstGroundTruth(const Reconstruction& reconstruction
 
   const fs::path ply = gt_folder / "points.ply";
   if (fs::exists(ply) && reconstruction.NumPoints() > 0) {
-    // Each component's points go to the reference frame with that component's pose alignment;
-    // both clouds are thinned to at most kMaxPoints (uniform stride) to bound the cost.
-    constexpr size_t kMaxPoints = 300000;
+    // Each component's points go to the reference frame with that component's pose alignment.
+    // The distances are measured for at most kMaxQueries points of each cloud against the whole
+    // other one; only an estimate beyond kMaxTree points is thinned (uniform stride) for its
+    // search tree, whose spacing is then finer than any ground truth's.
+    constexpr size_t kMaxQueries = 300000, kMaxTree = 5000000;
     std::map<uint32_t, Sim3d> alignment(result.poses.component_alignments.begin(),
                                         result.poses.component_alignments.end());
     std::vector<Eigen::Vector3d> estimated;
@@ -58,17 +60,17 @@ EvaluationResult EvaluateAgainstGroundTruth(const Reconstruction& reconstruction
       estimated.push_back(it->second * reconstruction.points.row(k).transpose().cast<double>());
     }
     const PointCloud truth = ReadPly(ply);
-    const auto thin = [&](size_t count, const auto& get) {
-      const size_t stride = std::max<size_t>(1, (count + kMaxPoints - 1) / kMaxPoints);
+    const auto thin = [&](size_t count, size_t most, const auto& get) {
+      const size_t stride = std::max<size_t>(1, (count + most - 1) / most);
       Points3d points((count + stride - 1) / stride, 3);
       for (size_t k = 0, row = 0; k < count; k += stride, ++row) points.row(row) = get(k).transpose();
       return points;
     };
     if (!estimated.empty() && !truth.points.empty()) {
-      const Points3d estimate_points = thin(estimated.size(), [&](size_t k) { return estimated[k]; });
-      const Points3d truth_points =
-          thin(truth.points.size(), [&](size_t k) { return Eigen::Vector3d(truth.points[k].cast<double>()); });
-      result.chamfer = ComputeChamferL1(estimate_points, truth_points);
+      const Points3d estimate_points = thin(estimated.size(), kMaxTree, [&](size_t k) { return estimated[k]; });
+      const Points3d truth_points = thin(truth.points.size(), truth.points.size(),
+                                         [&](size_t k) { return Eigen::Vector3d(truth.points[k].cast<double>()); });
+      result.chamfer = ComputeChamferL1(estimate_points, truth_points, -1, kMaxQueries);
     }
   }
   return result;

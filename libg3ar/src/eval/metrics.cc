@@ -119,8 +119,8 @@ PoseEvaluation EvaluatePoses(const Reconstruction& estimate,
   return evaluation;
 }
 
-ChamferDistance ComputeChamferL1(const Points3d& estimated, const Points3d& reference,
-                                 int num_threads) {
+ChamferDistance ComputeChamferL1(const Points3d& estimated, const Points3d& reference, int num_threads,
+                                 size_t max_queries) {
   G3AR_CHECK_ARG(estimated.rows() > 0 && reference.rows() > 0,
                  "Chamfer distance needs two non-empty clouds ({} and {} points)",
                  estimated.rows(), reference.rows());
@@ -129,14 +129,24 @@ ChamferDistance ComputeChamferL1(const Points3d& estimated, const Points3d& refe
   chamfer.num_reference = static_cast<size_t>(reference.rows());
   const KdTree3 reference_tree(reference);
   const KdTree3 estimated_tree(estimated);
-  Eigen::VectorXd distances = reference_tree.NearestDistances(estimated, num_threads);
+  const auto queries = [max_queries](const Points3d& points) {
+    const auto count = static_cast<size_t>(points.rows());
+    if (max_queries == 0 || count <= max_queries) return points;
+    const size_t stride = (count + max_queries - 1) / max_queries;
+    Points3d thinned(static_cast<Eigen::Index>((count + stride - 1) / stride), 3);
+    for (size_t k = 0, row = 0; k < count; k += stride, ++row) {
+      thinned.row(static_cast<Eigen::Index>(row)) = points.row(static_cast<Eigen::Index>(k));
+    }
+    return thinned;
+  };
+  Eigen::VectorXd distances = reference_tree.NearestDistances(queries(estimated), num_threads);
   chamfer.accuracy = distances.mean();
   chamfer.beyond_2m = static_cast<double>((distances.array() > 2.0).count()) / static_cast<double>(distances.size());
   chamfer.beyond_5m = static_cast<double>((distances.array() > 5.0).count()) / static_cast<double>(distances.size());
   const Eigen::Index mid = distances.size() / 2;
   std::nth_element(distances.data(), distances.data() + mid, distances.data() + distances.size());
   chamfer.accuracy_median = distances[mid];
-  chamfer.completeness = estimated_tree.NearestDistances(reference, num_threads).mean();
+  chamfer.completeness = estimated_tree.NearestDistances(queries(reference), num_threads).mean();
   chamfer.chamfer_l1 = 0.5 * (chamfer.accuracy + chamfer.completeness);
   return chamfer;
 }

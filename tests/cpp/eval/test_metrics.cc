@@ -135,6 +135,19 @@ TEST_CASE("Chamfer-L1 is the symmetric mean of nearest-neighbour distances") {
   CHECK(spread.accuracy_median == Approx(3));  // the upper of the two middle values
   CHECK(spread.beyond_2m == Approx(0.5));
   CHECK(spread.beyond_5m == Approx(0.25));
+  // Queries on a sample, searched against the whole other cloud: 2,000 points 0.1 m apart on a
+  // line compared with themselves are 0 m off however few of them are asked (a thinned cloud
+  // searched would put every second one 0.1 m off).
+  Points3d line(2000, 3);
+  for (Eigen::Index k = 0; k < line.rows(); ++k) line.row(k) << 0.1 * static_cast<double>(k), 0, 0;
+  const ChamferDistance sampled = ComputeChamferL1(line, line, 2, 150);
+  CHECK(sampled.accuracy == 0.0);
+  CHECK(sampled.completeness == 0.0);
+  Points3d shifted = line;
+  shifted.col(1).setConstant(0.5);
+  const ChamferDistance off = ComputeChamferL1(shifted, line, 2, 150);
+  CHECK(off.accuracy == Approx(0.5));
+  CHECK(off.accuracy_median == Approx(0.5));
 
   const auto dir = testing::FreshTempDir("metrics");
   WriteEvaluationJson(dir / "eval.json", PoseEvaluation{}, chamfer);

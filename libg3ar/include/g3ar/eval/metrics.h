@@ -54,8 +54,12 @@ struct ChamferDistance {
   size_t num_estimated = 0, num_reference = 0;  // points compared in each cloud
 };
 
-ChamferDistance ComputeChamferL1(const Points3d& estimated, const Points3d& reference,
-                                 int num_threads = -1);
+// Each cloud's distances are measured for at most `max_queries` of its points (a uniform stride;
+// 0: all of them), always against the whole other cloud: thinning the cloud searched would add
+// its new spacing to every distance (a 1 m ground truth thinned to every third point moved the
+// median from 0.49 to 0.82 m and the share beyond 2 m from 0.7% to 1.6%).
+ChamferDistance ComputeChamferL1(const Points3d& estimated, const Points3d& reference, int num_threads = -1,
+                                 size_t max_queries = 0);
 
 std::string PoseEvaluationToJson(const PoseEvaluation& evaluation,
                                  const std::optional<ChamferDistance>& chamfer = std::nullopt);
