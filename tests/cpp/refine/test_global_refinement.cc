@@ -140,6 +140,28 @@ struct Scene {
     return reconstruction;
   }
 
+  // Keeps `count` of pair (a, b)'s matches, each pairing a's keypoint with the keypoint of another
+  // match: they reach triangulated points and agree with no pose.
+  void Mismatch(image_t a, image_t b, size_t count) {
+    auto& list = matches.at(PairKey(a, b));
+    list.resize(count);
+    std::vector<std::pair<uint32_t, uint32_t>> rotated = list;
+    for (size_t m = 0; m < list.size(); ++m) rotated[m].second = list[(m + 17) % list.size()].second;
+    list = rotated;
+  }
+
+  // GPS fixes of every image in the truth's frame (component 0's), `sigma` metres of noise per axis.
+  PositionPriors NoisyGps(double sigma, uint32_t seed) const {
+    std::mt19937 rng(seed);
+    std::normal_distribution<double> noise(0, sigma);
+    PositionPriors priors;
+    priors.components = {0};
+    for (image_t i = 0; i < truth.size(); ++i) {
+      priors.positions[i] = truth[i].Inverse().translation + Eigen::Vector3d(noise(rng), noise(rng), noise(rng));
+    }
+    return priors;
+  }
+
   double Ate(const Reconstruction& reconstruction) const { return Trajectory(reconstruction).rmse; }
   TrajectoryError Trajectory(const Reconstruction& reconstruction) const {
     Points3d estimated(reconstruction.images.size(), 3), reference(reconstruction.images.size(), 3);
@@ -275,14 +297,7 @@ TEST_CASE("global refinement: GPS priors on the centres fix the gauge; collinear
                             Eigen::Vector3d(6, -4, 4));
   Reconstruction reconstruction = scene.Perturbed(0.1, 0.1, scene.camera.k1);
   for (RegisteredImage& image : reconstruction.images) image.cam_from_world = image.cam_from_world * gauge_error.Inverse();
-  std::mt19937 rng(11);
-  std::normal_distribution<double> gps_noise(0, 1.0);
-  PositionPriors priors;
-  priors.components = {0};
-  for (image_t i = 0; i < scene.truth.size(); ++i) {
-    priors.positions[i] = scene.truth[i].Inverse().translation +
-                          Eigen::Vector3d(gps_noise(rng), gps_noise(rng), gps_noise(rng));
-  }
+  const PositionPriors priors = scene.NoisyGps(1.0, 11);
   const auto absolute_error = [&](const Reconstruction& model) {  // no alignment
     double sum = 0;
     for (const RegisteredImage& image : model.images) {
@@ -569,11 +584,7 @@ TEST_CASE("global refinement: a leftover whose verified matches give no pose is 
   for (image_t other = 0; other < scene.truth.size(); ++other) {
     if (other != 10) scene.matches.erase(PairKey(9, other));
   }
-  auto& wrong = scene.matches.at(PairKey(9, 10));
-  wrong.resize(60);
-  std::vector<std::pair<uint32_t, uint32_t>> rotated = wrong;
-  for (size_t m = 0; m < wrong.size(); ++m) rotated[m].second = wrong[(m + 17) % wrong.size()].second;
-  wrong = rotated;
+  scene.Mismatch(9, 10, 60);
   const auto merged = [&] { return scene.PerturbedWithout({9}); };
   const SiftMatcher matcher;
   const FeatureAccess features = scene.Features(matcher);
@@ -605,14 +616,7 @@ TEST_CASE("global refinement: with GPS a leftover reaching few points is placed 
   }
   scene.matches.at(PairKey(9, 10)).resize(20);
   const auto merged = [&] { return scene.PerturbedWithout({9}); };
-  std::mt19937 rng(5);
-  std::normal_distribution<double> gps_noise(0, 0.5);
-  PositionPriors gps;
-  gps.components = {0};
-  for (image_t id = 0; id < scene.truth.size(); ++id) {
-    gps.positions[id] = scene.truth[id].Inverse().translation +
-                        Eigen::Vector3d(gps_noise(rng), gps_noise(rng), gps_noise(rng));
-  }
+  const PositionPriors gps = scene.NoisyGps(0.5, 5);
   const RefineOptions options = LeftoverOptions();
   // No GPS: 30 needed.
   Reconstruction plain = merged();
@@ -666,11 +670,7 @@ TEST_CASE("global refinement: with GPS a leftover reaching few points is placed 
     if (other != 10 && other != 11) crowd.matches.erase(PairKey(9, other));
   }
   crowd.matches.at(PairKey(9, 10)).resize(40);
-  auto& wrong = crowd.matches.at(PairKey(9, 11));
-  wrong.resize(230);
-  std::vector<std::pair<uint32_t, uint32_t>> rotated = wrong;
-  for (size_t m = 0; m < wrong.size(); ++m) rotated[m].second = wrong[(m + 17) % wrong.size()].second;
-  wrong = rotated;
+  crowd.Mismatch(9, 11, 230);
   const auto crowd_merged = [&] { return crowd.PerturbedWithout({9}); };
   Reconstruction unsure = crowd_merged();
   const RefineSummary few = RefineReconstruction(&unsure, crowd.images, crowd.matches, crowd.Source(), options);
