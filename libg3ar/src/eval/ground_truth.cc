@@ -49,8 +49,8 @@ EvaluationResult EvaluateAgainstGroundTruth(const Reconstruction& reconstruction
     // Each component's points go to the reference frame with that component's pose alignment.
     // The distances are measured for at most kMaxQueries points of each cloud against the whole
     // other one; only an estimate beyond kMaxTree points is thinned (uniform stride) for its
-    // search tree, whose spacing is then finer than any ground truth's.
-    constexpr size_t kMaxQueries = 300000, kMaxTree = 5000000;
+    // search tree.
+    constexpr size_t kMaxQueries = 300000, kMaxTree = 1000000;
     std::map<uint32_t, Sim3d> alignment(result.poses.component_alignments.begin(),
                                         result.poses.component_alignments.end());
     std::vector<Eigen::Vector3d> estimated;

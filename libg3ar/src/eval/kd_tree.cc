@@ -31,8 +31,13 @@ void KdTree3::Build(uint32_t begin, uint32_t end, int depth) {
   Build(middle + 1, end, depth + 1);
 }
 
-void KdTree3::Search(uint32_t begin, uint32_t end, int depth, const Eigen::Vector3d& query,
-                     uint32_t* best, double* best_squared) const {
+// The far side of a split is searched only when its cell, not only its splitting plane, is nearer
+// than the best point so far (incremental distance to the cell, as Arya and Mount's): for a query
+// far from a compact cloud (a prediction collapsed to a patch, the ground truth's margin far
+// from any estimate) every splitting plane lies nearer than the best point, and the plane test
+// alone visits the whole tree for each query.
+void KdTree3::Search(uint32_t begin, uint32_t end, int depth, const Eigen::Vector3d& query, Eigen::Vector3d* offsets,
+                     double cell_squared, uint32_t* best, double* best_squared) const {
   if (end - begin <= kLeafSize) {
     for (uint32_t k = begin; k < end; ++k) {
       const double d = (points_.row(order_[k]).transpose() - query).squaredNorm();
@@ -53,19 +58,23 @@ void KdTree3::Search(uint32_t begin, uint32_t end, int depth, const Eigen::Vecto
   }
   const double offset = query[axis] - points_(node, axis);
   const bool left_first = offset < 0;
-  if (left_first) {
-    Search(begin, middle, depth + 1, query, best, best_squared);
-    if (offset * offset < *best_squared) Search(middle + 1, end, depth + 1, query, best, best_squared);
-  } else {
-    Search(middle + 1, end, depth + 1, query, best, best_squared);
-    if (offset * offset < *best_squared) Search(begin, middle, depth + 1, query, best, best_squared);
+  const uint32_t near_begin = left_first ? begin : middle + 1, near_end = left_first ? middle : end;
+  const uint32_t far_begin = left_first ? middle + 1 : begin, far_end = left_first ? end : middle;
+  Search(near_begin, near_end, depth + 1, query, offsets, cell_squared, best, best_squared);
+  const double old = (*offsets)[axis];
+  const double far_squared = cell_squared - old * old + offset * offset;
+  if (far_squared < *best_squared) {
+    (*offsets)[axis] = offset;
+    Search(far_begin, far_end, depth + 1, query, offsets, far_squared, best, best_squared);
+    (*offsets)[axis] = old;
   }
 }
 
 std::pair<uint32_t, double> KdTree3::Nearest(const Eigen::Vector3d& query) const {
   uint32_t best = 0;
   double best_squared = std::numeric_limits<double>::infinity();
-  Search(0, static_cast<uint32_t>(order_.size()), 0, query, &best, &best_squared);
+  Eigen::Vector3d offsets = Eigen::Vector3d::Zero();
+  Search(0, static_cast<uint32_t>(order_.size()), 0, query, &offsets, 0.0, &best, &best_squared);
   return {best, best_squared};
 }
 

@@ -169,4 +169,24 @@ TEST_CASE("k-d tree nearest neighbours match brute force") {
     const double brute = (cloud.rowwise() - queries.row(q)).rowwise().norm().minCoeff();
     REQUIRE(distances[q] == Approx(brute).epsilon(1e-12));
   }
+  // A compact cloud (a 0.01 m patch with many coincident points) and queries far from it, which
+  // the cells' distances prune: still the brute-force answers.
+  KdTree3::Points patch(5000, 3), far(200, 3);
+  std::uniform_real_distribution<double> tiny(0, 0.01);
+  for (Eigen::Index i = 0; i < patch.rows(); ++i) {
+    if (i % 3 == 0) {
+      patch.row(i) << 0.005, 0.005, 0;
+    } else {
+      patch.row(i) << tiny(rng), tiny(rng), 0;
+    }
+  }
+  for (Eigen::Index i = 0; i < far.rows(); ++i) far.row(i) << 100 * box(rng), 100 * box(rng), box(rng);
+  far.row(0) << 0.005, 0.005, 0;  // on the coincident points
+  const KdTree3 compact(patch);
+  const Eigen::VectorXd far_distances = compact.NearestDistances(far, 2);
+  CHECK(far_distances[0] == 0.0);
+  for (Eigen::Index q = 0; q < far.rows(); ++q) {
+    const double brute = (patch.rowwise() - far.row(q)).rowwise().norm().minCoeff();
+    REQUIRE(far_distances[q] == Approx(brute).epsilon(1e-12));
+  }
 }

@@ -23,8 +23,10 @@ class KdTree3 {
 
  private:
   void Build(uint32_t begin, uint32_t end, int depth);
-  void Search(uint32_t begin, uint32_t end, int depth, const Eigen::Vector3d& query,
-              uint32_t* best, double* best_squared) const;
+  // `offsets` (per axis) and `cell_squared` (their squared sum): the query's distance to the cell
+  // [begin, end) spans, so that a cell no nearer than the best point so far is skipped.
+  void Search(uint32_t begin, uint32_t end, int depth, const Eigen::Vector3d& query, Eigen::Vector3d* offsets,
+              double cell_squared, uint32_t* best, double* best_squared) const;
 
   Points points_;
   std::vector<uint32_t> order_;  // node at the middle of [begin, end) splits on depth % 3
