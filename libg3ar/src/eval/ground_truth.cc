@@ -60,16 +60,14 @@ EvaluationResult EvaluateAgainstGroundTruth(const Reconstruction& reconstruction
       estimated.push_back(it->second * reconstruction.points.row(k).transpose().cast<double>());
     }
     const PointCloud truth = ReadPly(ply);
-    const auto thin = [&](size_t count, size_t most, const auto& get) {
-      const size_t stride = std::max<size_t>(1, (count + most - 1) / most);
-      Points3d points((count + stride - 1) / stride, 3);
-      for (size_t k = 0, row = 0; k < count; k += stride, ++row) points.row(row) = get(k).transpose();
-      return points;
-    };
     if (!estimated.empty() && !truth.points.empty()) {
-      const Points3d estimate_points = thin(estimated.size(), kMaxTree, [&](size_t k) { return estimated[k]; });
-      const Points3d truth_points = thin(truth.points.size(), truth.points.size(),
-                                         [&](size_t k) { return Eigen::Vector3d(truth.points[k].cast<double>()); });
+      const size_t stride = (estimated.size() + kMaxTree - 1) / kMaxTree;
+      Points3d estimate_points((estimated.size() + stride - 1) / stride, 3);
+      for (size_t k = 0, row = 0; k < estimated.size(); k += stride, ++row) {
+        estimate_points.row(row) = estimated[k].transpose();
+      }
+      Points3d truth_points(truth.points.size(), 3);
+      for (size_t k = 0; k < truth.points.size(); ++k) truth_points.row(k) = truth.points[k].cast<double>().transpose();
       result.chamfer = ComputeChamferL1(estimate_points, truth_points, -1, kMaxQueries);
     }
   }
