@@ -557,6 +557,12 @@ class Refiner {
     uint32_t camera = 0;
     std::string gps_note;
     double gps_distance = 0;
+    // The component most of the pose's inliers lie in.
+    const auto joined = [&votes]() {
+      return std::max_element(votes.begin(), votes.end(), [](const auto& a, const auto& b) {
+               return a.second < b.second;
+             })->first;
+    };
     while (true) {
       if (corr_track.size() < min_accepted) {
         *reason = fmt::format("{} of its verified matches reach triangulated points{}, {} needed", verified,
@@ -602,10 +608,7 @@ class Refiner {
       // GPS vouches for a pose with fewer points, or with enough of them but under a quarter of
       // the correspondences (the near images' matches, unverified, bring many wrong ones).
       if (pose && !agreed && has_gps && inliers.size() >= min_accepted && (quarter || inliers.size() >= min_points)) {
-        const uint32_t joined = std::max_element(votes.begin(), votes.end(), [](const auto& a, const auto& b) {
-                                  return a.second < b.second;
-                                })->first;
-        const std::optional<double> allowed = GpsRadius(joined);
+        const std::optional<double> allowed = GpsRadius(joined());
         if (allowed) {
           gps_distance = (pose->Inverse().translation - gps->second).norm();
           agreed = gps_distance <= *allowed;
@@ -625,9 +628,7 @@ class Refiner {
                                    corr_track.size(), near);
       return false;
     }
-    const uint32_t component =
-        std::max_element(votes.begin(), votes.end(), [](const auto& a, const auto& b) { return a.second < b.second; })
-            ->first;
+    const uint32_t component = joined();
     const auto index = static_cast<uint32_t>(model_.image_ids.size());
     model_.image_ids.push_back(image_id);
     model_.components.push_back(component);
