@@ -19,6 +19,7 @@ endforeach()
 target_link_libraries(g3ar_test_synth PRIVATE opencv_features2d opencv_calib3d opencv_imgproc)
 target_link_libraries(g3ar_test_io PRIVATE nlohmann_json::nlohmann_json)
 target_link_libraries(g3ar_test_pipeline PRIVATE opencv_imgcodecs)  # the sparse points' colours against the photos
+target_link_libraries(g3ar_test_features PRIVATE opencv_imgcodecs)  # images with keypoints at known places
 # The features suite also tests the internal nearest-neighbour kernels directly.
 target_include_directories(g3ar_test_features PRIVATE ${PROJECT_SOURCE_DIR}/libg3ar/src)
 

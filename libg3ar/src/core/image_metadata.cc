@@ -183,8 +183,10 @@ Camera CameraFromPrior(const IntrinsicsPrior& prior, int width, int height, doub
   camera.fx = focal;
   camera.fy = used == FocalSource::kPixels && prior.fy ? *prior.fy : focal;
   if (used == FocalSource::kPixels) {
-    if (prior.cx) camera.cx = *prior.cx;
-    if (prior.cy) camera.cy = *prior.cy;
+    // The prior is in COLMAP's convention (pixel centres at half pixels), the camera's first
+    // pixel centre is (0, 0).
+    if (prior.cx) camera.cx = *prior.cx - 0.5;
+    if (prior.cy) camera.cy = *prior.cy - 0.5;
   }
   if (source != nullptr) *source = used;
   camera.Check();

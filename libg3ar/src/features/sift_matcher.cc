@@ -30,7 +30,9 @@ void SiftMatcherOptions::Check() const {
 SiftMatcher::SiftMatcher(const SiftMatcherOptions& options) : options_(options) { options_.Check(); }
 
 std::string SiftMatcher::Key() const {
-  return fmt::format("sift-{}px-{}f-c{}-{}{}", options_.max_image_size, options_.max_features,
+  // "-v2": keypoints without OpenCV's quarter-pixel shift (below); features stored before it
+  // have no suffix and are extracted again.
+  return fmt::format("sift-{}px-{}f-c{}-{}{}-v2", options_.max_image_size, options_.max_features,
                      options_.contrast_threshold, options_.root_sift ? "root" : "l2",
                      options_.first_octave == 0 ? "-o0" : "");
 }
@@ -38,6 +40,13 @@ std::string SiftMatcher::Key() const {
 double SiftMatcher::CalibratedMinWeight() const {
   return kSiftMinWeight * std::min(1.0, static_cast<double>(options_.max_features) / kSiftCalibrationFeatures);
 }
+
+namespace {
+
+// Where OpenCV's SIFT puts a keypoint, right of and below the point it found (its pixels).
+constexpr double kOpenCvSiftShift = 0.25;
+
+}  // namespace
 
 ImageFeatures SiftMatcher::Extract(const std::filesystem::path& image_path) const {
   if (!std::filesystem::is_regular_file(image_path)) {
@@ -64,9 +73,13 @@ ImageFeatures SiftMatcher::Extract(const std::filesystem::path& image_path) cons
   features.scales.resize(n);
   features.descriptors.resize(n, descriptors.cols);
   for (Eigen::Index k = 0; k < n; ++k) {
-    // Resized pixel centres map back with the integer-centre rule x = (x' + 0.5) / s - 0.5.
-    features.keypoints(k, 0) = static_cast<float>((keypoints[k].pt.x + 0.5) / scale - 0.5);
-    features.keypoints(k, 1) = static_cast<float>((keypoints[k].pt.y + 0.5) / scale - 0.5);
+    // OpenCV doubles the image for its first octave (INTER_LINEAR: doubled pixel k is input
+    // pixel k / 2 - 0.25) but halves the keypoints found there, and the coarser octaves keep
+    // every second pixel of it, so every keypoint comes out kOpenCvSiftShift = 0.25 pixels right
+    // of and below where it is. Then the resized pixel centres map back with the integer-centre
+    // rule x = (x' + 0.5) / s - 0.5.
+    features.keypoints(k, 0) = static_cast<float>((keypoints[k].pt.x - kOpenCvSiftShift + 0.5) / scale - 0.5);
+    features.keypoints(k, 1) = static_cast<float>((keypoints[k].pt.y - kOpenCvSiftShift + 0.5) / scale - 0.5);
     features.scales[k] = static_cast<float>(keypoints[k].size / scale);
     Eigen::Map<const Eigen::RowVectorXf> row(descriptors.ptr<float>(static_cast<int>(k)), descriptors.cols);
     Eigen::RowVectorXf d = row;

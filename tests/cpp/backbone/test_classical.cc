@@ -409,13 +409,25 @@ TEST_CASE("initial cameras from priors: pixels, sensor width, 35 mm equivalent, 
   REQUIRE(source == FocalSource::kSensorWidth);
   REQUIRE(camera.fx == Approx(4.3 / 6.2 * 1800));
   prior.fx = 1275;
-  prior.cx = 900;
+  prior.cx = 901;  // COLMAP's convention, as manifests give it: 0.5 px less for the camera
   camera = CameraFromPrior(prior, 1800, 1350, kDefaultFocalFactor, &source);
   REQUIRE(source == FocalSource::kPixels);
   REQUIRE(camera.fx == 1275);
   REQUIRE(camera.fy == 1275);
-  REQUIRE(camera.cx == 900);
+  REQUIRE(camera.convention == PixelConvention::kIntegerCenters);
+  REQUIRE(camera.cx == 900.5);
   REQUIRE(camera.cy == Approx(674.5));
+  prior.cy = 676;
+  REQUIRE(CameraFromPrior(prior, 1800, 1350).cy == 675.5);
+  // A synthetic survey's manifest intrinsics give its true camera.
+  const SyntheticSurvey survey = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1));
+  const ImageCollection collection = survey.Collection("unused");
+  const ImageInfo& info = collection.Image(0);
+  const Camera truth = survey.camera().WithConvention(PixelConvention::kIntegerCenters);
+  const Camera from_manifest = CameraFromPrior(info.intrinsics, truth.width, truth.height);
+  REQUIRE(from_manifest.cx == Approx(truth.cx).margin(1e-9));
+  REQUIRE(from_manifest.cy == Approx(truth.cy).margin(1e-9));
+  REQUIRE(from_manifest.fx == Approx(truth.fx).margin(1e-9));
   REQUIRE_THROWS_AS(CameraFromPrior(prior, 0, 10), std::invalid_argument);
 }
 

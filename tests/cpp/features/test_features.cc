@@ -3,6 +3,8 @@
 #include <random>
 
 #include <catch2/catch.hpp>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
 
 #include "g3ar/features/feature_store.h"
 #include "g3ar/features/matcher.h"
@@ -103,6 +105,53 @@ TEST_CASE("SIFT features of two rendered views match consistently with the true 
   CAPTURE(matches.size(), checked, consistent);
   REQUIRE(checked > 200);
   REQUIRE(consistent > 0.9 * checked);
+}
+
+// Bright Gaussian blobs at known sub-pixel centres: SIFT's blob keypoints lie at the centres
+// (by symmetry), on average over the centres' sub-pixel parts. OpenCV alone puts them 0.25 px
+// right of and below (its doubled first octave), and twice that after first octave 0's halving.
+TEST_CASE("SIFT keypoints lie where the blobs are, with and without resizing") {
+  const fs::path dir = testing::FreshTempDir("sift_blobs");
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> jitter(-5.0, 5.0);
+  std::vector<Eigen::Vector2d> centres;
+  for (int y = 30; y < 460; y += 40) {
+    for (int x = 30; x < 620; x += 40) centres.emplace_back(x + jitter(rng), y + jitter(rng));
+  }
+  cv::Mat image(480, 640, CV_8U);
+  for (int y = 0; y < image.rows; ++y) {
+    for (int x = 0; x < image.cols; ++x) {
+      double value = 20;  // pixel (x, y) is centred at (x, y): the integer-centre convention
+      for (const Eigen::Vector2d& c : centres) {
+        const double d2 = (Eigen::Vector2d(x, y) - c).squaredNorm();
+        if (d2 < 300) value += 200 * std::exp(-d2 / (2 * 3.0 * 3.0));
+      }
+      image.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(std::lround(value));
+    }
+  }
+  REQUIRE(cv::imwrite((dir / "blobs.png").string(), image));
+  SiftMatcherOptions options;
+  const int mode = GENERATE(0, 1, 2);  // as is; resized to 480 px; first octave 0
+  if (mode == 1) options.max_image_size = 480;
+  if (mode == 2) options.first_octave = 0;
+  CAPTURE(mode);
+  const ImageFeatures features = SiftMatcher(options).Extract(dir / "blobs.png");
+  Eigen::Vector2d offset = Eigen::Vector2d::Zero();
+  int near = 0;
+  for (Eigen::Index k = 0; k < features.keypoints.rows(); ++k) {
+    const Eigen::Vector2d p = features.keypoints.row(k).transpose().cast<double>();
+    double best = 1e9;
+    Eigen::Vector2d nearest;
+    for (const Eigen::Vector2d& c : centres) {
+      if ((p - c).norm() < best) best = (p - c).norm(), nearest = c;
+    }
+    if (best < 1.5) offset += p - nearest, ++near;
+  }
+  REQUIRE(near >= static_cast<int>(centres.size()));
+  offset /= near;
+  CAPTURE(near, offset.transpose());
+  REQUIRE(std::abs(offset.x()) < 0.06);
+  REQUIRE(std::abs(offset.y()) < 0.06);
 }
 
 TEST_CASE("SIFT options: first octave, the key that names the features, and tau by feature budget") {
