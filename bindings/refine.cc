@@ -36,6 +36,7 @@ void BindRefine(py::module_& m) {
       .def_readwrite("guided_min_overlap", &RefineOptions::guided_min_overlap)
       .def_readwrite("guided_max_epipolar_px", &RefineOptions::guided_max_epipolar_px)
       .def_readwrite("guided_min_matches", &RefineOptions::guided_min_matches)
+      .def_readwrite("min_image_observations", &RefineOptions::min_image_observations)
       .def_readwrite("register_leftovers", &RefineOptions::register_leftovers)
       .def_readwrite("min_registration_inliers", &RefineOptions::min_registration_inliers)
       .def_readwrite("min_gps_registration_inliers", &RefineOptions::min_gps_registration_inliers)
@@ -63,6 +64,7 @@ void BindRefine(py::module_& m) {
       .def_readonly("final_prior_rmse_m", &RefineRound::final_prior_rmse_m)
       .def_readonly("filtered_observations", &RefineRound::filtered_observations)
       .def_readonly("filtered_points", &RefineRound::filtered_points)
+      .def_readonly("held_images", &RefineRound::held_images)
       .def_readonly("seconds", &RefineRound::seconds);
   py::class_<GuidedMatchingSummary>(m, "GuidedMatchingSummary", "What the refinement's pose-guided matching found.")
       .def_readonly("candidate_pairs", &GuidedMatchingSummary::candidate_pairs)
@@ -90,6 +92,8 @@ void BindRefine(py::module_& m) {
       .def_readonly("registered_images", &RefineSummary::registered_images)
       .def_readonly("leftover_spatial_pairs", &RefineSummary::leftover_spatial_pairs)
       .def_readonly("gps_checked_images", &RefineSummary::gps_checked_images)
+      .def_readonly("replaced_images", &RefineSummary::replaced_images)
+      .def_readonly("weak_images", &RefineSummary::weak_images)
       .def_readonly("unplaced", &RefineSummary::unplaced)
       .def_readonly("seconds", &RefineSummary::seconds);
 

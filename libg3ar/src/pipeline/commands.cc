@@ -105,6 +105,13 @@ void PrintSummary(const Pipeline& pipeline, const MergeResult* merge, double sec
                         : fmt::format("; with fewer points, checked by GPS: {}", fmt::join(r.gps_checked_images, ", "))
                               .c_str());
       }
+      if (!r.replaced_images.empty()) {
+        std::printf("placed again by the refinement (a few points held the merged pose): %zu images (%s)\n",
+                    r.replaced_images.size(), fmt::format("{}", fmt::join(r.replaced_images, ", ")).c_str());
+      }
+      for (const auto& [image, reason] : r.weak_images) {
+        std::printf("merged pose kept, held by a few points only: image %u: %s\n", image, reason.c_str());
+      }
       for (const auto& [image, reason] : r.unplaced) {
         std::printf("not placed: image %u: %s\n", image, reason.c_str());
       }

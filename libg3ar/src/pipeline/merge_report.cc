@@ -13,14 +13,15 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(TrackStats, observations, tracks
                                                 dropped_observations)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineRound, iterations, points, observations, initial_rmse_px,
                                                 final_rmse_px, priors, initial_prior_rmse_m, final_prior_rmse_m,
-                                                filtered_observations, filtered_points, seconds)
+                                                filtered_observations, filtered_points, held_images, seconds)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GuidedMatchingSummary, candidate_pairs, matched_pairs, matches,
                                                 failed_images, seconds)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineSummary, applied, message, tracks, cameras, prior_components,
                                                 tracks_in_model,
                                                 nonfinite_observations, triangulated, points, observations,
                                                 initial_rmse_px, final_rmse_px, mean_error_px, dense_points_moved, rounds, guided,
-                                                registered_images, gps_checked_images, leftover_spatial_pairs, unplaced,
+                                                registered_images, gps_checked_images, replaced_images, weak_images,
+                                                leftover_spatial_pairs, unplaced,
                                                 seconds)
 
 namespace {

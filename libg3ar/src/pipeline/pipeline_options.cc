@@ -99,7 +99,8 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineOptions, mode, rounds, max
                                                 guided_max_epipolar_px, guided_min_matches, register_leftovers,
                                                 min_registration_inliers, min_gps_registration_inliers, leftover_partners,
                                                 position_prior,
-                                                prior_sigma_horizontal_m, prior_sigma_vertical_m, num_threads)
+                                                prior_sigma_horizontal_m, prior_sigma_vertical_m,
+                                                min_image_observations, num_threads)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(MergeStageOptions, topology, assembler, max_points, georeference,
                                                 georeference_options, refine)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(PipelineOptions, preset, images, features, retrieval, graph, chunking,

@@ -282,8 +282,15 @@ class Refiner {
         priors.push_back({static_cast<uint32_t>(i), it->second, sigma});
       }
     }
+    BundleAdjustmentGauge gauge = Gauge(per_image);
+    for (size_t i = 0; i < per_image.size(); ++i) {
+      if (per_image[i] > 0 && per_image[i] < static_cast<size_t>(options_.min_image_observations)) {
+        gauge.constant_poses.push_back(static_cast<uint32_t>(i));
+        ++round->held_images;
+      }
+    }
     const BundleAdjustmentSummary result = BundleAdjust(observations, model_.camera_of_image, &model_.cameras,
-                                                        &model_.poses, &points, ba, Gauge(per_image), priors);
+                                                        &model_.poses, &points, ba, gauge, priors);
     round->iterations = result.iterations;
     round->priors = result.priors;
     round->initial_prior_rmse_m = result.initial_prior_rmse;
@@ -372,45 +379,68 @@ class Refiner {
                                                                  const FeatureAccess& features,
                                                                  std::vector<image_t>* placed,
                                                                  std::vector<image_t>* gps_checked,
-                                                                 size_t* spatial_pairs) {
+                                                                 size_t* spatial_pairs,
+                                                                 std::vector<image_t>* replaced,
+                                                                 std::vector<std::pair<image_t, std::string>>* weak) {
     std::unordered_map<image_t, uint32_t> index_of;
     for (uint32_t i = 0; i < model_.image_ids.size(); ++i) index_of.emplace(model_.image_ids[i], i);
     std::unordered_map<uint64_t, uint32_t> track_of;  // (model image << 32 | keypoint) -> track
+    std::vector<size_t> observed(model_.image_ids.size(), 0);
     for (uint32_t t = 0; t < tracks_.size(); ++t) {
       const GlobalTrack& track = tracks_[t];
       if (!track.triangulated) continue;
       for (size_t e = 0; e < track.image.size(); ++e) {
-        if (track.inlier[e]) track_of.emplace((uint64_t{track.image[e]} << 32) | track.keypoint[e], t);
+        if (!track.inlier[e]) continue;
+        track_of.emplace((uint64_t{track.image[e]} << 32) | track.keypoint[e], t);
+        ++observed[track.image[e]];
       }
     }
+    // Registered images that fewer than min_image_observations points hold (a rescue chunk placed
+    // them, no verified graph pair reaches them, pose-guided matching found nothing under their
+    // merged pose): placed again like the leftovers, from the others' points only.
+    weak_.clear();
+    for (uint32_t i = 0; i < observed.size(); ++i) {
+      if (observed[i] < static_cast<size_t>(options_.min_image_observations)) weak_.insert(i);
+    }
+    const auto held = [&](image_t id) {
+      const auto it = index_of.find(id);
+      return it != index_of.end() && weak_.count(it->second) == 0;
+    };
     // Per leftover image: (pair key, whether it is the pair's first image).
     std::map<image_t, std::vector<std::pair<uint64_t, bool>>> leftover_pairs;
     for (const auto& [key, list] : matches) {
       const auto id1 = static_cast<image_t>(key >> 32), id2 = static_cast<image_t>(key & 0xffffffffu);
-      const bool in1 = index_of.count(id1) > 0, in2 = index_of.count(id2) > 0;
-      if (in1 != in2 && !list.empty()) leftover_pairs[in1 ? id2 : id1].emplace_back(key, !in1);
+      const bool in1 = held(id1), in2 = held(id2);
+      if (in1 == in2 || list.empty()) continue;
+      const image_t other = in1 ? id2 : id1;
+      const auto it = index_of.find(other);
+      if (it == index_of.end() || weak_.count(it->second) > 0) leftover_pairs[other].emplace_back(key, !in1);
     }
     std::vector<std::pair<image_t, std::string>> unplaced;
     for (const ImageInfo& info : images.images()) {
-      if (index_of.count(info.image_id) == 0 && leftover_pairs.count(info.image_id) == 0) {
+      if (!held(info.image_id) && leftover_pairs.count(info.image_id) == 0) {
         if (features) {
           leftover_pairs[info.image_id];  // matched with its nearest registered images below
-        } else {
+        } else if (index_of.count(info.image_id) == 0) {
           unplaced.emplace_back(info.image_id, "no verified match with a registered image");
+        } else {
+          weak->emplace_back(info.image_id, "no verified match with a registered image");
         }
       }
     }
     for (const auto& [image_id, pairs] : leftover_pairs) {
       std::string reason;
       bool by_gps = false;
+      const bool again = index_of.count(image_id) > 0;
       if (!RegisterLeftover(images, matches, keypoints, features, image_id, pairs, track_of, &reason, &by_gps,
                             spatial_pairs)) {
-        unplaced.emplace_back(image_id, reason);
+        (again ? *weak : unplaced).emplace_back(image_id, reason);
       } else {
-        placed->push_back(image_id);
+        (again ? *replaced : *placed).push_back(image_id);
         if (by_gps) gps_checked->push_back(image_id);
       }
     }
+    weak_.clear();
     std::sort(unplaced.begin(), unplaced.end());
     return unplaced;
   }
@@ -432,7 +462,8 @@ class Refiner {
   // Pairs of registered images (model indices, the smaller image id first) for pose-guided
   // matching: for each image, the images of its component into which the most of its triangulated
   // points project (in front, inside the image), guided_neighbors at most, each taking at least
-  // guided_min_overlap of them; pairs in `known` (the graph's) are left out: matching them again
+  // guided_min_overlap of them (an image without points: the images with the most of their
+  // points inside it); pairs in `known` (the graph's) are left out: matching them again
   // under the poses adds matches, but looser ones (odm_seneca, with an earlier candidate scan:
   // ATE 0.162 m with them, 0.157 m without).
   std::vector<std::pair<uint32_t, uint32_t>> GuidedCandidates(const PairInlierMatches& known) const {
@@ -461,28 +492,36 @@ class Refiner {
         range[i] = std::max(range[i], (tracks_[t].position - camera_centre[i]).norm());
       }
     }
+    std::vector<std::vector<uint32_t>> sample(n);  // at most 256 of each image's points
+    for (size_t i = 0; i < n; ++i) {
+      const size_t stride = (points_of[i].size() + 255) / 256;
+      for (size_t k = 0; k < points_of[i].size(); k += stride) sample[i].push_back(points_of[i][k]);
+    }
+    // The fraction of image `from`'s sample that lies in front of image `into` and inside it.
+    const auto fraction_inside = [&](size_t from, uint32_t into) {
+      const Camera& camera = model_.cameras[model_.camera_of_image[into]];
+      // Far outside the field of view, radial distortion folds rays back into the image: those
+      // are left out before it is applied.
+      const double max_x = 0.75 * camera.width / camera.fx, max_y = 0.75 * camera.height / camera.fy;
+      size_t inside = 0;
+      for (uint32_t t : sample[from]) {
+        const Eigen::Vector3d p = model_.poses[into] * tracks_[t].position;
+        if (p.z() <= 0 || std::abs(p.x()) > max_x * p.z() || std::abs(p.y()) > max_y * p.z()) continue;
+        const Eigen::Vector2d x = camera.ImgFromCam(p);
+        inside += x.x() >= -0.5 && x.y() >= -0.5 && x.x() <= camera.width - 0.5 && x.y() <= camera.height - 0.5;
+      }
+      return static_cast<double>(inside) / static_cast<double>(sample[from].size());
+    };
     std::vector<std::vector<uint32_t>> chosen(n);
     ParallelFor(n, threads_, [&](size_t i) {
-      if (points_of[i].empty()) return;
-      std::vector<uint32_t> sample;
-      const size_t stride = (points_of[i].size() + 255) / 256;
-      for (size_t k = 0; k < points_of[i].size(); k += stride) sample.push_back(points_of[i][k]);
       std::vector<std::pair<double, uint32_t>> overlap;
       for (uint32_t j = 0; j < n; ++j) {
         if (j == i || points_of[j].empty() || model_.components[j] != model_.components[i]) continue;
-        if ((camera_centre[j] - centre[i]).norm() > radius[i] + range[j]) continue;
-        const Camera& camera = model_.cameras[model_.camera_of_image[j]];
-        // Far outside the field of view, radial distortion folds rays back into the image: those
-        // are left out before it is applied.
-        const double max_x = 0.75 * camera.width / camera.fx, max_y = 0.75 * camera.height / camera.fy;
-        size_t inside = 0;
-        for (uint32_t t : sample) {
-          const Eigen::Vector3d p = model_.poses[j] * tracks_[t].position;
-          if (p.z() <= 0 || std::abs(p.x()) > max_x * p.z() || std::abs(p.y()) > max_y * p.z()) continue;
-          const Eigen::Vector2d x = camera.ImgFromCam(p);
-          inside += x.x() >= -0.5 && x.y() >= -0.5 && x.x() <= camera.width - 0.5 && x.y() <= camera.height - 0.5;
-        }
-        const double fraction = static_cast<double>(inside) / static_cast<double>(sample.size());
+        // An image without points (a rescue chunk placed it, no graph pair reached it) is
+        // compared the other way round: how much of j's points it sees.
+        const bool seen_from_j = points_of[i].empty();
+        if (!seen_from_j && (camera_centre[j] - centre[i]).norm() > radius[i] + range[j]) continue;
+        const double fraction = seen_from_j ? fraction_inside(j, static_cast<uint32_t>(i)) : fraction_inside(i, j);
         if (fraction >= options_.guided_min_overlap) overlap.emplace_back(-fraction, j);
       }
       std::sort(overlap.begin(), overlap.end());
@@ -629,11 +668,31 @@ class Refiner {
       return false;
     }
     const uint32_t component = joined();
-    const auto index = static_cast<uint32_t>(model_.image_ids.size());
-    model_.image_ids.push_back(image_id);
-    model_.components.push_back(component);
-    model_.camera_of_image.push_back(camera);
-    model_.poses.push_back(*pose);
+    auto index = static_cast<uint32_t>(model_.image_ids.size());
+    if (const uint32_t existing = IndexOf(image_id); existing < model_.image_ids.size()) {
+      // Placed again: in the component the merge put it in, its few old observations replaced.
+      if (model_.components[existing] != component) {
+        *reason = fmt::format("its pose from {} points joins another component than the merge's", inliers.size());
+        return false;
+      }
+      for (GlobalTrack& track : tracks_) {
+        for (size_t e = track.image.size(); e-- > 0;) {
+          if (track.image[e] != existing) continue;
+          track.image.erase(track.image.begin() + static_cast<std::ptrdiff_t>(e));
+          track.keypoint.erase(track.keypoint.begin() + static_cast<std::ptrdiff_t>(e));
+          track.pixel.erase(track.pixel.begin() + static_cast<std::ptrdiff_t>(e));
+          track.inlier.erase(track.inlier.begin() + static_cast<std::ptrdiff_t>(e));
+        }
+      }
+      index = existing;
+      model_.camera_of_image[index] = camera;
+      model_.poses[index] = *pose;
+    } else {
+      model_.image_ids.push_back(image_id);
+      model_.components.push_back(component);
+      model_.camera_of_image.push_back(camera);
+      model_.poses.push_back(*pose);
+    }
     for (size_t m : inliers) {
       GlobalTrack& track = tracks_[corr_track[m]];
       if (track.component != component) continue;
@@ -679,7 +738,7 @@ class Refiner {
     const auto gps = priors_.positions.find(image_id);
     const ImageInfo& info = images.Image(image_id);
     for (uint32_t i = 0; i < model_.image_ids.size(); ++i) {
-      if (exclude.count(i) > 0) continue;
+      if (exclude.count(i) > 0 || weak_.count(i) > 0 || model_.image_ids[i] == image_id) continue;
       if (gps != priors_.positions.end() && gps->second.allFinite()) {
         const auto other = priors_.positions.find(model_.image_ids[i]);
         if (other != priors_.positions.end() && other->second.allFinite()) {
@@ -776,6 +835,7 @@ class Refiner {
   int threads_;
   const PositionPriors& priors_;
   std::set<uint32_t> prior_components_;
+  std::set<uint32_t> weak_;  // while RegisterLeftovers runs: registered images placed again
 };
 
 // Keypoints without distortion: pixels of the camera's pinhole part (focal and principal point).
@@ -975,6 +1035,8 @@ void RefineOptions::Check() const {
                  "refine.min_gps_registration_inliers must be 0 (off) or >= 4, got {}", min_gps_registration_inliers);
   G3AR_CHECK_ARG(leftover_partners >= 0, "refine.leftover_partners must be >= 0, got {}", leftover_partners);
   G3AR_CHECK_ARG(max_iterations > 0, "refine.max_iterations must be positive, got {}", max_iterations);
+  G3AR_CHECK_ARG(min_image_observations >= 0, "refine.min_image_observations must be >= 0, got {}",
+                 min_image_observations);
   G3AR_CHECK_ARG(function_tolerance > 0, "refine.function_tolerance must be positive, got {}", function_tolerance);
   G3AR_CHECK_ARG(loss_scale_px >= 0 && std::isfinite(loss_scale_px), "refine.loss_scale_px must be >= 0, got {}",
                  loss_scale_px);
@@ -1070,12 +1132,15 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     }
     result.seconds = SecondsSince(round_start);
     LogInfo("refine: round {}: {} points, {} observations, {:.3f} -> {:.3f} px in {} iterations, {} observations "
-            "and {} points filtered{} ({:.1f} s)", summary.rounds.size() + 1, result.points, result.observations,
+            "and {} points filtered{}{} ({:.1f} s)", summary.rounds.size() + 1, result.points, result.observations,
             result.initial_rmse_px, result.final_rmse_px, result.iterations, result.filtered_observations,
             result.filtered_points,
             result.priors > 0 ? fmt::format(", {} centres {:.2f} -> {:.2f} m from their priors", result.priors,
                                             result.initial_prior_rmse_m, result.final_prior_rmse_m)
                               : std::string(),
+            result.held_images > 0 ? fmt::format(", {} images held (fewer than {} observations)", result.held_images,
+                                                 options.min_image_observations)
+                                   : std::string(),
             result.seconds);
     summary.rounds.push_back(result);
     return ok;
@@ -1119,15 +1184,20 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
   }
   // Images no chunk placed, by PnP on the refined model, then adjusted with it once more.
   if (!diverged && options.register_leftovers) {
-    std::vector<image_t> placed;
+    std::vector<image_t> placed, replaced;
     summary.unplaced =
         refiner->RegisterLeftovers(images, *all_matches, keypoints, features, &placed, &summary.gps_checked_images,
-                                   &summary.leftover_spatial_pairs);
-    if (!placed.empty()) diverged = !round(false);
+                                   &summary.leftover_spatial_pairs, &replaced, &summary.weak_images);
+    if (!placed.empty() || !replaced.empty()) diverged = !round(false);
     if (!diverged) {
       summary.registered_images = std::move(placed);
+      summary.replaced_images = std::move(replaced);
     } else {
       summary.gps_checked_images.clear();
+    }
+    for (const auto& [image_id, why] : summary.weak_images) {
+      LogWarning("refine: image {} keeps its merged pose, which fewer than {} points hold, and could not be placed "
+                 "again: {}", image_id, options.min_image_observations, why);
     }
   }
   // A non-finite merged image not placed again is reported with the others.
@@ -1163,6 +1233,7 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     summary.mean_error_px = unrefined_error;
     summary.observations = unrefined_observations;
     summary.registered_images.clear();
+    summary.replaced_images.clear();
     summary.gps_checked_images.clear();
   } else {
     std::unordered_map<image_t, std::pair<Rigid3d, Camera>> merged_views;

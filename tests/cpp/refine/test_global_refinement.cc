@@ -784,4 +784,97 @@ TEST_CASE("global refinement: pose-guided matching joins the pairs the graph lef
   CHECK_THROWS_WITH(bad.Check(), Catch::Contains("guided_max_epipolar_px"));
 }
 
+TEST_CASE("global refinement: an image no verified pair reaches is matched by its pose; one a few points reach is held "
+          "and placed again",
+          "[refine]") {
+  Scene scene(0.3);
+  const image_t lone = 9;  // as a rescue chunk places an image alone in its graph component
+  // The lone image's centre error after the Sim(3) fit of all centres to the truth (its wrong GPS
+  // fix also moves the whole model a little, as one of 24 weak priors).
+  const auto centre_error = [&](const Reconstruction& model) {
+    const Sim3d fit = scene.Trajectory(model).reference_from_estimate;
+    for (const RegisteredImage& image : model.images) {
+      if (image.image_id == lone) return (fit * image.ProjectionCenter() - scene.truth[lone].Inverse().translation).norm();
+    }
+    return -1.0;
+  };
+  const auto observations_of_lone = [&](const Reconstruction& model) {
+    size_t count = 0;
+    for (const SparsePoint& point : model.sparse_points) {
+      for (const PointObservation& element : point.track) count += element.image_id == lone;
+    }
+    return count;
+  };
+  // The other images' GPS is exact, the lone image's 4 m off.
+  PositionPriors priors = scene.NoisyGps(0.0, 1);
+  priors.positions[lone] += Eigen::Vector3d(4.0, 0.0, 0.0);
+  const SiftMatcher matcher;
+  const FeatureAccess features = scene.Features(matcher);
+  RefineOptions options;
+  options.num_threads = 2;
+  options.refine_distortion = false;
+  const auto merged = [&]() {
+    Reconstruction model = scene.Perturbed(0.05, 0.05, scene.camera.k1);
+    RegisteredImage& image = model.images[lone];
+    image.cam_from_world.translation -= image.cam_from_world.rotation * Eigen::Vector3d(0.15, 0.0, 0.0);
+    return model;
+  };
+  const double merged_error = centre_error(merged());
+  REQUIRE(merged_error > 0.12);
+
+  // No verified pair: after the first round it observes no point, and pose-guided matching pairs
+  // it with the images whose points it sees.
+  PairInlierMatches without_lone = scene.matches;
+  for (auto it = without_lone.begin(); it != without_lone.end();) {
+    it = (it->first >> 32) == lone || (it->first & 0xffffffffu) == lone ? without_lone.erase(it) : std::next(it);
+  }
+  Reconstruction matched = merged();
+  const RefineSummary guided = RefineReconstruction(&matched, scene.images, without_lone, scene.Source(), options,
+                                                    priors, features);
+  REQUIRE(guided.applied);
+  INFO("guided pairs " << guided.guided.matched_pairs << " of " << guided.guided.candidate_pairs << ", lone image "
+                       << observations_of_lone(matched) << " observations, " << merged_error << " -> "
+                       << centre_error(matched) << " m");
+  CHECK(observations_of_lone(matched) >= 100);
+  CHECK(centre_error(matched) < 0.03);
+
+  // Three verified matches and no pose-guided matching: three points cannot hold the pose against
+  // its prior, so the pose is kept and the round says so.
+  PairInlierMatches three = without_lone;
+  const auto& pair = scene.matches.at(PairKey(lone - 1, lone));
+  three[PairKey(lone - 1, lone)] = {pair.begin(), pair.begin() + 3};
+  options.guided_matching = false;
+  Reconstruction held = merged();
+  const RefineSummary kept = RefineReconstruction(&held, scene.images, three, scene.Source(), options, priors);
+  REQUIRE(kept.applied);
+  CHECK(kept.rounds.at(0).held_images == 1);
+  for (const RegisteredImage& image : held.images) {
+    if (image.image_id == lone) CHECK((image.ProjectionCenter() - merged().images[lone].ProjectionCenter()).norm() < 1e-9);
+  }
+  // Nor can they place it again (no features to match it with its near images): it is named.
+  CHECK(kept.replaced_images.empty());
+  REQUIRE(kept.weak_images.size() == 1);
+  CHECK(kept.weak_images[0].first == lone);
+  CHECK_THAT(kept.weak_images[0].second, Catch::Contains("3 of its verified matches reach triangulated points"));
+  // With the features it is placed again after the rounds, from its near images' matches.
+  Reconstruction again = merged();
+  const RefineSummary replaced =
+      RefineReconstruction(&again, scene.images, three, scene.Source(), options, priors, features);
+  REQUIRE(replaced.applied);
+  CHECK(replaced.replaced_images == std::vector<image_t>{lone});
+  CHECK(replaced.registered_images.empty());
+  CHECK(replaced.weak_images.empty());
+  CHECK(observations_of_lone(again) >= 100);
+  CHECK(centre_error(again) < 0.03);
+  CHECK(again.images.size() == scene.truth.size());
+  options.min_image_observations = 0;  // off: the prior pulls it towards the wrong fix
+  Reconstruction pulled = merged();
+  const RefineSummary free = RefineReconstruction(&pulled, scene.images, three, scene.Source(), options, priors);
+  REQUIRE(free.applied);
+  CHECK(free.rounds.at(0).held_images == 0);
+  CHECK(centre_error(pulled) > 2 * merged_error);
+  options.min_image_observations = -1;
+  CHECK_THROWS_WITH(options.Check(), Catch::Contains("min_image_observations"));
+}
+
 }  // namespace g3ar

@@ -50,7 +50,9 @@ struct RefineOptions {
   // Pose-guided matching after the first round (COLMAP's spatial matching, with the poses known):
   // each registered image is matched with the images of its component that see the most of its
   // points (guided_neighbors at most, each seeing at least guided_min_overlap of up to 256 of
-  // them; only images whose viewing range reaches them are compared) and whose
+  // them; only images whose viewing range reaches them are compared; an image that observes no
+  // point, such as one a rescue chunk placed without a verified graph pair, takes the images
+  // with the most of their points inside its view instead) and whose
   // pair the graph did not verify, among the keypoint pairs within guided_max_epipolar_px of the
   // adjusted poses' epipolar geometry (distortion removed). Pairs with guided_min_matches or more
   // matches join the tracks, which are then rebuilt and triangulated again. Needs the features
@@ -84,6 +86,12 @@ struct RefineOptions {
   bool position_prior = true;
   double prior_sigma_horizontal_m = 5.0;
   double prior_sigma_vertical_m = 10.0;
+  // A registered image with fewer observations than this in a round keeps its pose through that
+  // round (the points it sees still move): one or two points cannot hold a pose, which would
+  // then follow its position prior, metres off (odm_seneca's IMG_0557, placed by a rescue chunk
+  // with no verified graph pair, had one observation and ended 2.2 m off). After the rounds such
+  // an image is placed again as the leftovers are (register_leftovers). 0: off.
+  int min_image_observations = 10;
   // (A round whose solver fails or whose robust cost goes up rejects the refinement: the merged
   // model is kept and the reason reported.)
   int num_threads = -1;  // Ceres threads and triangulation threads (<= 0: all cores)
@@ -97,6 +105,7 @@ struct RefineRound {
   size_t points = 0, observations = 0;                 // in the adjustment
   double initial_rmse_px = 0, final_rmse_px = 0;       // before and after it (plain, no loss)
   size_t filtered_observations = 0, filtered_points = 0;  // dropped afterwards
+  size_t held_images = 0;  // poses kept for fewer than min_image_observations observations
   double seconds = 0;
 };
 
@@ -128,6 +137,12 @@ struct RefineSummary {
   std::vector<image_t> registered_images;  // placed by the refinement (register_leftovers)
   size_t leftover_spatial_pairs = 0;  // leftover / registered pairs matched for them (no verified pair)
   std::vector<image_t> gps_checked_images;  // of registered_images, those min_gps_registration_inliers let in
+  // (and of replaced_images)
+  // Registered images that fewer than min_image_observations points held after the rounds, placed
+  // again as leftovers are (register_leftovers): those whose new pose PnP accepted, and those that
+  // keep their merged pose, with the reason.
+  std::vector<image_t> replaced_images;
+  std::vector<std::pair<image_t, std::string>> weak_images;
   std::vector<std::pair<image_t, std::string>> unplaced;  // images still not placed, and why
   double seconds = 0;
 };
