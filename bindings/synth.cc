@@ -135,6 +135,7 @@ void BindSurvey(py::module_& m) {
   py::class_<PlannedView>(m, "PlannedView")
       .def_readonly("cam_from_world", &PlannedView::cam_from_world)
       .def_readonly("timestamp", &PlannedView::timestamp);
+  m.attr("GROUND_TRUTH_VERSION") = kGroundTruthVersion;
   m.def("plan_flight", &PlanFlight, py::arg("spec"), py::arg("camera"));
   m.def("look_along", &LookAlong, py::arg("center"), py::arg("forward"), py::arg("up_hint"));
 

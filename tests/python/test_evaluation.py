@@ -55,6 +55,30 @@ def test_linked_workspaces_share_files_without_changing_the_source(tmp_path):
     assert (source / "graph" / "graph.g3g").read_bytes() == b"graph"
 
 
+def test_a_cached_survey_is_reused_only_with_the_current_ground_truth(tiny, tmp_path, monkeypatch):
+    recorded = json.loads((tiny / "gt" / "survey.json").read_text())
+    assert recorded["ground_truth_version"] == g3ar.GROUND_TRUTH_VERSION
+    renders = []
+    monkeypatch.setattr(scenes.subprocess, "run", lambda command, check: renders.append(command))
+    folder = tmp_path / "tiny"
+    (folder / "gt").mkdir(parents=True)
+    (folder / "gt" / "survey.json").write_text(json.dumps(recorded))
+    assert scenes.synthetic_dataset("tiny", tmp_path, log=lambda _: None) == folder and renders == []
+    # Rendered before the version existed (points.ply without the margin): removed, rendered again.
+    del recorded["ground_truth_version"]
+    (folder / "gt" / "survey.json").write_text(json.dumps(recorded))
+    (folder / "images").mkdir()
+    messages = []
+    assert scenes.synthetic_dataset("tiny", tmp_path, log=messages.append) == folder
+    assert len(renders) == 1 and renders[0][renders[0].index("--out") + 1] == str(folder)
+    assert not folder.exists()  # the stand-in renderer wrote nothing; the old files are gone
+    assert "ground truth version 1" in messages[0]
+    (folder / "gt").mkdir(parents=True)
+    (folder / "gt" / "survey.json").write_text(json.dumps({"preset": "small", "seed": 1}))
+    with pytest.raises(RuntimeError, match="holds another survey"):
+        scenes.synthetic_dataset("tiny", tmp_path)
+
+
 def test_nested_subsets_are_nested_and_filter_every_file(tiny, tmp_path):
     small = scenes.nested_subset(tiny, 20, tmp_path / "s20")
     large = scenes.nested_subset(tiny, 40, tmp_path / "s40")

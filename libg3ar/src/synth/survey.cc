@@ -353,6 +353,7 @@ size_t SyntheticSurvey::WriteDataset(const fs::path& root, const DatasetWriteOpt
     json["generator"] = "g3ar synth";
     json["preset"] = options_.preset;
     json["seed"] = options_.seed;
+    json["ground_truth_version"] = kGroundTruthVersion;
     json["enu_origin"] = {{"lat", options_.enu_origin[0]}, {"lon", options_.enu_origin[1]},
                           {"alt", options_.enu_origin[2]}};
     json["frame"] = "local ENU metres (x east, y north, z up) at enu_origin";

@@ -13,15 +13,22 @@ import numpy as np
 
 
 def synthetic_dataset(preset: str, data_root: Path, seed: int = 1, log=print) -> Path:
-    """DATA_ROOT/PRESET, rendered by `g3ar synth` unless it is already there."""
+    """DATA_ROOT/PRESET, rendered by `g3ar synth` unless it is already there with this version of
+    the ground truth (an older one is rendered again: its points.ply lacks geometry the images
+    show, docs/synth.md)."""
     folder = Path(data_root) / preset
     survey = folder / "gt" / "survey.json"
     if survey.exists():
         recorded = json.loads(survey.read_text())
-        if recorded.get("preset") == preset and int(recorded.get("seed", -1)) == seed:
+        if recorded.get("preset") != preset or int(recorded.get("seed", -1)) != seed:
+            raise RuntimeError(f"{folder} holds another survey ({recorded.get('preset')}, seed {recorded.get('seed')}); "
+                               "remove it or choose another --data folder")
+        from .. import _core
+        version = int(recorded.get("ground_truth_version", 1))
+        if version >= _core.GROUND_TRUTH_VERSION:
             return folder
-        raise RuntimeError(f"{folder} holds another survey ({recorded.get('preset')}, seed {recorded.get('seed')}); "
-                           "remove it or choose another --data folder")
+        log(f"{folder} has ground truth version {version}, older than {_core.GROUND_TRUTH_VERSION}: rendering it again")
+        shutil.rmtree(folder)
     log(f"rendering the '{preset}' survey into {folder} (once)")
     command = [os.environ["G3AR_BIN"]] if os.environ.get("G3AR_BIN") else [sys.executable, "-m", "g3ar"]
     subprocess.run(command + ["synth", "--preset", preset, "--seed", str(seed), "--out", str(folder), "--quiet"],

@@ -50,6 +50,10 @@ struct SurveyImage {
   GpsPosition gps;            // with the flight's GPS noise
 };
 
+// What gt/ of a dataset holds, recorded in gt/survey.json as "ground_truth_version": 2 since
+// gt/points.ply also covers the margin the cameras see (a dataset without the field has 1).
+constexpr int kGroundTruthVersion = 2;
+
 struct DatasetWriteOptions {
   bool depth_maps = false;     // also write each view's depth to gt/depth/ (.npy)
   int jpeg_quality = 92;       // of the written images, 1..100
