@@ -398,9 +398,14 @@ class Refiner {
     // Registered images that fewer than min_image_observations points hold (a rescue chunk placed
     // them, no verified graph pair reaches them, pose-guided matching found nothing under their
     // merged pose): placed again like the leftovers, from the others' points only.
+    // Only where two or more images of its component are held by enough points: a model without
+    // tracks (no graph: the window baselines) has nothing to place them on.
     weak_.clear();
+    const auto enough = [&](uint32_t i) { return observed[i] >= static_cast<size_t>(options_.min_image_observations); };
+    std::map<uint32_t, size_t> held_in_component;
+    for (uint32_t i = 0; i < observed.size(); ++i) held_in_component[model_.components[i]] += enough(i) ? 1 : 0;
     for (uint32_t i = 0; i < observed.size(); ++i) {
-      if (observed[i] < static_cast<size_t>(options_.min_image_observations)) weak_.insert(i);
+      if (!enough(i) && held_in_component[model_.components[i]] >= 2) weak_.insert(i);
     }
     const auto held = [&](image_t id) {
       const auto it = index_of.find(id);

@@ -867,6 +867,13 @@ TEST_CASE("global refinement: an image no verified pair reaches is matched by it
   CHECK(observations_of_lone(again) >= 100);
   CHECK(centre_error(again) < 0.03);
   CHECK(again.images.size() == scene.truth.size());
+  // A model without tracks (no graph, as the window baselines run) has nothing to place them on:
+  // no image is matched again.
+  Reconstruction untracked = merged();
+  const RefineSummary none = RefineReconstruction(&untracked, scene.images, {}, scene.Source(), options, priors, features);
+  CHECK(none.replaced_images.empty());
+  CHECK(none.weak_images.empty());
+  CHECK(none.leftover_spatial_pairs == 0);
   options.min_image_observations = 0;  // off: the prior pulls it towards the wrong fix
   Reconstruction pulled = merged();
   const RefineSummary free = RefineReconstruction(&pulled, scene.images, three, scene.Source(), options, priors);
