@@ -1,5 +1,5 @@
 // Descriptor nearest-neighbour search: milliseconds per image pair for each implementation this
-// CPU has (portable float product, quantized AVX-512BW, quantized AVX-512 VNNI), on random
+// CPU has (portable float product, quantized AVX2, AVX-512BW and AVX-512 VNNI), on random
 // non-negative unit descriptors (RootSIFT-like) with planted matches, and whether they agree.
 //   g3ar_bench_matching [--features N] [--dim D] [--pairs P]
 #include <chrono>
@@ -45,6 +45,7 @@ int main(int argc, char** argv) {
     bool available;
   };
   const Impl impls[] = {{"portable (float product)", NearestTwoImpl::kPortable, true},
+                        {"quantized, AVX2", NearestTwoImpl::kQuantizedAvx2, internal::CpuHasAvx2()},
                         {"quantized, AVX-512BW", NearestTwoImpl::kQuantizedBw, internal::CpuHasAvx512Bw()},
                         {"quantized, AVX-512 VNNI", NearestTwoImpl::kQuantized, internal::CpuHasVnni()}};
   std::printf("%d x %d descriptors of %d values, %d pairs per implementation, 1 thread\n", n, n, dim, pairs);

@@ -55,7 +55,7 @@ NearestTwo Portable(const DescriptorMatrix& first, const DescriptorMatrix& secon
   return std::move(scan.out);
 }
 
-#if defined(G3AR_HAVE_VNNI_KERNEL)
+#if defined(G3AR_HAVE_QUANTIZED_KERNELS)
 // Row k as bytes 0..levels in units of max(row) / levels (a zero row stays zero, unit 0); byte c
 // goes to out[(c / 4) * stride + c % 4]. Returns a negative unit when the row has a negative or
 // non-finite value (then the quantized search does not apply).
@@ -96,9 +96,12 @@ float QuantizeRow(const DescriptorMatrix& descriptors, Eigen::Index k, float lev
   return top / levels;
 }
 
-// Empty when a descriptor is negative or not finite. `vnni`: the VPDPBUSD kernel, whose unsigned
-// side (the second image) takes 8 bits; else the AVX-512BW one, 7 bits on both sides.
-std::optional<NearestTwo> Quantized(const DescriptorMatrix& first, const DescriptorMatrix& second, bool vnni) {
+enum class Kernel { kVnni, kAvx512Bw, kAvx2 };
+
+// Empty when a descriptor is negative or not finite. kVnni: the VPDPBUSD kernel, whose unsigned
+// side (the second image) takes 8 bits; the AVX-512BW and AVX2 ones take 7 bits on both sides.
+std::optional<NearestTwo> Quantized(const DescriptorMatrix& first, const DescriptorMatrix& second, Kernel kernel) {
+  const bool vnni = kernel == Kernel::kVnni;
   const int n1 = static_cast<int>(first.rows()), n2 = static_cast<int>(second.rows());
   const int groups = (static_cast<int>(first.cols()) + 3) / 4, blocks = (n2 + 15) / 16, padded2 = 16 * blocks;
   std::vector<uint8_t> packed(static_cast<size_t>(blocks) * groups * 64, 0);
@@ -119,9 +122,9 @@ std::optional<NearestTwo> Quantized(const DescriptorMatrix& first, const Descrip
   out.best.resize(n1);
   out.second.resize(n1);
   out.best_i.resize(padded2);
-  (vnni ? NearestTwoVnni : NearestTwoAvx512Bw)(packed.data(), unit_second.data(), n2, rows.data(), unit_first.data(),
-                                               n1, groups, out.best_j.data(), out.best.data(), out.second.data(),
-                                               out.best_i.data(), column_best.data());
+  const auto search = vnni ? NearestTwoVnni : kernel == Kernel::kAvx512Bw ? NearestTwoAvx512Bw : NearestTwoAvx2;
+  search(packed.data(), unit_second.data(), n2, rows.data(), unit_first.data(), n1, groups, out.best_j.data(),
+         out.best.data(), out.second.data(), out.best_i.data(), column_best.data());
   out.best_i.resize(n2);
   return out;
 }
@@ -130,7 +133,7 @@ std::optional<NearestTwo> Quantized(const DescriptorMatrix& first, const Descrip
 }  // namespace
 
 bool CpuHasVnni() {
-#if defined(G3AR_HAVE_VNNI_KERNEL)
+#if defined(G3AR_HAVE_QUANTIZED_KERNELS)
   static const bool has = __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
                           __builtin_cpu_supports("avx512vnni");
   return has;
@@ -140,8 +143,17 @@ bool CpuHasVnni() {
 }
 
 bool CpuHasAvx512Bw() {
-#if defined(G3AR_HAVE_VNNI_KERNEL)
+#if defined(G3AR_HAVE_QUANTIZED_KERNELS)
   static const bool has = __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw");
+  return has;
+#else
+  return false;
+#endif
+}
+
+bool CpuHasAvx2() {
+#if defined(G3AR_HAVE_QUANTIZED_KERNELS)
+  static const bool has = __builtin_cpu_supports("avx2");
   return has;
 #else
   return false;
@@ -151,16 +163,28 @@ bool CpuHasAvx512Bw() {
 NearestTwo FindNearestTwo(const DescriptorMatrix& first, const DescriptorMatrix& second, NearestTwoImpl impl) {
   G3AR_CHECK_ARG(first.cols() == second.cols(), "descriptor sizes differ: {} and {}", first.cols(), second.cols());
   if (impl != NearestTwoImpl::kPortable && first.rows() > 0 && second.rows() > 0) {
-#if defined(G3AR_HAVE_VNNI_KERNEL)
-    const bool vnni = impl != NearestTwoImpl::kQuantizedBw && CpuHasVnni();
-    if (vnni || CpuHasAvx512Bw()) {
-      std::optional<NearestTwo> quantized = Quantized(first, second, vnni);
+#if defined(G3AR_HAVE_QUANTIZED_KERNELS)
+    // The fastest kernel the CPU has, or the one asked for.
+    std::optional<Kernel> kernel;
+    if (impl == NearestTwoImpl::kQuantizedAvx2) {
+      if (CpuHasAvx2()) kernel = Kernel::kAvx2;
+    } else if (impl == NearestTwoImpl::kQuantizedBw) {
+      if (CpuHasAvx512Bw()) kernel = Kernel::kAvx512Bw;
+    } else if (CpuHasVnni()) {
+      kernel = Kernel::kVnni;
+    } else if (CpuHasAvx512Bw()) {
+      kernel = Kernel::kAvx512Bw;
+    } else if (CpuHasAvx2()) {
+      kernel = Kernel::kAvx2;
+    }
+    if (kernel) {
+      std::optional<NearestTwo> quantized = Quantized(first, second, *kernel);
       if (quantized) return std::move(*quantized);
     }
 #endif
     G3AR_CHECK_ARG(impl == NearestTwoImpl::kAuto,
-                   "the quantized nearest-neighbour search needs AVX-512 (VNNI or BW) and non-negative finite "
-                   "descriptors");
+                   "the quantized nearest-neighbour search needs AVX-512 (VNNI or BW) or AVX2, as asked, and "
+                   "non-negative finite descriptors");
   }
   return Portable(first, second);
 }

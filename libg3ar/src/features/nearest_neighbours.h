@@ -3,12 +3,12 @@
 // similar first-image one (for the mutual test). Two implementations, chosen at run time:
 // - portable: the similarity matrix from one float matrix product (AVX2 + FMA when present),
 //   then one scan;
-// - quantized (CPUs with AVX-512, non-negative descriptors such as (Root)SIFT): descriptors
-//   scaled to 7-bit integers (8 for the second image with VNNI), exact integer dot products with
-//   VPDPBUSD (VNNI) or VPMADDUBSW + VPMADDWD (AVX-512BW), and the scan fused into the product, so
-//   the n1 x n2 matrix is never stored. Xeon without VNNI, 4,096 x 4,096 RootSIFT-like
-//   descriptors: 102 ms per pair with AVX-512BW, 302 ms with the float product
-//   (g3ar_bench_matching, one run).
+// - quantized (CPUs with AVX-512 or AVX2, non-negative descriptors such as (Root)SIFT):
+//   descriptors scaled to 7-bit integers (8 for the second image with VNNI), exact integer dot
+//   products with VPDPBUSD (VNNI) or VPMADDUBSW + VPMADDWD (AVX-512BW, AVX2), and the scan fused
+//   into the product, so the n1 x n2 matrix is never stored. Xeon without VNNI, 4,096 x 4,096
+//   RootSIFT-like descriptors: 102 ms per pair with AVX-512BW, 302 ms with the float product
+//   (g3ar_bench_matching, one run); AVX2 figures in docs/graph.md.
 // Guided matching (only pairs that satisfy an epipolar constraint) has its own search: second
 // keypoints bucketed on a grid, and for each first keypoint only the buckets along its epipolar
 // band are compared, so it costs a small fraction of the full search.
@@ -44,12 +44,13 @@ struct NearestTwo {
   std::vector<int32_t> best_i;  // per second descriptor; -1 when no candidate
 };
 
-// kQuantized: the VNNI kernel where the CPU has it, else the AVX-512BW one; kQuantizedBw: the
-// AVX-512BW one even with VNNI (tests, benchmarks).
-enum class NearestTwoImpl { kAuto, kPortable, kQuantized, kQuantizedBw };
+// kQuantized: the VNNI kernel where the CPU has it, else the AVX-512BW one, else the AVX2 one;
+// kQuantizedBw, kQuantizedAvx2: that kernel even where a faster one exists (tests, benchmarks).
+enum class NearestTwoImpl { kAuto, kPortable, kQuantized, kQuantizedBw, kQuantizedAvx2 };
 
-// Throws std::invalid_argument when a quantized search is asked for and the CPU lacks AVX-512BW
-// or the descriptors are negative or not finite; kAuto falls back to the portable search then.
+// Throws std::invalid_argument when a quantized search is asked for and the CPU lacks its
+// instructions or the descriptors are negative or not finite; kAuto falls back to the portable
+// search then.
 NearestTwo FindNearestTwo(const DescriptorMatrix& first, const DescriptorMatrix& second,
                           NearestTwoImpl impl = NearestTwoImpl::kAuto);
 
@@ -60,5 +61,6 @@ NearestTwo FindNearestTwoGuided(const DescriptorMatrix& first, const DescriptorM
 
 bool CpuHasVnni();
 bool CpuHasAvx512Bw();
+bool CpuHasAvx2();
 
 }  // namespace g3ar::internal

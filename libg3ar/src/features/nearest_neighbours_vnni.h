@@ -1,5 +1,6 @@
-// The AVX-512 VNNI kernel of the quantized nearest-neighbour search (see nearest_neighbours.h).
-// Plain types only: this header is included by the translation unit built with AVX-512 flags.
+// The kernels of the quantized nearest-neighbour search (see nearest_neighbours.h): AVX-512 VNNI,
+// AVX-512BW and AVX2. Plain types only: this header is included by the translation units built
+// with those instruction sets.
 #pragma once
 
 #include <cstdint>
@@ -22,5 +23,10 @@ void NearestTwoVnni(const uint8_t* packed_second, const float* unit_second, int 
 void NearestTwoAvx512Bw(const uint8_t* packed_second, const float* unit_second, int n2, const uint8_t* first,
                         const float* unit_first, int n1, int groups, int32_t* best_j, float* best,
                         float* second, int32_t* best_i, float* col_best);
+// The same on AVX2 (nearest_neighbours_avx2.cc), with the same packing and 7-bit quantization as
+// the AVX-512BW kernel: for CPUs without AVX-512 (most laptops, AMD before Zen 4).
+void NearestTwoAvx2(const uint8_t* packed_second, const float* unit_second, int n2, const uint8_t* first,
+                    const float* unit_first, int n1, int groups, int32_t* best_j, float* best, float* second,
+                    int32_t* best_i, float* col_best);
 
 }  // namespace g3ar::internal

@@ -1,5 +1,5 @@
 // The nearest-neighbour searches behind descriptor matching (portable float, quantized AVX-512
-// VNNI and AVX-512BW) and guided matching under an epipolar constraint.
+// VNNI, AVX-512BW and AVX2) and guided matching under an epipolar constraint.
 #include <algorithm>
 #include <limits>
 #include <random>
@@ -42,17 +42,26 @@ Descriptors PlantCopies(const Descriptors& first, int n2, std::mt19937_64& rng) 
 
 }  // namespace
 
-TEST_CASE("the quantized search agrees with the float search (when the CPU has AVX-512)") {
-  if (!internal::CpuHasAvx512Bw()) {
-    WARN("no AVX-512BW on this CPU: only the portable search is used, nothing to compare");
-    REQUIRE_THROWS_WITH(internal::FindNearestTwo(Descriptors::Ones(2, 8), Descriptors::Ones(2, 8),
-                                                 NearestTwoImpl::kQuantized),
-                        Contains("AVX-512 (VNNI or BW)"));
+TEST_CASE("each quantized kernel the CPU has agrees with the float search") {
+  // VNNI (kQuantized where the CPU has it), AVX-512BW and AVX2: each forced where the CPU has it,
+  // refused with a clear error where it does not.
+  const NearestTwoImpl kernel =
+      GENERATE(NearestTwoImpl::kQuantized, NearestTwoImpl::kQuantizedBw, NearestTwoImpl::kQuantizedAvx2);
+  const bool available = kernel == NearestTwoImpl::kQuantizedAvx2 ? internal::CpuHasAvx2()
+                         : kernel == NearestTwoImpl::kQuantizedBw ? internal::CpuHasAvx512Bw()
+                                                                  : internal::CpuHasAvx512Bw() || internal::CpuHasAvx2();
+  const char* name = kernel == NearestTwoImpl::kQuantizedAvx2 ? "AVX2"
+                     : kernel == NearestTwoImpl::kQuantizedBw ? "AVX-512BW"
+                     : internal::CpuHasVnni()                 ? "VNNI"
+                     : internal::CpuHasAvx512Bw()             ? "AVX-512BW"
+                                                              : "AVX2";
+  INFO("kernel: " << name);
+  if (!available) {
+    WARN("the " << name << " kernel is not on this CPU: asking for it is an error");
+    REQUIRE_THROWS_WITH(internal::FindNearestTwo(Descriptors::Ones(2, 8), Descriptors::Ones(2, 8), kernel),
+                        Contains("AVX-512 (VNNI or BW) or AVX2"));
     return;
   }
-  // The VNNI kernel where the CPU has it, and the AVX-512BW one (on every AVX-512 CPU).
-  const NearestTwoImpl kernel = GENERATE(NearestTwoImpl::kQuantized, NearestTwoImpl::kQuantizedBw);
-  INFO("kernel: " << (kernel == NearestTwoImpl::kQuantizedBw || !internal::CpuHasVnni() ? "AVX-512BW" : "VNNI"));
   std::mt19937_64 rng(11);
   // Sizes that are not multiples of the kernel's blocks (4 rows, 16 columns, 4 bytes).
   const Descriptors first = RandomPositiveRows(203, 130, rng);
