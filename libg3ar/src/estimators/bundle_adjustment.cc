@@ -153,6 +153,7 @@ void BundleAdjustmentOptions::Check() const {
   G3AR_CHECK_ARG(max_iterations > 0, "max_iterations must be positive, got {}", max_iterations);
   G3AR_CHECK_ARG(function_tolerance > 0, "function_tolerance must be positive, got {}", function_tolerance);
   G3AR_CHECK_ARG(num_threads > 0, "num_threads must be positive, got {}", num_threads);
+  G3AR_CHECK_ARG(max_direct_sparse_poses >= 0, "max_direct_sparse_poses must be >= 0, got {}", max_direct_sparse_poses);
   G3AR_CHECK_ARG(prior_loss_scale > 0 && std::isfinite(prior_loss_scale), "prior_loss_scale must be positive, got {}",
                  prior_loss_scale);
 }
@@ -259,14 +260,18 @@ BundleAdjustmentSummary BundleAdjust(const std::vector<BundleObservation>& obser
   }
 
   ceres::Solver::Options solver;
-  solver.linear_solver_type = ceres::SPARSE_SCHUR;
-  if (!ceres::IsSparseLinearAlgebraLibraryTypeAvailable(ceres::SUITE_SPARSE)) {
+  size_t variable_poses = 0;
+  for (size_t i = 0; i < pose_used.size(); ++i) variable_poses += pose_used[i] ? 1 : 0;
+  if (variable_poses <= 30) {
+    solver.linear_solver_type = ceres::DENSE_SCHUR;
+  } else if (variable_poses <= static_cast<size_t>(options.max_direct_sparse_poses) &&
+             ceres::IsSparseLinearAlgebraLibraryTypeAvailable(ceres::SUITE_SPARSE)) {
+    solver.linear_solver_type = ceres::SPARSE_SCHUR;
+  } else {
     solver.linear_solver_type = ceres::ITERATIVE_SCHUR;
     solver.preconditioner_type = ceres::SCHUR_JACOBI;
   }
-  size_t variable_poses = 0;
-  for (size_t i = 0; i < pose_used.size(); ++i) variable_poses += pose_used[i] ? 1 : 0;
-  if (variable_poses <= 30) solver.linear_solver_type = ceres::DENSE_SCHUR;
+  summary.linear_solver = ceres::LinearSolverTypeToString(solver.linear_solver_type);
   solver.max_num_iterations = options.max_iterations;
   solver.function_tolerance = options.function_tolerance;
   solver.gradient_tolerance = 1e-10;

@@ -240,6 +240,56 @@ TEST_CASE("bundle adjustment recovers poses, points and the focal length from a 
   }
 }
 
+TEST_CASE("bundle adjustment: the direct sparse and the iterative Schur solvers reach the same adjustment") {
+  // 36 poses: SPARSE_SCHUR by default; with max_direct_sparse_poses below that, ITERATIVE_SCHUR
+  // (what a survey of more than 1,000 images gets). Both recover the truth from the same start.
+  const TestScene scene = MakeScene(6, 6, 3000, 7);
+  std::vector<MapperImage> images;
+  std::vector<PairMatches> pairs;
+  std::vector<std::vector<int>> point_of_keypoint;
+  Observe(scene, 0.0, 0.0, 8, &images, &pairs, &point_of_keypoint);
+  std::vector<BundleObservation> observations;
+  for (size_t i = 0; i < images.size(); ++i) {
+    for (size_t k = 0; k < images[i].keypoints.size(); ++k) {
+      observations.push_back({static_cast<uint32_t>(i), static_cast<uint32_t>(point_of_keypoint[i][k]),
+                              images[i].keypoints[k]});
+    }
+  }
+  std::mt19937_64 rng(9);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  std::vector<Rigid3d> start = scene.cam_from_world;
+  for (size_t i = 2; i < start.size(); ++i) {
+    start[i].rotation = Eigen::Quaterniond(Eigen::AngleAxisd(0.02, Eigen::Vector3d(normal(rng), normal(rng), normal(rng)).normalized())) * start[i].rotation;
+    start[i].translation += 0.5 * Eigen::Vector3d(normal(rng), normal(rng), normal(rng));
+  }
+  std::vector<Eigen::Vector3d> start_points = scene.points;
+  for (Eigen::Vector3d& p : start_points) p += 0.2 * Eigen::Vector3d(normal(rng), normal(rng), normal(rng));
+  BundleAdjustmentGauge gauge;
+  gauge.constant_poses = {0};
+  gauge.scale_image = 1;
+  const int limit = GENERATE(1000, 10);
+  CAPTURE(limit);
+  BundleAdjustmentOptions options;
+  options.refine_distortion = false;
+  options.max_direct_sparse_poses = limit;
+  std::vector<Rigid3d> poses = start;
+  std::vector<Eigen::Vector3d> points = start_points;
+  std::vector<Camera> cameras = {scene.camera};
+  const BundleAdjustmentSummary summary =
+      BundleAdjust(observations, std::vector<uint32_t>(poses.size(), 0), &cameras, &poses, &points, options, gauge);
+  CAPTURE(summary.linear_solver, summary.initial_rmse_px, summary.final_rmse_px, summary.iterations);
+  REQUIRE(summary.linear_solver == (limit == 1000 ? "SPARSE_SCHUR" : "ITERATIVE_SCHUR"));
+  REQUIRE(summary.usable);
+  REQUIRE(summary.initial_rmse_px > 5.0);
+  REQUIRE(summary.final_rmse_px < 1e-3);
+  const PoseEvaluation evaluation = Evaluate(poses, std::vector<bool>(poses.size(), true), scene.cam_from_world);
+  CAPTURE(evaluation.rotation_error_max_deg, evaluation.ate_max);
+  REQUIRE(evaluation.rotation_error_max_deg < 1e-3);
+  REQUIRE(evaluation.ate_max < 1e-3);
+  options.max_direct_sparse_poses = -1;
+  REQUIRE_THROWS_WITH(options.Check(), Catch::Contains("max_direct_sparse_poses"));
+}
+
 TEST_CASE("bundle adjustment: position priors alone hold the gauge, and the fit reports them") {
   const TestScene scene = MakeScene(3, 4, 1500, 3);
   std::vector<MapperImage> images;

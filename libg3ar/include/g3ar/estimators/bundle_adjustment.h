@@ -6,6 +6,7 @@
 #pragma once
 
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include <Eigen/Core>
@@ -42,6 +43,12 @@ struct BundleAdjustmentOptions {
   // weighs linearly, not quadratically.
   double prior_loss_scale = 2.0;
   int num_threads = 1;                  // Ceres solver threads
+  // Linear solver by the number of variable poses: DENSE_SCHUR up to 30, SPARSE_SCHUR (a direct
+  // Cholesky factorization of the reduced camera system) up to this, ITERATIVE_SCHUR with the
+  // SCHUR_JACOBI preconditioner above, as COLMAP's max_num_images_direct_sparse_solver (1,000):
+  // for a survey whose images all see one another's neighbours the reduced system fills in, and
+  // its factorization grows with the cube of the poses.
+  int max_direct_sparse_poses = 1000;
   void Check() const;
 };
 
@@ -62,6 +69,7 @@ struct BundleAdjustmentSummary {
   double initial_cost = 0, final_cost = 0;  // Ceres' robust cost (the loss applied), priors included
   size_t priors = 0;                        // position priors on poses the observations reach
   double initial_prior_rmse = 0, final_prior_rmse = 0;  // centre-to-prior distance (metres), RMS
+  std::string linear_solver;  // the Ceres linear solver used: DENSE_SCHUR | SPARSE_SCHUR | ITERATIVE_SCHUR
   double seconds = 0;
 };
 
