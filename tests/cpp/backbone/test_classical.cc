@@ -128,6 +128,21 @@ SyntheticSurvey RenderTiny(const fs::path& root) {
 
 }  // namespace
 
+namespace {
+// Every keypoint of every image as an observation of its scene point.
+std::vector<BundleObservation> BundleObservations(const std::vector<MapperImage>& images,
+                                                  const std::vector<std::vector<int>>& point_of_keypoint) {
+  std::vector<BundleObservation> observations;
+  for (size_t i = 0; i < images.size(); ++i) {
+    for (size_t k = 0; k < images[i].keypoints.size(); ++k) {
+      observations.push_back({static_cast<uint32_t>(i), static_cast<uint32_t>(point_of_keypoint[i][k]),
+                              images[i].keypoints[k]});
+    }
+  }
+  return observations;
+}
+}  // namespace
+
 TEST_CASE("tracks join pairwise matches and drop the images a component holds twice") {
   std::vector<PairMatches> pairs = {
       {0, 1, {{0, 0}, {1, 1}, {2, 2}}},
@@ -190,13 +205,7 @@ TEST_CASE("bundle adjustment recovers poses, points and the focal length from a 
   std::vector<PairMatches> pairs;
   std::vector<std::vector<int>> point_of_keypoint;
   Observe(scene, noise_px, 0.0, 4, &images, &pairs, &point_of_keypoint);
-  std::vector<BundleObservation> observations;
-  for (size_t i = 0; i < images.size(); ++i) {
-    for (size_t k = 0; k < images[i].keypoints.size(); ++k) {
-      observations.push_back({static_cast<uint32_t>(i), static_cast<uint32_t>(point_of_keypoint[i][k]),
-                              images[i].keypoints[k]});
-    }
-  }
+  const std::vector<BundleObservation> observations = BundleObservations(images, point_of_keypoint);
   std::mt19937_64 rng(5);
   std::normal_distribution<double> normal(0.0, 1.0);
   std::vector<Rigid3d> poses = scene.cam_from_world;
@@ -248,13 +257,7 @@ TEST_CASE("bundle adjustment: the direct sparse and the iterative Schur solvers 
   std::vector<PairMatches> pairs;
   std::vector<std::vector<int>> point_of_keypoint;
   Observe(scene, 0.0, 0.0, 8, &images, &pairs, &point_of_keypoint);
-  std::vector<BundleObservation> observations;
-  for (size_t i = 0; i < images.size(); ++i) {
-    for (size_t k = 0; k < images[i].keypoints.size(); ++k) {
-      observations.push_back({static_cast<uint32_t>(i), static_cast<uint32_t>(point_of_keypoint[i][k]),
-                              images[i].keypoints[k]});
-    }
-  }
+  const std::vector<BundleObservation> observations = BundleObservations(images, point_of_keypoint);
   std::mt19937_64 rng(9);
   std::normal_distribution<double> normal(0.0, 1.0);
   std::vector<Rigid3d> start = scene.cam_from_world;
@@ -296,13 +299,7 @@ TEST_CASE("bundle adjustment: position priors alone hold the gauge, and the fit 
   std::vector<PairMatches> pairs;
   std::vector<std::vector<int>> point_of_keypoint;
   Observe(scene, 0.0, 0.0, 4, &images, &pairs, &point_of_keypoint);
-  std::vector<BundleObservation> observations;
-  for (size_t i = 0; i < images.size(); ++i) {
-    for (size_t k = 0; k < images[i].keypoints.size(); ++k) {
-      observations.push_back({static_cast<uint32_t>(i), static_cast<uint32_t>(point_of_keypoint[i][k]),
-                              images[i].keypoints[k]});
-    }
-  }
+  const std::vector<BundleObservation> observations = BundleObservations(images, point_of_keypoint);
   // Every pose and point moved by one similarity (no gauge held): exact priors on the true centres
   // bring them back; the reprojection error stays zero throughout.
   const Sim3d moved(1.2, Eigen::Quaterniond(Eigen::AngleAxisd(0.1, Eigen::Vector3d(1, 2, 3).normalized())),
