@@ -251,7 +251,8 @@ TEST_CASE("bundle adjustment recovers poses, points and the focal length from a 
 
 TEST_CASE("bundle adjustment: the direct sparse and the iterative Schur solvers reach the same adjustment") {
   // 36 poses: SPARSE_SCHUR by default; with max_direct_sparse_poses below that, ITERATIVE_SCHUR
-  // (what a survey of more than 1,000 images gets). Both recover the truth from the same start.
+  // (what a survey of more than 1,000 images gets: the explicit reduced camera system, at most
+  // max_linear_solver_iterations conjugate-gradient steps). Both recover the truth from the same start.
   const TestScene scene = MakeScene(6, 6, 3000, 7);
   std::vector<MapperImage> images;
   std::vector<PairMatches> pairs;
@@ -291,6 +292,9 @@ TEST_CASE("bundle adjustment: the direct sparse and the iterative Schur solvers 
   REQUIRE(evaluation.ate_max < 1e-3);
   options.max_direct_sparse_poses = -1;
   REQUIRE_THROWS_WITH(options.Check(), Catch::Contains("max_direct_sparse_poses"));
+  options.max_direct_sparse_poses = limit;
+  options.max_linear_solver_iterations = 0;
+  REQUIRE_THROWS_WITH(options.Check(), Catch::Contains("max_linear_solver_iterations"));
 }
 
 TEST_CASE("bundle adjustment: position priors alone hold the gauge, and the fit reports them") {

@@ -49,6 +49,9 @@ struct BundleAdjustmentOptions {
   // for a survey whose images all see one another's neighbours the reduced system fills in, and
   // its factorization grows with the cube of the poses.
   int max_direct_sparse_poses = 1000;
+  // Conjugate-gradient steps per linear solve of the iterative solver (Ceres' default is 500); a
+  // step whose solve does not converge within them is rejected and the trust region shrinks.
+  int max_linear_solver_iterations = 200;
   void Check() const;
 };
 
