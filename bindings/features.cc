@@ -30,7 +30,9 @@ void BindFeatures(py::module_& m) {
       .def_readwrite("mutual", &SiftMatcherOptions::mutual)
       .def_readwrite("root_sift", &SiftMatcherOptions::root_sift)
       .def_readwrite("first_octave", &SiftMatcherOptions::first_octave,
-                     "-1 (OpenCV doubles the image first) or 0 (the image's own resolution, faster)");
+                     "-1 (OpenCV doubles the image first) or 0 (the image's own resolution, faster)")
+      .def_readwrite("coarsest_levels", &SiftMatcherOptions::coarsest_levels,
+                     "keep whole scale levels from the coarsest down (COLMAP's rule), not the strongest responses");
   MakeDataclass(options);
   m.attr("PAPER_MIN_WEIGHT") = kPaperMinWeight;
   m.attr("SIFT_MIN_WEIGHT") = kSiftMinWeight;

@@ -1,5 +1,6 @@
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 
 #include <fmt/format.h>
@@ -32,9 +33,9 @@ SiftMatcher::SiftMatcher(const SiftMatcherOptions& options) : options_(options) 
 std::string SiftMatcher::Key() const {
   // "-v2": keypoints without OpenCV's quarter-pixel shift (below); features stored before it
   // have no suffix and are extracted again.
-  return fmt::format("sift-{}px-{}f-c{}-{}{}-v2", options_.max_image_size, options_.max_features,
+  return fmt::format("sift-{}px-{}f-c{}-{}{}{}-v2", options_.max_image_size, options_.max_features,
                      options_.contrast_threshold, options_.root_sift ? "root" : "l2",
-                     options_.first_octave == 0 ? "-o0" : "");
+                     options_.first_octave == 0 ? "-o0" : "", options_.coarsest_levels ? "-coarse" : "");
 }
 
 double SiftMatcher::CalibratedMinWeight() const {
@@ -45,6 +46,26 @@ namespace {
 
 // Where OpenCV's SIFT puts a keypoint, right of and below the point it found (its pixels).
 constexpr double kOpenCvSiftShift = 0.25;
+
+// The DoG level of an OpenCV SIFT keypoint, larger when coarser: its octave (the low byte, signed:
+// -1 for the doubled image) and the layer within it (the second byte).
+int ScaleLevel(const cv::KeyPoint& keypoint) {
+  const int octave = static_cast<int8_t>(keypoint.octave & 0xFF);
+  const int layer = (keypoint.octave >> 8) & 0xFF;
+  return octave * 256 + layer;
+}
+
+// COLMAP's selection: whole scale levels from the coarsest down while they fit in max_features,
+// then the strongest responses of the level that does not fit whole.
+std::vector<cv::KeyPoint> CoarsestLevels(std::vector<cv::KeyPoint> keypoints, int max_features) {
+  if (keypoints.size() <= static_cast<size_t>(max_features)) return keypoints;
+  std::stable_sort(keypoints.begin(), keypoints.end(), [](const cv::KeyPoint& a, const cv::KeyPoint& b) {
+    const int la = ScaleLevel(a), lb = ScaleLevel(b);
+    return la != lb ? la > lb : a.response > b.response;
+  });
+  keypoints.resize(static_cast<size_t>(max_features));
+  return keypoints;
+}
 
 }  // namespace
 
@@ -67,7 +88,15 @@ ImageFeatures SiftMatcher::Extract(const std::filesystem::path& image_path) cons
   if (scale < 1.0) cv::resize(gray, resized, cv::Size(), scale, scale, cv::INTER_AREA);
   std::vector<cv::KeyPoint> keypoints;
   cv::Mat descriptors;
-  cv::SIFT::create(options_.max_features, 3, options_.contrast_threshold)->detectAndCompute(resized, cv::noArray(), keypoints, descriptors);
+  if (options_.coarsest_levels) {
+    const cv::Ptr<cv::SIFT> sift = cv::SIFT::create(0, 3, options_.contrast_threshold);
+    sift->detect(resized, keypoints);
+    keypoints = CoarsestLevels(std::move(keypoints), options_.max_features);
+    sift->compute(resized, keypoints, descriptors);
+  } else {
+    cv::SIFT::create(options_.max_features, 3, options_.contrast_threshold)
+        ->detectAndCompute(resized, cv::noArray(), keypoints, descriptors);
+  }
   const Eigen::Index n = static_cast<Eigen::Index>(keypoints.size());
   features.keypoints.resize(n, 2);
   features.scales.resize(n);

@@ -154,6 +154,70 @@ TEST_CASE("SIFT keypoints lie where the blobs are, with and without resizing") {
   REQUIRE(std::abs(offset.y()) < 0.06);
 }
 
+TEST_CASE("SIFT feature budget: the strongest responses, or whole scale levels from the coarsest down") {
+  // Wide faint blobs (sigma 8 px, +60 grey levels) among many small bright ones (sigma 1.5 px every 10 px, +150-220):
+  // with a budget below what is detected, the strongest responses are the small blobs', COLMAP's
+  // rule keeps the wide blobs, which only the coarse levels see.
+  const fs::path dir = testing::FreshTempDir("sift_levels");
+  std::vector<Eigen::Vector2d> wide, small;
+  for (int y = 60; y < 480; y += 120) {
+    for (int x = 60; x < 640; x += 120) wide.emplace_back(x, y);
+  }
+  // A dense regular lattice, uniform at the wide blobs' scale (no holes, which the coarse levels
+  // would find), 7 px or more from every wide blob's centre; amplitudes vary so that OpenCV's cut at the budget has no ties.
+  std::vector<double> amplitude;
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> uniform(150.0, 220.0);
+  for (int y = 5; y < 480; y += 10) {
+    for (int x = 5; x < 640; x += 10) {
+      small.emplace_back(x, y);
+      amplitude.push_back(uniform(rng));
+    }
+  }
+  cv::Mat image(480, 640, CV_8U);
+  for (int y = 0; y < image.rows; ++y) {
+    for (int x = 0; x < image.cols; ++x) {
+      double value = 30;
+      for (const Eigen::Vector2d& c : wide) value += 60 * std::exp(-(Eigen::Vector2d(x, y) - c).squaredNorm() / (2 * 8.0 * 8.0));
+      for (size_t b = 0; b < small.size(); ++b) {
+        value += amplitude[b] * std::exp(-(Eigen::Vector2d(x, y) - small[b]).squaredNorm() / (2 * 1.5 * 1.5));
+      }
+      image.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(std::lround(value));
+    }
+  }
+  REQUIRE(cv::imwrite((dir / "levels.png").string(), image));
+  const auto on_wide_blobs = [&](const ImageFeatures& features) {
+    int near = 0;
+    for (Eigen::Index k = 0; k < features.keypoints.rows(); ++k) {
+      const Eigen::Vector2d p = features.keypoints.row(k).transpose().cast<double>();
+      for (const Eigen::Vector2d& c : wide) {
+        if ((p - c).norm() < 4.0) {
+          ++near;
+          break;
+        }
+      }
+    }
+    return static_cast<double>(near) / static_cast<double>(features.keypoints.rows());
+  };
+  SiftMatcherOptions options;
+  REQUIRE(options.coarsest_levels);  // the default
+  options.max_features = 5000;
+  const ImageFeatures all = SiftMatcher(options).Extract(dir / "levels.png");
+  options.max_features = static_cast<int>(wide.size());
+  REQUIRE(all.keypoints.rows() > 4 * options.max_features);
+  options.coarsest_levels = false;
+  const ImageFeatures strongest = SiftMatcher(options).Extract(dir / "levels.png");
+  options.coarsest_levels = true;
+  const ImageFeatures coarsest = SiftMatcher(options).Extract(dir / "levels.png");
+  CAPTURE(all.keypoints.rows(), on_wide_blobs(all), on_wide_blobs(strongest), on_wide_blobs(coarsest));
+  REQUIRE(coarsest.keypoints.rows() == options.max_features);
+  REQUIRE(coarsest.descriptors.rows() == options.max_features);
+  REQUIRE(strongest.keypoints.rows() <= options.max_features + 2);  // OpenCV keeps ties at the cut
+  REQUIRE(on_wide_blobs(coarsest) >= 0.9);
+  REQUIRE(on_wide_blobs(strongest) <= 0.2);
+  REQUIRE(coarsest.scales.minCoeff() > strongest.scales.maxCoeff());
+}
+
 TEST_CASE("SIFT options: first octave, the key that names the features, and tau by feature budget") {
   SiftMatcherOptions options;
   REQUIRE(SiftMatcher(options).CalibratedMinWeight() == kSiftMinWeight);
@@ -164,6 +228,9 @@ TEST_CASE("SIFT options: first octave, the key that names the features, and tau 
   REQUIRE(SiftMatcher(options).CalibratedMinWeight() == Approx(kSiftMinWeight / 4));
   options.max_features = 2 * kSiftCalibrationFeatures;
   REQUIRE(SiftMatcher(options).CalibratedMinWeight() == kSiftMinWeight);  // never above the calibration
+  const std::string octave_key = SiftMatcher(options).Key();
+  options.coarsest_levels = false;
+  REQUIRE(SiftMatcher(options).Key() != octave_key);  // nor those of the two selections
   options.first_octave = 1;
   REQUIRE_THROWS_WITH(SiftMatcher(options), Contains("first_octave must be -1 or 0"));
 }

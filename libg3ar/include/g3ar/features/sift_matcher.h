@@ -20,7 +20,7 @@ constexpr int kSiftCalibrationFeatures = 4096;
 
 struct SiftMatcherOptions {
   int max_image_size = 1600;  // longer side the image is resized to before extraction
-  int max_features = 4096;    // strongest keypoints kept per image; tau scales with it below 4096
+  int max_features = 4096;    // keypoints kept per image (coarsest_levels: which); tau scales with it below 4096
   // SIFT's DoG contrast threshold (OpenCV's default is 0.04); lower finds more features in weak
   // texture, as COLMAP's default does.
   double contrast_threshold = 0.02;
@@ -35,6 +35,13 @@ struct SiftMatcherOptions {
   // OpenCV doubles it, so the scale space holds a quarter of the pixels; keypoints are located
   // at half the precision of -1's finest octave, and the finest details are not detected).
   int first_octave = -1;
+  // Which max_features keypoints are kept: true, COLMAP's rule: whole scale levels from the
+  // coarsest down until max_features is reached (the last level by response), so the budget
+  // goes to the scales other views see again rather than to the highest contrast; false, the
+  // strongest DoG responses (OpenCV's rule). Paper preset, classical backbone, against the COLMAP
+  // references: brighton_beach 0.141 -> 0.096 m ATE (18 / 18, one chunk instead of 13);
+  // odm_seneca 0.165 -> 0.145 m, 165 -> 166 of 167 registered.
+  bool coarsest_levels = true;
   void Check() const;
 };
 
