@@ -40,7 +40,7 @@ struct SiftMatcherOptions {
   // goes to the scales other views see again rather than to the highest contrast; false, the
   // strongest DoG responses (OpenCV's rule). Paper preset, classical backbone, against the COLMAP
   // references: brighton_beach 0.141 -> 0.096 m ATE (18 / 18, one chunk instead of 13);
-  // odm_seneca 0.165 -> 0.145 m, 165 -> 166 of 167 registered.
+  // odm_seneca 0.1645 -> 0.1448 m, 165 -> 166 of 167 registered (docs/graph.md).
   bool coarsest_levels = true;
   void Check() const;
 };
