@@ -9,7 +9,9 @@ function(g3ar_add_test_suite stage)
   target_include_directories(g3ar_test_${stage} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/cpp)
   # The real photos of ../shared/data (tests that need them warn and pass when it is absent).
   target_compile_definitions(g3ar_test_${stage} PRIVATE G3AR_SHARED_DATA_DIR="${PROJECT_SOURCE_DIR}/../shared/data")
-  catch_discover_tests(g3ar_test_${stage} TEST_PREFIX "${stage}: "
+  # --warn NoTests: a name ctest cannot pass back whole (a ';' splits it) matches nothing, and
+  # Catch then fails instead of passing having run no test (14 such cases ran in no CI until this).
+  catch_discover_tests(g3ar_test_${stage} TEST_PREFIX "${stage}: " EXTRA_ARGS --warn NoTests
                        PROPERTIES ENVIRONMENT "G3AR_TEST_TMP=${CMAKE_CURRENT_BINARY_DIR}/tmp")
 endfunction()
 
@@ -80,6 +82,6 @@ if(G3AR_WITH_TORCH)
   target_include_directories(g3ar_test_torch PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/cpp)
   target_compile_definitions(g3ar_test_torch PRIVATE FMT_HEADER_ONLY)  # see libg3ar/CMakeLists.txt
   set_target_properties(g3ar_test_torch PROPERTIES CXX_STANDARD 20 BUILD_RPATH "${G3AR_TORCH_LIB_DIR}")
-  catch_discover_tests(g3ar_test_torch TEST_PREFIX "torch: "
+  catch_discover_tests(g3ar_test_torch TEST_PREFIX "torch: " EXTRA_ARGS --warn NoTests
                        PROPERTIES ENVIRONMENT "G3AR_TEST_TMP=${CMAKE_CURRENT_BINARY_DIR}/tmp")
 endif()

@@ -62,7 +62,7 @@ TEST_CASE("longest processing time assigns by decreasing cost to the least loade
   REQUIRE_THROWS_WITH(AssignLongestProcessingTime({-1}, 1), Contains("not >= 0"));
 }
 
-TEST_CASE("chunks run on several devices; a failing chunk is retried once, then reported, the rest kept") {
+TEST_CASE("chunks run on several devices, a failing chunk is retried once, then reported, the rest kept") {
   const ImageCollection images = Images(40);
   std::vector<Chunk> chunks;
   const std::vector<size_t> sizes = {12, 5, 9, 7, 11, 6};

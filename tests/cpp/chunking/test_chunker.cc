@@ -76,7 +76,7 @@ TEST_CASE("METIS chunk plans cover every image once within the budgets") {
   }
 }
 
-TEST_CASE("components within budget stay whole; unusable adjacency splits sequentially") {
+TEST_CASE("components within budget stay whole, unusable adjacency splits sequentially") {
   const ProximityGraph graph = TestGraph();
   const ChunkPlan plan = Chunker().Plan(graph);
   const auto components = graph.Components();  // grid, zero-weight chain, 40-chain, clique, 3 singles
@@ -154,7 +154,7 @@ TEST_CASE("expansion adds the highest-proximity outside neighbours") {
   }
 }
 
-TEST_CASE("chunk plans round-trip; bad options and files are rejected") {
+TEST_CASE("chunk plans round-trip, bad options and files are rejected") {
   const auto dir = testing::FreshTempDir("plan");
   const ChunkPlan plan = Chunker().Plan(TestGraph());
   plan.Save(dir / "plan.bin");
@@ -195,7 +195,7 @@ TEST_CASE("sequential chunks: fixed size and overlap along image order") {
   REQUIRE_THROWS_WITH(SequentialChunks(10, {10, 10}), Contains("overlap < chunk_size"));
 }
 
-TEST_CASE("sequential chunks over a given order; the order must be a permutation") {
+TEST_CASE("sequential chunks over a given order, the order must be a permutation") {
   std::vector<image_t> order(130);
   std::iota(order.begin(), order.end(), 0);
   std::mt19937_64 rng(3);

@@ -19,7 +19,7 @@ std::vector<uint32_t> FindAll(UnionFind& sets) {
 
 }  // namespace
 
-TEST_CASE("UnionFind: components after a sequence of unions; Union says whether it joined two") {
+TEST_CASE("UnionFind: components after a sequence of unions, Union says whether it joined two") {
   UnionFind sets(8);
   REQUIRE(sets.Size() == 8);
   REQUIRE(FindAll(sets) == std::vector<uint32_t>{0, 1, 2, 3, 4, 5, 6, 7});

@@ -105,7 +105,7 @@ TEST_CASE("pose graph: a chain's drift is spread around the loop by noisy measur
   REQUIRE(after.translation < 0.7 * before.translation);
 }
 
-TEST_CASE("pose graph: bad input is refused; untouched nodes keep their poses") {
+TEST_CASE("pose graph: bad input is refused, untouched nodes keep their poses") {
   std::vector<Sim3d> poses(3);
   std::vector<uint8_t> fixed = {1, 0, 0};
   const Sim3d shift(1.0, Eigen::Quaterniond::Identity(), Eigen::Vector3d(1, 0, 0));

@@ -39,7 +39,7 @@ class CountingMatcher : public Matcher {
 
 }  // namespace
 
-TEST_CASE("descriptor matching recovers a permutation; ratio and mutual tests reject ambiguity") {
+TEST_CASE("descriptor matching recovers a permutation, ratio and mutual tests reject ambiguity") {
   std::mt19937_64 rng(3);
   const Descriptors first = testing::RandomUnitRows(60, 128, rng);
   std::vector<int> permutation(60);

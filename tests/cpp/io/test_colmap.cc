@@ -102,7 +102,7 @@ void RequireSameModel(const TestModel& written, const ColmapModel& model) {
 
 }  // namespace
 
-TEST_CASE("a COLMAP text model round-trips every camera and pose; bad lines are named") {
+TEST_CASE("a COLMAP text model round-trips every camera and pose, bad lines are named") {
   const TestModel written = MakeTestModel();
   const fs::path folder = testing::FreshTempDir("colmap_text");
   WriteColmapTextModel(folder, written.cameras, written.images, written.points);

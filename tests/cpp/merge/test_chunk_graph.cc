@@ -121,7 +121,7 @@ TEST_CASE("the chunk-order chain follows the plan's order, not the images' tempo
   REQUIRE(AlignmentTopologyFromName("chunk_chain") == AlignmentTopology::kChunkOrderChain);
 }
 
-TEST_CASE("disconnected chunks form separate trees; bad chunks are rejected") {
+TEST_CASE("disconnected chunks form separate trees, bad chunks are rejected") {
   std::vector<Chunk> chunks = {{0, {0, 1}, {0, 1, 2}}, {1, {2, 3}, {2, 3}}, {2, {4, 5}, {4, 5}}};
   ProximityGraph proximity(6);
   const ChunkGraph graph(chunks, proximity);

@@ -76,7 +76,7 @@ TEST_CASE("georeferencing moves a component into metres of local ENU despite a G
   REQUIRE((scene.reconstruction.points.row(0).transpose().cast<double>() - scene.true_enu[3]).norm() < 3.0);
 }
 
-TEST_CASE("a straight strip is not georeferenced (rotation about it is open); no GPS gives nothing") {
+TEST_CASE("a straight strip is not georeferenced (rotation about it is open), no GPS gives nothing") {
   GeoScene scene = MakeGeoScene(true, 6);
   const Rigid3d before = scene.reconstruction.images[0].cam_from_world;
   REQUIRE(Georeference(&scene.reconstruction, scene.images).empty());

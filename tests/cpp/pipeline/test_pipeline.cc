@@ -24,7 +24,7 @@
 using namespace g3ar;
 namespace fs = std::filesystem;
 
-TEST_CASE("pipeline options round-trip through JSON; presets differ; typos are named") {
+TEST_CASE("pipeline options round-trip through JSON, presets differ, typos are named") {
   PipelineOptions options = PipelineOptions::Preset("wide-retrieval");
   REQUIRE(options.graph.retrieval.k == 300);
   REQUIRE(options.graph.retrieval.keep == 40);
