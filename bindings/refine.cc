@@ -25,6 +25,7 @@ void BindRefine(py::module_& m) {
       .def_readwrite("max_iterations", &RefineOptions::max_iterations)
       .def_readwrite("function_tolerance", &RefineOptions::function_tolerance)
       .def_readwrite("loss_scale_px", &RefineOptions::loss_scale_px)
+      .def_readwrite("robust_rounds", &RefineOptions::robust_rounds)
       .def_readwrite("max_reprojection_px", &RefineOptions::max_reprojection_px)
       .def_readwrite("triangulation", &RefineOptions::triangulation)
       .def_readwrite("share_intrinsics", &RefineOptions::share_intrinsics)
@@ -54,6 +55,7 @@ void BindRefine(py::module_& m) {
       .def_readonly("inconsistent_tracks", &TrackStats::inconsistent_tracks)
       .def_readonly("dropped_observations", &TrackStats::dropped_observations);
   py::class_<RefineRound>(m, "RefineRound")
+      .def_readonly("robust", &RefineRound::robust)
       .def_readonly("iterations", &RefineRound::iterations)
       .def_readonly("points", &RefineRound::points)
       .def_readonly("observations", &RefineRound::observations)

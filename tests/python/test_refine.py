@@ -75,6 +75,9 @@ def test_refine_reconstruction_from_python(rng):
     assert sorted(calls) == list(range(len(truth)))  # each image's keypoints read once
     assert summary.cameras == 1 and summary.points == len(reconstruction.sparse_points) > 500
     assert summary.rounds[0].initial_rmse_px > 1.0 and summary.final_rmse_px < 0.4
+    # The first round robust (Cauchy), the second squared (options.robust_rounds = 1).
+    assert options.robust_rounds == 1
+    assert [r.robust for r in summary.rounds] == [True, False]
     after = ate(reconstruction, truth)
     assert before > 0.2 and after < 0.05, (before, after)
     assert reconstruction.images[0].camera.fx == pytest.approx(camera.fx, rel=0.005)

@@ -11,7 +11,7 @@ namespace g3ar {
 
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(TrackStats, observations, tracks, inconsistent_tracks,
                                                 dropped_observations)
-NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineRound, iterations, points, observations, initial_rmse_px,
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineRound, robust, iterations, points, observations, initial_rmse_px,
                                                 final_rmse_px, priors, initial_prior_rmse_m, final_prior_rmse_m,
                                                 filtered_observations, filtered_points, held_images, seconds)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GuidedMatchingSummary, candidate_pairs, matched_pairs, matches,

@@ -18,6 +18,7 @@
 #include "g3ar/core/threading.h"
 #include "g3ar/estimators/absolute_pose.h"
 #include "g3ar/estimators/bundle_adjustment.h"
+#include "g3ar/estimators/sim3_solver.h"
 
 namespace g3ar {
 namespace {
@@ -211,6 +212,48 @@ class Refiner {
 
   const std::set<uint32_t>& prior_components() const { return prior_components_; }
 
+  // Moves each prior component by the robust similarity from its camera centres to their GPS
+  // positions (Huber at twice the horizontal sigma, as the priors): the gauge the priors hold,
+  // found in closed form. The adjustment would move it only slowly, by steps its poses' damping
+  // (from their reprojection terms) keeps small, and the squared-loss rounds stop on it early.
+  // Returns each moved component with its similarity.
+  std::vector<std::pair<uint32_t, Sim3d>> AlignToPriors() {
+    std::vector<std::pair<uint32_t, Sim3d>> moved;
+    for (const uint32_t component : prior_components_) {
+      std::vector<Eigen::Vector3d> centres, positions;
+      for (size_t i = 0; i < model_.poses.size(); ++i) {
+        if (model_.components[i] != component) continue;
+        const auto it = priors_.positions.find(model_.image_ids[i]);
+        const Eigen::Vector3d centre = model_.poses[i].Inverse().translation;
+        if (it == priors_.positions.end() || !it->second.allFinite() || !centre.allFinite()) continue;
+        centres.push_back(centre);
+        positions.push_back(it->second);
+      }
+      if (centres.size() < 3) continue;
+      Points3d source(centres.size(), 3), target(centres.size(), 3);
+      for (size_t k = 0; k < centres.size(); ++k) {
+        source.row(static_cast<Eigen::Index>(k)) = centres[k].transpose();
+        target.row(static_cast<Eigen::Index>(k)) = positions[k].transpose();
+      }
+      Sim3SolverOptions solver_options;
+      solver_options.delta = 2 * options_.prior_sigma_horizontal_m;
+      solver_options.confidence_threshold_ratio = 0;
+      Sim3d world_from_model;
+      try {
+        world_from_model = Sim3Solver(solver_options).Solve(source, target, Eigen::VectorXd()).target_from_source;
+      } catch (const std::invalid_argument&) {
+        continue;  // centres on a line or coincident: PriorComponents already rules most out
+      }
+      if (!world_from_model.ToMatrix().allFinite() || !(world_from_model.scale > 0)) continue;
+      for (size_t i = 0; i < model_.poses.size(); ++i) {
+        if (model_.components[i] != component) continue;
+        model_.poses[i] = world_from_model.TransformCameraPose(model_.poses[i]);
+      }
+      moved.emplace_back(component, world_from_model);
+    }
+    return moved;
+  }
+
   // Triangulates every track (all: from scratch; else those with registered views that do not
   // agree, keeping the new point only when more views agree). Returns the tracks triangulated.
   size_t Triangulate(bool all) {
@@ -243,7 +286,7 @@ class Refiner {
 
   // One bundle adjustment over every triangulated track's agreeing observations; false when the
   // solver failed or the robust cost went up.
-  bool Adjust(RefineRound* round) {
+  bool Adjust(RefineRound* round, bool robust) {
     std::vector<BundleObservation> observations;
     std::vector<Eigen::Vector3d> points;
     std::vector<uint32_t> point_track;
@@ -265,7 +308,8 @@ class Refiner {
     if (observations.empty()) return true;
 
     BundleAdjustmentOptions ba;
-    ba.loss_scale_px = options_.loss_scale_px;
+    round->robust = robust && options_.loss_scale_px > 0;
+    ba.loss_scale_px = round->robust ? options_.loss_scale_px : 0.0;
     ba.refine_focal = options_.refine_focal;
     ba.refine_principal_point = options_.refine_principal_point;
     ba.refine_distortion = options_.refine_distortion;
@@ -1045,6 +1089,7 @@ void RefineOptions::Check() const {
   G3AR_CHECK_ARG(function_tolerance > 0, "refine.function_tolerance must be positive, got {}", function_tolerance);
   G3AR_CHECK_ARG(loss_scale_px >= 0 && std::isfinite(loss_scale_px), "refine.loss_scale_px must be >= 0, got {}",
                  loss_scale_px);
+  G3AR_CHECK_ARG(robust_rounds >= 0, "refine.robust_rounds must be >= 0, got {}", robust_rounds);
   G3AR_CHECK_ARG(max_reprojection_px > 0 && std::isfinite(max_reprojection_px),
                  "refine.max_reprojection_px must be positive, got {}", max_reprojection_px);
   G3AR_CHECK_ARG(guided_neighbors >= 1 && guided_min_matches >= 1,
@@ -1115,6 +1160,7 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
   std::optional<Refiner> refiner;  // rebuilt when pose-guided matching adds tracks
   refiner.emplace(std::move(model), MakeTracks(*reconstruction, matches, keypoints, &summary), options, priors);
   summary.prior_components.assign(refiner->prior_components().begin(), refiner->prior_components().end());
+  summary.prior_alignments = refiner->AlignToPriors();
   summary.triangulated = refiner->Triangulate(true);
   double mean_error = 0;
   size_t observations = 0;
@@ -1130,7 +1176,7 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
   const auto round = [&](bool retriangulate) {
     const auto round_start = std::chrono::steady_clock::now();
     RefineRound result;
-    const bool ok = refiner->Adjust(&result);
+    const bool ok = refiner->Adjust(&result, static_cast<int>(summary.rounds.size()) < options.robust_rounds);
     if (ok) {
       refiner->Filter(&result);
       if (retriangulate) refiner->Triangulate(false);

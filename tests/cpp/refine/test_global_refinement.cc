@@ -222,6 +222,45 @@ TEST_CASE("global refinement brings perturbed poses and a wrong focal length bac
   reconstruction.Check();
 }
 
+TEST_CASE("global refinement: robust rounds first, then the squared loss over what they kept", "[refine]") {
+  // Noise of 2 px per coordinate, twice the Cauchy scale: the Cauchy loss discounts good
+  // observations too (a 2 px residual weighs a fifth of what it does in least squares), so the
+  // last round's squared loss, the maximum-likelihood fit of what the robust round kept, lands
+  // nearer the truth on average (not in every draw: 4 of these 6). A pair's matches paired
+  // crosswise must not get into the squared round.
+  const auto refine = [](const Scene& scene, int robust_rounds, RefineSummary* summary) {
+    Reconstruction reconstruction = scene.Perturbed(0.2, 0.2, scene.camera.k1);
+    RefineOptions options;
+    options.num_threads = 2;
+    options.refine_distortion = false;
+    options.robust_rounds = robust_rounds;
+    *summary = RefineReconstruction(&reconstruction, scene.images, scene.matches, scene.Source(), options);
+    REQUIRE(summary->applied);
+    return scene.Ate(reconstruction);
+  };
+  double sum_squared_last = 0, sum_robust_only = 0;
+  for (uint32_t seed = 1; seed <= 6; ++seed) {
+    Scene scene(2.0, seed);
+    scene.Mismatch(0, 1, 30);
+    RefineSummary squared_last, robust_only;
+    const double a = refine(scene, 1, &squared_last), b = refine(scene, 2, &robust_only);
+    UNSCOPED_INFO("seed " << seed << ": ATE robust then squared " << a << " m, robust only " << b << " m");
+    REQUIRE(squared_last.rounds.size() == 2);
+    CHECK(squared_last.rounds[0].robust);
+    CHECK_FALSE(squared_last.rounds[1].robust);
+    CHECK(robust_only.rounds[1].robust);
+    CHECK(squared_last.final_rmse_px < 2.0);  // per coordinate: the noise, cut at 4 px; no wrong match left
+    sum_squared_last += a;
+    sum_robust_only += b;
+    if (seed == 1) {
+      RefineSummary squared_only;
+      refine(scene, 0, &squared_only);
+      CHECK_FALSE(squared_only.rounds[0].robust);
+    }
+  }
+  CHECK(sum_squared_last < 0.9 * sum_robust_only);
+}
+
 TEST_CASE("global refinement carries the backbone's dense points with the cameras they came from", "[refine]") {
   const Scene scene(0.5);
   Reconstruction reconstruction = scene.Perturbed(0.3, 0.3, scene.camera.k1);
@@ -289,7 +328,7 @@ TEST_CASE("global refinement carries the backbone's dense points with the camera
   CHECK(error(unrefined) == Approx(before));
 }
 
-TEST_CASE("global refinement: GPS priors on the centres fix the gauge; collinear or unlisted ones do not", "[refine]") {
+TEST_CASE("global refinement: GPS priors on the centres fix the gauge, collinear or unlisted ones do not", "[refine]") {
   const Scene scene(0.3);
   // The merged model 8 m and 2 degrees off the GPS frame (a georeferencing error), and GPS
   // positions 1 m off the true centres.
@@ -315,7 +354,8 @@ TEST_CASE("global refinement: GPS priors on the centres fix the gauge; collinear
   REQUIRE(summary.applied);
   CHECK(summary.prior_components == std::vector<uint32_t>{0});
   CHECK(summary.rounds.front().priors == scene.truth.size());
-  CHECK(summary.rounds.front().initial_prior_rmse_m > 3.0);
+  // Moved onto the GPS by a robust similarity before the first round: near the noise already.
+  CHECK(summary.rounds.front().initial_prior_rmse_m < 2.0);
   CHECK(summary.rounds.back().final_prior_rmse_m < 2.0);  // the GPS noise, about sqrt(3) m
   CHECK(summary.final_rmse_px < 0.4);                    // the priors do not bend the model
   const double after = absolute_error(with_priors);
@@ -476,7 +516,7 @@ TEST_CASE("global refinement: an unreadable image is left out and named, bad ind
                     Catch::Contains("keypoints, a match names keypoint"));
 }
 
-TEST_CASE("global refinement off leaves the model as it is; bad options are refused", "[refine]") {
+TEST_CASE("global refinement off leaves the model as it is, bad options are refused", "[refine]") {
   const Scene scene(0.3);
   Reconstruction reconstruction = scene.Perturbed(0.2, 0.2);
   const Reconstruction before = reconstruction;
@@ -498,6 +538,9 @@ TEST_CASE("global refinement off leaves the model as it is; bad options are refu
   bad = RefineOptions();
   bad.triangulation.min_angle_deg = -1;
   CHECK_THROWS_WITH(bad.Check(), Catch::Contains("min_angle_deg"));
+  bad = RefineOptions();
+  bad.robust_rounds = -1;
+  CHECK_THROWS_WITH(bad.Check(), Catch::Contains("refine.robust_rounds must be >= 0"));
 }
 
 namespace {
@@ -784,7 +827,7 @@ TEST_CASE("global refinement: pose-guided matching joins the pairs the graph lef
   CHECK_THROWS_WITH(bad.Check(), Catch::Contains("guided_max_epipolar_px"));
 }
 
-TEST_CASE("global refinement: an image no verified pair reaches is matched by its pose; one a few points reach is held "
+TEST_CASE("global refinement: an image no verified pair reaches is matched by its pose, one a few points reach is held "
           "and placed again",
           "[refine]") {
   Scene scene(0.3);
@@ -848,8 +891,13 @@ TEST_CASE("global refinement: an image no verified pair reaches is matched by it
   const RefineSummary kept = RefineReconstruction(&held, scene.images, three, scene.Source(), options, priors);
   REQUIRE(kept.applied);
   CHECK(kept.rounds.at(0).held_images == 1);
+  // Held where the merge put it, moved only with its whole component onto the GPS.
+  REQUIRE(kept.prior_alignments.size() == 1);
+  const Sim3d& onto_gps = kept.prior_alignments[0].second;
   for (const RegisteredImage& image : held.images) {
-    if (image.image_id == lone) CHECK((image.ProjectionCenter() - merged().images[lone].ProjectionCenter()).norm() < 1e-9);
+    if (image.image_id == lone) {
+      CHECK((image.ProjectionCenter() - onto_gps * merged().images[lone].ProjectionCenter()).norm() < 1e-9);
+    }
   }
   // Nor can they place it again (no features to match it with its near images): it is named.
   CHECK(kept.replaced_images.empty());

@@ -18,6 +18,7 @@
 
 #include "g3ar/core/image_collection.h"
 #include "g3ar/core/reconstruction.h"
+#include "g3ar/core/sim3.h"
 #include "g3ar/estimators/triangulation.h"
 #include "g3ar/features/matcher.h"
 #include "g3ar/features/tracks.h"
@@ -37,7 +38,13 @@ struct RefineOptions {
   int rounds = 2;  // odm_seneca: a third round changed the ATE by 0.4 mm and took 12% more time
   int max_iterations = 30;            // Ceres iterations of each round's adjustment
   double function_tolerance = 1e-6;   // stop a round when the cost changes by less than this fraction
-  double loss_scale_px = 1.0;         // Cauchy loss scale (pixels)
+  double loss_scale_px = 1.0;         // Cauchy loss scale (pixels); 0: squared loss in every round
+  // The first robust_rounds rounds use the Cauchy loss; the later ones (and the leftovers' round)
+  // plain least squares over the observations the robust rounds kept, as COLMAP's mapper follows
+  // its robust local adjustments with a squared-loss global one. A Cauchy loss at 1 px on
+  // odm_seneca's last round leaves the block bent by up to 0.4 m: it discounts the residuals of
+  // a 1-2 px systematic (the compact camera's rolling shutter) unevenly across the images.
+  int robust_rounds = 1;
   // Observations farther than this from their point's projection are dropped after each round
   // (COLMAP's filter_max_reproj_error: 4); triangulation uses its own limit below.
   double max_reprojection_px = 4.0;
@@ -99,6 +106,7 @@ struct RefineOptions {
 };
 
 struct RefineRound {
+  bool robust = true;  // the Cauchy loss (else squared)
   int iterations = 0;
   size_t priors = 0;                                   // position priors in the adjustment
   double initial_prior_rmse_m = 0, final_prior_rmse_m = 0;  // centre-to-prior distance, RMS
@@ -124,6 +132,9 @@ struct RefineSummary {
   TrackStats tracks;     // of the union-find over the graph's inlier matches
   size_t cameras = 0;    // intrinsics groups adjusted
   std::vector<uint32_t> prior_components;  // components whose gauge the position priors fixed
+  // Each prior component's move onto its GPS positions before the first round (robust similarity
+  // from its camera centres to them), applied to all its images: held poses move with the rest.
+  std::vector<std::pair<uint32_t, Sim3d>> prior_alignments;
   size_t tracks_in_model = 0;  // tracks with two or more registered images of one component
   size_t nonfinite_observations = 0;  // keypoints with NaN / infinite pixels, dropped
   size_t triangulated = 0;  // tracks that gave a point at the first triangulation
