@@ -69,15 +69,15 @@ def test_refine_reconstruction_from_python(rng):
         calls.append(image_id)
         return keypoints[image_id]
 
-    options = g3ar.RefineOptions(refine_distortion=False, num_threads=2)
+    assert g3ar.RefineOptions().robust_rounds == -1  # every round robust by default
+    options = g3ar.RefineOptions(refine_distortion=False, num_threads=2, robust_rounds=1)
     summary = g3ar.refine_reconstruction(reconstruction, images, matches, source, options)
     assert summary.applied, summary.message
     assert sorted(calls) == list(range(len(truth)))  # each image's keypoints read once
+    # The first round robust (Cauchy), the second squared (robust_rounds = 1).
+    assert [r.robust for r in summary.rounds] == [True, False]
     assert summary.cameras == 1 and summary.points == len(reconstruction.sparse_points) > 500
     assert summary.rounds[0].initial_rmse_px > 1.0 and summary.final_rmse_px < 0.4
-    # The first round robust (Cauchy), the second squared (options.robust_rounds = 1).
-    assert options.robust_rounds == 1
-    assert [r.robust for r in summary.rounds] == [True, False]
     after = ate(reconstruction, truth)
     assert before > 0.2 and after < 0.05, (before, after)
     assert reconstruction.images[0].camera.fx == pytest.approx(camera.fx, rel=0.005)

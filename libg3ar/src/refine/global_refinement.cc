@@ -1089,7 +1089,7 @@ void RefineOptions::Check() const {
   G3AR_CHECK_ARG(function_tolerance > 0, "refine.function_tolerance must be positive, got {}", function_tolerance);
   G3AR_CHECK_ARG(loss_scale_px >= 0 && std::isfinite(loss_scale_px), "refine.loss_scale_px must be >= 0, got {}",
                  loss_scale_px);
-  G3AR_CHECK_ARG(robust_rounds >= 0, "refine.robust_rounds must be >= 0, got {}", robust_rounds);
+  G3AR_CHECK_ARG(robust_rounds >= -1, "refine.robust_rounds must be >= -1 (-1: every round), got {}", robust_rounds);
   G3AR_CHECK_ARG(max_reprojection_px > 0 && std::isfinite(max_reprojection_px),
                  "refine.max_reprojection_px must be positive, got {}", max_reprojection_px);
   G3AR_CHECK_ARG(guided_neighbors >= 1 && guided_min_matches >= 1,
@@ -1176,7 +1176,8 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
   const auto round = [&](bool retriangulate) {
     const auto round_start = std::chrono::steady_clock::now();
     RefineRound result;
-    const bool ok = refiner->Adjust(&result, static_cast<int>(summary.rounds.size()) < options.robust_rounds);
+    const bool ok = refiner->Adjust(&result, options.robust_rounds < 0 ||
+                                                 static_cast<int>(summary.rounds.size()) < options.robust_rounds);
     if (ok) {
       refiner->Filter(&result);
       if (retriangulate) refiner->Triangulate(false);

@@ -243,11 +243,12 @@ TEST_CASE("global refinement: robust rounds first, then the squared loss over wh
     Scene scene(2.0, seed);
     scene.Mismatch(0, 1, 30);
     RefineSummary squared_last, robust_only;
-    const double a = refine(scene, 1, &squared_last), b = refine(scene, 2, &robust_only);
+    const double a = refine(scene, 1, &squared_last), b = refine(scene, RefineOptions().robust_rounds, &robust_only);
     UNSCOPED_INFO("seed " << seed << ": ATE robust then squared " << a << " m, robust only " << b << " m");
     REQUIRE(squared_last.rounds.size() == 2);
     CHECK(squared_last.rounds[0].robust);
     CHECK_FALSE(squared_last.rounds[1].robust);
+    CHECK(robust_only.rounds[0].robust);  // the default: every round robust
     CHECK(robust_only.rounds[1].robust);
     CHECK(squared_last.final_rmse_px < 2.0);  // per coordinate: the noise, cut at 4 px; no wrong match left
     sum_squared_last += a;
@@ -539,8 +540,8 @@ TEST_CASE("global refinement off leaves the model as it is, bad options are refu
   bad.triangulation.min_angle_deg = -1;
   CHECK_THROWS_WITH(bad.Check(), Catch::Contains("min_angle_deg"));
   bad = RefineOptions();
-  bad.robust_rounds = -1;
-  CHECK_THROWS_WITH(bad.Check(), Catch::Contains("refine.robust_rounds must be >= 0"));
+  bad.robust_rounds = -2;
+  CHECK_THROWS_WITH(bad.Check(), Catch::Contains("refine.robust_rounds must be >= -1"));
 }
 
 namespace {

@@ -39,12 +39,14 @@ struct RefineOptions {
   int max_iterations = 30;            // Ceres iterations of each round's adjustment
   double function_tolerance = 1e-6;   // stop a round when the cost changes by less than this fraction
   double loss_scale_px = 1.0;         // Cauchy loss scale (pixels); 0: squared loss in every round
-  // The first robust_rounds rounds use the Cauchy loss; the later ones (and the leftovers' round)
-  // plain least squares over the observations the robust rounds kept, as COLMAP's mapper follows
-  // its robust local adjustments with a squared-loss global one. A Cauchy loss at 1 px on
-  // odm_seneca's last round leaves the block bent by up to 0.4 m: it discounts the residuals of
-  // a 1-2 px systematic (the compact camera's rolling shutter) unevenly across the images.
-  int robust_rounds = 1;
+  // The first robust_rounds rounds use the Cauchy loss (-1: all); the later ones (and the
+  // leftovers' round) plain least squares over the observations the robust rounds kept, as
+  // COLMAP's mapper follows its robust local adjustments with a squared-loss global one. On real
+  // nadir photos (odm_seneca, brighton_beach) 1 brings the model nearer COLMAP's (0.145 -> 0.101 m;
+  // a Cauchy loss at 1 px left odm_seneca bent by up to 0.4 m against it); on the synthetic
+  // surveys, against their exact ground truth, it moves it away (small 0.018 -> 0.027 m), so
+  // every round stays robust by default. See docs/merge.md.
+  int robust_rounds = -1;
   // Observations farther than this from their point's projection are dropped after each round
   // (COLMAP's filter_max_reproj_error: 4); triangulation uses its own limit below.
   double max_reprojection_px = 4.0;
