@@ -212,7 +212,7 @@ class Refiner {
 
   const std::set<uint32_t>& prior_components() const { return prior_components_; }
 
-  // Moves each prior component by the robust similarity from its camera centres to their GPS
+  // Moves each prior component (poses and triangulated points) by the robust similarity from its camera centres to their GPS
   // positions (Huber at twice the horizontal sigma, as the priors): the gauge the priors hold,
   // found in closed form. The adjustment would move it only slowly, by steps its poses' damping
   // (from their reprojection terms) keeps small, and the squared-loss rounds stop on it early.
@@ -248,6 +248,12 @@ class Refiner {
       for (size_t i = 0; i < model_.poses.size(); ++i) {
         if (model_.components[i] != component) continue;
         model_.poses[i] = world_from_model.TransformCameraPose(model_.poses[i]);
+      }
+      // Triangulated points follow.
+      for (GlobalTrack& track : tracks_) {
+        if (track.triangulated && track.component == component) {
+          track.position = world_from_model * track.position;
+        }
       }
       moved.emplace_back(component, world_from_model);
     }
@@ -1160,12 +1166,13 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
   std::optional<Refiner> refiner;  // rebuilt when pose-guided matching adds tracks
   refiner.emplace(std::move(model), MakeTracks(*reconstruction, matches, keypoints, &summary), options, priors);
   summary.prior_components.assign(refiner->prior_components().begin(), refiner->prior_components().end());
-  summary.prior_alignments = refiner->AlignToPriors();
   summary.triangulated = refiner->Triangulate(true);
   double mean_error = 0;
   size_t observations = 0;
-  // What is kept if the adjustment fails: the merged poses with points triangulated from them.
+  // What is kept if the adjustment fails: the merged poses with points triangulated from them,
+  // taken before the move onto the GPS.
   std::vector<SparsePoint> unrefined_points = refiner->Points(&mean_error, &observations);
+  summary.prior_alignments = refiner->AlignToPriors();
   const double unrefined_error = mean_error;
   const size_t unrefined_observations = observations;
   LogInfo("refine: {} tracks over {} images ({} inconsistent), {} triangulated, {} cameras ({:.1f} s)",
