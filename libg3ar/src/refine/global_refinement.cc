@@ -1186,6 +1186,17 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     const bool ok = refiner->Adjust(&result, options.robust_rounds < 0 ||
                                                  static_cast<int>(summary.rounds.size()) < options.robust_rounds);
     if (ok) {
+      // The adjustment leaves the gauge where its damped steps took it; the priors' optimum over
+      // it is found again in closed form (a similarity changes no reprojection error).
+      for (const auto& [component, moved] : refiner->AlignToPriors()) {
+        const auto it = std::find_if(summary.prior_alignments.begin(), summary.prior_alignments.end(),
+                                     [&](const auto& entry) { return entry.first == component; });
+        if (it == summary.prior_alignments.end()) {
+          summary.prior_alignments.emplace_back(component, moved);
+        } else {
+          it->second = moved * it->second;
+        }
+      }
       refiner->Filter(&result);
       if (retriangulate) refiner->Triangulate(false);
     }

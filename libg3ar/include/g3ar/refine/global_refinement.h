@@ -36,8 +36,11 @@ struct RefineOptions {
   RefineMode mode = RefineMode::kBundleAdjustment;
   // Rounds of adjust -> filter -> re-triangulate; each round's adjustment starts from the last.
   int rounds = 2;  // odm_seneca: a third round changed the ATE by 0.4 mm and took 12% more time
-  int max_iterations = 30;            // Ceres iterations of each round's adjustment
-  double function_tolerance = 1e-6;   // stop a round when the cost changes by less than this fraction
+  int max_iterations = 30;            // Ceres iterations of each round's adjustment (a cap)
+  // A round stops when an iteration changes the cost by less than this fraction. At 1e-6 every
+  // round of odm_seneca, small and tiny ran into the cap; at 1e-4 they stop after 12-19 with
+  // the same ATE (odm_seneca 0.1448 -> 0.1433 m, small 0.0176 -> 0.0177 m) in half the time.
+  double function_tolerance = 1e-4;
   double loss_scale_px = 1.0;         // Cauchy loss scale (pixels); 0: squared loss in every round
   // The first robust_rounds rounds use the Cauchy loss (-1: all); the later ones (and the
   // leftovers' round) plain least squares over the observations the robust rounds kept, as
@@ -134,8 +137,10 @@ struct RefineSummary {
   TrackStats tracks;     // of the union-find over the graph's inlier matches
   size_t cameras = 0;    // intrinsics groups adjusted
   std::vector<uint32_t> prior_components;  // components whose gauge the position priors fixed
-  // Each prior component's move onto its GPS positions before the first round (robust similarity
-  // from its camera centres to them), applied to all its images: held poses move with the rest.
+  // Each prior component's move onto its GPS positions (robust similarity from its camera centres
+  // to them), applied to all its images and points: held poses move with the rest. Made before
+  // the first round and again after each round's adjustment (whose damped steps leave the gauge
+  // short of the priors' optimum), composed here.
   std::vector<std::pair<uint32_t, Sim3d>> prior_alignments;
   size_t tracks_in_model = 0;  // tracks with two or more registered images of one component
   size_t nonfinite_observations = 0;  // keypoints with NaN / infinite pixels, dropped
