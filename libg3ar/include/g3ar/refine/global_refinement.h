@@ -37,10 +37,12 @@ struct RefineOptions {
   // Rounds of adjust -> filter -> re-triangulate; each round's adjustment starts from the last.
   int rounds = 2;  // odm_seneca: a third round changed the ATE by 0.4 mm and took 12% more time
   int max_iterations = 30;            // Ceres iterations of each round's adjustment (a cap)
-  // A round stops when an iteration changes the cost by less than this fraction. At 1e-6 every
-  // round of odm_seneca, small and tiny ran into the cap; at 1e-4 they stop after 12-19 with
-  // the same ATE (odm_seneca 0.1448 -> 0.1433 m, small 0.0176 -> 0.0177 m) in half the time.
-  double function_tolerance = 1e-4;
+  // A round stops when an iteration changes the cost by less than this fraction. 1e-4 stopped
+  // odm_seneca, small and tiny after 12-19 iterations instead of the cap, with the same ATE in
+  // half the time, but left the focal length / flying height mode of a nadir block without GPS
+  // unconverged: 0.5-2.0% focal error on tests/python/test_refine.py's block (three seeds),
+  // ATE up to 0.086 m, where 1e-6 gives 0.1-0.5% and 0.011-0.022 m.
+  double function_tolerance = 1e-6;
   double loss_scale_px = 1.0;         // Cauchy loss scale (pixels); 0: squared loss in every round
   // The first robust_rounds rounds use the Cauchy loss (-1: all); the later ones (and the
   // leftovers' round) plain least squares over the observations the robust rounds kept, as
