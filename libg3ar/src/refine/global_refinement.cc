@@ -212,10 +212,11 @@ class Refiner {
 
   const std::set<uint32_t>& prior_components() const { return prior_components_; }
 
-  // Moves each prior component (poses and triangulated points) by the robust similarity from its camera centres to their GPS
-  // positions (Huber at twice the horizontal sigma, as the priors): the gauge the priors hold,
-  // found in closed form. The adjustment would move it only slowly, by steps its poses' damping
-  // (from their reprojection terms) keeps small, and the squared-loss rounds stop on it early.
+  // Moves each prior component (poses and triangulated points) by the robust similarity from its
+  // camera centres to their GPS positions (Huber at twice the horizontal sigma, as the priors):
+  // the gauge the priors hold, found in closed form. The adjustment would move it only slowly, by
+  // steps its poses' damping (from their reprojection terms) keeps small, and the squared-loss
+  // rounds stop on it early.
   // Returns each moved component with its similarity.
   std::vector<std::pair<uint32_t, Sim3d>> AlignToPriors() {
     std::vector<std::pair<uint32_t, Sim3d>> moved;
@@ -1172,7 +1173,19 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
   // What is kept if the adjustment fails: the merged poses with points triangulated from them,
   // taken before the move onto the GPS.
   std::vector<SparsePoint> unrefined_points = refiner->Points(&mean_error, &observations);
-  summary.prior_alignments = refiner->AlignToPriors();
+  // Each move onto the GPS (here, and after every round) composes into summary.prior_alignments.
+  const auto align_to_priors = [&]() {
+    for (const auto& [component, moved] : refiner->AlignToPriors()) {
+      const auto it = std::find_if(summary.prior_alignments.begin(), summary.prior_alignments.end(),
+                                   [&](const auto& entry) { return entry.first == component; });
+      if (it == summary.prior_alignments.end()) {
+        summary.prior_alignments.emplace_back(component, moved);
+      } else {
+        it->second = moved * it->second;
+      }
+    }
+  };
+  align_to_priors();
   const double unrefined_error = mean_error;
   const size_t unrefined_observations = observations;
   LogInfo("refine: {} tracks over {} images ({} inconsistent), {} triangulated, {} cameras ({:.1f} s)",
@@ -1188,15 +1201,7 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     if (ok) {
       // The adjustment leaves the gauge where its damped steps took it; the priors' optimum over
       // it is found again in closed form (a similarity changes no reprojection error).
-      for (const auto& [component, moved] : refiner->AlignToPriors()) {
-        const auto it = std::find_if(summary.prior_alignments.begin(), summary.prior_alignments.end(),
-                                     [&](const auto& entry) { return entry.first == component; });
-        if (it == summary.prior_alignments.end()) {
-          summary.prior_alignments.emplace_back(component, moved);
-        } else {
-          it->second = moved * it->second;
-        }
-      }
+      align_to_priors();
       refiner->Filter(&result);
       if (retriangulate) refiner->Triangulate(false);
     }
