@@ -242,6 +242,7 @@ void BindClassicalBackbone(py::module_& m) {
       .def_readwrite("refine_focal", &BundleAdjustmentOptions::refine_focal)
       .def_readwrite("refine_principal_point", &BundleAdjustmentOptions::refine_principal_point)
       .def_readwrite("refine_distortion", &BundleAdjustmentOptions::refine_distortion)
+      .def_readwrite("refine_k2", &BundleAdjustmentOptions::refine_k2)
       .def_readwrite("max_iterations", &BundleAdjustmentOptions::max_iterations)
       .def_readwrite("function_tolerance", &BundleAdjustmentOptions::function_tolerance)
       .def_readwrite("prior_loss_scale", &BundleAdjustmentOptions::prior_loss_scale)

@@ -32,6 +32,7 @@ void BindRefine(py::module_& m) {
       .def_readwrite("refine_focal", &RefineOptions::refine_focal)
       .def_readwrite("refine_principal_point", &RefineOptions::refine_principal_point)
       .def_readwrite("refine_distortion", &RefineOptions::refine_distortion)
+      .def_readwrite("refine_k2", &RefineOptions::refine_k2)
       .def_readwrite("guided_matching", &RefineOptions::guided_matching)
       .def_readwrite("guided_neighbors", &RefineOptions::guided_neighbors)
       .def_readwrite("guided_min_overlap", &RefineOptions::guided_min_overlap)

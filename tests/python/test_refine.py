@@ -70,6 +70,7 @@ def test_refine_reconstruction_from_python(rng):
         return keypoints[image_id]
 
     assert g3ar.RefineOptions().robust_rounds == -1  # every round robust by default
+    assert not g3ar.RefineOptions().refine_k2 and g3ar.RefineOptions(refine_k2=True).refine_k2  # RADIAL on request
     options = g3ar.RefineOptions(refine_distortion=False, num_threads=2, robust_rounds=1)
     summary = g3ar.refine_reconstruction(reconstruction, images, matches, source, options)
     assert summary.applied, summary.message

@@ -17,12 +17,12 @@
 namespace g3ar {
 namespace {
 
-// Reprojection error with analytic derivatives. Blocks: camera [f, cx, cy, k1], pose [unit
+// Reprojection error with analytic derivatives. Blocks: camera [f, cx, cy, k1, k2], pose [unit
 // quaternion in Eigen's memory order (x, y, z, w), translation], point; the pixel is
 // f (1 + k1 r^2 + k2 r^4) (x, a y) + (cx, cy) with (x, y) = P / P_z, P = R X + t, a = fy / fx.
-class ReprojectionCost : public ceres::SizedCostFunction<2, 4, 7, 3> {
+class ReprojectionCost : public ceres::SizedCostFunction<2, 5, 7, 3> {
  public:
-  ReprojectionCost(const Eigen::Vector2d& pixel, double aspect, double k2) : pixel_(pixel), aspect_(aspect), k2_(k2) {}
+  ReprojectionCost(const Eigen::Vector2d& pixel, double aspect) : pixel_(pixel), aspect_(aspect) {}
 
   bool Evaluate(double const* const* parameters, double* residuals, double** jacobians) const override {
     const double* camera = parameters[0];
@@ -34,15 +34,15 @@ class ReprojectionCost : public ceres::SizedCostFunction<2, 4, 7, 3> {
     if (std::abs(P.z()) < 1e-12) return false;
     const double inv_z = 1.0 / P.z();
     const double x = P.x() * inv_z, y = P.y() * inv_z;
-    const double f = camera[0], k1 = camera[3];
+    const double f = camera[0], k1 = camera[3], k2 = camera[4];
     const double r2 = x * x + y * y;
-    const double d = 1.0 + k1 * r2 + k2_ * r2 * r2;
+    const double d = 1.0 + k1 * r2 + k2 * r2 * r2;
     residuals[0] = f * d * x + camera[1] - pixel_.x();
     residuals[1] = f * aspect_ * d * y + camera[2] - pixel_.y();
     if (jacobians == nullptr) return true;
 
     // d(u, v) / d(x, y), then / dP.
-    const double dd = 2.0 * (k1 + 2.0 * k2_ * r2);  // d(d)/d(r2) * 2
+    const double dd = 2.0 * (k1 + 2.0 * k2 * r2);  // d(d)/d(r2) * 2
     Eigen::Matrix2d J_xy;
     J_xy << f * (d + x * x * dd), f * x * y * dd, f * aspect_ * x * y * dd, f * aspect_ * (d + y * y * dd);
     Eigen::Matrix<double, 2, 3> J_P_xy;
@@ -50,8 +50,9 @@ class ReprojectionCost : public ceres::SizedCostFunction<2, 4, 7, 3> {
     const Eigen::Matrix<double, 2, 3> J_P = J_xy * J_P_xy;
 
     if (jacobians[0] != nullptr) {
-      Eigen::Map<Eigen::Matrix<double, 2, 4, Eigen::RowMajor>> J(jacobians[0]);
-      J << d * x, 1, 0, f * x * r2, aspect_ * d * y, 0, 1, f * aspect_ * y * r2;
+      Eigen::Map<Eigen::Matrix<double, 2, 5, Eigen::RowMajor>> J(jacobians[0]);
+      const double r4 = r2 * r2;
+      J << d * x, 1, 0, f * x * r2, f * x * r4, aspect_ * d * y, 0, 1, f * aspect_ * y * r2, f * aspect_ * y * r4;
     }
     if (jacobians[1] != nullptr) {
       // R X = X + 2 w (v x X) + 2 v x (v x X) for a unit quaternion (v, w).
@@ -76,7 +77,7 @@ class ReprojectionCost : public ceres::SizedCostFunction<2, 4, 7, 3> {
 
  private:
   Eigen::Vector2d pixel_;
-  double aspect_, k2_;
+  double aspect_;
 };
 
 // A camera centre -R^T t against a position, whitened by sigma per axis.
@@ -151,6 +152,7 @@ void BundleAdjustmentOptions::Check() const {
   G3AR_CHECK_ARG(loss_scale_px >= 0 && std::isfinite(loss_scale_px), "loss_scale_px must be >= 0, got {}",
                  loss_scale_px);
   G3AR_CHECK_ARG(max_iterations > 0, "max_iterations must be positive, got {}", max_iterations);
+  G3AR_CHECK_ARG(!refine_k2 || refine_distortion, "refine_k2 needs refine_distortion (k2 with k1: RADIAL)");
   G3AR_CHECK_ARG(function_tolerance > 0, "function_tolerance must be positive, got {}", function_tolerance);
   G3AR_CHECK_ARG(num_threads > 0, "num_threads must be positive, got {}", num_threads);
   G3AR_CHECK_ARG(max_direct_sparse_poses >= 0, "max_direct_sparse_poses must be >= 0, got {}", max_direct_sparse_poses);
@@ -180,10 +182,10 @@ BundleAdjustmentSummary BundleAdjust(const std::vector<BundleObservation>& obser
                    "position prior on pose {}: position and sigma must be finite, sigma > 0", prior.image);
   }
 
-  std::vector<std::array<double, 4>> camera_parameters(cameras->size());
+  std::vector<std::array<double, 5>> camera_parameters(cameras->size());
   for (size_t c = 0; c < cameras->size(); ++c) {
     const Camera& camera = (*cameras)[c];
-    camera_parameters[c] = {camera.fx, camera.cx, camera.cy, camera.k1};
+    camera_parameters[c] = {camera.fx, camera.cx, camera.cy, camera.k1, camera.k2};
   }
   std::vector<PoseParameters> pose_parameters(cam_from_world->size());
   std::vector<bool> pose_used(cam_from_world->size(), false), camera_used(cameras->size(), false);
@@ -210,7 +212,7 @@ BundleAdjustmentSummary BundleAdjust(const std::vector<BundleObservation>& obser
     point_used[observation.point] = true;
     const Camera& camera = (*cameras)[c];
     reprojection_blocks.push_back(problem.AddResidualBlock(
-        new ReprojectionCost(observation.pixel, camera.fy / camera.fx, camera.k2), loss.get(),
+        new ReprojectionCost(observation.pixel, camera.fy / camera.fx), loss.get(),
         camera_parameters[c].data(), pose_parameters[observation.image].data(), (*points)[observation.point].data()));
   }
   BundleAdjustmentSummary summary;
@@ -228,17 +230,18 @@ BundleAdjustmentSummary BundleAdjust(const std::vector<BundleObservation>& obser
     return summary;
   }
 
-  // Intrinsics: constant, or a subset of [f, cx, cy, k1].
+  // Intrinsics: constant, or a subset of [f, cx, cy, k1, k2].
   std::vector<int> constant_intrinsics;
   if (!options.refine_focal) constant_intrinsics.push_back(0);
   if (!options.refine_principal_point) constant_intrinsics.insert(constant_intrinsics.end(), {1, 2});
   if (!options.refine_distortion) constant_intrinsics.push_back(3);
+  if (!options.refine_k2) constant_intrinsics.push_back(4);
   for (size_t c = 0; c < cameras->size(); ++c) {
     if (!camera_used[c]) continue;
-    if (gauge.constant_intrinsics || constant_intrinsics.size() == 4) {
+    if (gauge.constant_intrinsics || constant_intrinsics.size() == 5) {
       problem.SetParameterBlockConstant(camera_parameters[c].data());
     } else if (!constant_intrinsics.empty()) {
-      problem.SetManifold(camera_parameters[c].data(), new ceres::SubsetManifold(4, constant_intrinsics));
+      problem.SetManifold(camera_parameters[c].data(), new ceres::SubsetManifold(5, constant_intrinsics));
     }
   }
   // Poses.
@@ -313,6 +316,7 @@ BundleAdjustmentSummary BundleAdjust(const std::vector<BundleObservation>& obser
       camera.cx = camera_parameters[c][1];
       camera.cy = camera_parameters[c][2];
       camera.k1 = camera_parameters[c][3];
+      camera.k2 = camera_parameters[c][4];
     }
   }
   summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

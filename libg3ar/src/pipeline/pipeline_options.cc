@@ -63,7 +63,7 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GraphBuilderOptions, temporal_wi
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ChunkingStageOptions, partition_budget, chunk_budget, metis_seed,
                                                 method, overlap, similarity_neighbours)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(BundleAdjustmentOptions, loss_scale_px, refine_focal,
-                                                refine_principal_point, refine_distortion, max_iterations,
+                                                refine_principal_point, refine_distortion, refine_k2, max_iterations,
                                                 function_tolerance, prior_loss_scale, num_threads)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(MapperOptions, min_init_inliers, min_init_angle_deg, max_init_pairs,
                                                 min_pnp_inliers, min_pnp_inlier_ratio, min_two_view_inliers,
@@ -94,7 +94,7 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GeoreferenceOptions, huber_m, mi
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(TriangulationOptions, max_reprojection_px, min_angle_deg, max_pairs)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineOptions, mode, rounds, max_iterations, function_tolerance,
                                                 loss_scale_px, robust_rounds, max_reprojection_px, triangulation, share_intrinsics,
-                                                refine_focal, refine_principal_point, refine_distortion,
+                                                refine_focal, refine_principal_point, refine_distortion, refine_k2,
                                                 guided_matching, guided_neighbors, guided_min_overlap,
                                                 guided_max_epipolar_px, guided_min_matches, register_leftovers,
                                                 min_registration_inliers, min_gps_registration_inliers, leftover_partners,

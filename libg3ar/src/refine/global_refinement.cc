@@ -320,6 +320,7 @@ class Refiner {
     ba.refine_focal = options_.refine_focal;
     ba.refine_principal_point = options_.refine_principal_point;
     ba.refine_distortion = options_.refine_distortion;
+    ba.refine_k2 = options_.refine_k2;
     ba.max_iterations = options_.max_iterations;
     ba.function_tolerance = options_.function_tolerance;
     ba.num_threads = threads_;
@@ -1081,6 +1082,7 @@ void RefineOptions::Check() const {
   G3AR_CHECK_ARG(mode == RefineMode::kNone || mode == RefineMode::kBundleAdjustment, "unknown refinement mode {}",
                  static_cast<int>(mode));
   G3AR_CHECK_ARG(rounds > 0, "refine.rounds must be positive, got {}", rounds);
+  G3AR_CHECK_ARG(!refine_k2 || refine_distortion, "refine.refine_k2 needs refine_distortion (k2 with k1: RADIAL)");
   G3AR_CHECK_ARG(prior_sigma_horizontal_m > 0 && std::isfinite(prior_sigma_horizontal_m) &&
                      prior_sigma_vertical_m > 0 && std::isfinite(prior_sigma_vertical_m),
                  "refine.prior_sigma_horizontal_m / prior_sigma_vertical_m must be positive, got {} / {}",

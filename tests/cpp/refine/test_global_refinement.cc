@@ -27,9 +27,10 @@ struct Scene {
   ImageCollection images;
   std::vector<Eigen::Vector3d> points;  // the ground
 
-  explicit Scene(double pixel_noise, uint32_t seed = 7) {
+  explicit Scene(double pixel_noise, uint32_t seed = 7, double k2 = 0) {
     camera = Camera::FromFieldOfView(800, 600, 70.0);
     camera.k1 = -0.05;
+    camera.k2 = k2;
     std::mt19937 rng(seed);
     std::uniform_real_distribution<double> uniform(-1, 1);
     std::normal_distribution<double> noise(0, pixel_noise);
@@ -220,6 +221,43 @@ TEST_CASE("global refinement brings perturbed poses and a wrong focal length bac
     }
   }
   reconstruction.Check();
+}
+
+TEST_CASE("global refinement: refine_k2 fits a lens with k2 (COLMAP's RADIAL) and without it k2 is held", "[refine]") {
+  // k2 = 0.02 moves a corner pixel by about 6 px. The model starts from k1 = k2 = 0 with the
+  // focal length known and held: over a nadir block, focal length, k1, k2 and the flying height
+  // are otherwise partly interchangeable (the test above), and this checks the k2 term itself.
+  const Scene scene(0.3, 7, 0.02);
+  const auto refine = [&](bool refine_k2, Reconstruction* reconstruction) {
+    *reconstruction = scene.Perturbed(0.3, 0.3);
+    for (RegisteredImage& image : reconstruction->images) {
+      image.camera.fx = scene.camera.fx;
+      image.camera.fy = scene.camera.fy;
+      image.camera.k2 = 0;
+    }
+    RefineOptions options;
+    options.num_threads = 2;
+    options.refine_focal = false;
+    options.refine_k2 = refine_k2;
+    const RefineSummary summary =
+        RefineReconstruction(reconstruction, scene.images, scene.matches, scene.Source(), options);
+    REQUIRE(summary.applied);
+    return summary;
+  };
+  Reconstruction radial, simple_radial;
+  const RefineSummary with_k2 = refine(true, &radial), without_k2 = refine(false, &simple_radial);
+  const Camera& fitted = radial.images.front().camera;
+  INFO("k1 " << fitted.k1 << ", k2 " << fitted.k2 << "; RMSE " << with_k2.final_rmse_px << " px with k2, "
+             << without_k2.final_rmse_px << " px without; ATE " << scene.Ate(radial) << " m with k2, "
+             << scene.Ate(simple_radial) << " m without");
+  CHECK(fitted.k2 == Approx(0.02).margin(0.003));
+  CHECK(fitted.k1 == Approx(scene.camera.k1).margin(0.003));
+  CHECK(with_k2.final_rmse_px < 0.35);                             // the 0.3 px noise
+  CHECK(without_k2.final_rmse_px > with_k2.final_rmse_px + 0.01);  // k1 alone takes up most of k2, not all
+  CHECK(scene.Ate(radial) < 0.03);
+  CHECK(scene.Ate(radial) < scene.Ate(simple_radial) / 2);
+  for (const RegisteredImage& image : simple_radial.images) CHECK(image.camera.k2 == 0.0);  // held
+  for (const RegisteredImage& image : radial.images) CHECK(image.camera.k2 == fitted.k2);   // shared
 }
 
 TEST_CASE("global refinement: robust rounds first, then the squared loss over what they kept", "[refine]") {
@@ -542,6 +580,10 @@ TEST_CASE("global refinement off leaves the model as it is, bad options are refu
   bad = RefineOptions();
   bad.robust_rounds = -2;
   CHECK_THROWS_WITH(bad.Check(), Catch::Contains("refine.robust_rounds must be >= -1"));
+  bad = RefineOptions();
+  bad.refine_distortion = false;
+  bad.refine_k2 = true;
+  CHECK_THROWS_WITH(bad.Check(), Catch::Contains("refine_k2 needs refine_distortion"));
 }
 
 namespace {

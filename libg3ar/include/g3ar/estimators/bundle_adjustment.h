@@ -37,6 +37,7 @@ struct BundleAdjustmentOptions {
   bool refine_focal = true;             // the focal length (one f; fy / fx stays as given)
   bool refine_principal_point = false;  // cx, cy: poorly constrained in a chunk, as in COLMAP
   bool refine_distortion = true;  // k1
+  bool refine_k2 = false;         // and k2 (COLMAP's RADIAL), with refine_distortion
   int max_iterations = 50;              // Ceres iterations (the mapper sets its own per adjustment)
   double function_tolerance = 1e-6;     // stop when the cost changes by less than this fraction
   // Huber scale of the position priors' whitened residuals (in sigmas): a GPS fix that far off

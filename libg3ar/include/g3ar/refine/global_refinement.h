@@ -61,6 +61,7 @@ struct RefineOptions {
   bool refine_focal = true;
   bool refine_principal_point = false;
   bool refine_distortion = true;  // k1 (COLMAP's SIMPLE_RADIAL)
+  bool refine_k2 = false;         // and k2 (RADIAL), with refine_distortion
   // Pose-guided matching after the first round (COLMAP's spatial matching, with the poses known):
   // each registered image is matched with the images of its component that see the most of its
   // points (guided_neighbors at most, each seeing at least guided_min_overlap of up to 256 of
