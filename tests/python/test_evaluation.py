@@ -134,6 +134,25 @@ def test_tables_mark_partial_registrations_and_failures():
     assert "| Temporal + retrieval + propagation edges | 3/4 | 100.0% | 0.500 |" in text  # relabelled; one component
 
 
+def test_each_case_names_the_run_its_rows_come_from():
+    base = {"case": "small / simulated:pi3", "images": 411, "budget": {}, "ok": True, "error": "", "registered": 411,
+            "coverage": 1.0, "components": 1, "chunks": 6, "registered_partitions": 6, "ate_rmse": 0.05,
+            "ate_mean": 0.04, "ate_median": 0.03, "chamfer_l1": 3.0, "total_seconds": 200.0, "peak_rss_gib": 1.0,
+            "stage_seconds": {}, "pose_graph": None}
+    fresh = {"run_on": "2026-12-22", "machine": "AMD EPYC, 2 cores", "commit": "6630b02"}
+    def row(key, **fields):
+        variant = BY_KEY[key]
+        return dict(base, key=key, variant=variant.name, groups=list(variant.groups), **fields)
+    text = tables.synthetic_tables([row("g3ar", **fresh), row("vggt_long", **fresh)])
+    assert "Rows: run 2026-12-22 on AMD EPYC, 2 cores, commit 6630b02.\n" in text  # one run: no names
+    text = tables.synthetic_tables([row("g3ar", **fresh), row("vggt_long")])
+    assert ("Rows: run 2026-12-22 on AMD EPYC, 2 cores, commit 6630b02: G3AR (graph chunks + MST); no run date "
+            "recorded (an earlier run, older than the provenance field): VGGT-Long style (sequential chunks, chain).") in text
+    recorded = harness.provenance()
+    assert len(recorded["run_on"]) == 10 and recorded["machine"].endswith("cores")
+    assert recorded["commit"] is None or len(recorded["commit"]) >= 7
+
+
 def test_the_global_table_sets_the_bundle_adjustment_against_the_merge_alone_and_the_pose_graph():
     base = {"case": "small / simulated:pi3", "images": 411, "preset": "paper",
             "budget": {"partition_budget": 75, "chunk_budget": 95, "overlap": 35}}

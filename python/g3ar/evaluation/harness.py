@@ -76,7 +76,31 @@ def _row_from_run(run, **labels) -> Dict:
         "refinement": run.refinement,
         "failed_alignments": run.failed_alignments,
     })
+    row.update(provenance())
     return row
+
+
+def provenance() -> Dict:
+    """When, on what and from which source a row was run: the tables name it per case, since a
+    suite rerun for some cases keeps the other cases' rows (``--scenes``, ``--variants``)."""
+    machine = machine_description()
+    return {"run_on": machine["date"][:10], "machine": f"{machine['cpu'] or '?'}, {machine['cores']} cores",
+            "commit": source_commit()}
+
+
+def source_commit() -> Optional[str]:
+    """The checkout's short commit (``-dirty`` with uncommitted changes to tracked files), or None
+    outside a git checkout."""
+    import subprocess
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=10)
+        if commit.returncode != 0:
+            return None
+        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--"], capture_output=True, timeout=30).returncode != 0
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return commit.stdout.strip() + ("-dirty" if dirty else "")
 
 
 def _drop_bulk(workspace: Path) -> None:
@@ -284,7 +308,8 @@ def run_real(settings: Settings) -> List[Dict]:
                # This model fitted onto g3ar's cameras (georeferenced: metres); COLMAP's own units
                # are arbitrary.
                "g3ar_ate_vs_this": align_centres(centres, g3ar_centres), "model_folder": colmap.model_folder,
-               "runtime_ratio": colmap.total_seconds / g3ar_row["total_seconds"] if g3ar_row["total_seconds"] else None}
+               "runtime_ratio": colmap.total_seconds / g3ar_row["total_seconds"] if g3ar_row["total_seconds"] else None,
+               **provenance()}
         rows.append(row)
         settings.log(f"  {colmap.matching} / {colmap.mapper}: {colmap.registered} registered, "
                      f"{colmap.total_seconds:.1f} s" + (f" (failed: {colmap.error})" if not colmap.ok else ""))

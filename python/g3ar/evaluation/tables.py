@@ -27,6 +27,21 @@ def _table(header: List[str], rows: List[List[str]]) -> str:
     return "\n".join(lines)
 
 
+def provenance_line(rows: List[Dict], label=lambda r: r.get("variant", "?")) -> str:
+    """Which run each row comes from (date, machine, commit), all rows' at once when they share
+    one; rows from before rows recorded it are named as such."""
+    runs: Dict[tuple, List[str]] = {}
+    for r in rows:
+        key = (r.get("run_on"), r.get("machine"), r.get("commit"))
+        runs.setdefault(key, []).append(label(r))
+    parts = []
+    for (date, machine, commit), labels in runs.items():
+        what = (f"run {date} on {machine}" + (f", commit {commit}" if commit else "")) if date else \
+            "no run date recorded (an earlier run, older than the provenance field)"
+        parts.append(what + ("" if len(runs) == 1 else f": {', '.join(labels)}"))
+    return ("Rows: " + "; ".join(parts) + ".\n") if parts else ""
+
+
 def synthetic_tables(rows: List[Dict]) -> str:
     out = []
     cases = []
@@ -48,6 +63,7 @@ def synthetic_tables(rows: List[Dict]) -> str:
                    "registered or that were alone in their graph component, are counted apart). "
                    "\u2020: the reconstruction has several components (ATE over all of them, each aligned on its "
                    "own), not directly comparable with a full registration.\n")
+        out.append(provenance_line(case_rows))
         resumed = [r for r in case_rows if r["ok"] and r["key"] in ("g3ar", "vggt_long", "merg3r")
                    and r.get("stage_reused", {}).get("chunk")]
         if resumed:
@@ -131,6 +147,7 @@ def scaling_table(rows: List[Dict]) -> str:
                    table_rows) + "\n\n"
     text += (f"Fitted growth exponent of total time against image count: **{_number(exponent, 2)}** "
              f"(without inference: {_number(non_neural, 2)}).\n")
+    text += "\n" + provenance_line(rows + failed, label=lambda r: f"{r['count']} images")
     return text + failures
 
 
@@ -164,6 +181,7 @@ def real_table(rows: List[Dict]) -> str:
                            "g3ar ATE vs this model", "Stages"], table_rows) + "\n")
         if g3ar and g3ar["ok"]:
             out.append(f"g3ar peak memory {g3ar['peak_rss_gib']:.2f} GiB; {g3ar['components']} component(s).\n")
+        out.append(provenance_line(members, label=lambda r: r["method"]))
     return "\n".join(out)
 
 
