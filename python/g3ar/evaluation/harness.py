@@ -89,15 +89,15 @@ def provenance() -> Dict:
 
 
 def source_commit() -> Optional[str]:
-    """The checkout's short commit (``-dirty`` with uncommitted changes to tracked files), or None
-    outside a git checkout."""
+    """The checkout's short commit (``-dirty`` with uncommitted changes to tracked files other than
+    docs/results/, which the harness itself rewrites as it goes), or None outside a git checkout."""
     import subprocess
 
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=10)
         if commit.returncode != 0:
             return None
-        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--"], capture_output=True, timeout=30).returncode != 0
+        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", ".", ":(exclude)docs/results"], capture_output=True, timeout=30).returncode != 0
     except (OSError, subprocess.SubprocessError):
         return None
     return commit.stdout.strip() + ("-dirty" if dirty else "")
