@@ -33,6 +33,7 @@ void BindRefine(py::module_& m) {
       .def_readwrite("refine_principal_point", &RefineOptions::refine_principal_point)
       .def_readwrite("refine_distortion", &RefineOptions::refine_distortion)
       .def_readwrite("refine_k2", &RefineOptions::refine_k2)
+      .def_readwrite("min_image_inlier_ratio", &RefineOptions::min_image_inlier_ratio)
       .def_readwrite("guided_matching", &RefineOptions::guided_matching)
       .def_readwrite("guided_neighbors", &RefineOptions::guided_neighbors)
       .def_readwrite("guided_min_overlap", &RefineOptions::guided_min_overlap)
@@ -54,6 +55,7 @@ void BindRefine(py::module_& m) {
       .def_readonly("observations", &TrackStats::observations)
       .def_readonly("tracks", &TrackStats::tracks)
       .def_readonly("inconsistent_tracks", &TrackStats::inconsistent_tracks)
+      .def_readonly("conflicting_matches", &TrackStats::conflicting_matches)
       .def_readonly("dropped_observations", &TrackStats::dropped_observations);
   py::class_<RefineRound>(m, "RefineRound")
       .def_readonly("robust", &RefineRound::robust)

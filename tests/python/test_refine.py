@@ -157,9 +157,10 @@ def test_refine_reconstruction_pose_guided_matching_from_python(rng):
     assert plain.guided.candidate_pairs == 0
     assert guided.guided.matched_pairs > 10 and guided.guided.failed_images == 0
     assert guided.observations > 1.3 * plain.observations, (plain.observations, guided.observations)
-    # A few tracks may join two keypoints of one image (6 of this block's in CI; those images are left
-    # out of them by the track builder); a wrong guided matching would chain many.
-    assert guided.tracks.inconsistent_tracks <= 0.02 * guided.tracks.tracks, (guided.tracks.inconsistent_tracks,
+    # A few matches would join two keypoints of one image into a track (the track builder leaves
+    # them out); a wrong guided matching would bring many.
+    assert guided.tracks.inconsistent_tracks == 0
+    assert guided.tracks.conflicting_matches <= 0.02 * guided.tracks.tracks, (guided.tracks.conflicting_matches,
                                                                                guided.tracks.tracks)
     images, reconstruction = block_collection(len(truth))
     with pytest.raises(ValueError, match="needs both features and matcher"):

@@ -1,6 +1,7 @@
 #include "g3ar/features/tracks.h"
 
 #include <algorithm>
+#include <iterator>
 #include <numeric>
 #include <unordered_map>
 
@@ -15,7 +16,7 @@ uint64_t Key(image_t image_id, uint32_t keypoint) { return (static_cast<uint64_t
 }  // namespace
 
 std::vector<std::vector<TrackElement>> BuildTracks(const std::vector<PairMatches>& pairs, size_t min_length,
-                                                   TrackStats* stats) {
+                                                   TrackStats* stats, bool conflict_free) {
   G3AR_CHECK_ARG(min_length >= 2, "tracks need at least two images, min_length = {}", min_length);
   std::unordered_map<uint64_t, uint32_t> node_of;
   std::vector<TrackElement> elements;
@@ -28,9 +29,44 @@ std::vector<std::vector<TrackElement>> BuildTracks(const std::vector<PairMatches
     }
     return it->second;
   };
-  for (const PairMatches& pair : pairs) {
-    G3AR_CHECK_ARG(pair.image_id1 != pair.image_id2, "matches of image {} with itself", pair.image_id1);
-    for (const auto& [k1, k2] : pair.matches) sets.Union(node(pair.image_id1, k1), node(pair.image_id2, k2));
+  TrackStats local;
+  if (!conflict_free) {
+    for (const PairMatches& pair : pairs) {
+      G3AR_CHECK_ARG(pair.image_id1 != pair.image_id2, "matches of image {} with itself", pair.image_id1);
+      for (const auto& [k1, k2] : pair.matches) sets.Union(node(pair.image_id1, k1), node(pair.image_id2, k2));
+    }
+  } else {
+    // Strongest pairs first (ties in the given order); the images of each set of two or more
+    // nodes, sorted, keyed by the set's smallest node (UnionFind::Find).
+    std::vector<size_t> pair_order(pairs.size());
+    std::iota(pair_order.begin(), pair_order.end(), 0);
+    std::stable_sort(pair_order.begin(), pair_order.end(),
+                     [&](size_t a, size_t b) { return pairs[a].matches.size() > pairs[b].matches.size(); });
+    std::unordered_map<uint32_t, std::vector<image_t>> images_of;
+    const auto images = [&](uint32_t set) -> std::vector<image_t> {
+      const auto it = images_of.find(set);
+      return it != images_of.end() ? it->second : std::vector<image_t>{elements[set].image_id};
+    };
+    for (size_t p : pair_order) {
+      const PairMatches& pair = pairs[p];
+      G3AR_CHECK_ARG(pair.image_id1 != pair.image_id2, "matches of image {} with itself", pair.image_id1);
+      for (const auto& [k1, k2] : pair.matches) {
+        const uint32_t a = node(pair.image_id1, k1), b = node(pair.image_id2, k2);
+        const uint32_t set_a = sets.Find(a), set_b = sets.Find(b);
+        if (set_a == set_b) continue;
+        std::vector<image_t> first = images(set_a), second = images(set_b), joined;
+        joined.reserve(first.size() + second.size());
+        std::merge(first.begin(), first.end(), second.begin(), second.end(), std::back_inserter(joined));
+        if (std::adjacent_find(joined.begin(), joined.end()) != joined.end()) {
+          ++local.conflicting_matches;
+          continue;
+        }
+        sets.Union(a, b);
+        images_of.erase(set_a);
+        images_of.erase(set_b);
+        images_of[std::min(set_a, set_b)] = std::move(joined);
+      }
+    }
   }
 
   // Group nodes by their set's smallest node id (UnionFind::Find), so groups come out in a fixed
@@ -41,7 +77,6 @@ std::vector<std::vector<TrackElement>> BuildTracks(const std::vector<PairMatches
   std::iota(order.begin(), order.end(), 0);
   std::stable_sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) { return group[a] < group[b]; });
 
-  TrackStats local;
   local.observations = elements.size();
   std::vector<std::vector<TrackElement>> tracks;
   for (size_t begin = 0; begin < order.size();) {

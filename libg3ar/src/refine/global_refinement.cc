@@ -124,7 +124,7 @@ std::vector<GlobalTrack> MakeTracks(const Reconstruction& reconstruction, const 
   std::sort(pairs.begin(), pairs.end(), [](const PairMatches& p, const PairMatches& q) {
     return std::tie(p.image_id1, p.image_id2) < std::tie(q.image_id1, q.image_id2);
   });
-  const std::vector<std::vector<TrackElement>> tracks = BuildTracks(pairs, 2, &summary->tracks);
+  const std::vector<std::vector<TrackElement>> tracks = BuildTracks(pairs, 2, &summary->tracks, true);
 
   std::vector<std::vector<uint32_t>> used(reconstruction.images.size());  // keypoints per image
   for (const auto& track : tracks) {
@@ -437,11 +437,12 @@ class Refiner {
     std::unordered_map<image_t, uint32_t> index_of;
     for (uint32_t i = 0; i < model_.image_ids.size(); ++i) index_of.emplace(model_.image_ids[i], i);
     std::unordered_map<uint64_t, uint32_t> track_of;  // (model image << 32 | keypoint) -> track
-    std::vector<size_t> observed(model_.image_ids.size(), 0);
+    std::vector<size_t> observed(model_.image_ids.size(), 0), elements(model_.image_ids.size(), 0);
     for (uint32_t t = 0; t < tracks_.size(); ++t) {
       const GlobalTrack& track = tracks_[t];
       if (!track.triangulated) continue;
       for (size_t e = 0; e < track.image.size(); ++e) {
+        ++elements[track.image[e]];
         if (!track.inlier[e]) continue;
         track_of.emplace((uint64_t{track.image[e]} << 32) | track.keypoint[e], t);
         ++observed[track.image[e]];
@@ -459,6 +460,22 @@ class Refiner {
     for (uint32_t i = 0; i < observed.size(); ++i) {
       if (!enough(i) && held_in_component[model_.components[i]] >= 2) weak_.insert(i);
     }
+    // Registered images enough points hold but whose own tracks mostly disagree with their pose
+    // (fewer than min_image_inlier_ratio of their observations of triangulated points agree): a
+    // merged pose metres off that the adjustment could not bring back, the points it still
+    // agrees with being the few its error does not move much. Placed again from the others'
+    // points; the PnP pose replaces the merged one only when more of them agree with it.
+    std::map<uint32_t, size_t> suspects;  // model index -> its agreeing observations
+    for (uint32_t i = 0; i < observed.size(); ++i) {
+      if (weak_.count(i) > 0 || held_in_component[model_.components[i]] < 3) continue;
+      if (elements[i] >= static_cast<size_t>(options_.min_registration_inliers) &&
+          static_cast<double>(observed[i]) < options_.min_image_inlier_ratio * static_cast<double>(elements[i])) {
+        suspects.emplace(i, observed[i]);
+        LogInfo("refine: image {}: {} of its {} observations of triangulated points agree with its pose; placing it "
+                "again", model_.image_ids[i], observed[i], elements[i]);
+      }
+    }
+    for (const auto& [i, agreeing] : suspects) weak_.insert(i);
     const auto held = [&](image_t id) {
       const auto it = index_of.find(id);
       return it != index_of.end() && weak_.count(it->second) == 0;
@@ -488,9 +505,16 @@ class Refiner {
     for (const auto& [image_id, pairs] : leftover_pairs) {
       std::string reason;
       bool by_gps = false;
-      const bool again = index_of.count(image_id) > 0;
+      const auto known = index_of.find(image_id);
+      const bool again = known != index_of.end();
+      const auto suspect = again ? suspects.find(known->second) : suspects.end();
+      const size_t to_beat = suspect != suspects.end() ? suspect->second : 0;
       if (!RegisterLeftover(images, matches, keypoints, features, image_id, pairs, track_of, &reason, &by_gps,
-                            spatial_pairs)) {
+                            spatial_pairs, to_beat)) {
+        if (suspect != suspects.end()) {
+          LogInfo("refine: image {} keeps its pose: {}", image_id, reason);
+          continue;
+        }
         (again ? *weak : unplaced).emplace_back(image_id, reason);
       } else {
         (again ? *replaced : *placed).push_back(image_id);
@@ -601,7 +625,7 @@ class Refiner {
                         const FeatureAccess& features, image_t image_id,
                         const std::vector<std::pair<uint64_t, bool>>& pairs,
                         const std::unordered_map<uint64_t, uint32_t>& track_of, std::string* reason,
-                        bool* by_gps, size_t* spatial_pairs) {
+                        bool* by_gps, size_t* spatial_pairs, size_t to_beat = 0) {
     Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor> points;
     try {
       points = keypoints(image_id);
@@ -711,6 +735,11 @@ class Refiner {
           *by_gps = agreed;
           if (!agreed) gps_note = fmt::format(", {:.1f} m from its GPS position ({:.1f} m allowed)", gps_distance, *allowed);
         }
+      }
+      if (agreed && inliers.size() <= to_beat) {
+        *reason = fmt::format("the pose PnP finds agrees with {} of {} correspondences, its own with {} observations",
+                              inliers.size(), corr_track.size(), to_beat);
+        return false;
       }
       if (agreed) break;
       if (!spatial_tried && features) {
@@ -1092,6 +1121,8 @@ void RefineOptions::Check() const {
   G3AR_CHECK_ARG(min_gps_registration_inliers == 0 || min_gps_registration_inliers >= 4,
                  "refine.min_gps_registration_inliers must be 0 (off) or >= 4, got {}", min_gps_registration_inliers);
   G3AR_CHECK_ARG(leftover_partners >= 0, "refine.leftover_partners must be >= 0, got {}", leftover_partners);
+  G3AR_CHECK_ARG(min_image_inlier_ratio >= 0 && min_image_inlier_ratio <= 1,
+                 "refine.min_image_inlier_ratio must be in [0, 1], got {}", min_image_inlier_ratio);
   G3AR_CHECK_ARG(max_iterations > 0, "refine.max_iterations must be positive, got {}", max_iterations);
   G3AR_CHECK_ARG(min_image_observations >= 0, "refine.min_image_observations must be >= 0, got {}",
                  min_image_observations);

@@ -143,7 +143,7 @@ std::vector<BundleObservation> BundleObservations(const std::vector<MapperImage>
 }
 }  // namespace
 
-TEST_CASE("tracks join pairwise matches and drop the images a component holds twice") {
+TEST_CASE("tracks join pairwise matches and drop the images a component holds twice, or leave the conflicting match out") {
   std::vector<PairMatches> pairs = {
       {0, 1, {{0, 0}, {1, 1}, {2, 2}}},
       {1, 2, {{0, 5}, {1, 6}}},
@@ -173,6 +173,28 @@ TEST_CASE("tracks join pairwise matches and drop the images a component holds tw
   REQUIRE(stats.tracks == 4);
   REQUIRE(BuildTracks(pairs, 3).size() == 3);
   REQUIRE_THROWS_AS(BuildTracks({{1, 1, {{0, 1}}}}), std::invalid_argument);
+
+  // Conflict-free (the global refinement's): pairs with the most matches first, and the match
+  // that would put keypoint 4 of image 3 beside its keypoint 1 is left out, not image 3.
+  TrackStats free_stats;
+  got.clear();
+  for (const auto& track : BuildTracks(pairs, 2, &free_stats, true)) {
+    std::vector<std::pair<image_t, uint32_t>> t;
+    for (const TrackElement& e : track) t.emplace_back(e.image_id, e.keypoint);
+    got.insert(t);
+  }
+  const std::set<std::vector<std::pair<image_t, uint32_t>>> conflict_free = {
+      {{0, 0}, {1, 0}, {2, 5}},
+      {{0, 1}, {1, 1}, {2, 6}, {3, 1}},  // (0, 3) came first; (1, 3) would add keypoint 4
+      {{0, 2}, {1, 2}, {2, 7}},
+      {{0, 3}, {2, 8}},
+  };
+  CHECK(got == conflict_free);
+  CHECK(free_stats.conflicting_matches == 1);
+  CHECK(free_stats.inconsistent_tracks == 0);
+  CHECK(free_stats.dropped_observations == 0);
+  CHECK(free_stats.tracks == 4);
+  CHECK(free_stats.observations == stats.observations);
 }
 
 TEST_CASE("tracks come out in the order of their first observation, whatever the order of the unions") {

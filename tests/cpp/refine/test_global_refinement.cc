@@ -485,7 +485,9 @@ TEST_CASE("global refinement drops non-finite keypoints and wrong matches, and r
       RefineReconstruction(&reconstruction, scene.images, scene.matches, scene.Source(), options);
   REQUIRE(summary.applied);
   CHECK(summary.nonfinite_observations >= 2);
-  CHECK(summary.tracks.inconsistent_tracks >= 1);  // keypoint 0 of image 0 now joins two tracks
+  // Keypoint 0 of image 0 would join two tracks: the conflicting match is left out of them.
+  CHECK(summary.tracks.conflicting_matches >= 1);
+  CHECK(summary.tracks.inconsistent_tracks == 0);
   CHECK(summary.final_rmse_px < 0.6);
   for (const SparsePoint& point : reconstruction.sparse_points) {
     for (const PointObservation& observation : point.track) REQUIRE(observation.pixel.allFinite());
@@ -596,6 +598,46 @@ RefineOptions LeftoverOptions() {
   return options;
 }
 }  // namespace
+
+TEST_CASE("global refinement: an image whose own tracks mostly disagree with its pose is placed again", "[refine]") {
+  // Image 9's merged pose is 4 m and 3 degrees off, and one iteration of one round cannot bring it
+  // back: its observations end beyond the 4 px filter. min_image_observations = 0 leaves the
+  // few-points rule out, so it is the share of agreeing observations that sends it to PnP.
+  Scene scene(0.3);
+  const auto refine = [&](double ratio, Reconstruction* reconstruction) {
+    *reconstruction = scene.Perturbed(0.05, 0.05, scene.camera.k1);
+    RegisteredImage& wrong = reconstruction->images[9];
+    const Eigen::Quaterniond turn(Eigen::AngleAxisd(3.0 * M_PI / 180, Eigen::Vector3d(1, 1, 0).normalized()));
+    const Eigen::Vector3d centre = wrong.cam_from_world.Inverse().translation + Eigen::Vector3d(4.0, 0, 0);
+    const Eigen::Quaterniond rotation = (turn * wrong.cam_from_world.rotation).normalized();
+    wrong.cam_from_world = Rigid3d(rotation, -(rotation * centre));
+    RefineOptions options = LeftoverOptions();
+    options.rounds = 1;
+    options.max_iterations = 1;
+    options.min_image_observations = 0;
+    options.min_image_inlier_ratio = ratio;
+    return RefineReconstruction(reconstruction, scene.images, scene.matches, scene.Source(), options);
+  };
+  const auto centre_error = [&](const Reconstruction& reconstruction) {
+    return (reconstruction.FindImage(9)->cam_from_world.Inverse().translation - scene.truth[9].Inverse().translation)
+        .norm();
+  };
+  Reconstruction checked, unchecked;
+  const RefineSummary on = refine(0.5, &checked), off = refine(0.0, &unchecked);
+  REQUIRE(on.applied);
+  REQUIRE(off.applied);
+  INFO("image 9 " << centre_error(checked) << " m off with the check, " << centre_error(unchecked) << " m without");
+  CHECK(on.replaced_images == std::vector<image_t>{9});
+  CHECK(on.rounds.size() == 2);  // and one more round with the image placed again
+  CHECK(centre_error(checked) < 0.1);
+  CHECK(off.replaced_images.empty());
+  CHECK(centre_error(unchecked) > 2.0);
+  CHECK(on.weak_images.empty());
+  checked.Check();
+  RefineOptions bad;
+  bad.min_image_inlier_ratio = 1.5;
+  CHECK_THROWS_WITH(bad.Check(), Catch::Contains("min_image_inlier_ratio must be in [0, 1]"));
+}
 
 TEST_CASE("global refinement places leftovers the graph left without verified matches by matching near images",
           "[refine]") {

@@ -32,11 +32,17 @@ struct TrackStats {
   size_t tracks = 0;                // kept
   size_t inconsistent_tracks = 0;   // components with two keypoints in one image
   size_t dropped_observations = 0;  // removed from inconsistent components
+  size_t conflicting_matches = 0;   // not joined: they would put two keypoints of one image in a track
 };
 
 // Tracks with at least `min_length` images, each sorted by image id; the order of tracks is
-// deterministic (by their smallest element).
+// deterministic (by their smallest element). Plain union-find joins every match, and an image
+// that a component then holds twice is dropped from it (`inconsistent_tracks`). With
+// `conflict_free`, pairs are joined strongest first (most matches) and a match that would put
+// a second keypoint of an image into a track is left out instead (`conflicting_matches`), so one
+// wrong match no longer costs the whole component that image's observations: the synthetic
+// small survey's graph lost 42% of its observations to inconsistent components.
 std::vector<std::vector<TrackElement>> BuildTracks(const std::vector<PairMatches>& pairs, size_t min_length = 2,
-                                                   TrackStats* stats = nullptr);
+                                                   TrackStats* stats = nullptr, bool conflict_free = false);
 
 }  // namespace g3ar

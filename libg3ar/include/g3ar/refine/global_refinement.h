@@ -1,7 +1,7 @@
 // The global refinement after the merge (docs/architecture.md, "refine/"): tracks over the whole
-// reconstruction from the inlier matches the graph stage verified (joined by union-find, an
-// image seen twice in a track dropped from it), triangulated with the merged poses, then
-// rounds of a robust bundle adjustment over every registered image and track with intrinsics
+// reconstruction from the inlier matches the graph stage verified (joined by union-find, the
+// strongest pairs first, a match that would put an image twice into a track left out),
+// triangulated with the merged poses, then rounds of a robust bundle adjustment over every registered image and track with intrinsics
 // shared per physical camera, each followed by outlier filtering and re-triangulation of every
 // track from the adjusted cameras, as COLMAP's final global adjustment does. The tracks come
 // from the graph, not from the backbone, so this works for every backbone.
@@ -107,6 +107,11 @@ struct RefineOptions {
   // with no verified graph pair, had one observation and ended 2.2 m off). After the rounds such
   // an image is placed again as the leftovers are (register_leftovers). 0: off.
   int min_image_observations = 10;
+  // A registered image fewer than this fraction of whose observations of triangulated points
+  // agree with its pose after the rounds (a merged pose metres off, which the adjustment could
+  // not bring back) is placed again as the leftovers are, and the PnP pose replaces its own when
+  // more correspondences agree with it (refinement.replaced_images). 0: off.
+  double min_image_inlier_ratio = 0.25;
   // (A round whose solver fails or whose robust cost goes up rejects the refinement: the merged
   // model is kept and the reason reported.)
   int num_threads = -1;  // Ceres threads and triangulation threads (<= 0: all cores)
