@@ -153,15 +153,19 @@ TEST_CASE("tracks join pairwise matches and drop the images a component holds tw
       {0, 3, {{1, 1}}},
       {1, 3, {{1, 4}}},
   };
+  using Elements = std::set<std::vector<std::pair<image_t, uint32_t>>>;
+  const auto as_set = [](const std::vector<std::vector<TrackElement>>& tracks) {
+    Elements result;
+    for (const auto& track : tracks) {
+      std::vector<std::pair<image_t, uint32_t>> t;
+      for (const TrackElement& e : track) t.emplace_back(e.image_id, e.keypoint);
+      result.insert(t);
+    }
+    return result;
+  };
   TrackStats stats;
-  const auto tracks = BuildTracks(pairs, 2, &stats);
-  std::set<std::vector<std::pair<image_t, uint32_t>>> got;
-  for (const auto& track : tracks) {
-    std::vector<std::pair<image_t, uint32_t>> t;
-    for (const TrackElement& e : track) t.emplace_back(e.image_id, e.keypoint);
-    got.insert(t);
-  }
-  const std::set<std::vector<std::pair<image_t, uint32_t>>> expected = {
+  const Elements got = as_set(BuildTracks(pairs, 2, &stats));
+  const Elements expected = {
       {{0, 0}, {1, 0}, {2, 5}},
       {{0, 1}, {1, 1}, {2, 6}},  // image 3 dropped (keypoints 1 and 4)
       {{0, 2}, {1, 2}, {2, 7}},
@@ -177,19 +181,14 @@ TEST_CASE("tracks join pairwise matches and drop the images a component holds tw
   // Conflict-free (the global refinement's): pairs with the most matches first, and the match
   // that would put keypoint 4 of image 3 beside its keypoint 1 is left out, not image 3.
   TrackStats free_stats;
-  got.clear();
-  for (const auto& track : BuildTracks(pairs, 2, &free_stats, true)) {
-    std::vector<std::pair<image_t, uint32_t>> t;
-    for (const TrackElement& e : track) t.emplace_back(e.image_id, e.keypoint);
-    got.insert(t);
-  }
-  const std::set<std::vector<std::pair<image_t, uint32_t>>> conflict_free = {
+  const Elements conflict_free_got = as_set(BuildTracks(pairs, 2, &free_stats, true));
+  const Elements conflict_free = {
       {{0, 0}, {1, 0}, {2, 5}},
       {{0, 1}, {1, 1}, {2, 6}, {3, 1}},  // (0, 3) came first; (1, 3) would add keypoint 4
       {{0, 2}, {1, 2}, {2, 7}},
       {{0, 3}, {2, 8}},
   };
-  CHECK(got == conflict_free);
+  CHECK(conflict_free_got == conflict_free);
   CHECK(free_stats.conflicting_matches == 1);
   CHECK(free_stats.inconsistent_tracks == 0);
   CHECK(free_stats.dropped_observations == 0);
