@@ -43,10 +43,6 @@ std::vector<std::vector<TrackElement>> BuildTracks(const std::vector<PairMatches
     std::stable_sort(pair_order.begin(), pair_order.end(),
                      [&](size_t a, size_t b) { return pairs[a].matches.size() > pairs[b].matches.size(); });
     std::unordered_map<uint32_t, std::vector<image_t>> images_of;
-    const auto images = [&](uint32_t set) -> std::vector<image_t> {
-      const auto it = images_of.find(set);
-      return it != images_of.end() ? it->second : std::vector<image_t>{elements[set].image_id};
-    };
     for (size_t p : pair_order) {
       const PairMatches& pair = pairs[p];
       G3AR_CHECK_ARG(pair.image_id1 != pair.image_id2, "matches of image {} with itself", pair.image_id1);
@@ -54,17 +50,25 @@ std::vector<std::vector<TrackElement>> BuildTracks(const std::vector<PairMatches
         const uint32_t a = node(pair.image_id1, k1), b = node(pair.image_id2, k2);
         const uint32_t set_a = sets.Find(a), set_b = sets.Find(b);
         if (set_a == set_b) continue;
-        std::vector<image_t> first = images(set_a), second = images(set_b), joined;
-        joined.reserve(first.size() + second.size());
-        std::merge(first.begin(), first.end(), second.begin(), second.end(), std::back_inserter(joined));
-        if (std::adjacent_find(joined.begin(), joined.end()) != joined.end()) {
+        // A singleton's image is its element's; only sets of two or more nodes are stored.
+        std::vector<image_t>& first = images_of.try_emplace(set_a, 1, elements[set_a].image_id).first->second;
+        std::vector<image_t>& second = images_of.try_emplace(set_b, 1, elements[set_b].image_id).first->second;
+        const std::vector<image_t>& small = first.size() <= second.size() ? first : second;
+        const std::vector<image_t>& large = first.size() <= second.size() ? second : first;
+        if (std::any_of(small.begin(), small.end(),
+                        [&](image_t id) { return std::binary_search(large.begin(), large.end(), id); })) {
           ++local.conflicting_matches;
+          if (first.size() == 1) images_of.erase(set_a);
+          if (second.size() == 1) images_of.erase(set_b);
           continue;
         }
+        std::vector<image_t> joined;
+        joined.reserve(first.size() + second.size());
+        std::merge(first.begin(), first.end(), second.begin(), second.end(), std::back_inserter(joined));
         sets.Union(a, b);
         images_of.erase(set_a);
         images_of.erase(set_b);
-        images_of[std::min(set_a, set_b)] = std::move(joined);
+        images_of.emplace(std::min(set_a, set_b), std::move(joined));
       }
     }
   }
