@@ -44,6 +44,7 @@ void BindRefine(py::module_& m) {
       .def_readwrite("min_registration_inliers", &RefineOptions::min_registration_inliers)
       .def_readwrite("min_gps_registration_inliers", &RefineOptions::min_gps_registration_inliers)
       .def_readwrite("leftover_partners", &RefineOptions::leftover_partners)
+      .def_readwrite("leftover_neighbors", &RefineOptions::leftover_neighbors)
       .def_readwrite("position_prior", &RefineOptions::position_prior)
       .def_readwrite("prior_sigma_horizontal_m", &RefineOptions::prior_sigma_horizontal_m)
       .def_readwrite("prior_sigma_vertical_m", &RefineOptions::prior_sigma_vertical_m)
@@ -70,6 +71,7 @@ void BindRefine(py::module_& m) {
       .def_readonly("filtered_observations", &RefineRound::filtered_observations)
       .def_readonly("filtered_points", &RefineRound::filtered_points)
       .def_readonly("held_images", &RefineRound::held_images)
+      .def_readonly("local_images", &RefineRound::local_images)
       .def_readonly("seconds", &RefineRound::seconds);
   py::class_<GuidedMatchingSummary>(m, "GuidedMatchingSummary", "What the refinement's pose-guided matching found.")
       .def_readonly("candidate_pairs", &GuidedMatchingSummary::candidate_pairs)

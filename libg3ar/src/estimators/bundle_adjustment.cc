@@ -246,12 +246,14 @@ BundleAdjustmentSummary BundleAdjust(const std::vector<BundleObservation>& obser
   }
   // Poses.
   const std::unordered_set<uint32_t> variable(gauge.variable_poses.begin(), gauge.variable_poses.end());
+  size_t variable_poses = 0;  // what the linear solver works on
   for (size_t i = 0; i < cam_from_world->size(); ++i) {
     if (!pose_used[i]) continue;
     const bool constant = (!variable.empty() && variable.count(static_cast<uint32_t>(i)) == 0) ||
                           std::find(gauge.constant_poses.begin(), gauge.constant_poses.end(), i) !=
                               gauge.constant_poses.end();
     double* pose = pose_parameters[i].data();
+    variable_poses += constant ? 0 : 1;
     if (constant) {
       problem.SetParameterBlockConstant(pose);
     } else if (static_cast<int>(i) == gauge.scale_image) {
@@ -265,8 +267,6 @@ BundleAdjustmentSummary BundleAdjust(const std::vector<BundleObservation>& obser
   }
 
   ceres::Solver::Options solver;
-  size_t variable_poses = 0;
-  for (size_t i = 0; i < pose_used.size(); ++i) variable_poses += pose_used[i] ? 1 : 0;
   if (variable_poses <= 30) {
     solver.linear_solver_type = ceres::DENSE_SCHUR;
   } else if (variable_poses <= static_cast<size_t>(options.max_direct_sparse_poses) &&

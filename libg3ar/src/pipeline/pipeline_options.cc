@@ -97,7 +97,8 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineOptions, mode, rounds, max
                                                 refine_focal, refine_principal_point, refine_distortion, refine_k2,
                                                 guided_matching, guided_neighbors, guided_min_overlap,
                                                 guided_max_epipolar_px, guided_min_matches, register_leftovers,
-                                                min_registration_inliers, min_gps_registration_inliers, leftover_partners, min_image_inlier_ratio,
+                                                min_registration_inliers, min_gps_registration_inliers, leftover_partners, leftover_neighbors,
+                                                min_image_inlier_ratio,
                                                 position_prior,
                                                 prior_sigma_horizontal_m, prior_sigma_vertical_m,
                                                 min_image_observations, num_threads)

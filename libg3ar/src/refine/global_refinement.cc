@@ -3,10 +3,12 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <optional>
 #include <set>
 #include <tuple>
+#include <unordered_map>
 
 #include <Eigen/SVD>
 
@@ -292,15 +294,23 @@ class Refiner {
   }
 
   // One bundle adjustment over every triangulated track's agreeing observations; false when the
-  // solver failed or the robust cost went up.
-  bool Adjust(RefineRound* round, bool robust) {
+  // solver failed or the robust cost went up. With `local` (model indices) only those poses and
+  // the points they observe are adjusted, every other pose and the intrinsics held.
+  bool Adjust(RefineRound* round, bool robust, const std::vector<uint32_t>& local = {}) {
     std::vector<BundleObservation> observations;
     std::vector<Eigen::Vector3d> points;
     std::vector<uint32_t> point_track;
     std::vector<size_t> per_image(model_.poses.size(), 0);
+    std::vector<bool> is_local(local.empty() ? 0 : model_.poses.size(), false);
+    for (uint32_t i : local) is_local[i] = true;
     for (size_t t = 0; t < tracks_.size(); ++t) {
       const GlobalTrack& track = tracks_[t];
       if (!track.triangulated) continue;
+      if (!local.empty()) {
+        bool seen = false;
+        for (size_t e = 0; e < track.image.size() && !seen; ++e) seen = track.inlier[e] && is_local[track.image[e]];
+        if (!seen) continue;
+      }
       const auto p = static_cast<uint32_t>(points.size());
       points.push_back(track.position);
       point_track.push_back(static_cast<uint32_t>(t));
@@ -328,13 +338,20 @@ class Refiner {
     const Eigen::Vector3d sigma(options_.prior_sigma_horizontal_m, options_.prior_sigma_horizontal_m,
                                 options_.prior_sigma_vertical_m);
     for (size_t i = 0; i < model_.poses.size(); ++i) {
-      if (prior_components_.count(model_.components[i]) == 0) continue;
+      if (prior_components_.count(model_.components[i]) == 0 || (!local.empty() && !is_local[i])) continue;
       const auto it = priors_.positions.find(model_.image_ids[i]);
       if (it != priors_.positions.end() && it->second.allFinite()) {
         priors.push_back({static_cast<uint32_t>(i), it->second, sigma});
       }
     }
-    BundleAdjustmentGauge gauge = Gauge(per_image);
+    BundleAdjustmentGauge gauge;
+    if (local.empty()) {
+      gauge = Gauge(per_image);
+    } else {  // the held poses fix the gauge
+      gauge.variable_poses = local;
+      gauge.constant_intrinsics = true;
+      round->local_images = local.size();
+    }
     for (size_t i = 0; i < per_image.size(); ++i) {
       if (per_image[i] > 0 && per_image[i] < static_cast<size_t>(options_.min_image_observations)) {
         gauge.constant_poses.push_back(static_cast<uint32_t>(i));
@@ -527,6 +544,41 @@ class Refiner {
   }
 
   const Model& model() const { return model_; }
+
+  // Model indices of the images with these ids and, for each, the `neighbors` registered images
+  // that share the most triangulated points with it (ties: the lower index), sorted.
+  std::vector<uint32_t> LocalImages(const std::vector<image_t>& ids, int neighbors) const {
+    std::unordered_map<image_t, uint32_t> index;
+    for (size_t i = 0; i < model_.image_ids.size(); ++i) index.emplace(model_.image_ids[i], static_cast<uint32_t>(i));
+    std::map<uint32_t, std::unordered_map<uint32_t, size_t>> shared;  // seed -> image -> points
+    for (image_t id : ids) {
+      const auto it = index.find(id);
+      if (it != index.end()) shared[it->second];
+    }
+    std::vector<uint32_t> seeds_here;
+    for (const GlobalTrack& track : tracks_) {  // one pass: each track counts once per seed it holds
+      if (!track.triangulated) continue;
+      seeds_here.clear();
+      for (size_t e = 0; e < track.image.size(); ++e) {
+        if (track.inlier[e] && shared.count(track.image[e]) > 0) seeds_here.push_back(track.image[e]);
+      }
+      for (uint32_t seed : seeds_here) {
+        auto& counts = shared[seed];
+        for (size_t e = 0; e < track.image.size(); ++e) {
+          if (track.inlier[e] && track.image[e] != seed) ++counts[track.image[e]];
+        }
+      }
+    }
+    std::set<uint32_t> result;
+    for (const auto& [seed, counts] : shared) {
+      result.insert(seed);
+      std::vector<std::pair<size_t, uint32_t>> ranked;  // (max - shared, index): the most shared first
+      for (const auto& [image, count] : counts) ranked.emplace_back(std::numeric_limits<size_t>::max() - count, image);
+      std::sort(ranked.begin(), ranked.end());
+      for (size_t k = 0; k < ranked.size() && k < static_cast<size_t>(neighbors); ++k) result.insert(ranked[k].second);
+    }
+    return {result.begin(), result.end()};
+  }
 
   // Per registered image (model index): the triangulated point of each keypoint that observes one.
   std::vector<std::unordered_map<uint32_t, Eigen::Vector3d>> KeypointPoints() const {
@@ -1121,6 +1173,8 @@ void RefineOptions::Check() const {
   G3AR_CHECK_ARG(min_gps_registration_inliers == 0 || min_gps_registration_inliers >= 4,
                  "refine.min_gps_registration_inliers must be 0 (off) or >= 4, got {}", min_gps_registration_inliers);
   G3AR_CHECK_ARG(leftover_partners >= 0, "refine.leftover_partners must be >= 0, got {}", leftover_partners);
+  G3AR_CHECK_ARG(leftover_neighbors >= -1, "refine.leftover_neighbors must be >= -1 (-1: the whole model), got {}",
+                 leftover_neighbors);
   G3AR_CHECK_ARG(min_image_inlier_ratio >= 0 && min_image_inlier_ratio <= 1,
                  "refine.min_image_inlier_ratio must be in [0, 1], got {}", min_image_inlier_ratio);
   G3AR_CHECK_ARG(max_iterations > 0, "refine.max_iterations must be positive, got {}", max_iterations);
@@ -1226,11 +1280,14 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
           summary.triangulated, summary.cameras, SecondsSince(start));
 
   // One round: adjust, filter, then (unless it is the last) re-triangulate; false when it diverged.
-  const auto round = [&](bool retriangulate) {
+  // With `local` (model indices), only those poses (leftover_neighbors).
+  const auto round = [&](bool retriangulate, const std::vector<uint32_t>& local = {}) {
     const auto round_start = std::chrono::steady_clock::now();
     RefineRound result;
-    const bool ok = refiner->Adjust(&result, options.robust_rounds < 0 ||
-                                                 static_cast<int>(summary.rounds.size()) < options.robust_rounds);
+    const bool ok = refiner->Adjust(&result,
+                                    options.robust_rounds < 0 ||
+                                        static_cast<int>(summary.rounds.size()) < options.robust_rounds,
+                                    local);
     if (ok) {
       // The adjustment leaves the gauge where its damped steps took it; the priors' optimum over
       // it is found again in closed form (a similarity changes no reprojection error).
@@ -1240,7 +1297,7 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     }
     result.seconds = SecondsSince(round_start);
     LogInfo("refine: round {}: {} points, {} observations, {:.3f} -> {:.3f} px in {} iterations, {} observations "
-            "and {} points filtered{}{} ({:.1f} s)", summary.rounds.size() + 1, result.points, result.observations,
+            "and {} points filtered{}{}{} ({:.1f} s)", summary.rounds.size() + 1, result.points, result.observations,
             result.initial_rmse_px, result.final_rmse_px, result.iterations, result.filtered_observations,
             result.filtered_points,
             result.priors > 0 ? fmt::format(", {} centres {:.2f} -> {:.2f} m from their priors", result.priors,
@@ -1249,6 +1306,8 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
             result.held_images > 0 ? fmt::format(", {} images held (fewer than {} observations)", result.held_images,
                                                  options.min_image_observations)
                                    : std::string(),
+            result.local_images > 0 ? fmt::format(", local: {} images adjusted, the others held", result.local_images)
+                                    : std::string(),
             result.seconds);
     summary.rounds.push_back(result);
     return ok;
@@ -1296,7 +1355,13 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     summary.unplaced =
         refiner->RegisterLeftovers(images, *all_matches, keypoints, features, &placed, &summary.gps_checked_images,
                                    &summary.leftover_spatial_pairs, &replaced, &summary.weak_images);
-    if (!placed.empty() || !replaced.empty()) diverged = !round(false);
+    if (!placed.empty() || !replaced.empty()) {
+      std::vector<image_t> moved = placed;
+      moved.insert(moved.end(), replaced.begin(), replaced.end());
+      const std::vector<uint32_t> local =
+          options.leftover_neighbors < 0 ? std::vector<uint32_t>() : refiner->LocalImages(moved, options.leftover_neighbors);
+      diverged = !round(false, local);
+    }
     if (!diverged) {
       summary.registered_images = std::move(placed);
       summary.replaced_images = std::move(replaced);

@@ -732,7 +732,9 @@ TEST_CASE("global refinement: a leftover whose verified matches give no pose is 
   CHECK(with.leftover_spatial_pairs == 10);
   const RegisteredImage* nine = near.FindImage(9);
   REQUIRE(nine != nullptr);
-  CHECK((nine->ProjectionCenter() - scene.truth[9].Inverse().translation).norm() < 0.1);
+  // In the truth's frame (the adjustment's gauge is the perturbed model's, 0.1 m off).
+  const Eigen::Vector3d centre = scene.Trajectory(near).reference_from_estimate * nine->ProjectionCenter();
+  CHECK((centre - scene.truth[9].Inverse().translation).norm() < 0.05);
   near.Check();
 }
 
@@ -1015,6 +1017,60 @@ TEST_CASE("global refinement: an image no verified pair reaches is matched by it
   CHECK(centre_error(pulled) > 2 * merged_error);
   options.min_image_observations = -1;
   CHECK_THROWS_WITH(options.Check(), Catch::Contains("min_image_observations"));
+}
+
+TEST_CASE("global refinement: the leftovers' round adjusts the placed image with its neighbours and holds the rest",
+          "[refine]") {
+  Scene scene(0.3);
+  RefineOptions options;
+  options.num_threads = 1;  // the same steps in every run, so held poses compare exactly
+  options.refine_distortion = false;
+  const auto without_image_7 = [&]() {
+    Reconstruction reconstruction = scene.Perturbed(0.1, 0.1, scene.camera.k1);
+    reconstruction.images.erase(reconstruction.images.begin() + 7);
+    reconstruction.components[0].num_images = reconstruction.images.size();
+    return reconstruction;
+  };
+  // The rounds alone: the poses the leftovers' round starts from.
+  Reconstruction rounds_only = without_image_7();
+  options.register_leftovers = false;
+  REQUIRE(RefineReconstruction(&rounds_only, scene.images, scene.matches, scene.Source(), options).applied);
+
+  options.register_leftovers = true;
+  options.leftover_neighbors = 3;
+  Reconstruction local = without_image_7();
+  const RefineSummary summary = RefineReconstruction(&local, scene.images, scene.matches, scene.Source(), options);
+  REQUIRE(summary.applied);
+  CHECK(summary.registered_images == std::vector<image_t>{7});
+  REQUIRE(summary.rounds.size() == 3);
+  CHECK(summary.rounds[0].local_images == 0);
+  CHECK(summary.rounds[2].local_images == 4);  // image 7 and its three neighbours
+  size_t moved = 0;
+  for (const RegisteredImage& image : rounds_only.images) {
+    const RegisteredImage* after = local.FindImage(image.image_id);
+    REQUIRE(after != nullptr);
+    const double change = (after->cam_from_world.translation - image.cam_from_world.translation).norm() +
+                          after->cam_from_world.rotation.angularDistance(image.cam_from_world.rotation);
+    moved += change > 1e-12 ? 1 : 0;
+    CHECK(after->camera.fx == image.camera.fx);  // intrinsics held
+  }
+  CHECK(moved == 3);
+  CHECK(scene.Ate(local) < 0.03);  // image 7 included
+
+  // -1: the whole model in that round, as before.
+  options.leftover_neighbors = -1;
+  Reconstruction whole = without_image_7();
+  const RefineSummary all = RefineReconstruction(&whole, scene.images, scene.matches, scene.Source(), options);
+  REQUIRE(all.rounds.size() == 3);
+  CHECK(all.rounds[2].local_images == 0);
+  CHECK(scene.Ate(whole) < 0.03);
+  // Both hold the same gauge (the rounds before are the same), so image 7 lands in one place.
+  REQUIRE(whole.FindImage(7) != nullptr);
+  CHECK((whole.FindImage(7)->cam_from_world.Inverse().translation -
+         local.FindImage(7)->cam_from_world.Inverse().translation).norm() < 0.02);
+  RefineOptions bad;
+  bad.leftover_neighbors = -2;
+  CHECK_THROWS_WITH(bad.Check(), Catch::Contains("leftover_neighbors must be >= -1"));
 }
 
 }  // namespace g3ar

@@ -93,6 +93,12 @@ struct RefineOptions {
   int min_registration_inliers = 30;
   int min_gps_registration_inliers = 12;
   int leftover_partners = 10;
+  // The round after the leftovers are placed (or images placed again) adjusts them with the
+  // leftover_neighbors registered images that share the most triangulated points with each, and
+  // the points they observe, every other pose and the intrinsics held, as COLMAP's local bundle
+  // adjustment does for a newly registered image; -1: the whole model, as the rounds do (on
+  // `large` that round took 142 s to adjust 5 placed images among 5,560).
+  int leftover_neighbors = 10;
   // Weak, robust priors on camera centres where the caller gives positions in the model's frame
   // (the merge: GPS in the local ENU frame of each georeferenced component). They fix that
   // component's gauge instead of held poses and keep long strips and nadir blocks from bending
@@ -127,6 +133,7 @@ struct RefineRound {
   double initial_rmse_px = 0, final_rmse_px = 0;       // before and after it (plain, no loss)
   size_t filtered_observations = 0, filtered_points = 0;  // dropped afterwards
   size_t held_images = 0;  // poses kept for fewer than min_image_observations observations
+  size_t local_images = 0;  // > 0: a local round, only these poses adjusted (leftover_neighbors)
   double seconds = 0;
 };
 
