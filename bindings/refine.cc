@@ -23,6 +23,7 @@ void BindRefine(py::module_& m) {
       .def_readwrite("mode", &RefineOptions::mode)
       .def_readwrite("rounds", &RefineOptions::rounds)
       .def_readwrite("max_iterations", &RefineOptions::max_iterations)
+      .def_readwrite("first_round_iterations", &RefineOptions::first_round_iterations)
       .def_readwrite("function_tolerance", &RefineOptions::function_tolerance)
       .def_readwrite("loss_scale_px", &RefineOptions::loss_scale_px)
       .def_readwrite("robust_rounds", &RefineOptions::robust_rounds)

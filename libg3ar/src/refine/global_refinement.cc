@@ -296,7 +296,7 @@ class Refiner {
   // One bundle adjustment over every triangulated track's agreeing observations; false when the
   // solver failed or the robust cost went up. With `local` (model indices) only those poses and
   // the points they observe are adjusted, every other pose and the intrinsics held.
-  bool Adjust(RefineRound* round, bool robust, const std::vector<uint32_t>& local = {}) {
+  bool Adjust(RefineRound* round, bool robust, const std::vector<uint32_t>& local = {}, int max_iterations = 0) {
     std::vector<BundleObservation> observations;
     std::vector<Eigen::Vector3d> points;
     std::vector<uint32_t> point_track;
@@ -331,7 +331,7 @@ class Refiner {
     ba.refine_principal_point = options_.refine_principal_point;
     ba.refine_distortion = options_.refine_distortion;
     ba.refine_k2 = options_.refine_k2;
-    ba.max_iterations = options_.max_iterations;
+    ba.max_iterations = max_iterations > 0 ? max_iterations : options_.max_iterations;
     ba.function_tolerance = options_.function_tolerance;
     ba.num_threads = threads_;
     std::vector<BundlePositionPrior> priors;
@@ -1178,6 +1178,8 @@ void RefineOptions::Check() const {
   G3AR_CHECK_ARG(min_image_inlier_ratio >= 0 && min_image_inlier_ratio <= 1,
                  "refine.min_image_inlier_ratio must be in [0, 1], got {}", min_image_inlier_ratio);
   G3AR_CHECK_ARG(max_iterations > 0, "refine.max_iterations must be positive, got {}", max_iterations);
+  G3AR_CHECK_ARG(first_round_iterations >= 0, "refine.first_round_iterations must be >= 0 (0: max_iterations), got {}",
+                 first_round_iterations);
   G3AR_CHECK_ARG(min_image_observations >= 0, "refine.min_image_observations must be >= 0, got {}",
                  min_image_observations);
   G3AR_CHECK_ARG(function_tolerance > 0, "refine.function_tolerance must be positive, got {}", function_tolerance);
@@ -1281,13 +1283,14 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
 
   // One round: adjust, filter, then (unless it is the last) re-triangulate; false when it diverged.
   // With `local` (model indices), only those poses (leftover_neighbors).
-  const auto round = [&](bool retriangulate, const std::vector<uint32_t>& local = {}) {
+  // With `max_iterations` > 0, that cap.
+  const auto round = [&](bool retriangulate, const std::vector<uint32_t>& local = {}, int max_iterations = 0) {
     const auto round_start = std::chrono::steady_clock::now();
     RefineRound result;
     const bool ok = refiner->Adjust(&result,
                                     options.robust_rounds < 0 ||
                                         static_cast<int>(summary.rounds.size()) < options.robust_rounds,
-                                    local);
+                                    local, max_iterations);
     if (ok) {
       // The adjustment leaves the gauge where its damped steps took it; the priors' optimum over
       // it is found again in closed form (a similarity changes no reprojection error).
@@ -1346,7 +1349,7 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
   bool diverged = false;
   for (int r = 0; r < options.rounds && !diverged; ++r) {
     const bool guided_next = r == 0 && guided_matching;  // triangulates every track itself
-    diverged = !round(r + 1 < options.rounds && !guided_next);
+    diverged = !round(r + 1 < options.rounds && !guided_next, {}, guided_next ? options.first_round_iterations : 0);
     if (!diverged && guided_next) match_guided();
   }
   // Images no chunk placed, by PnP on the refined model, then adjusted with it once more.

@@ -883,6 +883,22 @@ TEST_CASE("global refinement: pose-guided matching joins the pairs the graph lef
   CHECK(scene.Ate(guided) < 0.03);
   guided.Check();
 
+  // The round before pose-guided matching stops at first_round_iterations (Ceres counts the
+  // starting point as one); without that matching the first round has the whole cap.
+  CHECK(without.rounds[0].iterations > 3);
+  options.first_round_iterations = 2;
+  Reconstruction capped = scene.Perturbed(0.1, 0.1, scene.camera.k1);
+  const RefineSummary short_first =
+      RefineReconstruction(&capped, scene.images, sparse, scene.Source(), options, {}, features);
+  REQUIRE(short_first.applied);
+  CHECK(short_first.rounds[0].iterations <= 3);
+  CHECK(short_first.guided.matched_pairs >= short_first.guided.candidate_pairs * 9 / 10);
+  CHECK(scene.Ate(capped) < 0.03);
+  RefineOptions negative = options;
+  negative.first_round_iterations = -1;
+  CHECK_THROWS_WITH(negative.Check(), Catch::Contains("first_round_iterations must be >= 0"));
+  options.first_round_iterations = RefineOptions().first_round_iterations;
+
   // An image whose features cannot be read loses its guided pairs only; one round: none tried.
   const FeatureAccess failing{[&](image_t id) {
                                 if (id == 9) throw std::runtime_error("9.jpg: damaged");

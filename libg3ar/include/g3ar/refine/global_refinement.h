@@ -37,6 +37,10 @@ struct RefineOptions {
   // Rounds of adjust -> filter -> re-triangulate; each round's adjustment starts from the last.
   int rounds = 2;  // odm_seneca: a third round changed the ATE by 0.4 mm and took 12% more time
   int max_iterations = 30;            // Ceres iterations of each round's adjustment (a cap)
+  // The cap of the first round when pose-guided matching follows it (0: max_iterations). That
+  // round only has to bring the merged poses within the guided matching's epipolar tolerance;
+  // the rounds after it start from there and converge.
+  int first_round_iterations = 10;
   // A round stops when an iteration changes the cost by less than this fraction. 1e-4 stopped
   // odm_seneca, small and tiny after 12-19 iterations instead of the cap, with the same ATE in
   // half the time, but left the focal length / flying height mode of a nadir block without GPS
