@@ -39,8 +39,10 @@ struct RefineOptions {
   int max_iterations = 30;            // Ceres iterations of each round's adjustment (a cap)
   // The cap of the first round when pose-guided matching follows it (0: max_iterations). That
   // round only has to bring the merged poses within the guided matching's epipolar tolerance;
-  // the rounds after it start from there and converge.
-  int first_round_iterations = 10;
+  // the rounds after it start from there and converge. 10 kept odm_seneca's and tiny's ATE and
+  // cut odm_seneca's refinement by 40%, but on `large` (merged poses metres off) round 2 then
+  // failed and the refinement was rejected, hence 0 until that is understood.
+  int first_round_iterations = 0;
   // A round stops when an iteration changes the cost by less than this fraction. 1e-4 stopped
   // odm_seneca, small and tiny after 12-19 iterations instead of the cap, with the same ATE in
   // half the time, but left the focal length / flying height mode of a nadir block without GPS
