@@ -24,6 +24,9 @@ target_link_libraries(g3ar_test_pipeline PRIVATE opencv_imgcodecs)  # the sparse
 target_link_libraries(g3ar_test_features PRIVATE opencv_imgcodecs)  # images with keypoints at known places
 # The features suite also tests the internal nearest-neighbour kernels directly.
 target_include_directories(g3ar_test_features PRIVATE ${PROJECT_SOURCE_DIR}/libg3ar/src)
+# The estimators suite tests the internal Ceres solve wrapper (estimators/ceres_solve.h) directly.
+target_include_directories(g3ar_test_estimators PRIVATE ${PROJECT_SOURCE_DIR}/libg3ar/src)
+target_link_libraries(g3ar_test_estimators PRIVATE Ceres::ceres)
 
 # examples/cpp_consumer: install this build into a prefix, then configure, build and run an
 # outside project that only knows find_package(g3ar).

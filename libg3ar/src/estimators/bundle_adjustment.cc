@@ -12,6 +12,7 @@
 #include <ceres/product_manifold.h>
 #include <glog/logging.h>
 
+#include "ceres_solve.h"
 #include "g3ar/core/error.h"
 
 namespace g3ar {
@@ -291,16 +292,23 @@ BundleAdjustmentSummary BundleAdjust(const std::vector<BundleObservation>& obser
   solver.num_threads = options.num_threads;
   solver.logging_type = ceres::SILENT;
   solver.minimizer_progress_to_stdout = false;
+  // An invalid step (the linear solve failed, or its step does not lower the model cost) shrinks
+  // the trust region; Ceres gives up after 5 in a row, COLMAP allows 10. On `large` (5,560
+  // poses, 3.76M observations, ITERATIVE_SCHUR) 5 ended the second round in FAILURE after 19
+  // iterations and 500 s, and Ceres put back the poses and points it had started from.
+  solver.max_num_consecutive_invalid_steps = 10;
 
   summary.initial_rmse_px = Rmse(problem, reprojection_blocks);
   summary.initial_prior_rmse = PriorRmse(priors, pose_parameters, pose_used);
   ceres::Solver::Summary result;
-  ceres::Solve(solver, &problem, &result);
-  summary.usable = result.IsSolutionUsable();
-
+  const CeresSolveOutcome outcome = SolveKeepingAcceptedSteps(solver, &problem, &result, "bundle adjustment");
+  summary.usable = outcome.usable;
+  summary.stopped_early = outcome.stopped_early;
+  summary.message = result.message;
+  summary.invalid_steps = outcome.invalid_steps;
   summary.iterations = static_cast<int>(result.iterations.size());
   summary.initial_cost = result.initial_cost;
-  summary.final_cost = result.final_cost;
+  summary.final_cost = outcome.final_cost;
   if (summary.usable) {
     summary.final_rmse_px = Rmse(problem, reprojection_blocks);
     summary.final_prior_rmse = PriorRmse(priors, pose_parameters, pose_used);

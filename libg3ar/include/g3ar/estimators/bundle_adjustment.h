@@ -66,8 +66,16 @@ struct BundleAdjustmentGauge {
 };
 
 struct BundleAdjustmentSummary {
-  bool usable = false;  // the solver finished without numerical failure
+  // The solver finished without numerical failure, or failed after accepted steps that lowered
+  // the cost, which are kept (`stopped_early`).
+  bool usable = false;
+  // Ceres failed after accepted steps (e.g. more consecutive invalid steps of the iterative linear
+  // solver than allowed): the parameters are those of the last accepted step, which Ceres itself
+  // would have dropped for the start's.
+  bool stopped_early = false;
+  std::string message;  // Ceres' termination message
   int iterations = 0;
+  int invalid_steps = 0;  // steps whose linear solve failed or did not lower the model cost
   size_t residuals = 0;
   double initial_rmse_px = 0, final_rmse_px = 0;  // of the reprojection residuals alone
   double initial_cost = 0, final_cost = 0;  // Ceres' robust cost (the loss applied), priors included
