@@ -25,6 +25,7 @@ void BindRefine(py::module_& m) {
       .def_readwrite("max_iterations", &RefineOptions::max_iterations)
       .def_readwrite("first_round_iterations", &RefineOptions::first_round_iterations)
       .def_readwrite("function_tolerance", &RefineOptions::function_tolerance)
+      .def_readwrite("max_linear_solver_iterations", &RefineOptions::max_linear_solver_iterations)
       .def_readwrite("loss_scale_px", &RefineOptions::loss_scale_px)
       .def_readwrite("robust_rounds", &RefineOptions::robust_rounds)
       .def_readwrite("max_reprojection_px", &RefineOptions::max_reprojection_px)
@@ -73,6 +74,10 @@ void BindRefine(py::module_& m) {
       .def_readonly("filtered_points", &RefineRound::filtered_points)
       .def_readonly("held_images", &RefineRound::held_images)
       .def_readonly("local_images", &RefineRound::local_images)
+      .def_readonly("solver_message", &RefineRound::solver_message)
+      .def_readonly("invalid_steps", &RefineRound::invalid_steps)
+      .def_readonly("stopped_early", &RefineRound::stopped_early)
+      .def_readonly("failed", &RefineRound::failed)
       .def_readonly("seconds", &RefineRound::seconds);
   py::class_<GuidedMatchingSummary>(m, "GuidedMatchingSummary", "What the refinement's pose-guided matching found.")
       .def_readonly("candidate_pairs", &GuidedMatchingSummary::candidate_pairs)

@@ -79,6 +79,8 @@ def test_refine_reconstruction_from_python(rng):
     assert [r.robust for r in summary.rounds] == [True, False]
     assert summary.cameras == 1 and summary.points == len(reconstruction.sparse_points) > 500
     assert summary.rounds[0].initial_rmse_px > 1.0 and summary.final_rmse_px < 0.4
+    assert not summary.rounds[0].failed and not summary.rounds[0].stopped_early
+    assert summary.rounds[0].solver_message and summary.rounds[0].invalid_steps >= 0
     after = ate(reconstruction, truth)
     assert before > 0.2 and after < 0.05, (before, after)
     assert reconstruction.images[0].camera.fx == pytest.approx(camera.fx, rel=0.005)

@@ -13,7 +13,8 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(TrackStats, observations, tracks
                                                 dropped_observations)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineRound, robust, iterations, points, observations, initial_rmse_px,
                                                 final_rmse_px, priors, initial_prior_rmse_m, final_prior_rmse_m,
-                                                filtered_observations, filtered_points, held_images, local_images, seconds)
+                                                filtered_observations, filtered_points, held_images, local_images, solver_message,
+                                                invalid_steps, stopped_early, failed, seconds)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GuidedMatchingSummary, candidate_pairs, matched_pairs, matches,
                                                 failed_images, seconds)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineSummary, applied, message, tracks, cameras, prior_components,

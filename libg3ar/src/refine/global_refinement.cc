@@ -333,6 +333,7 @@ class Refiner {
     ba.refine_k2 = options_.refine_k2;
     ba.max_iterations = max_iterations > 0 ? max_iterations : options_.max_iterations;
     ba.function_tolerance = options_.function_tolerance;
+    ba.max_linear_solver_iterations = options_.max_linear_solver_iterations;
     ba.num_threads = threads_;
     std::vector<BundlePositionPrior> priors;
     const Eigen::Vector3d sigma(options_.prior_sigma_horizontal_m, options_.prior_sigma_horizontal_m,
@@ -358,6 +359,10 @@ class Refiner {
         ++round->held_images;
       }
     }
+    // A failed adjustment changes nothing: BundleAdjust writes only a usable result, which may
+    // still have raised the cost or left a pose non-finite.
+    const std::vector<Rigid3d> poses_before = model_.poses;
+    const std::vector<Camera> cameras_before = model_.cameras;
     const BundleAdjustmentSummary result = BundleAdjust(observations, model_.camera_of_image, &model_.cameras,
                                                         &model_.poses, &points, ba, gauge, priors);
     round->iterations = result.iterations;
@@ -366,7 +371,19 @@ class Refiner {
     round->final_prior_rmse_m = result.final_prior_rmse;
     round->initial_rmse_px = result.initial_rmse_px;
     round->final_rmse_px = result.final_rmse_px;
-    if (!result.usable || !(result.final_cost <= result.initial_cost * (1 + 1e-9))) return false;
+    round->solver_message = result.message;
+    round->invalid_steps = result.invalid_steps;
+    round->stopped_early = result.stopped_early;
+    bool ok = result.usable && result.final_cost <= result.initial_cost * (1 + 1e-9);
+    for (const Rigid3d& pose : model_.poses) ok = ok && pose.translation.allFinite() && pose.rotation.coeffs().allFinite();
+    if (!ok) {
+      round->failed = true;
+      if (result.usable) {
+        model_.poses = poses_before;
+        model_.cameras = cameras_before;
+      }
+      return false;
+    }
     for (size_t p = 0; p < points.size(); ++p) tracks_[point_track[p]].position = points[p];
     return true;
   }
@@ -1183,6 +1200,8 @@ void RefineOptions::Check() const {
   G3AR_CHECK_ARG(min_image_observations >= 0, "refine.min_image_observations must be >= 0, got {}",
                  min_image_observations);
   G3AR_CHECK_ARG(function_tolerance > 0, "refine.function_tolerance must be positive, got {}", function_tolerance);
+  G3AR_CHECK_ARG(max_linear_solver_iterations > 0, "refine.max_linear_solver_iterations must be positive, got {}",
+                 max_linear_solver_iterations);
   G3AR_CHECK_ARG(loss_scale_px >= 0 && std::isfinite(loss_scale_px), "refine.loss_scale_px must be >= 0, got {}",
                  loss_scale_px);
   G3AR_CHECK_ARG(robust_rounds >= -1, "refine.robust_rounds must be >= -1 (-1: every round), got {}", robust_rounds);
@@ -1300,7 +1319,7 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     }
     result.seconds = SecondsSince(round_start);
     LogInfo("refine: round {}: {} points, {} observations, {:.3f} -> {:.3f} px in {} iterations, {} observations "
-            "and {} points filtered{}{}{} ({:.1f} s)", summary.rounds.size() + 1, result.points, result.observations,
+            "and {} points filtered{}{}{}{} ({:.1f} s)", summary.rounds.size() + 1, result.points, result.observations,
             result.initial_rmse_px, result.final_rmse_px, result.iterations, result.filtered_observations,
             result.filtered_points,
             result.priors > 0 ? fmt::format(", {} centres {:.2f} -> {:.2f} m from their priors", result.priors,
@@ -1311,7 +1330,14 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
                                    : std::string(),
             result.local_images > 0 ? fmt::format(", local: {} images adjusted, the others held", result.local_images)
                                     : std::string(),
+            result.stopped_early ? fmt::format("; Ceres stopped ({}), its last accepted step kept", result.solver_message)
+                                 : std::string(),
             result.seconds);
+    if (result.failed) {
+      LogWarning("refine: round {} failed ({}{} invalid steps, {:.3f} -> {:.3f} px): it changed no pose",
+                 summary.rounds.size() + 1, result.solver_message.empty() ? "" : result.solver_message + "; ",
+                 result.invalid_steps, result.initial_rmse_px, result.final_rmse_px);
+    }
     summary.rounds.push_back(result);
     return ok;
   };
@@ -1346,11 +1372,20 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
             summary.tracks_in_model, triangulated, summary.guided.seconds);
   };
   const bool guided_matching = options.guided_matching && features && options.rounds >= 2;
+  // A failed first round leaves the merged model (`diverged`). A later one changed no pose: the
+  // model stays that of the round before it, with the points triangulated from it, and the
+  // rounds stop there.
   bool diverged = false;
-  for (int r = 0; r < options.rounds && !diverged; ++r) {
+  for (int r = 0; r < options.rounds; ++r) {
     const bool guided_next = r == 0 && guided_matching;  // triangulates every track itself
-    diverged = !round(r + 1 < options.rounds && !guided_next, {}, guided_next ? options.first_round_iterations : 0);
-    if (!diverged && guided_next) match_guided();
+    if (!round(r + 1 < options.rounds && !guided_next, {}, guided_next ? options.first_round_iterations : 0)) {
+      diverged = r == 0;
+      if (r > 0) {
+        summary.message += fmt::format("round {} of the adjustment failed: the model after round {} is kept. ", r + 1, r);
+      }
+      break;
+    }
+    if (guided_next) match_guided();
   }
   // Images no chunk placed, by PnP on the refined model, then adjusted with it once more.
   if (!diverged && options.register_leftovers) {
@@ -1363,14 +1398,14 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
       moved.insert(moved.end(), replaced.begin(), replaced.end());
       const std::vector<uint32_t> local =
           options.leftover_neighbors < 0 ? std::vector<uint32_t>() : refiner->LocalImages(moved, options.leftover_neighbors);
-      diverged = !round(false, local);
+      if (!round(false, local)) {
+        summary.message += fmt::format("the round after placing {} images failed: they keep the poses PnP gave "
+                                       "them, the other images those of the round before. ",
+                                       moved.size());
+      }
     }
-    if (!diverged) {
-      summary.registered_images = std::move(placed);
-      summary.replaced_images = std::move(replaced);
-    } else {
-      summary.gps_checked_images.clear();
-    }
+    summary.registered_images = std::move(placed);
+    summary.replaced_images = std::move(replaced);
     for (const auto& [image_id, why] : summary.weak_images) {
       LogWarning("refine: image {} keeps its merged pose, which fewer than {} points hold, and could not be placed "
                  "again: {}", image_id, options.min_image_observations, why);
@@ -1401,8 +1436,10 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     diverged = diverged || !pose.translation.allFinite() || !pose.rotation.coeffs().allFinite();
   }
   if (diverged) {
-    summary.message += "the adjustment diverged (solver failure, cost up or non-finite poses): the merged model is "
-                       "kept, with points triangulated from it";
+    const std::string why = summary.rounds.empty() ? std::string() : summary.rounds.front().solver_message;
+    summary.message += fmt::format("the adjustment diverged (solver failure, cost up or non-finite poses{}): the "
+                                   "merged model is kept, with points triangulated from it",
+                                   why.empty() ? "" : ": " + why);
     LogWarning("refine: {}", summary.message);
     restore_nonfinite();
     reconstruction->sparse_points = std::move(unrefined_points);

@@ -1061,6 +1061,11 @@ TEST_CASE("global refinement: the leftovers' round adjusts the placed image with
   REQUIRE(summary.rounds.size() == 3);
   CHECK(summary.rounds[0].local_images == 0);
   CHECK(summary.rounds[2].local_images == 4);  // image 7 and its three neighbours
+  for (const RefineRound& round : summary.rounds) {  // each converged, and says how
+    CHECK_FALSE(round.failed);
+    CHECK_FALSE(round.stopped_early);
+    CHECK_THAT(round.solver_message, Catch::Contains("tolerance") || Catch::Contains("Maximum number of iterations"));
+  }
   size_t moved = 0;
   for (const RegisteredImage& image : rounds_only.images) {
     const RegisteredImage* after = local.FindImage(image.image_id);

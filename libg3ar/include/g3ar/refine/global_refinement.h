@@ -49,6 +49,9 @@ struct RefineOptions {
   // unconverged: 0.5-2.0% focal error on tests/python/test_refine.py's block (three seeds),
   // ATE up to 0.086 m, where 1e-6 gives 0.1-0.5% and 0.011-0.022 m.
   double function_tolerance = 1e-6;
+  // Conjugate-gradient steps per linear solve where the iterative solver runs (more than
+  // 1,000 variable poses; BundleAdjustmentOptions::max_linear_solver_iterations).
+  int max_linear_solver_iterations = 200;
   double loss_scale_px = 1.0;         // Cauchy loss scale (pixels); 0: squared loss in every round
   // The first robust_rounds rounds use the Cauchy loss (-1: all); the later ones (and the
   // leftovers' round) plain least squares over the observations the robust rounds kept, as
@@ -140,6 +143,14 @@ struct RefineRound {
   size_t filtered_observations = 0, filtered_points = 0;  // dropped afterwards
   size_t held_images = 0;  // poses kept for fewer than min_image_observations observations
   size_t local_images = 0;  // > 0: a local round, only these poses adjusted (leftover_neighbors)
+  std::string solver_message;  // Ceres' termination message
+  int invalid_steps = 0;       // Ceres steps whose linear solve failed or did not lower the model
+  // Ceres failed after accepted steps: the round kept its last accepted step
+  // (BundleAdjustmentSummary::stopped_early).
+  bool stopped_early = false;
+  // The adjustment failed (no usable step, the cost went up or a pose is not finite): this round
+  // changed no pose; a failed first round leaves the merged model, a later one the previous round's.
+  bool failed = false;
   double seconds = 0;
 };
 
