@@ -9,6 +9,7 @@
 #include <set>
 #include <tuple>
 #include <unordered_map>
+#include <unordered_set>
 
 #include <Eigen/SVD>
 
@@ -26,6 +27,8 @@ namespace g3ar {
 namespace {
 
 constexpr double kDegrees = 180.0 / M_PI;
+// A held image that could not be placed again follows this many images nearest it.
+constexpr size_t kWeakImageNeighbours = 10;
 
 double Median(std::vector<double> values) {
   const size_t mid = values.size() / 2;
@@ -561,6 +564,60 @@ class Refiner {
   }
 
   const Model& model() const { return model_; }
+
+  // Moves each of `images` by the similarity that took the `neighbours` images nearest it (by
+  // their centres in `before`; of its chunk, `chunk_of` per model index, where it has three or
+  // more; else of its component; never one of `images`) from their poses in `before` (per model
+  // index) to their poses now: an image the rounds held keeps its place among them, where they
+  // may have moved by metres (a chunk's Sim(3) that the merge got wrong). Returns how far each
+  // image moved (-1: not moved, too few neighbours or a degenerate fit).
+  std::vector<double> FollowNeighbours(const std::vector<image_t>& images, const std::vector<Rigid3d>& before,
+                                       const std::vector<chunk_t>& chunk_of, size_t neighbours) {
+    std::unordered_map<image_t, size_t> index;
+    for (size_t i = 0; i < model_.image_ids.size(); ++i) index.emplace(model_.image_ids[i], i);
+    std::unordered_set<size_t> moving;
+    for (image_t id : images) {
+      if (const auto it = index.find(id); it != index.end()) moving.insert(it->second);
+    }
+    std::vector<double> moved(images.size(), -1.0);
+    const std::vector<Rigid3d> now = model_.poses;  // every fit sees the poses the rounds left
+    for (size_t k = 0; k < images.size(); ++k) {
+      const auto it = index.find(images[k]);
+      if (it == index.end() || it->second >= before.size()) continue;
+      const size_t i = it->second;
+      const Eigen::Vector3d centre = before[i].Inverse().translation;
+      std::vector<std::pair<double, size_t>> near, near_in_chunk;
+      for (size_t j = 0; j < before.size(); ++j) {
+        if (moving.count(j) != 0 || model_.components[j] != model_.components[i]) continue;
+        const Eigen::Vector3d from = before[j].Inverse().translation, to = now[j].Inverse().translation;
+        if (!from.allFinite() || !to.allFinite()) continue;
+        near.emplace_back((from - centre).squaredNorm(), j);
+        if (chunk_of[i] != kInvalidChunkId && chunk_of[j] == chunk_of[i]) near_in_chunk.push_back(near.back());
+      }
+      if (near_in_chunk.size() >= 3) near = std::move(near_in_chunk);
+      if (near.size() < 3) continue;
+      const size_t count = std::min(neighbours, near.size());
+      std::partial_sort(near.begin(), near.begin() + static_cast<std::ptrdiff_t>(count), near.end());
+      Points3d source(count, 3), target(count, 3);
+      for (size_t n = 0; n < count; ++n) {
+        source.row(static_cast<Eigen::Index>(n)) = before[near[n].second].Inverse().translation.transpose();
+        target.row(static_cast<Eigen::Index>(n)) = now[near[n].second].Inverse().translation.transpose();
+      }
+      Sim3SolverOptions solver_options;
+      solver_options.kernel = RobustKernel::kNone;
+      solver_options.confidence_threshold_ratio = 0;
+      Sim3d now_from_before;
+      try {
+        now_from_before = Sim3Solver(solver_options).Solve(source, target, Eigen::VectorXd()).target_from_source;
+      } catch (const std::invalid_argument&) {
+        continue;  // neighbours on a line or coincident
+      }
+      if (!now_from_before.ToMatrix().allFinite() || !(now_from_before.scale > 0)) continue;
+      model_.poses[i] = now_from_before.TransformCameraPose(before[i]);
+      moved[k] = (model_.poses[i].Inverse().translation - now[i].Inverse().translation).norm();
+    }
+    return moved;
+  }
 
   // Model indices of the images with these ids and, for each, the `neighbors` registered images
   // that share the most triangulated points with it (ties: the lower index), sorted.
@@ -1406,9 +1463,27 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     }
     summary.registered_images = std::move(placed);
     summary.replaced_images = std::move(replaced);
-    for (const auto& [image_id, why] : summary.weak_images) {
-      LogWarning("refine: image {} keeps its merged pose, which fewer than {} points hold, and could not be placed "
-                 "again: {}", image_id, options.min_image_observations, why);
+    // The images fewer than min_image_observations points hold, not placed again, kept their
+    // merged poses through the rounds while the images around them moved: they follow those.
+    std::vector<image_t> weak;
+    for (const auto& entry : summary.weak_images) weak.push_back(entry.first);
+    std::vector<Rigid3d> merged_poses;
+    std::vector<chunk_t> chunk_of;
+    for (const RegisteredImage& image : reconstruction->images) {
+      merged_poses.push_back(image.cam_from_world);
+      chunk_of.push_back(image.source_chunk);
+    }
+    const std::vector<double> moved = refiner->FollowNeighbours(weak, merged_poses, chunk_of, kWeakImageNeighbours);
+    for (size_t k = 0; k < weak.size(); ++k) {
+      const std::string& why = summary.weak_images[k].second;
+      if (moved[k] >= 0) {
+        LogWarning("refine: image {}, which fewer than {} points hold and which could not be placed again ({}), moved "
+                   "{:.3g} with the {} images of its chunk nearest it", weak[k], options.min_image_observations, why, moved[k],
+                   kWeakImageNeighbours);
+      } else {
+        LogWarning("refine: image {} keeps its merged pose, which fewer than {} points hold, and could not be placed "
+                   "again: {}", weak[k], options.min_image_observations, why);
+      }
     }
   }
   // A non-finite merged image not placed again is reported with the others.

@@ -1,8 +1,10 @@
+#include <algorithm>
 #include <cmath>
 #include <random>
 
 #include <catch2/catch.hpp>
 
+#include "g3ar/estimators/sim3_solver.h"
 #include "g3ar/eval/metrics.h"
 #include "g3ar/features/sift_matcher.h"
 #include "g3ar/refine/global_refinement.h"
@@ -994,14 +996,49 @@ TEST_CASE("global refinement: an image no verified pair reaches is matched by it
   const RefineSummary kept = RefineReconstruction(&held, scene.images, three, scene.Source(), options, priors);
   REQUIRE(kept.applied);
   CHECK(kept.rounds.at(0).held_images == 1);
-  // Held where the merge put it, moved only with its whole component onto the GPS.
-  REQUIRE(kept.prior_alignments.size() == 1);
-  const Sim3d& onto_gps = kept.prior_alignments[0].second;
-  for (const RegisteredImage& image : held.images) {
-    if (image.image_id == lone) {
-      CHECK((image.ProjectionCenter() - onto_gps * merged().images[lone].ProjectionCenter()).norm() < 1e-9);
+  // Held through the rounds, then moved as the 10 images nearest it (of its chunk where it has
+  // three or more) moved: the similarity from their merged centres to their refined ones.
+  const auto followed = [&](const Reconstruction& before, const Reconstruction& after) {
+    const RegisteredImage& image = before.images[lone];
+    std::vector<std::pair<double, size_t>> near;
+    for (size_t j = 0; j < before.images.size(); ++j) {
+      if (j != lone && before.images[j].source_chunk == image.source_chunk) {
+        near.emplace_back((before.images[j].ProjectionCenter() - image.ProjectionCenter()).squaredNorm(), j);
+      }
     }
-  }
+    std::sort(near.begin(), near.end());
+    Points3d source(10, 3), target(10, 3);
+    for (Eigen::Index n = 0; n < 10; ++n) {
+      source.row(n) = before.images[near[n].second].ProjectionCenter().transpose();
+      target.row(n) = after.FindImage(before.images[near[n].second].image_id)->ProjectionCenter().transpose();
+    }
+    Sim3SolverOptions closed_form;
+    closed_form.kernel = RobustKernel::kNone;
+    closed_form.confidence_threshold_ratio = 0;
+    return Sim3Solver(closed_form).Solve(source, target, Eigen::VectorXd()).target_from_source *
+           image.ProjectionCenter();
+  };
+  CHECK((held.FindImage(lone)->ProjectionCenter() - followed(merged(), held)).norm() < 1e-6);
+  // A chunk the merge placed 0.7 m off (rows 0-1, the lone image's; rows 2-3 another chunk): the
+  // refinement moves its images back, and the held image comes with them.
+  const auto misplaced = [&]() {
+    Reconstruction model = merged();
+    for (RegisteredImage& image : model.images) {
+      image.source_chunk = image.image_id < 12 ? 1 : 2;
+      if (image.source_chunk != 1) continue;
+      const Eigen::Vector3d centre = image.ProjectionCenter() + Eigen::Vector3d(0.4, 0.0, 0.6);
+      image.cam_from_world.translation = -(image.cam_from_world.rotation * centre);
+    }
+    return model;
+  };
+  Reconstruction moved_back = misplaced();
+  const RefineSummary chunk_summary =
+      RefineReconstruction(&moved_back, scene.images, three, scene.Source(), options, priors);
+  REQUIRE(chunk_summary.applied);
+  INFO("misplaced chunk: " << centre_error(misplaced()) << " -> " << centre_error(moved_back) << " m");
+  CHECK(centre_error(misplaced()) > 0.35);
+  CHECK(centre_error(moved_back) < 0.5 * centre_error(misplaced()));
+  CHECK((moved_back.FindImage(lone)->ProjectionCenter() - followed(misplaced(), moved_back)).norm() < 1e-6);
   // Nor can they place it again (no features to match it with its near images): it is named.
   CHECK(kept.replaced_images.empty());
   REQUIRE(kept.weak_images.size() == 1);

@@ -189,8 +189,9 @@ struct RefineSummary {
   std::vector<image_t> gps_checked_images;  // of registered_images, those min_gps_registration_inliers let in
   // (and of replaced_images)
   // Registered images that fewer than min_image_observations points held after the rounds, placed
-  // again as leftovers are (register_leftovers): those whose new pose PnP accepted, and those that
-  // keep their merged pose, with the reason.
+  // again as leftovers are (register_leftovers): those whose new pose PnP accepted, and those it
+  // did not, with the reason, which follow the images of their chunk nearest them (their merged
+  // pose moved by the similarity that took those from their merged poses to their refined ones).
   std::vector<image_t> replaced_images;
   std::vector<std::pair<image_t, std::string>> weak_images;
   std::vector<std::pair<image_t, std::string>> unplaced;  // images still not placed, and why
