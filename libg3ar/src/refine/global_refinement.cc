@@ -30,6 +30,25 @@ constexpr double kDegrees = 180.0 / M_PI;
 // A held image that could not be placed again follows this many images nearest it.
 constexpr size_t kWeakImageNeighbours = 10;
 
+// The similarity that takes the centres `from` onto `to` (as many, at least 3), or none where
+// they are degenerate (on a line, coincident) or the fit is not finite.
+std::optional<Sim3d> FitCentres(const std::vector<Eigen::Vector3d>& from, const std::vector<Eigen::Vector3d>& to,
+                                const Sim3SolverOptions& options) {
+  Points3d source(from.size(), 3), target(to.size(), 3);
+  for (size_t k = 0; k < from.size(); ++k) {
+    source.row(static_cast<Eigen::Index>(k)) = from[k].transpose();
+    target.row(static_cast<Eigen::Index>(k)) = to[k].transpose();
+  }
+  Sim3d fit;
+  try {
+    fit = Sim3Solver(options).Solve(source, target, Eigen::VectorXd()).target_from_source;
+  } catch (const std::invalid_argument&) {
+    return std::nullopt;
+  }
+  if (!fit.ToMatrix().allFinite() || !(fit.scale > 0)) return std::nullopt;
+  return fit;
+}
+
 double Median(std::vector<double> values) {
   const size_t mid = values.size() / 2;
   std::nth_element(values.begin(), values.begin() + static_cast<std::ptrdiff_t>(mid), values.end());
@@ -236,21 +255,13 @@ class Refiner {
         positions.push_back(it->second);
       }
       if (centres.size() < 3) continue;
-      Points3d source(centres.size(), 3), target(centres.size(), 3);
-      for (size_t k = 0; k < centres.size(); ++k) {
-        source.row(static_cast<Eigen::Index>(k)) = centres[k].transpose();
-        target.row(static_cast<Eigen::Index>(k)) = positions[k].transpose();
-      }
       Sim3SolverOptions solver_options;
       solver_options.delta = 2 * options_.prior_sigma_horizontal_m;
       solver_options.confidence_threshold_ratio = 0;
-      Sim3d world_from_model;
-      try {
-        world_from_model = Sim3Solver(solver_options).Solve(source, target, Eigen::VectorXd()).target_from_source;
-      } catch (const std::invalid_argument&) {
-        continue;  // centres on a line or coincident: PriorComponents already rules most out
-      }
-      if (!world_from_model.ToMatrix().allFinite() || !(world_from_model.scale > 0)) continue;
+      // None for centres on a line or coincident, which PriorComponents already rules out mostly.
+      const std::optional<Sim3d> fit = FitCentres(centres, positions, solver_options);
+      if (!fit) continue;
+      const Sim3d& world_from_model = *fit;
       for (size_t i = 0; i < model_.poses.size(); ++i) {
         if (model_.components[i] != component) continue;
         model_.poses[i] = world_from_model.TransformCameraPose(model_.poses[i]);
@@ -580,7 +591,10 @@ class Refiner {
       if (const auto it = index.find(id); it != index.end()) moving.insert(it->second);
     }
     std::vector<double> moved(images.size(), -1.0);
-    const std::vector<Rigid3d> now = model_.poses;  // every fit sees the poses the rounds left
+    Sim3SolverOptions closed_form;
+    closed_form.kernel = RobustKernel::kNone;
+    closed_form.confidence_threshold_ratio = 0;
+    // The neighbours are never among `images`: their poses stay those the rounds left.
     for (size_t k = 0; k < images.size(); ++k) {
       const auto it = index.find(images[k]);
       if (it == index.end() || it->second >= before.size()) continue;
@@ -589,7 +603,7 @@ class Refiner {
       std::vector<std::pair<double, size_t>> near, near_in_chunk;
       for (size_t j = 0; j < before.size(); ++j) {
         if (moving.count(j) != 0 || model_.components[j] != model_.components[i]) continue;
-        const Eigen::Vector3d from = before[j].Inverse().translation, to = now[j].Inverse().translation;
+        const Eigen::Vector3d from = before[j].Inverse().translation, to = model_.poses[j].Inverse().translation;
         if (!from.allFinite() || !to.allFinite()) continue;
         near.emplace_back((from - centre).squaredNorm(), j);
         if (chunk_of[i] != kInvalidChunkId && chunk_of[j] == chunk_of[i]) near_in_chunk.push_back(near.back());
@@ -598,23 +612,16 @@ class Refiner {
       if (near.size() < 3) continue;
       const size_t count = std::min(neighbours, near.size());
       std::partial_sort(near.begin(), near.begin() + static_cast<std::ptrdiff_t>(count), near.end());
-      Points3d source(count, 3), target(count, 3);
+      std::vector<Eigen::Vector3d> from, to;
       for (size_t n = 0; n < count; ++n) {
-        source.row(static_cast<Eigen::Index>(n)) = before[near[n].second].Inverse().translation.transpose();
-        target.row(static_cast<Eigen::Index>(n)) = now[near[n].second].Inverse().translation.transpose();
+        from.push_back(before[near[n].second].Inverse().translation);
+        to.push_back(model_.poses[near[n].second].Inverse().translation);
       }
-      Sim3SolverOptions solver_options;
-      solver_options.kernel = RobustKernel::kNone;
-      solver_options.confidence_threshold_ratio = 0;
-      Sim3d now_from_before;
-      try {
-        now_from_before = Sim3Solver(solver_options).Solve(source, target, Eigen::VectorXd()).target_from_source;
-      } catch (const std::invalid_argument&) {
-        continue;  // neighbours on a line or coincident
-      }
-      if (!now_from_before.ToMatrix().allFinite() || !(now_from_before.scale > 0)) continue;
-      model_.poses[i] = now_from_before.TransformCameraPose(before[i]);
-      moved[k] = (model_.poses[i].Inverse().translation - now[i].Inverse().translation).norm();
+      const std::optional<Sim3d> now_from_before = FitCentres(from, to, closed_form);
+      if (!now_from_before) continue;  // neighbours on a line or coincident
+      const Eigen::Vector3d held_at = model_.poses[i].Inverse().translation;
+      model_.poses[i] = now_from_before->TransformCameraPose(before[i]);
+      moved[k] = (model_.poses[i].Inverse().translation - held_at).norm();
     }
     return moved;
   }
