@@ -61,6 +61,9 @@ void BindFeatures(py::module_& m) {
       .def("get", &FeatureStore::Get, py::arg("images"), py::arg("image_id"), py::call_guard<py::gil_scoped_release>())
       .def("extract_all", &FeatureStore::ExtractAll, py::arg("images"), py::arg("num_threads") = -1,
            py::call_guard<py::gil_scoped_release>())
+      .def("put", &FeatureStore::Put, py::arg("images"), py::arg("image_id"), py::arg("features"),
+           "Store features made elsewhere for an image, so get() returns them instead of extracting "
+           "(ValueError on mismatched rows, non-finite keypoints or descriptors not of unit norm).")
       .def("path_for", &FeatureStore::PathFor, py::arg("image_name"))
       .def_property_readonly("extractions", &FeatureStore::extractions);
 

@@ -95,3 +95,30 @@ def test_priors_and_metadata():
     assert metadata.focal_mm == pytest.approx(4.3) and metadata.gps.latitude == pytest.approx(41.0348, abs=1e-3)
     with pytest.raises(RuntimeError, match="nothing.jpg"):
         g3ar.read_image_metadata(os.path.join(SHARED_DATA, "nothing.jpg"))
+
+
+def test_features_made_elsewhere_are_put_into_the_store_and_used(tmp_path):
+    g3ar.synth.make_scene("tiny", seed=4, out=tmp_path / "ds", point_spacing=5.0,
+                          flights=[g3ar.FlightSpec(name="nadir", altitude=60.0, half_extent=[20.0, 15.0])])
+    images = g3ar.ImageCollection.from_dataset(tmp_path / "ds")
+    matcher = g3ar.SiftMatcher()
+    extracted = matcher.extract(images.image_path(0))
+    # Another tool's keypoints: these here, shifted and with their descriptors' order reversed.
+    made = g3ar.ImageFeatures()
+    made.width, made.height = extracted.width, extracted.height
+    made.keypoints = np.asarray(extracted.keypoints) + 0.25
+    made.scales = np.asarray(extracted.scales)
+    made.descriptors = np.asarray(extracted.descriptors)[::-1].copy()
+    store = g3ar.FeatureStore(tmp_path / "features", matcher)
+    store.put(images, 0, made)
+    got = g3ar.FeatureStore(tmp_path / "features", matcher).get(images, 0)
+    np.testing.assert_array_equal(np.asarray(got.keypoints), np.asarray(made.keypoints))
+    np.testing.assert_array_equal(np.asarray(got.descriptors), np.asarray(made.descriptors))
+    assert store.extractions == 0
+    bad = g3ar.ImageFeatures()
+    bad.width, bad.height = made.width, made.height
+    bad.keypoints, bad.scales = np.asarray(made.keypoints), np.asarray(made.scales)
+    bad.descriptors = 2.0 * np.asarray(made.descriptors)
+    with pytest.raises(ValueError, match=r"descriptor 0 has norm (2|1\.99)"):
+        store.put(images, 1, bad)
+    assert not store.path_for(images.image(1).name).exists()

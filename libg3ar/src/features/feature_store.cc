@@ -1,5 +1,7 @@
 #include "g3ar/features/feature_store.h"
 
+#include <cmath>
+
 #include "g3ar/core/binary_io.h"
 #include "g3ar/core/error.h"
 #include "g3ar/core/logging.h"
@@ -88,6 +90,29 @@ ImageFeatures FeatureStore::Get(const ImageCollection& images, image_t image_id)
   ++extractions_;
   Save(path, features, size, mtime);
   return features;
+}
+
+void FeatureStore::Put(const ImageCollection& images, image_t image_id, const ImageFeatures& features) const {
+  const std::string& name = images.Image(image_id).name;
+  G3AR_CHECK_ARG(features.width > 0 && features.height > 0, "features of {}: image size {} x {} is not positive", name,
+                 features.width, features.height);
+  const Eigen::Index n = features.keypoints.rows();
+  G3AR_CHECK_ARG(features.scales.size() == n && features.descriptors.rows() == n,
+                 "features of {}: {} keypoints, {} scales and {} descriptors (one of each per keypoint)", name, n,
+                 features.scales.size(), features.descriptors.rows());
+  G3AR_CHECK_ARG(n == 0 || features.descriptors.cols() > 0, "features of {}: descriptors have no columns", name);
+  for (Eigen::Index k = 0; k < n; ++k) {
+    G3AR_CHECK_ARG(features.keypoints.row(k).allFinite() && std::isfinite(features.scales[k]),
+                   "features of {}: keypoint {} is not finite ({}, {}, scale {})", name, k, features.keypoints(k, 0),
+                   features.keypoints(k, 1), features.scales[k]);
+    const float norm = features.descriptors.row(k).norm();
+    G3AR_CHECK_ARG(std::abs(norm - 1.0f) < 1e-3f, "features of {}: descriptor {} has norm {} (unit rows expected)",
+                   name, k, norm);
+  }
+  uint64_t size = 0;
+  int64_t mtime = 0;
+  ImageStamp(images.ImagePath(image_id), &size, &mtime);
+  Save(PathFor(name), features, size, mtime);
 }
 
 void FeatureStore::ExtractAll(const ImageCollection& images, int num_threads) const {

@@ -1,4 +1,6 @@
+#include <chrono>
 #include <fstream>
+#include <limits>
 #include <numeric>
 #include <random>
 
@@ -275,4 +277,51 @@ TEST_CASE("the feature store extracts each image once and re-extracts changed or
   fs::last_write_time(dir / "images" / "f" / "a.jpg", fs::last_write_time(dir / "images" / "f" / "a.jpg") + std::chrono::seconds(5));
   store.Get(images, 0);
   REQUIRE(matcher.calls == 4);
+}
+
+TEST_CASE("features made elsewhere and put into the store are what it returns and malformed ones are refused") {
+  const fs::path dir = testing::FreshTempDir("store_put");
+  const SyntheticSurvey survey = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1));
+  fs::create_directories(dir / "images" / "f");
+  WriteImage(survey.Render(10), dir / "images" / "f" / "a.jpg");
+  WriteImage(survey.Render(11), dir / "images" / "f" / "b.jpg");
+  const ImageCollection images = ImageCollection::FromFolders(dir / "images");
+  CountingMatcher matcher;
+  const FeatureStore store(dir / "features", matcher);
+
+  ImageFeatures made;
+  made.width = 640;
+  made.height = 480;
+  made.keypoints.resize(3, 2);
+  made.keypoints << 10.25f, 20.5f, 300.f, 400.75f, 639.f, 0.f;
+  made.scales = Eigen::Vector3f(2.5f, 4.f, 8.f);
+  made.descriptors = Eigen::MatrixXf::Random(3, 128).cwiseAbs();
+  made.descriptors.rowwise().normalize();
+  store.Put(images, 0, made);
+  const ImageFeatures got = FeatureStore(dir / "features", matcher).Get(images, 0);
+  REQUIRE(matcher.calls == 0);  // nothing extracted: the stored features are returned
+  REQUIRE(got.width == 640);
+  REQUIRE(got.height == 480);
+  REQUIRE(got.keypoints == made.keypoints);
+  REQUIRE(got.scales == made.scales);
+  REQUIRE(got.descriptors == made.descriptors);
+  // A later change to the image makes the store extract it as usual.
+  fs::last_write_time(images.ImagePath(0), fs::last_write_time(images.ImagePath(0)) + std::chrono::seconds(5));
+  store.Get(images, 0);
+  REQUIRE(matcher.calls == 1);
+
+  ImageFeatures bad = made;
+  bad.scales.resize(2);
+  REQUIRE_THROWS_WITH(store.Put(images, 1, bad), Contains("3 keypoints, 2 scales and 3 descriptors"));
+  bad = made;
+  bad.keypoints(1, 0) = std::numeric_limits<float>::quiet_NaN();
+  REQUIRE_THROWS_WITH(store.Put(images, 1, bad), Contains("keypoint 1 is not finite"));
+  bad = made;
+  bad.descriptors.row(2) *= 2.0f;
+  REQUIRE_THROWS_WITH(store.Put(images, 1, bad), Contains("descriptor 2 has norm 2"));
+  bad = made;
+  bad.width = 0;
+  REQUIRE_THROWS_WITH(store.Put(images, 1, bad), Contains("image size 0 x 480"));
+  REQUIRE_FALSE(fs::exists(store.PathFor(images.Image(1).name)));  // nothing stored for a refused put
+  REQUIRE_THROWS_WITH(store.Put(images, 7, made), Contains("image id 7 out of range"));
 }

@@ -20,6 +20,13 @@ class FeatureStore {
   ImageFeatures Get(const ImageCollection& images, image_t image_id) const;
   // Extracts every image not yet stored, on num_threads threads, with progress.
   void ExtractAll(const ImageCollection& images, int num_threads = -1) const;
+  // Stores features made elsewhere (another extractor, another tool's keypoints) for an image
+  // of the collection, stamped with the image as it is now, so Get returns them instead of
+  // extracting; they are matched with this store's matcher, so the descriptors must be what it
+  // compares (unit rows; SiftMatcher: 128 RootSIFT values). Throws std::invalid_argument, and
+  // stores nothing, when the image size is not positive, the rows of keypoints, scales and
+  // descriptors differ, a keypoint or scale is not finite, or a descriptor is not of unit norm.
+  void Put(const ImageCollection& images, image_t image_id, const ImageFeatures& features) const;
 
   std::filesystem::path PathFor(const std::string& image_name) const;
   const Matcher& matcher() const { return matcher_; }  // the matcher that extracts them
