@@ -248,13 +248,18 @@ TEST_CASE("unreadable images give a clear error naming the file") {
   REQUIRE_THROWS_WITH(SiftMatcher(bad), Contains("ratio must be in (0, 1]"));
 }
 
-TEST_CASE("the feature store extracts each image once and re-extracts changed or damaged files") {
-  const fs::path dir = testing::FreshTempDir("store");
-  const SyntheticSurvey survey = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1));
+// Two rendered views of the survey as DIR/images/f/a.jpg and b.jpg, and their collection.
+ImageCollection TwoRenderedImages(const SyntheticSurvey& survey, const fs::path& dir) {
   fs::create_directories(dir / "images" / "f");
   WriteImage(survey.Render(10), dir / "images" / "f" / "a.jpg");
   WriteImage(survey.Render(11), dir / "images" / "f" / "b.jpg");
-  const ImageCollection images = ImageCollection::FromFolders(dir / "images");
+  return ImageCollection::FromFolders(dir / "images");
+}
+
+TEST_CASE("the feature store extracts each image once and re-extracts changed or damaged files") {
+  const fs::path dir = testing::FreshTempDir("store");
+  const SyntheticSurvey survey = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1));
+  const ImageCollection images = TwoRenderedImages(survey, dir);
   CountingMatcher matcher;
   const FeatureStore store(dir / "features", matcher);
   store.ExtractAll(images, 2);
@@ -282,10 +287,7 @@ TEST_CASE("the feature store extracts each image once and re-extracts changed or
 TEST_CASE("features made elsewhere and put into the store are what it returns and malformed ones are refused") {
   const fs::path dir = testing::FreshTempDir("store_put");
   const SyntheticSurvey survey = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1));
-  fs::create_directories(dir / "images" / "f");
-  WriteImage(survey.Render(10), dir / "images" / "f" / "a.jpg");
-  WriteImage(survey.Render(11), dir / "images" / "f" / "b.jpg");
-  const ImageCollection images = ImageCollection::FromFolders(dir / "images");
+  const ImageCollection images = TwoRenderedImages(survey, dir);
   CountingMatcher matcher;
   const FeatureStore store(dir / "features", matcher);
 
