@@ -13,7 +13,7 @@ debian_packages=(
   python3-dev python3-venv
 )
 python_packages=(
-  "numpy>=1.24" "pytest>=7" "scikit-build-core>=0.10" "pybind11>=2.11" "pybind11-stubgen>=2.5"
+  "numpy>=1.24" "pytest>=7.3" "scikit-build-core>=0.10" "pybind11>=2.11" "pybind11-stubgen>=2.5"
   # matplotlib draws `g3ar report`; nbclient, nbformat and ipykernel run the quickstart notebook in the tests.
   "matplotlib>=3.7" "nbclient>=0.8" "nbformat>=5.9" "ipykernel>=6"
   # torch 2.x: the TorchScript backbone links the libtorch inside this wheel (docs/toolchain.md).

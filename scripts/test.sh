@@ -6,6 +6,16 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 bash scripts/setup.sh
 bash scripts/build.sh
+# The tests write workspaces (each C++ test process removes its own when it passes, pytest keeps
+# the failed ones): a full run needs about 4 GB free at its peak. Say so up front rather than fail
+# a test halfway with "disk full".
+free_gb=$(( $(df --output=avail -k "$root/build" | tail -1) / 1024 / 1024 ))
+if (( free_gb < ${G3AR_TEST_MIN_FREE_GB:-5} )); then
+  echo "test: only ${free_gb} GB free on $(df --output=target "$root/build" | tail -1); the tests need about 5 GB" \
+       "(set G3AR_TEST_MIN_FREE_GB to override)" >&2
+  exit 3
+fi
+echo "test: ${free_gb} GB free"
 ctest --test-dir build/cpp --output-on-failure -j "${G3AR_JOBS:-$(nproc)}"
 # The Python module's build (build/python-*) takes the objects scripts/build.sh compiled from
 # ccache. It must name the same compiler (ccache hashes its name): without CXX, scikit-build-core

@@ -4,7 +4,7 @@ include(Catch)
 # One test executable per stage folder, so a failure names its stage.
 function(g3ar_add_test_suite stage)
   file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/${stage}/*.cc)
-  add_executable(g3ar_test_${stage} ${sources})
+  add_executable(g3ar_test_${stage} ${sources} ${CMAKE_CURRENT_SOURCE_DIR}/cpp/temp_dirs.cc)
   target_link_libraries(g3ar_test_${stage} PRIVATE g3ar::g3ar Catch2::Catch2WithMain)
   target_include_directories(g3ar_test_${stage} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/cpp)
   # The real photos of ../shared/data (tests that need them warn and pass when it is absent).
@@ -79,7 +79,7 @@ set_tests_properties("cli: g3ar synth rejects an unknown preset" PROPERTIES
 # The TorchScript backbone: its own executable, so only it loads libtorch.
 if(G3AR_WITH_TORCH)
   file(GLOB torch_test_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/torch/*.cc)
-  add_executable(g3ar_test_torch ${torch_test_sources})
+  add_executable(g3ar_test_torch ${torch_test_sources} ${CMAKE_CURRENT_SOURCE_DIR}/cpp/temp_dirs.cc)
   target_link_libraries(g3ar_test_torch PRIVATE g3ar::g3ar_torch g3ar_torch::torch_cpu opencv_imgcodecs
                                                 Catch2::Catch2WithMain)
   target_include_directories(g3ar_test_torch PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/cpp)

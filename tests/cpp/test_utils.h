@@ -29,6 +29,13 @@ inline std::vector<ImageInfo> OneFlightImages(int count) {
   return infos;
 }
 
+// The folders FreshTempDir made in this process: tests/cpp/temp_dirs.cc removes them when the
+// run passes and keeps them, named, when it fails (a full ctest run writes ~3.5 GB of them).
+inline std::vector<std::filesystem::path>& TempDirsOfThisRun() {
+  static std::vector<std::filesystem::path> dirs;
+  return dirs;
+}
+
 // A fresh, empty folder for one test (under $G3AR_TEST_TMP when ctest sets it).
 inline std::filesystem::path FreshTempDir(const std::string& name) {
   const char* base = std::getenv("G3AR_TEST_TMP");
@@ -37,6 +44,7 @@ inline std::filesystem::path FreshTempDir(const std::string& name) {
   const std::filesystem::path dir = root / (name + "-" + std::to_string(::getpid()));
   std::filesystem::remove_all(dir);
   std::filesystem::create_directories(dir);
+  TempDirsOfThisRun().push_back(dir);
   return dir;
 }
 
