@@ -171,7 +171,11 @@ void BindPipeline(py::module_& m) {
       .def_readonly("reference_unmatched", &EvaluationResult::reference_unmatched);
   m.def("evaluate_against_ground_truth", &EvaluateAgainstGroundTruth, py::arg("reconstruction"), py::arg("images"),
         py::arg("gt_folder"), py::call_guard<py::gil_scoped_release>());
-  m.def("registered_backbones", &RegisteredBackbones);
+  // The built-in kinds are there from import on, not only once a Pipeline has been made.
+  m.def("registered_backbones", [] {
+    RegisterBuiltinBackbones();
+    return RegisteredBackbones();
+  });
   m.def("plan_rescue_chunks", &PlanRescueChunks, py::arg("images"), py::arg("graph"), py::arg("registered"),
         py::arg("anchors_per_image") = 3, py::arg("chunk_budget") = 95, py::arg("first_id") = 0,
         py::arg("context") = 0);
