@@ -159,6 +159,8 @@ void BundleAdjustmentOptions::Check() const {
   G3AR_CHECK_ARG(max_direct_sparse_poses >= 0, "max_direct_sparse_poses must be >= 0, got {}", max_direct_sparse_poses);
   G3AR_CHECK_ARG(max_linear_solver_iterations > 0, "max_linear_solver_iterations must be positive, got {}",
                  max_linear_solver_iterations);
+  G3AR_CHECK_ARG(max_consecutive_invalid_steps > 0, "max_consecutive_invalid_steps must be positive, got {}",
+                 max_consecutive_invalid_steps);
   G3AR_CHECK_ARG(prior_loss_scale > 0 && std::isfinite(prior_loss_scale), "prior_loss_scale must be positive, got {}",
                  prior_loss_scale);
 }
@@ -293,10 +295,11 @@ BundleAdjustmentSummary BundleAdjust(const std::vector<BundleObservation>& obser
   solver.logging_type = ceres::SILENT;
   solver.minimizer_progress_to_stdout = false;
   // An invalid step (the linear solve failed, or its step does not lower the model cost) shrinks
-  // the trust region; Ceres gives up after 5 in a row, COLMAP allows 10. On `large` (5,560
-  // poses, 3.76M observations, ITERATIVE_SCHUR) 5 ended the second round in FAILURE after 19
-  // iterations and 500 s, and Ceres put back the poses and points it had started from.
-  solver.max_num_consecutive_invalid_steps = 10;
+  // the trust region; Ceres gives up after max_consecutive_invalid_steps in a row. Before
+  // SolveKeepingAcceptedSteps, 5 lost `large`'s second round (FAILURE after 19 iterations and
+  // 500 s, and Ceres put back the poses and points it had started from); now the accepted steps
+  // stay either way.
+  solver.max_num_consecutive_invalid_steps = options.max_consecutive_invalid_steps;
 
   summary.initial_rmse_px = Rmse(problem, reprojection_blocks);
   summary.initial_prior_rmse = PriorRmse(priors, pose_parameters, pose_used);

@@ -348,6 +348,7 @@ class Refiner {
     ba.max_iterations = max_iterations > 0 ? max_iterations : options_.max_iterations;
     ba.function_tolerance = options_.function_tolerance;
     ba.max_linear_solver_iterations = options_.max_linear_solver_iterations;
+    ba.max_consecutive_invalid_steps = options_.max_consecutive_invalid_steps;
     ba.num_threads = threads_;
     std::vector<BundlePositionPrior> priors;
     const Eigen::Vector3d sigma(options_.prior_sigma_horizontal_m, options_.prior_sigma_horizontal_m,
@@ -1266,6 +1267,8 @@ void RefineOptions::Check() const {
   G3AR_CHECK_ARG(function_tolerance > 0, "refine.function_tolerance must be positive, got {}", function_tolerance);
   G3AR_CHECK_ARG(max_linear_solver_iterations > 0, "refine.max_linear_solver_iterations must be positive, got {}",
                  max_linear_solver_iterations);
+  G3AR_CHECK_ARG(max_consecutive_invalid_steps > 0, "refine.max_consecutive_invalid_steps must be positive, got {}",
+                 max_consecutive_invalid_steps);
   G3AR_CHECK_ARG(loss_scale_px >= 0 && std::isfinite(loss_scale_px), "refine.loss_scale_px must be >= 0, got {}",
                  loss_scale_px);
   G3AR_CHECK_ARG(robust_rounds >= -1, "refine.robust_rounds must be >= -1 (-1: every round), got {}", robust_rounds);

@@ -316,6 +316,9 @@ TEST_CASE("bundle adjustment: the direct sparse and the iterative Schur solvers 
   options.max_direct_sparse_poses = limit;
   options.max_linear_solver_iterations = 0;
   REQUIRE_THROWS_WITH(options.Check(), Catch::Contains("max_linear_solver_iterations"));
+  options.max_linear_solver_iterations = 200;
+  options.max_consecutive_invalid_steps = 0;
+  REQUIRE_THROWS_WITH(options.Check(), Catch::Contains("max_consecutive_invalid_steps"));
 }
 
 TEST_CASE("bundle adjustment: position priors alone hold the gauge, and the fit reports them") {

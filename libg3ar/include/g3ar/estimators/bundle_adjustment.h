@@ -53,6 +53,10 @@ struct BundleAdjustmentOptions {
   // Conjugate-gradient steps per linear solve of the iterative solver (Ceres' default is 500); a
   // step whose solve does not converge within them is rejected and the trust region shrinks.
   int max_linear_solver_iterations = 200;
+  // Invalid steps in a row (a linear solve that failed, or a step that does not lower the model
+  // cost) after which Ceres ends the solve; Ceres' default is 5, COLMAP's 10. The steps accepted
+  // before it are kept (BundleSummary::stopped_early).
+  int max_consecutive_invalid_steps = 10;
   void Check() const;
 };
 

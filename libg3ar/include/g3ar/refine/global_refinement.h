@@ -52,6 +52,8 @@ struct RefineOptions {
   // Conjugate-gradient steps per linear solve where the iterative solver runs (more than
   // 1,000 variable poses; BundleAdjustmentOptions::max_linear_solver_iterations).
   int max_linear_solver_iterations = 200;
+  // Invalid steps in a row that end a round (BundleAdjustmentOptions::max_consecutive_invalid_steps).
+  int max_consecutive_invalid_steps = 10;
   double loss_scale_px = 1.0;         // Cauchy loss scale (pixels); 0: squared loss in every round
   // The first robust_rounds rounds use the Cauchy loss (-1: all); the later ones (and the
   // leftovers' round) plain least squares over the observations the robust rounds kept, as
