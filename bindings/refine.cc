@@ -27,6 +27,7 @@ void BindRefine(py::module_& m) {
       .def_readwrite("function_tolerance", &RefineOptions::function_tolerance)
       .def_readwrite("max_linear_solver_iterations", &RefineOptions::max_linear_solver_iterations)
       .def_readwrite("max_consecutive_invalid_steps", &RefineOptions::max_consecutive_invalid_steps)
+      .def_readwrite("explicit_schur_complement", &RefineOptions::explicit_schur_complement)
       .def_readwrite("loss_scale_px", &RefineOptions::loss_scale_px)
       .def_readwrite("robust_rounds", &RefineOptions::robust_rounds)
       .def_readwrite("max_reprojection_px", &RefineOptions::max_reprojection_px)

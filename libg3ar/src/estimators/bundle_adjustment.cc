@@ -283,7 +283,7 @@ BundleAdjustmentSummary BundleAdjust(const std::vector<BundleObservation>& obser
     // 185,688 points, 814k observations; robust cost 619,993 at the start) this solver reached
     // 39,249 in 77 s, the direct sparse one 39,244 in 114 s; the implicit form, 2.6x slower per
     // step, was at 39,556 after 97 s.
-    solver.use_explicit_schur_complement = true;
+    solver.use_explicit_schur_complement = options.explicit_schur_complement;
     solver.max_linear_solver_iterations = options.max_linear_solver_iterations;
   }
   summary.linear_solver = ceres::LinearSolverTypeToString(solver.linear_solver_type);

@@ -349,6 +349,7 @@ class Refiner {
     ba.function_tolerance = options_.function_tolerance;
     ba.max_linear_solver_iterations = options_.max_linear_solver_iterations;
     ba.max_consecutive_invalid_steps = options_.max_consecutive_invalid_steps;
+    ba.explicit_schur_complement = options_.explicit_schur_complement;
     ba.num_threads = threads_;
     std::vector<BundlePositionPrior> priors;
     const Eigen::Vector3d sigma(options_.prior_sigma_horizontal_m, options_.prior_sigma_horizontal_m,

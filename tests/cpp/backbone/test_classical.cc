@@ -1,6 +1,7 @@
 // The classical backbone: tracks, bundle adjustment, incremental mapping on constructed
 // geometry, focal length from F, and the backbone itself on the rendered tiny survey.
 #include <algorithm>
+#include <map>
 #include <random>
 #include <set>
 
@@ -311,6 +312,32 @@ TEST_CASE("bundle adjustment: the direct sparse and the iterative Schur solvers 
   CAPTURE(evaluation.rotation_error_max_deg, evaluation.ate_max);
   REQUIRE(evaluation.rotation_error_max_deg < 1e-3);
   REQUIRE(evaluation.ate_max < 1e-3);
+  if (limit == 10) {
+    // One conjugate-gradient step per solve never converges. With the explicit reduced system
+    // Ceres then does not back-substitute the points, and the steps of the cameras alone are
+    // invalid whenever they do not lower the model cost; the implicit form takes every inexact
+    // step whole.
+    options.max_linear_solver_iterations = 1;
+    options.max_iterations = 20;
+    std::map<bool, BundleAdjustmentSummary> capped;
+    for (const bool explicit_schur : {true, false}) {
+      options.explicit_schur_complement = explicit_schur;
+      std::vector<Rigid3d> capped_poses = start;
+      std::vector<Eigen::Vector3d> capped_points = start_points;
+      std::vector<Camera> capped_cameras = {scene.camera};
+      capped[explicit_schur] = BundleAdjust(observations, std::vector<uint32_t>(poses.size(), 0), &capped_cameras,
+                                            &capped_poses, &capped_points, options, gauge);
+    }
+    CAPTURE(capped[true].invalid_steps, capped[true].final_rmse_px, capped[false].invalid_steps,
+            capped[false].final_rmse_px, capped[false].initial_rmse_px);
+    REQUIRE(capped[true].invalid_steps > 0);
+    REQUIRE(capped[false].usable);
+    REQUIRE(capped[false].invalid_steps == 0);
+    REQUIRE(capped[false].final_rmse_px < capped[true].final_rmse_px);
+    options.max_linear_solver_iterations = 200;
+    options.max_iterations = BundleAdjustmentOptions().max_iterations;
+    options.explicit_schur_complement = true;
+  }
   options.max_direct_sparse_poses = -1;
   REQUIRE_THROWS_WITH(options.Check(), Catch::Contains("max_direct_sparse_poses"));
   options.max_direct_sparse_poses = limit;

@@ -57,6 +57,12 @@ struct BundleAdjustmentOptions {
   // cost) after which Ceres ends the solve; Ceres' default is 5, COLMAP's 10. The steps accepted
   // before it are kept (BundleSummary::stopped_early).
   int max_consecutive_invalid_steps = 10;
+  // The iterative solver's reduced camera system: formed once per step (true; cheaper per
+  // conjugate-gradient step) or applied through the Jacobian at each of them (false). Ceres
+  // back-substitutes the points of an explicitly formed system only when its conjugate gradients
+  // converged, so a solve that reaches max_linear_solver_iterations is an invalid step there,
+  // where the implicit form still takes it.
+  bool explicit_schur_complement = true;
   void Check() const;
 };
 

@@ -54,6 +54,9 @@ struct RefineOptions {
   int max_linear_solver_iterations = 200;
   // Invalid steps in a row that end a round (BundleAdjustmentOptions::max_consecutive_invalid_steps).
   int max_consecutive_invalid_steps = 10;
+  // The iterative solver's reduced camera system formed explicitly
+  // (BundleAdjustmentOptions::explicit_schur_complement).
+  bool explicit_schur_complement = true;
   double loss_scale_px = 1.0;         // Cauchy loss scale (pixels); 0: squared loss in every round
   // The first robust_rounds rounds use the Cauchy loss (-1: all); the later ones (and the
   // leftovers' round) plain least squares over the observations the robust rounds kept, as
