@@ -54,9 +54,11 @@ struct BundleAdjustmentOptions {
   // step whose solve does not converge within them is rejected and the trust region shrinks.
   int max_linear_solver_iterations = 200;
   // Invalid steps in a row (a linear solve that failed, or a step that does not lower the model
-  // cost) after which Ceres ends the solve; Ceres' default is 5, COLMAP's 10. The steps accepted
-  // before it are kept (BundleSummary::stopped_early).
-  int max_consecutive_invalid_steps = 10;
+  // cost) after which Ceres ends the solve, keeping the steps accepted before them
+  // (BundleAdjustmentSummary::stopped_early). Ceres' default; COLMAP allows 10. On `large` the
+  // iterative solver's second round then stops after 25 iterations instead of 31: 570 s instead
+  // of 697 s, cost 547,663 instead of 547,628, the same ATE (0.3497 / 0.3490 m; docs/benchmarks.md).
+  int max_consecutive_invalid_steps = 5;
   // The iterative solver's reduced camera system: formed once per step (true; cheaper per
   // conjugate-gradient step) or applied through the Jacobian at each of them (false). Ceres
   // back-substitutes the points of an explicitly formed system only when its conjugate gradients

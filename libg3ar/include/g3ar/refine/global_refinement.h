@@ -53,7 +53,7 @@ struct RefineOptions {
   // 1,000 variable poses; BundleAdjustmentOptions::max_linear_solver_iterations).
   int max_linear_solver_iterations = 200;
   // Invalid steps in a row that end a round (BundleAdjustmentOptions::max_consecutive_invalid_steps).
-  int max_consecutive_invalid_steps = 10;
+  int max_consecutive_invalid_steps = 5;
   // The iterative solver's reduced camera system formed explicitly
   // (BundleAdjustmentOptions::explicit_schur_complement).
   bool explicit_schur_complement = true;
