@@ -94,7 +94,8 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GeoreferenceOptions, huber_m, mi
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(TriangulationOptions, max_reprojection_px, min_angle_deg, max_pairs)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineOptions, mode, rounds, max_iterations, first_round_iterations,
                                                 function_tolerance, max_linear_solver_iterations,
-                                                max_consecutive_invalid_steps, explicit_schur_complement, loss_scale_px, robust_rounds, max_reprojection_px, triangulation, share_intrinsics,
+                                                max_consecutive_invalid_steps, explicit_schur_complement,
+                                                loss_scale_px, robust_rounds, max_reprojection_px, triangulation, share_intrinsics,
                                                 refine_focal, refine_principal_point, refine_distortion, refine_k2,
                                                 guided_matching, guided_neighbors, guided_min_overlap,
                                                 guided_max_epipolar_px, guided_min_matches, register_leftovers,
