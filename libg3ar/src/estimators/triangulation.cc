@@ -4,6 +4,7 @@
 #include <cmath>
 #include <limits>
 
+#include <Eigen/LU>
 #include <Eigen/SVD>
 
 #include "g3ar/core/error.h"
@@ -130,6 +131,81 @@ std::optional<TriangulatedPoint> TriangulateRobust(const std::vector<Triangulati
   for (double e : errors) sum += e;
   point.mean_error_px = sum / static_cast<double>(errors.size());
   return point;
+}
+
+bool RefinePoint(const std::vector<TriangulationView>& views, Eigen::Vector3d* point, int max_iterations,
+                 double loss_scale_px) {
+  G3AR_CHECK_ARG(point != nullptr, "RefinePoint needs a point");
+  for (size_t k = 0; k < views.size(); ++k) {
+    G3AR_CHECK_ARG(views[k].camera != nullptr && views[k].cam_from_world != nullptr,
+                   "triangulation view {} has no camera or pose", k);
+  }
+  if (views.size() < 2 || !point->allFinite()) return false;
+  const double scale2 = loss_scale_px * loss_scale_px;
+  // The robust cost and, with `normal` given, the reweighted normal equations (IRLS weights of
+  // the Cauchy loss, the Jacobian by central differences); infinity when the point is behind a
+  // camera or a projection is not finite.
+  const auto evaluate = [&](const Eigen::Vector3d& X, Eigen::Matrix3d* normal, Eigen::Vector3d* gradient) {
+    if (normal != nullptr) {
+      normal->setZero();
+      gradient->setZero();
+    }
+    const double h = 1e-6 * std::max(1.0, X.norm());
+    double cost = 0;
+    for (const TriangulationView& view : views) {
+      const Eigen::Vector3d in_cam = *view.cam_from_world * X;
+      if (!(in_cam.z() > 1e-9)) return std::numeric_limits<double>::infinity();
+      const Eigen::Vector2d r = view.camera->ImgFromCam(in_cam) - view.pixel;
+      const double r2 = r.squaredNorm();
+      if (!std::isfinite(r2)) return std::numeric_limits<double>::infinity();
+      cost += scale2 > 0 ? scale2 * std::log1p(r2 / scale2) : r2;
+      if (normal == nullptr) continue;
+      Eigen::Matrix<double, 2, 3> J;
+      for (int c = 0; c < 3; ++c) {
+        Eigen::Vector3d plus = X, minus = X;
+        plus(c) += h;
+        minus(c) -= h;
+        const Eigen::Vector3d p = *view.cam_from_world * plus, m = *view.cam_from_world * minus;
+        if (!(p.z() > 1e-9) || !(m.z() > 1e-9)) return std::numeric_limits<double>::infinity();
+        J.col(c) = (view.camera->ImgFromCam(p) - view.camera->ImgFromCam(m)) / (2 * h);
+      }
+      const double w = scale2 > 0 ? 1.0 / (1.0 + r2 / scale2) : 1.0;
+      *normal += w * J.transpose() * J;
+      *gradient += w * J.transpose() * r;
+    }
+    return cost;
+  };
+  Eigen::Vector3d X = *point;
+  Eigen::Matrix3d normal;
+  Eigen::Vector3d gradient;
+  double cost = evaluate(X, &normal, &gradient);
+  if (!std::isfinite(cost)) return false;
+  double lambda = 1e-4;
+  for (int iteration = 0; iteration < max_iterations; ++iteration) {
+    bool improved = false;
+    for (int attempt = 0; attempt < 8 && !improved; ++attempt) {
+      Eigen::Matrix3d damped = normal;
+      damped.diagonal() *= 1 + lambda;
+      const Eigen::Vector3d step = damped.partialPivLu().solve(-gradient);
+      if (!step.allFinite()) break;
+      const Eigen::Vector3d candidate = X + step;
+      const double candidate_cost = evaluate(candidate, nullptr, nullptr);
+      if (candidate_cost < cost) {
+        const bool converged = step.norm() <= 1e-10 * std::max(1.0, X.norm());
+        X = candidate;
+        lambda = std::max(1e-8, lambda / 10);
+        improved = true;
+        cost = evaluate(X, &normal, &gradient);
+        if (converged || !std::isfinite(cost)) iteration = max_iterations;
+      } else {
+        lambda *= 10;
+      }
+    }
+    if (!improved) break;
+  }
+  if (!X.allFinite() || !std::isfinite(cost)) return false;
+  *point = X;
+  return true;
 }
 
 }  // namespace g3ar

@@ -57,4 +57,12 @@ double ReprojectionError(const Camera& camera, const Rigid3d& cam_from_world, co
 std::optional<TriangulatedPoint> TriangulateRobust(const std::vector<TriangulationView>& views,
                                                    const TriangulationOptions& options = {});
 
+// Moves `point` to lower the reprojection error of `views` with their cameras and poses held: up
+// to `max_iterations` damped Gauss-Newton steps (Levenberg-Marquardt), each kept only when it
+// lowers the cost, under a Cauchy loss of `loss_scale_px` (0: squared). The point stays as it was
+// and false is returned when it is not finite, lies behind a view's camera, or fewer than two
+// views are given. Views with a null camera or pose throw std::invalid_argument.
+bool RefinePoint(const std::vector<TriangulationView>& views, Eigen::Vector3d* point, int max_iterations = 5,
+                 double loss_scale_px = 0);
+
 }  // namespace g3ar
