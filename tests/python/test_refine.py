@@ -91,6 +91,40 @@ def test_refine_reconstruction_from_python(rng):
         g3ar.RefineMode("lm")
 
 
+def test_refine_track_selection_from_python(rng):
+    """Round 1 adjusts selected tracks and refines the other points alone; round 2 polishes them all."""
+    camera, truth, keypoints, matches, _ = nadir_block(rng)
+    defaults = g3ar.RefineOptions()
+    assert (defaults.track_selection_cell_px, defaults.track_selection_rounds, defaults.polish_iterations) == (100, 1, 5)
+    # The block's few thousand observations are below the default track_selection_min_observations.
+    options = g3ar.RefineOptions(refine_distortion=False, num_threads=2, track_selection_min_observations=0,
+                                 track_selection_cell_px=200, track_selection_min_per_image=30,
+                                 polish_iterations=15)  # the block's polishing round needs more than the default 5
+    results = {}
+    for name, opts in (("selected", options), ("every track", g3ar.RefineOptions(refine_distortion=False, num_threads=2))):
+        images, reconstruction = block_collection(len(truth))
+        registered = []
+        for i, pose in enumerate(truth):
+            image = g3ar.RegisteredImage()
+            image.image_id, image.camera = i, camera
+            centre = pose.inverse().translation + np.random.default_rng(i).normal(scale=0.3, size=3)
+            image.cam_from_world = g3ar.Rigid3d.from_quat_wxyz([0.0, 1.0, 0.0, 0.0], -np.diag([1.0, -1.0, -1.0]) @ centre)
+            registered.append(image)
+        reconstruction.images = registered
+        summary = g3ar.refine_reconstruction(reconstruction, images, matches, lambda i: keypoints[i], opts)
+        assert summary.applied, summary.message
+        results[name] = (summary, ate(reconstruction, truth))
+    selected, every = results["selected"][0], results["every track"][0]
+    first, second = selected.rounds[0], selected.rounds[1]
+    assert first.points_refined_alone > 0 and first.points + first.points_refined_alone == selected.triangulated
+    assert first.points < every.rounds[0].points / 2
+    assert second.points_refined_alone == 0 and second.iterations <= options.polish_iterations + 1
+    assert all(r.points_refined_alone == 0 for r in every.rounds)
+    assert results["selected"][1] < 1.5 * results["every track"][1] + 0.005 < 0.06, {k: v[1] for k, v in results.items()}
+    with pytest.raises(ValueError, match="track_selection_rounds"):
+        g3ar.RefineOptions(track_selection_rounds=-2).check()
+
+
 def test_refine_reconstruction_gps_priors_from_python(rng):
     """Priors on the centres, given as a dict, move a model that is 5 m off into their frame."""
     camera, truth, keypoints, matches, _ = nadir_block(rng)

@@ -27,6 +27,8 @@ namespace g3ar {
 namespace {
 
 constexpr double kDegrees = 180.0 / M_PI;
+// Gauss-Newton iterations of a point refined alone (RefineOptions::track_selection_cell_px).
+constexpr int kPointIterations = 10;
 // A held image that could not be placed again follows this many images nearest it.
 constexpr size_t kWeakImageNeighbours = 10;
 
@@ -310,16 +312,19 @@ class Refiner {
   // One bundle adjustment over every triangulated track's agreeing observations; false when the
   // solver failed or the robust cost went up. With `local` (model indices) only those poses and
   // the points they observe are adjusted, every other pose and the intrinsics held.
-  bool Adjust(RefineRound* round, bool robust, const std::vector<uint32_t>& local = {}, int max_iterations = 0) {
+  bool Adjust(RefineRound* round, bool robust, bool select_tracks, const std::vector<uint32_t>& local = {},
+              int max_iterations = 0) {
     std::vector<BundleObservation> observations;
     std::vector<Eigen::Vector3d> points;
     std::vector<uint32_t> point_track;
     std::vector<size_t> per_image(model_.poses.size(), 0);
     std::vector<bool> is_local(local.empty() ? 0 : model_.poses.size(), false);
     for (uint32_t i : local) is_local[i] = true;
+    // A full round adjusts the selected tracks only; the others' points are refined afterwards.
+    const std::vector<uint8_t> selected = local.empty() && select_tracks ? SelectTracks() : std::vector<uint8_t>();
     for (size_t t = 0; t < tracks_.size(); ++t) {
       const GlobalTrack& track = tracks_[t];
-      if (!track.triangulated) continue;
+      if (!track.triangulated || (!selected.empty() && !selected[t])) continue;
       if (!local.empty()) {
         bool seen = false;
         for (size_t e = 0; e < track.image.size() && !seen; ++e) seen = track.inlier[e] && is_local[track.image[e]];
@@ -401,7 +406,115 @@ class Refiner {
       return false;
     }
     for (size_t p = 0; p < points.size(); ++p) tracks_[point_track[p]].position = points[p];
+    if (!selected.empty()) round->points_refined_alone = RefinePoints(selected, ba.loss_scale_px);
     return true;
+  }
+
+  // The tracks a full round adjusts (1), as Theia's track selection for bundle adjustment: in
+  // each cell of a grid of track_selection_cell_px over every registered image, the best of the
+  // triangulated tracks it observes there (the most agreeing views, counted up to 10, then the
+  // smallest mean error), then, for an image still observing fewer than
+  // track_selection_min_per_image selected tracks, its next best ones cell by cell. Every image
+  // keeps points spread over its frame, and the long tracks, which tie many images together, are
+  // taken first. Empty: every track (selection off, or no more than
+  // track_selection_min_observations observations).
+  std::vector<uint8_t> SelectTracks() const {
+    if (options_.track_selection_cell_px <= 0) return {};
+    constexpr size_t kLongTrack = 10;
+    std::vector<uint32_t> length(tracks_.size(), 0);
+    std::vector<double> error(tracks_.size(), 0);
+    ParallelFor(tracks_.size(), threads_, [&](size_t t) {
+      const GlobalTrack& track = tracks_[t];
+      if (!track.triangulated) return;
+      double sum = 0;
+      for (size_t e = 0; e < track.image.size(); ++e) {
+        if (!track.inlier[e]) continue;
+        ++length[t];
+        sum += Error(track, e);
+      }
+      error[t] = length[t] > 0 ? sum / length[t] : 0;
+    });
+    size_t observations = 0;
+    for (uint32_t l : length) observations += l;
+    if (observations <= static_cast<size_t>(options_.track_selection_min_observations)) return {};
+    const auto better = [&](uint32_t a, uint32_t b) {
+      const size_t la = std::min<size_t>(length[a], kLongTrack), lb = std::min<size_t>(length[b], kLongTrack);
+      if (la != lb) return la > lb;
+      if (error[a] != error[b]) return error[a] < error[b];
+      return a < b;
+    };
+    // Per image, its observed tracks as (cell, track), sorted by cell and within it best first.
+    const double cell = options_.track_selection_cell_px;
+    std::vector<std::vector<std::pair<uint32_t, uint32_t>>> per_image(model_.poses.size());
+    for (size_t t = 0; t < tracks_.size(); ++t) {
+      const GlobalTrack& track = tracks_[t];
+      if (length[t] == 0) continue;
+      for (size_t e = 0; e < track.image.size(); ++e) {
+        if (!track.inlier[e]) continue;
+        const uint32_t i = track.image[e];
+        const Camera& camera = model_.cameras[model_.camera_of_image[i]];
+        const auto columns = static_cast<uint32_t>(std::ceil(std::max(1, camera.width) / cell));
+        const auto column = static_cast<uint32_t>(std::clamp(track.pixel[e].x() / cell, 0.0, columns - 1.0));
+        const auto row = static_cast<uint32_t>(std::clamp(track.pixel[e].y() / cell, 0.0, 65535.0));
+        per_image[i].emplace_back(row * columns + column, static_cast<uint32_t>(t));
+      }
+    }
+    ParallelFor(per_image.size(), threads_, [&](size_t i) {
+      std::sort(per_image[i].begin(), per_image[i].end(), [&](const auto& a, const auto& b) {
+        return a.first != b.first ? a.first < b.first : better(a.second, b.second);
+      });
+    });
+    std::vector<uint8_t> selected(tracks_.size(), 0);
+    std::vector<size_t> count(model_.poses.size(), 0);
+    const auto select = [&](uint32_t t) {
+      if (selected[t]) return;
+      selected[t] = 1;
+      const GlobalTrack& track = tracks_[t];
+      for (size_t e = 0; e < track.image.size(); ++e) count[track.image[e]] += track.inlier[e];
+    };
+    // Each cell's run of entries: where it starts in the image's list.
+    std::vector<std::vector<size_t>> runs(per_image.size());
+    for (size_t i = 0; i < per_image.size(); ++i) {
+      for (size_t k = 0; k < per_image[i].size(); ++k) {
+        if (k == 0 || per_image[i][k].first != per_image[i][k - 1].first) runs[i].push_back(k);
+      }
+      for (size_t start : runs[i]) select(per_image[i][start].second);
+    }
+    const auto wanted = static_cast<size_t>(std::max(0, options_.track_selection_min_per_image));
+    for (size_t i = 0; i < per_image.size(); ++i) {
+      const auto& entries = per_image[i];
+      for (size_t rank = 1; count[i] < wanted; ++rank) {
+        bool any = false;
+        for (size_t r = 0; r < runs[i].size() && count[i] < wanted; ++r) {
+          const size_t end = r + 1 < runs[i].size() ? runs[i][r + 1] : entries.size();
+          if (runs[i][r] + rank >= end) continue;
+          any = true;
+          select(entries[runs[i][r] + rank].second);
+        }
+        if (!any) break;
+      }
+    }
+    return selected;
+  }
+
+  // Refines the points of the triangulated tracks not `selected` with the cameras held (the
+  // round's loss); returns how many.
+  size_t RefinePoints(const std::vector<uint8_t>& selected, double loss_scale_px) {
+    std::vector<uint8_t> refined(tracks_.size(), 0);
+    ParallelFor(tracks_.size(), threads_, [&](size_t t) {
+      GlobalTrack& track = tracks_[t];
+      if (!track.triangulated || selected[t]) return;
+      std::vector<TriangulationView> views;
+      for (size_t e = 0; e < track.image.size(); ++e) {
+        if (!track.inlier[e]) continue;
+        const uint32_t i = track.image[e];
+        views.push_back({&model_.cameras[model_.camera_of_image[i]], &model_.poses[i], track.pixel[e]});
+      }
+      refined[t] = RefinePoint(views, &track.position, kPointIterations, loss_scale_px) ? 1 : 0;
+    });
+    size_t count = 0;
+    for (uint8_t r : refined) count += r;
+    return count;
   }
 
   // Drops observations beyond the error limit and points left with fewer than two views or too
@@ -1270,6 +1383,16 @@ void RefineOptions::Check() const {
                  max_linear_solver_iterations);
   G3AR_CHECK_ARG(max_consecutive_invalid_steps > 0, "refine.max_consecutive_invalid_steps must be positive, got {}",
                  max_consecutive_invalid_steps);
+  G3AR_CHECK_ARG(track_selection_cell_px >= 0, "refine.track_selection_cell_px must be >= 0 (0: every track), got {}",
+                 track_selection_cell_px);
+  G3AR_CHECK_ARG(polish_iterations >= 0, "refine.polish_iterations must be >= 0 (0: max_iterations), got {}",
+                 polish_iterations);
+  G3AR_CHECK_ARG(track_selection_rounds >= -1,
+                 "refine.track_selection_rounds must be >= -1 (-1: every round), got {}", track_selection_rounds);
+  G3AR_CHECK_ARG(track_selection_min_observations >= 0,
+                 "refine.track_selection_min_observations must be >= 0, got {}", track_selection_min_observations);
+  G3AR_CHECK_ARG(track_selection_min_per_image >= 0, "refine.track_selection_min_per_image must be >= 0, got {}",
+                 track_selection_min_per_image);
   G3AR_CHECK_ARG(loss_scale_px >= 0 && std::isfinite(loss_scale_px), "refine.loss_scale_px must be >= 0, got {}",
                  loss_scale_px);
   G3AR_CHECK_ARG(robust_rounds >= -1, "refine.robust_rounds must be >= -1 (-1: every round), got {}", robust_rounds);
@@ -1368,16 +1491,20 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
           summary.tracks_in_model, reconstruction->NumImages(), summary.tracks.inconsistent_tracks,
           summary.triangulated, summary.cameras, SecondsSince(start));
 
+  bool selected_before = false;  // a round adjusted selected tracks: the later full ones polish
   // One round: adjust, filter, then (unless it is the last) re-triangulate; false when it diverged.
   // With `local` (model indices), only those poses (leftover_neighbors).
   // With `max_iterations` > 0, that cap.
   const auto round = [&](bool retriangulate, const std::vector<uint32_t>& local = {}, int max_iterations = 0) {
     const auto round_start = std::chrono::steady_clock::now();
     RefineRound result;
-    const bool ok = refiner->Adjust(&result,
-                                    options.robust_rounds < 0 ||
-                                        static_cast<int>(summary.rounds.size()) < options.robust_rounds,
-                                    local, max_iterations);
+    const auto within = [&](int first_rounds) {
+      return first_rounds < 0 || static_cast<int>(summary.rounds.size()) < first_rounds;
+    };
+    const bool select = local.empty() && options.track_selection_cell_px > 0 && within(options.track_selection_rounds);
+    if (max_iterations == 0 && local.empty() && !select && selected_before) max_iterations = options.polish_iterations;
+    const bool ok = refiner->Adjust(&result, within(options.robust_rounds), select, local, max_iterations);
+    selected_before = selected_before || result.points_refined_alone > 0;
     if (ok) {
       // The adjustment leaves the gauge where its damped steps took it; the priors' optimum over
       // it is found again in closed form (a similarity changes no reprojection error).
@@ -1386,8 +1513,11 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
       if (retriangulate) refiner->Triangulate(false);
     }
     result.seconds = SecondsSince(round_start);
-    LogInfo("refine: round {}: {} points, {} observations, {:.3f} -> {:.3f} px in {} iterations, {} observations "
+    LogInfo("refine: round {}: {} points, {} observations{}, {:.3f} -> {:.3f} px in {} iterations, {} observations "
             "and {} points filtered{}{}{}{} ({:.1f} s)", summary.rounds.size() + 1, result.points, result.observations,
+            result.points_refined_alone > 0
+                ? fmt::format(" (selected tracks; {} other points refined alone)", result.points_refined_alone)
+                : std::string(),
             result.initial_rmse_px, result.final_rmse_px, result.iterations, result.filtered_observations,
             result.filtered_points,
             result.priors > 0 ? fmt::format(", {} centres {:.2f} -> {:.2f} m from their priors", result.priors,

@@ -1,5 +1,6 @@
 #include <algorithm>
 #include <cmath>
+#include <map>
 #include <random>
 
 #include <catch2/catch.hpp>
@@ -223,6 +224,81 @@ TEST_CASE("global refinement brings perturbed poses and a wrong focal length bac
     }
   }
   reconstruction.Check();
+}
+
+TEST_CASE("global refinement: track selection adjusts fewer tracks and refines the other points alone",
+          "[refine]") {
+  const Scene scene(0.5);
+  // every track / selection in round 1, then a polishing round of every track (the default) /
+  // selection in both rounds
+  const std::vector<int> selection_rounds = {0, 1, -1};
+  std::map<int, Reconstruction> refined;
+  std::map<int, RefineSummary> summaries;
+  for (const int rounds : selection_rounds) {
+    refined[rounds] = scene.Perturbed(0.3, 0.3, scene.camera.k1);
+    RefineOptions options;
+    options.num_threads = 2;
+    options.refine_distortion = false;
+    options.track_selection_cell_px = rounds == 0 ? 0 : 100;  // 8 x 6 cells over the 800 x 600 images
+    options.track_selection_min_per_image = 60;
+    options.track_selection_min_observations = 0;  // the scene's 30,000 are below the default
+    options.track_selection_rounds = rounds;
+    // This block's polishing round converges in 7 - 9 iterations; the default 5 (enough on
+    // odm_seneca, tiny and large) stops it at 0.020 m.
+    options.polish_iterations = 10;
+    summaries[rounds] = RefineReconstruction(&refined[rounds], scene.images, scene.matches, scene.Source(), options);
+    REQUIRE(summaries[rounds].applied);
+    REQUIRE(summaries[rounds].rounds.size() == 2);
+  }
+  const RefineSummary& all = summaries[0];
+  for (const int rounds : {1, -1}) {
+    for (size_t r = 0; r < 2; ++r) {
+      const RefineRound& a = all.rounds[r];
+      const RefineRound& s = summaries[rounds].rounds[r];
+      CAPTURE(rounds, r, a.points, a.observations, a.iterations, s.points, s.observations, s.points_refined_alone,
+              s.iterations);
+      CHECK(a.points_refined_alone == 0);
+      if (r == 0 || rounds == -1) {
+        // Every image keeps at least 60 selected tracks (it sees about 1,000 points); the long
+        // tracks go first, so far fewer are adjusted than there are.
+        CHECK(s.observations >= 60 * scene.truth.size());
+        CHECK(s.points < a.points / 3);
+        CHECK(s.points_refined_alone > 0);
+        // Round 1 starts from the same triangulation; round 2 from what each first round kept.
+        if (r == 0) CHECK(s.points + s.points_refined_alone == a.points);
+        CHECK(static_cast<double>(s.points + s.points_refined_alone) == Approx(a.points).epsilon(0.02));
+      } else {
+        // The polishing round adjusts every track, with at most polish_iterations iterations.
+        CHECK(s.points_refined_alone == 0);
+        CHECK(static_cast<double>(s.points) == Approx(a.points).epsilon(0.02));
+        CHECK(s.iterations <= 10 + 1);
+      }
+    }
+  }
+  const double ate_all = scene.Ate(refined[0]), ate_polished = scene.Ate(refined[1]), ate_selected = scene.Ate(refined[-1]);
+  INFO("ATE every track " << ate_all << " m, selected then polished " << ate_polished << " m, selected in both rounds "
+                          << ate_selected << " m");
+  CHECK(ate_all < 0.03);
+  // Selected then polished: the model of every track. Selected throughout: the points refined
+  // alone fit (the same final error), but fewer tracks hold the cameras, a worse ATE here.
+  CHECK(ate_polished < 1.2 * ate_all + 0.002);
+  CHECK(refined[1].images[0].camera.fx == Approx(scene.camera.fx).epsilon(0.005));
+  CHECK(summaries[1].mean_error_px == Approx(all.mean_error_px).epsilon(0.02));
+  CHECK(ate_selected < 0.15);
+  CHECK(summaries[-1].mean_error_px == Approx(all.mean_error_px).epsilon(0.1));
+  for (const int rounds : selection_rounds) CHECK(summaries[rounds].points >= all.points * 99 / 100);
+  RefineOptions bad;
+  bad.track_selection_cell_px = -1;
+  CHECK_THROWS_WITH(bad.Check(), Catch::Contains("refine.track_selection_cell_px"));
+  bad = RefineOptions();
+  bad.track_selection_rounds = -2;
+  CHECK_THROWS_WITH(bad.Check(), Catch::Contains("refine.track_selection_rounds"));
+  bad = RefineOptions();
+  bad.track_selection_min_observations = -1;
+  CHECK_THROWS_WITH(bad.Check(), Catch::Contains("refine.track_selection_min_observations"));
+  bad = RefineOptions();
+  bad.polish_iterations = -1;
+  CHECK_THROWS_WITH(bad.Check(), Catch::Contains("refine.polish_iterations"));
 }
 
 TEST_CASE("global refinement: refine_k2 fits a lens with k2 (COLMAP's RADIAL) and without it k2 is held", "[refine]") {

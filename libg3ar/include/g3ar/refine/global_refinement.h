@@ -57,6 +57,28 @@ struct RefineOptions {
   // The iterative solver's reduced camera system formed explicitly
   // (BundleAdjustmentOptions::explicit_schur_complement).
   bool explicit_schur_complement = true;
+  // Track selection (Theia's for bundle adjustment): a selecting round adjusts, in every cell of
+  // this many pixels of each registered image, the best triangulated track the image observes
+  // there (the most agreeing views, counted up to 10, then the smallest mean error), and more of
+  // its best ones cell by cell until it observes track_selection_min_per_image of them; the other
+  // tracks' points are then refined alone with the adjusted cameras (RefineRound::
+  // points_refined_alone), filtered and re-triangulated with the rest. 0: every track adjusted.
+  int track_selection_cell_px = 100;
+  int track_selection_min_per_image = 100;
+  // Selection only where the triangulated tracks hold more observations than this: a smaller
+  // adjustment takes a few seconds, and on the tests' 24-image nadir blocks without GPS (30,000
+  // observations, k1 refined from 0) the fewer tracks let the focal length / k1 / height mode
+  // wander (ATE 0.11 m with every track, 0.16 - 0.61 m selected). odm_seneca has 341,000, tiny
+  // 127,000.
+  int track_selection_min_observations = 100000;
+  // The first rounds that select (-1: all). The later rounds adjust every track, starting where
+  // the selecting ones left the cameras, with at most polish_iterations iterations (0:
+  // max_iterations). Selecting in round 1 only, then polishing 5 iterations, kept the ATE of
+  // odm_seneca (0.137 -> 0.129 m) and `large` (0.507 -> 0.494 m) and cut their refinements from
+  // 27.1 to 10.7 s and from 503 to 291 s; selecting in every round lost accuracy where the
+  // points' noise limits it (tiny 0.0132 -> 0.0239 m; round 1 only: 0.0125 m). docs/merge.md.
+  int track_selection_rounds = 1;
+  int polish_iterations = 5;
   double loss_scale_px = 1.0;         // Cauchy loss scale (pixels); 0: squared loss in every round
   // The first robust_rounds rounds use the Cauchy loss (-1: all); the later ones (and the
   // leftovers' round) plain least squares over the observations the robust rounds kept, as
@@ -144,6 +166,7 @@ struct RefineRound {
   size_t priors = 0;                                   // position priors in the adjustment
   double initial_prior_rmse_m = 0, final_prior_rmse_m = 0;  // centre-to-prior distance, RMS
   size_t points = 0, observations = 0;                 // in the adjustment
+  size_t points_refined_alone = 0;  // triangulated but not selected: refined with the cameras held
   double initial_rmse_px = 0, final_rmse_px = 0;       // before and after it (plain, no loss)
   size_t filtered_observations = 0, filtered_points = 0;  // dropped afterwards
   size_t held_images = 0;  // poses kept for fewer than min_image_observations observations
