@@ -221,6 +221,7 @@ void BindImageCollection(py::module_& m) {
       .def("image", &ImageCollection::Image, py::arg("image_id"))
       .def("sequence_images", &ImageCollection::SequenceImages, py::arg("sequence_id"))
       .def("find_image", &ImageCollection::FindImage, py::arg("name"))
+      .def("label", &ImageCollection::Label, py::arg("image_id"), "\"12 (nadir/IMG_0482.JPG)\": as logs name an image")
       .def("image_path", &ImageCollection::ImagePath, py::arg("image_id"))
       .def("write_manifest", &ImageCollection::WriteManifest, py::arg("manifest_csv"))
       .def("__len__", &ImageCollection::NumImages)

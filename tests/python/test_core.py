@@ -61,6 +61,7 @@ def test_image_collection_from_manifest(tmp_path):
     assert first.name == "a/1.jpg" and first.frame == 1
     assert first.gps.altitude == 510
     assert collection.image(1).timestamp - first.timestamp == pytest.approx(1.0)
+    assert collection.label(1) == "1 (a/2.jpg)" and collection.label(7) == "7"
     (tmp_path / "metadata.csv").write_text("file\na/1.jpg\na/missing.jpg\n")
     with pytest.raises(ValueError, match="missing.jpg"):
         g3ar.ImageCollection.from_dataset(tmp_path)

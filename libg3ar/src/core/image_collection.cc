@@ -335,6 +335,11 @@ const ImageInfo& ImageCollection::Image(image_t image_id) const {
   return images_[image_id];
 }
 
+std::string ImageCollection::Label(image_t image_id) const {
+  return image_id < images_.size() ? fmt::format("{} ({})", image_id, images_[image_id].name)
+                                   : fmt::format("{}", image_id);
+}
+
 const std::vector<image_t>& ImageCollection::SequenceImages(sequence_t sequence_id) const {
   G3AR_CHECK_ARG(sequence_id < sequence_images_.size(),
                  "sequence id {} out of range (collection has {})", sequence_id,

@@ -63,7 +63,7 @@ void PrintEvaluation(const EvaluationResult& result) {
   std::printf("\n");
 }
 
-void PrintSummary(const Pipeline& pipeline, const MergeResult* merge, double seconds) {
+void PrintSummary(Pipeline& pipeline, const MergeResult* merge, double seconds) {
   std::printf("%-8s %-7s %10s %12s\n", "stage", "status", "seconds", "peak memory");
   size_t peak = 0;
   for (const StageRun& run : pipeline.stage_runs()) {
@@ -109,11 +109,14 @@ void PrintSummary(const Pipeline& pipeline, const MergeResult* merge, double sec
         std::printf("placed again by the refinement (a few points held the merged pose): %zu images (%s)\n",
                     r.replaced_images.size(), fmt::format("{}", fmt::join(r.replaced_images, ", ")).c_str());
       }
+      // The images with their file names (the merge has the collection loaded already).
+      const auto label = [&](image_t image) { return pipeline.Images().Label(image); };
       for (const auto& [image, reason] : r.weak_images) {
-        std::printf("merged pose kept, held by a few points only: image %u: %s\n", image, reason.c_str());
+        std::printf("merged pose kept, held by a few points only: image %s: %s\n", label(image).c_str(),
+                    reason.c_str());
       }
       for (const auto& [image, reason] : r.unplaced) {
-        std::printf("not placed: image %u: %s\n", image, reason.c_str());
+        std::printf("not placed: image %s: %s\n", label(image).c_str(), reason.c_str());
       }
     }
   }

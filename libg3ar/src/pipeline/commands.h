@@ -21,7 +21,7 @@ void AttachBackbones(Pipeline* pipeline, const CommandLineHooks& hooks);
 void PrintInference(const InferenceSummary& summary);
 void PrintEvaluation(const EvaluationResult& result);
 // The stages this object ran or loaded, with time and memory; the merge's counts when given.
-void PrintSummary(const Pipeline& pipeline, const MergeResult* merge, double seconds);
+void PrintSummary(Pipeline& pipeline, const MergeResult* merge, double seconds);
 
 // `g3ar synth`, `g3ar info [WS]`, `g3ar report WS ...`; each returns the exit code.
 int Synth(const std::string& preset, uint64_t seed, const std::filesystem::path& out,

@@ -635,7 +635,7 @@ class Refiner {
           static_cast<double>(observed[i]) < options_.min_image_inlier_ratio * static_cast<double>(elements[i])) {
         suspects.emplace(i, observed[i]);
         LogInfo("refine: image {}: {} of its {} observations of triangulated points agree with its pose; placing it "
-                "again", model_.image_ids[i], observed[i], elements[i]);
+                "again", images.Label(model_.image_ids[i]), observed[i], elements[i]);
       }
     }
     for (const auto& [i, agreeing] : suspects) weak_.insert(i);
@@ -675,7 +675,7 @@ class Refiner {
       if (!RegisterLeftover(images, matches, keypoints, features, image_id, pairs, track_of, &reason, &by_gps,
                             spatial_pairs, to_beat)) {
         if (suspect != suspects.end()) {
-          LogInfo("refine: image {} keeps its pose: {}", image_id, reason);
+          LogInfo("refine: image {} keeps its pose: {}", images.Label(image_id), reason);
           continue;
         }
         (again ? *weak : unplaced).emplace_back(image_id, reason);
@@ -1035,7 +1035,7 @@ class Refiner {
       track.pixel.push_back(points.row(corr_keypoint[m]).cast<double>().transpose());
       track.inlier.push_back(1);
     }
-    LogInfo("refine: image {} placed by PnP from {} of {} correspondences{}", image_id, inliers.size(),
+    LogInfo("refine: image {} placed by PnP from {} of {} correspondences{}", images.Label(image_id), inliers.size(),
             corr_track.size(), *by_gps ? fmt::format(", {:.2f} m from its GPS position", gps_distance) : std::string());
     return true;
   }
@@ -1441,7 +1441,7 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
                                      "adjustment and placed again as a leftover; ",
                                      image.image_id);
       LogWarning("refine: image {} has a non-finite merged pose or camera; it is placed again as a leftover",
-                 image.image_id);
+                 images.Label(image.image_id));
       --reconstruction->components.at(image.component).num_images;
       nonfinite_images.push_back(std::move(image));
     }
@@ -1618,12 +1618,18 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     for (size_t k = 0; k < weak.size(); ++k) {
       const std::string& why = summary.weak_images[k].second;
       if (moved[k] >= 0) {
+        // Metres where GPS priors hold the component's gauge, else the model's own unit.
+        const auto image = std::find_if(reconstruction->images.begin(), reconstruction->images.end(),
+                                        [&](const RegisteredImage& r) { return r.image_id == weak[k]; });
+        const bool metres = image != reconstruction->images.end() &&
+                            std::find(summary.prior_components.begin(), summary.prior_components.end(),
+                                      image->component) != summary.prior_components.end();
         LogWarning("refine: image {}, which fewer than {} points hold and which could not be placed again ({}), moved "
-                   "{:.3g} with the {} images of its chunk nearest it", weak[k], options.min_image_observations, why, moved[k],
-                   kWeakImageNeighbours);
+                   "{:.3g} {} with the {} images of its chunk nearest it", images.Label(weak[k]),
+                   options.min_image_observations, why, moved[k], metres ? "m" : "model units", kWeakImageNeighbours);
       } else {
         LogWarning("refine: image {} keeps its merged pose, which fewer than {} points hold, and could not be placed "
-                   "again: {}", weak[k], options.min_image_observations, why);
+                   "again: {}", images.Label(weak[k]), options.min_image_observations, why);
       }
     }
   }

@@ -37,6 +37,9 @@ TEST_CASE("ImageCollection from folders: one flight per subfolder, frames in nam
   REQUIRE(collection.Image(collection.SequenceImages(1)[0]).name == "flight_b/001.JPG");
   REQUIRE(collection.FindImage("flight_b/002.jpg").value() == 3);
   REQUIRE_FALSE(collection.FindImage("flight_a/notes.txt").has_value());
+  // How logs and reports name an image: id and file name; an unknown id alone.
+  CHECK(collection.Label(3) == "3 (flight_b/002.jpg)");
+  CHECK(collection.Label(4) == "4");
 }
 
 TEST_CASE("ImageCollection from a manifest: every known column, round trip") {

@@ -88,6 +88,9 @@ class ImageCollection {
   size_t NumSequences() const { return sequence_names_.size(); }
   const std::vector<ImageInfo>& images() const { return images_; }
   const ImageInfo& Image(image_t image_id) const;
+  // An image as logs and reports name it: "12 (nadir/IMG_0482.JPG)"; the id alone when no image
+  // of the collection has it.
+  std::string Label(image_t image_id) const;
   const std::vector<std::string>& sequence_names() const { return sequence_names_; }
   // Image ids of one sequence in frame order.
   const std::vector<image_t>& SequenceImages(sequence_t sequence_id) const;
