@@ -27,7 +27,7 @@ namespace g3ar {
 namespace {
 
 constexpr double kDegrees = 180.0 / M_PI;
-// Gauss-Newton iterations of a point refined alone (RefineOptions::track_selection_cell_px).
+// Levenberg-Marquardt iterations of a point refined alone (RefineOptions::track_selection_cell_px).
 constexpr int kPointIterations = 10;
 // A held image that could not be placed again follows this many images nearest it.
 constexpr size_t kWeakImageNeighbours = 10;
@@ -311,7 +311,9 @@ class Refiner {
 
   // One bundle adjustment over every triangulated track's agreeing observations; false when the
   // solver failed or the robust cost went up. With `local` (model indices) only those poses and
-  // the points they observe are adjusted, every other pose and the intrinsics held.
+  // the points they observe are adjusted, every other pose and the intrinsics held. With
+  // `select_tracks` (and no `local`), only the tracks SelectTracks() picks; RefinePoints() then
+  // moves the others' points.
   bool Adjust(RefineRound* round, bool robust, bool select_tracks, const std::vector<uint32_t>& local = {},
               int max_iterations = 0) {
     std::vector<BundleObservation> observations;
@@ -320,7 +322,7 @@ class Refiner {
     std::vector<size_t> per_image(model_.poses.size(), 0);
     std::vector<bool> is_local(local.empty() ? 0 : model_.poses.size(), false);
     for (uint32_t i : local) is_local[i] = true;
-    // A full round adjusts the selected tracks only; the others' points are refined afterwards.
+    // Empty: every track.
     const std::vector<uint8_t> selected = local.empty() && select_tracks ? SelectTracks() : std::vector<uint8_t>();
     for (size_t t = 0; t < tracks_.size(); ++t) {
       const GlobalTrack& track = tracks_[t];
@@ -1501,7 +1503,7 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     const auto within = [&](int first_rounds) {
       return first_rounds < 0 || static_cast<int>(summary.rounds.size()) < first_rounds;
     };
-    const bool select = local.empty() && options.track_selection_cell_px > 0 && within(options.track_selection_rounds);
+    const bool select = within(options.track_selection_rounds);  // SelectTracks() says whether it applies
     if (max_iterations == 0 && local.empty() && !select && selected_before) max_iterations = options.polish_iterations;
     const bool ok = refiner->Adjust(&result, within(options.robust_rounds), select, local, max_iterations);
     selected_before = selected_before || result.points_refined_alone > 0;
