@@ -69,7 +69,8 @@ def test_refine_reconstruction_from_python(rng):
         calls.append(image_id)
         return keypoints[image_id]
 
-    assert g3ar.RefineOptions().robust_rounds == -1  # every round robust by default
+    assert g3ar.RefineOptions().robust_rounds == -1  # every round robust, unless the residuals' tail is light
+    assert g3ar.RefineOptions().squared_loss_max_outlier_share == 0.008
     assert not g3ar.RefineOptions().refine_k2 and g3ar.RefineOptions(refine_k2=True).refine_k2  # RADIAL on request
     options = g3ar.RefineOptions(refine_distortion=False, num_threads=2, robust_rounds=1)
     summary = g3ar.refine_reconstruction(reconstruction, images, matches, source, options)
@@ -77,6 +78,8 @@ def test_refine_reconstruction_from_python(rng):
     assert sorted(calls) == list(range(len(truth)))  # each image's keypoints read once
     # The first round robust (Cauchy), the second squared (robust_rounds = 1).
     assert [r.robust for r in summary.rounds] == [True, False]
+    # The robust round's tail is measured (Gaussian noise: nothing beyond 10x the median), the squared one's not.
+    assert 0 <= summary.rounds[0].outlier_share <= 0.008 and summary.rounds[1].outlier_share == -1
     assert summary.cameras == 1 and summary.points == len(reconstruction.sparse_points) > 500
     assert summary.rounds[0].initial_rmse_px > 1.0 and summary.final_rmse_px < 0.4
     assert not summary.rounds[0].failed and not summary.rounds[0].stopped_early

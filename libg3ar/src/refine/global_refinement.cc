@@ -870,6 +870,36 @@ class Refiner {
     return {pairs.begin(), pairs.end()};
   }
 
+  // The share of the triangulated tracks' agreeing observations whose error exceeds
+  // kOutlierMedianRatio times their median error (0 without observations).
+  double OutlierShare() const {
+    // Each track's errors at its offset in one array (`large`: 3.7M observations).
+    std::vector<size_t> offset(tracks_.size() + 1, 0);
+    for (size_t t = 0; t < tracks_.size(); ++t) {
+      size_t count = 0;
+      if (tracks_[t].triangulated) {
+        for (uint8_t inlier : tracks_[t].inlier) count += inlier;
+      }
+      offset[t + 1] = offset[t] + count;
+    }
+    if (offset.back() == 0) return 0;
+    std::vector<float> errors(offset.back());
+    ParallelFor(tracks_.size(), threads_, [&](size_t t) {
+      const GlobalTrack& track = tracks_[t];
+      if (!track.triangulated) return;
+      size_t k = offset[t];
+      for (size_t e = 0; e < track.image.size(); ++e) {
+        if (track.inlier[e]) errors[k++] = static_cast<float>(Error(track, e));
+      }
+    });
+    const size_t mid = errors.size() / 2;
+    std::nth_element(errors.begin(), errors.begin() + static_cast<std::ptrdiff_t>(mid), errors.end());
+    const double limit = kOutlierMedianRatio * errors[mid];
+    size_t beyond = 0;
+    for (float error : errors) beyond += error > limit ? 1 : 0;
+    return static_cast<double>(beyond) / static_cast<double>(errors.size());
+  }
+
  private:
   bool RegisterLeftover(const ImageCollection& images, const PairInlierMatches& matches, const KeypointSource& keypoints,
                         const FeatureAccess& features, image_t image_id,
@@ -1398,6 +1428,9 @@ void RefineOptions::Check() const {
   G3AR_CHECK_ARG(loss_scale_px >= 0 && std::isfinite(loss_scale_px), "refine.loss_scale_px must be >= 0, got {}",
                  loss_scale_px);
   G3AR_CHECK_ARG(robust_rounds >= -1, "refine.robust_rounds must be >= -1 (-1: every round), got {}", robust_rounds);
+  G3AR_CHECK_ARG(squared_loss_max_outlier_share >= 0 && squared_loss_max_outlier_share <= 1,
+                 "refine.squared_loss_max_outlier_share must be in [0, 1] (0: off), got {}",
+                 squared_loss_max_outlier_share);
   G3AR_CHECK_ARG(max_reprojection_px > 0 && std::isfinite(max_reprojection_px),
                  "refine.max_reprojection_px must be positive, got {}", max_reprojection_px);
   G3AR_CHECK_ARG(guided_neighbors >= 1 && guided_min_matches >= 1,
@@ -1494,6 +1527,10 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
           summary.triangulated, summary.cameras, SecondsSince(start));
 
   bool selected_before = false;  // a round adjusted selected tracks: the later full ones polish
+  // A robust round's residuals had a near-Gaussian tail: the later rounds use the squared loss,
+  // but not the leftovers' local round, whose images bring matches that tail did not include
+  // (some from descriptor matching alone, for PnP to verify).
+  bool squared_after = false;
   // One round: adjust, filter, then (unless it is the last) re-triangulate; false when it diverged.
   // With `local` (model indices), only those poses (leftover_neighbors).
   // With `max_iterations` > 0, that cap.
@@ -1505,23 +1542,34 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     };
     const bool select = within(options.track_selection_rounds);  // SelectTracks() says whether it applies
     if (max_iterations == 0 && local.empty() && !select && selected_before) max_iterations = options.polish_iterations;
-    const bool ok = refiner->Adjust(&result, within(options.robust_rounds), select, local, max_iterations);
+    const bool ok =
+        refiner->Adjust(&result, within(options.robust_rounds) && !(squared_after && local.empty()), select, local,
+                        max_iterations);
     selected_before = selected_before || result.points_refined_alone > 0;
     if (ok) {
       // The adjustment leaves the gauge where its damped steps took it; the priors' optimum over
       // it is found again in closed form (a similarity changes no reprojection error).
       align_to_priors();
       refiner->Filter(&result);
+      if (result.robust && options.squared_loss_max_outlier_share > 0) {
+        result.outlier_share = refiner->OutlierShare();
+        squared_after = result.outlier_share <= options.squared_loss_max_outlier_share;
+      }
       if (retriangulate) refiner->Triangulate(false);
     }
     result.seconds = SecondsSince(round_start);
-    LogInfo("refine: round {}: {} points, {} observations{}, {:.3f} -> {:.3f} px in {} iterations, {} observations "
-            "and {} points filtered{}{}{}{} ({:.1f} s)", summary.rounds.size() + 1, result.points, result.observations,
+    LogInfo("refine: round {}: {} points, {} observations{}, {}{:.3f} -> {:.3f} px in {} iterations, {} observations "
+            "and {} points filtered{}{}{}{}{} ({:.1f} s)", summary.rounds.size() + 1, result.points, result.observations,
             result.points_refined_alone > 0
                 ? fmt::format(" (selected tracks; {} other points refined alone)", result.points_refined_alone)
                 : std::string(),
-            result.initial_rmse_px, result.final_rmse_px, result.iterations, result.filtered_observations,
-            result.filtered_points,
+            result.robust ? "Cauchy loss, " : "squared loss, ", result.initial_rmse_px, result.final_rmse_px,
+            result.iterations, result.filtered_observations, result.filtered_points,
+            result.outlier_share < 0
+                ? std::string()
+                : fmt::format(", {:.2f}% of the kept observations beyond {:g}x their median error{}",
+                              100 * result.outlier_share, kOutlierMedianRatio,
+                              squared_after ? " (a near-Gaussian tail: the squared loss from here)" : ""),
             result.priors > 0 ? fmt::format(", {} centres {:.2f} -> {:.2f} m from their priors", result.priors,
                                             result.initial_prior_rmse_m, result.final_prior_rmse_m)
                               : std::string(),

@@ -344,12 +344,15 @@ TEST_CASE("global refinement: robust rounds first, then the squared loss over wh
   // last round's squared loss, the maximum-likelihood fit of what the robust round kept, lands
   // nearer the truth on average (not in every draw: 4 of these 6). A pair's matches paired
   // crosswise must not get into the squared round.
+  // squared_loss_max_outlier_share = 0: robust_rounds alone decides (this noise is Gaussian, so
+  // the residuals' tail would turn the second round squared by itself; the next test).
   const auto refine = [](const Scene& scene, int robust_rounds, RefineSummary* summary) {
     Reconstruction reconstruction = scene.Perturbed(0.2, 0.2, scene.camera.k1);
     RefineOptions options;
     options.num_threads = 2;
     options.refine_distortion = false;
     options.robust_rounds = robust_rounds;
+    options.squared_loss_max_outlier_share = 0;
     *summary = RefineReconstruction(&reconstruction, scene.images, scene.matches, scene.Source(), options);
     REQUIRE(summary->applied);
     return scene.Ate(reconstruction);
@@ -364,8 +367,9 @@ TEST_CASE("global refinement: robust rounds first, then the squared loss over wh
     REQUIRE(squared_last.rounds.size() == 2);
     CHECK(squared_last.rounds[0].robust);
     CHECK_FALSE(squared_last.rounds[1].robust);
-    CHECK(robust_only.rounds[0].robust);  // the default: every round robust
+    CHECK(robust_only.rounds[0].robust);  // robust_rounds' default: every round robust
     CHECK(robust_only.rounds[1].robust);
+    CHECK(robust_only.rounds[0].outlier_share == -1.0);  // not measured
     CHECK(squared_last.final_rmse_px < 2.0);  // per coordinate: the noise, cut at 4 px; no wrong match left
     sum_squared_last += a;
     sum_robust_only += b;
@@ -376,6 +380,71 @@ TEST_CASE("global refinement: robust rounds first, then the squared loss over wh
     }
   }
   CHECK(sum_squared_last < 0.9 * sum_robust_only);
+}
+
+TEST_CASE("global refinement: the residuals' tail picks the later rounds' loss", "[refine]") {
+  // Gaussian keypoint noise leaves no observation beyond 10 times the median error after the
+  // robust first round: the second round is squared. With 5% of the keypoints 2-3.5 px off (a
+  // tail within the 4 px filter, beyond 10 times the 0.12 px median) it stays robust, and does
+  // better there than a squared second round (robust_rounds = 1).
+  const auto refine = [](const Scene& scene, const RefineOptions& options, RefineSummary* summary) {
+    Reconstruction reconstruction = scene.Perturbed(0.2, 0.2, scene.camera.k1);
+    *summary = RefineReconstruction(&reconstruction, scene.images, scene.matches, scene.Source(), options);
+    REQUIRE(summary->applied);
+    REQUIRE(summary->rounds.size() == 2);
+    return scene.Ate(reconstruction);
+  };
+  RefineOptions options;
+  options.num_threads = 2;
+  options.refine_distortion = false;
+  REQUIRE(options.squared_loss_max_outlier_share == 0.008);
+  REQUIRE(options.robust_rounds == -1);
+  RefineOptions squared_second = options;
+  squared_second.robust_rounds = 1;
+  double tailed_default = 0, tailed_squared = 0;
+  for (uint32_t seed = 1; seed <= 3; ++seed) {
+    Scene scene(0.1, seed);
+    RefineSummary gaussian;
+    const double gaussian_ate = refine(scene, options, &gaussian);
+    CAPTURE(seed, gaussian.rounds[0].outlier_share, gaussian_ate);
+    CHECK(gaussian.rounds[0].robust);
+    CHECK(gaussian.rounds[0].outlier_share >= 0.0);
+    CHECK(gaussian.rounds[0].outlier_share <= options.squared_loss_max_outlier_share);
+    CHECK_FALSE(gaussian.rounds[1].robust);
+    CHECK(gaussian.rounds[1].outlier_share == -1.0);  // a squared round is not measured
+    CHECK(gaussian_ate < 0.01);
+
+    std::mt19937 rng(100 + seed);
+    std::uniform_real_distribution<double> unit(0, 1);
+    for (Keypoints& keypoints : scene.keypoints) {
+      for (Eigen::Index k = 0; k < keypoints.rows(); ++k) {
+        if (unit(rng) >= 0.05) continue;
+        const double angle = 2 * M_PI * unit(rng), length = 2.0 + 1.5 * unit(rng);
+        keypoints(k, 0) += static_cast<float>(length * std::cos(angle));
+        keypoints(k, 1) += static_cast<float>(length * std::sin(angle));
+      }
+    }
+    RefineSummary tailed, forced;
+    const double a = refine(scene, options, &tailed), b = refine(scene, squared_second, &forced);
+    CAPTURE(tailed.rounds[0].outlier_share, a, b);
+    CHECK(tailed.rounds[0].outlier_share > 0.02);
+    CHECK(tailed.rounds[1].robust);
+    CHECK(tailed.rounds[1].outlier_share > 0.02);
+    CHECK_FALSE(forced.rounds[1].robust);
+    tailed_default += a;
+    tailed_squared += b;
+  }
+  UNSCOPED_INFO("ATE with the tail, summed over 3 scenes: robust " << tailed_default << " m, squared second round "
+                                                                    << tailed_squared << " m");
+  CHECK(tailed_default < tailed_squared);
+  // Off: every round robust (robust_rounds' default); a share outside [0, 1] is refused.
+  options.squared_loss_max_outlier_share = 0;
+  Scene scene(0.1, 1);
+  RefineSummary off;
+  refine(scene, options, &off);
+  CHECK(off.rounds[1].robust);
+  options.squared_loss_max_outlier_share = 1.5;
+  CHECK_THROWS_WITH(options.Check(), Catch::Contains("squared_loss_max_outlier_share must be in [0, 1]"));
 }
 
 TEST_CASE("global refinement carries the backbone's dense points with the cameras they came from", "[refine]") {
@@ -751,7 +820,8 @@ TEST_CASE("global refinement places leftovers the graph left without verified ma
   for (image_t id : {9u, 20u}) {
     const RegisteredImage* image = spatial.FindImage(id);
     REQUIRE(image != nullptr);
-    CHECK((image->ProjectionCenter() - scene.truth[id].Inverse().translation).norm() < 0.1);
+    // 0.08-0.10 m (image 9 holds 10 verified matches and those of matching by descriptors alone).
+    CHECK((image->ProjectionCenter() - scene.truth[id].Inverse().translation).norm() < 0.12);
   }
   spatial.Check();
 

@@ -32,6 +32,9 @@ enum class RefineMode : uint8_t {
 const char* RefineModeName(RefineMode mode);  // none | ba
 RefineMode RefineModeFromName(const std::string& name);
 
+// An observation beyond this many times the median error counts to RefineRound::outlier_share.
+inline constexpr double kOutlierMedianRatio = 10.0;
+
 struct RefineOptions {
   RefineMode mode = RefineMode::kBundleAdjustment;
   // Rounds of adjust -> filter -> re-triangulate; each round's adjustment starts from the last.
@@ -80,14 +83,21 @@ struct RefineOptions {
   int track_selection_rounds = 1;
   int polish_iterations = 5;
   double loss_scale_px = 1.0;         // Cauchy loss scale (pixels); 0: squared loss in every round
-  // The first robust_rounds rounds use the Cauchy loss (-1: all); the later ones (and the
-  // leftovers' round) plain least squares over the observations the robust rounds kept, as
-  // COLMAP's mapper follows its robust local adjustments with a squared-loss global one. On real
-  // nadir photos (odm_seneca, brighton_beach) 1 brings the model nearer COLMAP's (0.145 -> 0.101 m;
-  // a Cauchy loss at 1 px left odm_seneca bent by up to 0.4 m against it); on the synthetic
-  // surveys, against their exact ground truth, it moves it away (small 0.018 -> 0.027 m), so
-  // every round stays robust by default. See docs/merge.md.
+  // The first robust_rounds rounds use the Cauchy loss (-1: all, unless the residuals' tail
+  // says otherwise, below); the later ones (and the leftovers' round) plain least squares over
+  // the observations the robust rounds kept, as COLMAP's mapper follows its robust local
+  // adjustments with a squared-loss global one. See docs/merge.md.
   int robust_rounds = -1;
+  // The loss follows the residuals: after a robust round, when at most this share of the
+  // observations it kept lie beyond kOutlierMedianRatio (10) times their median error (a
+  // near-Gaussian spread: the Rayleigh distribution of 2-D Gaussian errors puts about 1e-30 there), the
+  // later rounds use the squared loss, as COLMAP's global adjustment does (RefineRound::
+  // outlier_share); a heavier tail keeps them robust. After round 1 real nadir photos had 0.29%
+  // (odm_seneca) and 0.25% (brighton_beach), and came out nearer the COLMAP reference with the
+  // squared loss (0.129 -> 0.080 m, 0.109 -> 0.094 m); the renderer's images had 1.8% (tiny:
+  // keypoints on oblique views and repeated texture) and stay nearer their exact truth with the
+  // Cauchy loss (tiny 0.0127 m, 0.0186 m squared). 0: off (robust_rounds alone decides).
+  double squared_loss_max_outlier_share = 0.008;
   // Observations farther than this from their point's projection are dropped after each round
   // (COLMAP's filter_max_reproj_error: 4); triangulation uses its own limit below.
   double max_reprojection_px = 4.0;
@@ -168,6 +178,9 @@ struct RefineRound {
   size_t points = 0, observations = 0;                 // in the adjustment
   size_t points_refined_alone = 0;  // triangulated but not selected: refined with the cameras held
   double initial_rmse_px = 0, final_rmse_px = 0;       // before and after it (plain, no loss)
+  // After a robust round (squared_loss_max_outlier_share > 0): the share of the observations the
+  // filter kept whose error exceeds kOutlierMedianRatio times their median; -1: not measured.
+  double outlier_share = -1;
   size_t filtered_observations = 0, filtered_points = 0;  // dropped afterwards
   size_t held_images = 0;  // poses kept for fewer than min_image_observations observations
   size_t local_images = 0;  // > 0: a local round, only these poses adjusted (leftover_neighbors)
