@@ -71,6 +71,11 @@ def test_refine_reconstruction_from_python(rng):
 
     assert g3ar.RefineOptions().robust_rounds == -1  # every round robust, unless the residuals' tail is light
     assert g3ar.RefineOptions().squared_loss_max_outlier_share == 0.008
+    defaults = g3ar.RefineOptions()
+    assert not defaults.guided_new_tracks and defaults.guided_max_reprojection_px == 4.0
+    assert defaults.polish_selection_min_observations == 0
+    with pytest.raises(ValueError, match="guided_max_reprojection_px"):
+        g3ar.RefineOptions(guided_max_reprojection_px=0.0).check()
     assert not g3ar.RefineOptions().refine_k2 and g3ar.RefineOptions(refine_k2=True).refine_k2  # RADIAL on request
     options = g3ar.RefineOptions(refine_distortion=False, num_threads=2, robust_rounds=1)
     summary = g3ar.refine_reconstruction(reconstruction, images, matches, source, options)

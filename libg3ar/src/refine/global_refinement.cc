@@ -312,10 +312,10 @@ class Refiner {
   // One bundle adjustment over every triangulated track's agreeing observations; false when the
   // solver failed or the robust cost went up. With `local` (model indices) only those poses and
   // the points they observe are adjusted, every other pose and the intrinsics held. With
-  // `select_tracks` (and no `local`), only the tracks SelectTracks() picks; RefinePoints() then
-  // moves the others' points.
-  bool Adjust(RefineRound* round, bool robust, bool select_tracks, const std::vector<uint32_t>& local = {},
-              int max_iterations = 0) {
+  // `select_above` (and no `local`), only the tracks SelectTracks() picks where the triangulated
+  // tracks hold more observations than that; RefinePoints() then moves the others' points.
+  bool Adjust(RefineRound* round, bool robust, std::optional<size_t> select_above,
+              const std::vector<uint32_t>& local = {}, int max_iterations = 0) {
     std::vector<BundleObservation> observations;
     std::vector<Eigen::Vector3d> points;
     std::vector<uint32_t> point_track;
@@ -323,7 +323,8 @@ class Refiner {
     std::vector<bool> is_local(local.empty() ? 0 : model_.poses.size(), false);
     for (uint32_t i : local) is_local[i] = true;
     // Empty: every track.
-    const std::vector<uint8_t> selected = local.empty() && select_tracks ? SelectTracks() : std::vector<uint8_t>();
+    const std::vector<uint8_t> selected =
+        local.empty() && select_above ? SelectTracks(*select_above) : std::vector<uint8_t>();
     for (size_t t = 0; t < tracks_.size(); ++t) {
       const GlobalTrack& track = tracks_[t];
       if (!track.triangulated || (!selected.empty() && !selected[t])) continue;
@@ -418,9 +419,9 @@ class Refiner {
   // smallest mean error), then, for an image still observing fewer than
   // track_selection_min_per_image selected tracks, its next best ones cell by cell. Every image
   // keeps points spread over its frame, and the long tracks, which tie many images together, are
-  // taken first. Empty: every track (selection off, or no more than
-  // track_selection_min_observations observations).
-  std::vector<uint8_t> SelectTracks() const {
+  // taken first. Empty: every track (selection off, or no more than `min_observations`
+  // observations).
+  std::vector<uint8_t> SelectTracks(size_t min_observations) const {
     if (options_.track_selection_cell_px <= 0) return {};
     constexpr size_t kLongTrack = 10;
     std::vector<uint32_t> length(tracks_.size(), 0);
@@ -438,7 +439,7 @@ class Refiner {
     });
     size_t observations = 0;
     for (uint32_t l : length) observations += l;
-    if (observations <= static_cast<size_t>(options_.track_selection_min_observations)) return {};
+    if (observations <= min_observations) return {};
     const auto better = [&](uint32_t a, uint32_t b) {
       const size_t la = std::min<size_t>(length[a], kLongTrack), lb = std::min<size_t>(length[b], kLongTrack);
       if (la != lb) return la > lb;
@@ -1218,10 +1219,10 @@ Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor> Undistorted(
 
 // Pose-guided matching of `pairs` (model indices, first image's id the smaller): F from the
 // model's poses between undistorted keypoints. A match whose keypoint observes a triangulated
-// point (`points`) must see that point within max_reprojection_px in the other image; the
-// others must be as alike as nine in ten of those (the graph stage's guided distance quantile),
-// so that a keypoint whose partner was not detected does not pair with whatever lies on its
-// epipolar line and join two tracks. Pairs with enough matches are returned keyed as
+// point (`points`) must see that point within guided_max_reprojection_px in the other image; the
+// others (with guided_new_tracks only) must be as alike as nine in ten of those (the graph
+// stage's guided distance quantile), so that a keypoint whose partner was not detected does not
+// pair with whatever lies on its epipolar line and join two tracks. Pairs with enough matches are returned keyed as
 // PairInlierMatches; an image whose features cannot be read leaves its pairs out.
 PairInlierMatches MatchGuidedPairs(const Model& model, const std::vector<std::pair<uint32_t, uint32_t>>& pairs,
                                    const std::vector<std::unordered_map<uint32_t, Eigen::Vector3d>>& points,
@@ -1277,7 +1278,7 @@ PairInlierMatches MatchGuidedPairs(const Model& model, const std::vector<std::pa
         if (it == points[image].end()) return true;
         *anchored = true;
         return ReprojectionError(model.cameras[model.camera_of_image[other]], model.poses[other], it->second,
-                                 pixel.cast<double>()) <= options.max_reprojection_px;
+                                 pixel.cast<double>()) <= options.guided_max_reprojection_px;
       };
       for (const FeatureMatch& m : matches) {
         bool anchored = false;
@@ -1290,7 +1291,7 @@ PairInlierMatches MatchGuidedPairs(const Model& model, const std::vector<std::pa
           distances.push_back(m.distance);
         }
       }
-      if (distances.size() >= 10) {
+      if (options.guided_new_tracks && distances.size() >= 10) {
         const size_t q = (distances.size() - 1) * 9 / 10;
         std::nth_element(distances.begin(), distances.begin() + static_cast<std::ptrdiff_t>(q), distances.end());
         for (const FeatureMatch* m : unanchored) {
@@ -1419,6 +1420,9 @@ void RefineOptions::Check() const {
                  track_selection_cell_px);
   G3AR_CHECK_ARG(polish_iterations >= 0, "refine.polish_iterations must be >= 0 (0: max_iterations), got {}",
                  polish_iterations);
+  G3AR_CHECK_ARG(polish_selection_min_observations >= 0,
+                 "refine.polish_selection_min_observations must be >= 0 (0: off), got {}",
+                 polish_selection_min_observations);
   G3AR_CHECK_ARG(track_selection_rounds >= -1,
                  "refine.track_selection_rounds must be >= -1 (-1: every round), got {}", track_selection_rounds);
   G3AR_CHECK_ARG(track_selection_min_observations >= 0,
@@ -1440,6 +1444,8 @@ void RefineOptions::Check() const {
                  guided_min_overlap);
   G3AR_CHECK_ARG(guided_max_epipolar_px > 0 && std::isfinite(guided_max_epipolar_px),
                  "refine.guided_max_epipolar_px must be positive, got {}", guided_max_epipolar_px);
+  G3AR_CHECK_ARG(guided_max_reprojection_px > 0 && std::isfinite(guided_max_reprojection_px),
+                 "refine.guided_max_reprojection_px must be positive, got {}", guided_max_reprojection_px);
   triangulation.Check();
 }
 
@@ -1540,11 +1546,19 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     const auto within = [&](int first_rounds) {
       return first_rounds < 0 || static_cast<int>(summary.rounds.size()) < first_rounds;
     };
-    const bool select = within(options.track_selection_rounds);  // SelectTracks() says whether it applies
-    if (max_iterations == 0 && local.empty() && !select && selected_before) max_iterations = options.polish_iterations;
-    const bool ok =
-        refiner->Adjust(&result, within(options.robust_rounds) && !(squared_after && local.empty()), select, local,
-                        max_iterations);
+    // A selecting round, or a polishing one after it (which selects too on the largest problems);
+    // SelectTracks() says whether the tracks are enough to select.
+    std::optional<size_t> select_above;
+    if (within(options.track_selection_rounds)) {
+      select_above = static_cast<size_t>(options.track_selection_min_observations);
+    } else if (local.empty() && selected_before) {
+      if (max_iterations == 0) max_iterations = options.polish_iterations;
+      if (options.polish_selection_min_observations > 0) {
+        select_above = static_cast<size_t>(options.polish_selection_min_observations);
+      }
+    }
+    const bool ok = refiner->Adjust(&result, within(options.robust_rounds) && !(squared_after && local.empty()),
+                                    select_above, local, max_iterations);
     selected_before = selected_before || result.points_refined_alone > 0;
     if (ok) {
       // The adjustment leaves the gauge where its damped steps took it; the priors' optimum over

@@ -2,6 +2,7 @@
 #include <cmath>
 #include <map>
 #include <random>
+#include <set>
 
 #include <catch2/catch.hpp>
 
@@ -230,8 +231,9 @@ TEST_CASE("global refinement: track selection adjusts fewer tracks and refines t
           "[refine]") {
   const Scene scene(0.5);
   // every track / selection in round 1, then a polishing round of every track (the default) /
-  // selection in both rounds
-  const std::vector<int> selection_rounds = {0, 1, -1};
+  // selection in both rounds / selection in round 1, then a polishing round that selects too
+  // (2: polish_selection_min_observations, as on the largest problems)
+  const std::vector<int> selection_rounds = {0, 1, -1, 2};
   std::map<int, Reconstruction> refined;
   std::map<int, RefineSummary> summaries;
   for (const int rounds : selection_rounds) {
@@ -242,7 +244,8 @@ TEST_CASE("global refinement: track selection adjusts fewer tracks and refines t
     options.track_selection_cell_px = rounds == 0 ? 0 : 100;  // 8 x 6 cells over the 800 x 600 images
     options.track_selection_min_per_image = 60;
     options.track_selection_min_observations = 0;  // the scene's 30,000 are below the default
-    options.track_selection_rounds = rounds;
+    options.track_selection_rounds = rounds == 2 ? 1 : rounds;
+    options.polish_selection_min_observations = rounds == 2 ? 1 : 0;
     // This block's polishing round converges in 7 - 9 iterations; the default 5 (enough on
     // odm_seneca, tiny and large) stops it at 0.020 m.
     options.polish_iterations = 10;
@@ -251,14 +254,14 @@ TEST_CASE("global refinement: track selection adjusts fewer tracks and refines t
     REQUIRE(summaries[rounds].rounds.size() == 2);
   }
   const RefineSummary& all = summaries[0];
-  for (const int rounds : {1, -1}) {
+  for (const int rounds : {1, -1, 2}) {
     for (size_t r = 0; r < 2; ++r) {
       const RefineRound& a = all.rounds[r];
       const RefineRound& s = summaries[rounds].rounds[r];
       CAPTURE(rounds, r, a.points, a.observations, a.iterations, s.points, s.observations, s.points_refined_alone,
               s.iterations);
       CHECK(a.points_refined_alone == 0);
-      if (r == 0 || rounds == -1) {
+      if (r == 0 || rounds != 1) {
         // Every image keeps at least 60 selected tracks (it sees about 1,000 points); the long
         // tracks go first, so far fewer are adjusted than there are.
         CHECK(s.observations >= 60 * scene.truth.size());
@@ -267,6 +270,7 @@ TEST_CASE("global refinement: track selection adjusts fewer tracks and refines t
         // Round 1 starts from the same triangulation; round 2 from what each first round kept.
         if (r == 0) CHECK(s.points + s.points_refined_alone == a.points);
         CHECK(static_cast<double>(s.points + s.points_refined_alone) == Approx(a.points).epsilon(0.02));
+        if (rounds == 2 && r == 1) CHECK(s.iterations <= 10 + 1);  // selecting, but capped as a polish
       } else {
         // The polishing round adjusts every track, with at most polish_iterations iterations.
         CHECK(s.points_refined_alone == 0);
@@ -286,6 +290,8 @@ TEST_CASE("global refinement: track selection adjusts fewer tracks and refines t
   CHECK(summaries[1].mean_error_px == Approx(all.mean_error_px).epsilon(0.02));
   CHECK(ate_selected < 0.15);
   CHECK(summaries[-1].mean_error_px == Approx(all.mean_error_px).epsilon(0.1));
+  CHECK(scene.Ate(refined[2]) < 0.15);
+  CHECK(summaries[2].mean_error_px == Approx(all.mean_error_px).epsilon(0.1));
   for (const int rounds : selection_rounds) CHECK(summaries[rounds].points >= all.points * 99 / 100);
   RefineOptions bad;
   bad.track_selection_cell_px = -1;
@@ -296,6 +302,9 @@ TEST_CASE("global refinement: track selection adjusts fewer tracks and refines t
   bad = RefineOptions();
   bad.track_selection_min_observations = -1;
   CHECK_THROWS_WITH(bad.Check(), Catch::Contains("refine.track_selection_min_observations"));
+  bad = RefineOptions();
+  bad.polish_selection_min_observations = -1;
+  CHECK_THROWS_WITH(bad.Check(), Catch::Contains("refine.polish_selection_min_observations"));
   bad = RefineOptions();
   bad.polish_iterations = -1;
   CHECK_THROWS_WITH(bad.Check(), Catch::Contains("refine.polish_iterations"));
@@ -1030,6 +1039,36 @@ TEST_CASE("global refinement: pose-guided matching joins the pairs the graph lef
   CHECK(scene.Ate(guided) <= scene.Ate(plain) * 1.05);
   CHECK(scene.Ate(guided) < 0.03);
   guided.Check();
+
+  // Each point holds at least two keypoints of the graph's matches: a guided match between two
+  // keypoints that observe no triangulated point starts no track (guided_new_tracks, off by
+  // default). With it on, such tracks come in.
+  std::set<std::pair<image_t, uint32_t>> verified;
+  for (const auto& [key, list] : sparse) {
+    for (const auto& [ka, kb] : list) {
+      verified.emplace(static_cast<image_t>(key >> 32), ka);
+      verified.emplace(static_cast<image_t>(key & 0xffffffffu), kb);
+    }
+  }
+  const auto new_tracks = [&](const Reconstruction& model) {
+    size_t count = 0;
+    for (const SparsePoint& point : model.sparse_points) {
+      size_t from_graph = 0;
+      for (const PointObservation& o : point.track) from_graph += verified.count({o.image_id, o.keypoint});
+      count += from_graph < 2 ? 1 : 0;
+    }
+    return count;
+  };
+  REQUIRE_FALSE(RefineOptions().guided_new_tracks);
+  CHECK(new_tracks(guided) == 0);
+  RefineOptions with_new = options;
+  with_new.guided_new_tracks = true;
+  Reconstruction opened = scene.Perturbed(0.1, 0.1, scene.camera.k1);
+  const RefineSummary open_summary =
+      RefineReconstruction(&opened, scene.images, sparse, scene.Source(), with_new, {}, features);
+  REQUIRE(open_summary.applied);
+  CHECK(new_tracks(opened) > 20);  // 80 here
+  CHECK(open_summary.guided.matches > with.guided.matches);
 
   // The round before pose-guided matching stops at first_round_iterations (Ceres counts the
   // starting point as one); without that matching the first round has the whole cap.

@@ -82,6 +82,11 @@ struct RefineOptions {
   // points' noise limits it (tiny 0.0132 -> 0.0239 m; round 1 only: 0.0125 m). docs/merge.md.
   int track_selection_rounds = 1;
   int polish_iterations = 5;
+  // A polishing round selects tracks too (and refines the other points alone) where the
+  // triangulated tracks hold more observations than this; 0: it adjusts every track. For short
+  // memory: on `large` 2,000,000 took the merge's peak from 4.34 to 2.42 GiB but the ATE from
+  // 0.495 to 0.529 m, hence off by default.
+  int polish_selection_min_observations = 0;
   double loss_scale_px = 1.0;         // Cauchy loss scale (pixels); 0: squared loss in every round
   // The first robust_rounds rounds use the Cauchy loss (-1: all, unless the residuals' tail
   // says otherwise, below); the later ones (and the leftovers' round) plain least squares over
@@ -123,6 +128,15 @@ struct RefineOptions {
   double guided_min_overlap = 0.1;
   double guided_max_epipolar_px = 2.0;
   int guided_min_matches = 15;  // COLMAP's two-view minimum
+  // Guided matches between keypoints neither of which observes a triangulated point start new
+  // tracks, vouched for by their descriptors and the epipolar line alone. Off (the default), only
+  // matches that extend or join triangulated tracks are kept: odm_seneca 0.0804 -> 0.0790 m
+  // (rotation error max 0.40 -> 0.20 deg), brighton_beach 0.094 -> 0.084 m, tiny 0.0127 ->
+  // 0.0099 m, `large` unchanged (0.495 m). docs/merge.md.
+  bool guided_new_tracks = false;
+  // How near its point's projection a guided match's keypoint must lie in the other image
+  // (odm_seneca: 1 px loses the matches that help, 0.079 -> 0.091 m).
+  double guided_max_reprojection_px = 4.0;
   // After the rounds, images no chunk registered are placed by PnP on the refined model's
   // triangulated tracks that their verified matches reach (at least min_registration_inliers
   // agreeing correspondences, a quarter of them), then adjusted with it once more. Where those
