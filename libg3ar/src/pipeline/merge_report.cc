@@ -13,7 +13,8 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(TrackStats, observations, tracks
                                                 dropped_observations)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineRound, robust, iterations, points, observations,
                                                 points_refined_alone, initial_rmse_px,
-                                                final_rmse_px, outlier_share, priors, initial_prior_rmse_m, final_prior_rmse_m,
+                                                final_rmse_px, outlier_share, priors, initial_prior_rmse_m,
+                                                final_prior_rmse_m,
                                                 filtered_observations, filtered_points, held_images, local_images, solver_message,
                                                 invalid_steps, stopped_early, failed, seconds)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GuidedMatchingSummary, candidate_pairs, matched_pairs, matches,

@@ -1222,8 +1222,8 @@ Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor> Undistorted(
 // point (`points`) must see that point within guided_max_reprojection_px in the other image; the
 // others (with guided_new_tracks only) must be as alike as nine in ten of those (the graph
 // stage's guided distance quantile), so that a keypoint whose partner was not detected does not
-// pair with whatever lies on its epipolar line and join two tracks. Pairs with enough matches are returned keyed as
-// PairInlierMatches; an image whose features cannot be read leaves its pairs out.
+// pair with whatever lies on its epipolar line and join two tracks. Pairs with enough matches are
+// returned keyed as PairInlierMatches; an image whose features cannot be read leaves its pairs out.
 PairInlierMatches MatchGuidedPairs(const Model& model, const std::vector<std::pair<uint32_t, uint32_t>>& pairs,
                                    const std::vector<std::unordered_map<uint32_t, Eigen::Vector3d>>& points,
                                    const FeatureAccess& access, const RefineOptions& options, int threads,

@@ -95,9 +95,9 @@ struct RefineOptions {
   int robust_rounds = -1;
   // The loss follows the residuals: after a robust round, when at most this share of the
   // observations it kept lie beyond kOutlierMedianRatio (10) times their median error (a
-  // near-Gaussian spread: the Rayleigh distribution of 2-D Gaussian errors puts about 1e-30 there), the
-  // later rounds use the squared loss, as COLMAP's global adjustment does (RefineRound::
-  // outlier_share); a heavier tail keeps them robust. After round 1 real nadir photos had 0.29%
+  // near-Gaussian spread: the Rayleigh distribution of 2-D Gaussian errors puts about 1e-30
+  // there), the later rounds use the squared loss, as COLMAP's global adjustment does
+  // (RefineRound::outlier_share); a heavier tail keeps them robust. After round 1 real nadir photos had 0.29%
   // (odm_seneca) and 0.25% (brighton_beach), and came out nearer the COLMAP reference with the
   // squared loss (0.129 -> 0.080 m, 0.109 -> 0.094 m); the renderer's images had 1.8% (tiny:
   // keypoints on oblique views and repeated texture) and stay nearer their exact truth with the
