@@ -34,6 +34,7 @@ void BindRefine(py::module_& m) {
       .def_readwrite("track_selection_rounds", &RefineOptions::track_selection_rounds)
       .def_readwrite("polish_iterations", &RefineOptions::polish_iterations)
       .def_readwrite("polish_selection_min_observations", &RefineOptions::polish_selection_min_observations)
+      .def_readwrite("polish_intrinsics", &RefineOptions::polish_intrinsics)
       .def_readwrite("loss_scale_px", &RefineOptions::loss_scale_px)
       .def_readwrite("robust_rounds", &RefineOptions::robust_rounds)
       .def_readwrite("squared_loss_max_outlier_share", &RefineOptions::squared_loss_max_outlier_share)

@@ -97,7 +97,7 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineOptions, mode, rounds, max
                                                 max_consecutive_invalid_steps, explicit_schur_complement,
                                                 track_selection_cell_px, track_selection_min_per_image,
                                                 track_selection_min_observations, track_selection_rounds,
-                                                polish_iterations, polish_selection_min_observations, loss_scale_px,
+                                                polish_iterations, polish_selection_min_observations, polish_intrinsics, loss_scale_px,
                                                 robust_rounds, squared_loss_max_outlier_share, max_reprojection_px,
                                                 triangulation, share_intrinsics,
                                                 refine_focal, refine_principal_point, refine_distortion, refine_k2,

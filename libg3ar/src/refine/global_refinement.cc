@@ -315,7 +315,7 @@ class Refiner {
   // `select_above` (and no `local`), only the tracks SelectTracks() picks where the triangulated
   // tracks hold more observations than that; RefinePoints() then moves the others' points.
   bool Adjust(RefineRound* round, bool robust, std::optional<size_t> select_above,
-              const std::vector<uint32_t>& local = {}, int max_iterations = 0) {
+              const std::vector<uint32_t>& local = {}, int max_iterations = 0, bool hold_intrinsics = false) {
     std::vector<BundleObservation> observations;
     std::vector<Eigen::Vector3d> points;
     std::vector<uint32_t> point_track;
@@ -372,6 +372,7 @@ class Refiner {
     BundleAdjustmentGauge gauge;
     if (local.empty()) {
       gauge = Gauge(per_image);
+      gauge.constant_intrinsics = gauge.constant_intrinsics || hold_intrinsics;
     } else {  // the held poses fix the gauge
       gauge.variable_poses = local;
       gauge.constant_intrinsics = true;
@@ -1549,16 +1550,18 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     // A selecting round, or a polishing one after it (which selects too on the largest problems);
     // SelectTracks() says whether the tracks are enough to select.
     std::optional<size_t> select_above;
+    bool hold_intrinsics = false;
     if (within(options.track_selection_rounds)) {
       select_above = static_cast<size_t>(options.track_selection_min_observations);
     } else if (local.empty() && selected_before) {
       if (max_iterations == 0) max_iterations = options.polish_iterations;
+      hold_intrinsics = !options.polish_intrinsics;
       if (options.polish_selection_min_observations > 0) {
         select_above = static_cast<size_t>(options.polish_selection_min_observations);
       }
     }
     const bool ok = refiner->Adjust(&result, within(options.robust_rounds) && !(squared_after && local.empty()),
-                                    select_above, local, max_iterations);
+                                    select_above, local, max_iterations, hold_intrinsics);
     selected_before = selected_before || result.points_refined_alone > 0;
     if (ok) {
       // The adjustment leaves the gauge where its damped steps took it; the priors' optimum over

@@ -310,6 +310,51 @@ TEST_CASE("global refinement: track selection adjusts fewer tracks and refines t
   CHECK_THROWS_WITH(bad.Check(), Catch::Contains("refine.polish_iterations"));
 }
 
+TEST_CASE("global refinement: polish_intrinsics false holds the intrinsics where the selecting round left them",
+          "[refine]") {
+  const Scene scene(0.5);
+  // rounds = 1: the selecting round alone; 2 with the intrinsics held, then refined, in round 2.
+  const auto run = [&](int rounds, bool polish_intrinsics, Reconstruction* refined) {
+    *refined = scene.Perturbed(0.3, 0.3, scene.camera.k1);  // the focal length 3% off
+    RefineOptions options;
+    options.num_threads = 1;  // one thread: the two first rounds are the same computation, bit for bit
+    options.rounds = rounds;
+    options.guided_matching = false;
+    options.refine_distortion = false;  // k1 known: the focal length is the intrinsic to find
+    options.track_selection_min_per_image = 60;
+    options.track_selection_min_observations = 0;
+    options.polish_iterations = 10;
+    options.polish_intrinsics = polish_intrinsics;
+    options.register_leftovers = false;  // no leftovers' round after the rounds
+    const RefineSummary summary = RefineReconstruction(refined, scene.images, scene.matches, scene.Source(), options);
+    REQUIRE(summary.applied);
+    REQUIRE(summary.rounds.size() == static_cast<size_t>(rounds));
+    return summary;
+  };
+  Reconstruction selected, held, polished;
+  run(1, true, &selected);
+  const RefineSummary held_summary = run(2, false, &held);
+  run(2, true, &polished);
+  const Camera &after_selection = selected.images[0].camera, &after_held = held.images[0].camera,
+               &after_polish = polished.images[0].camera;
+  CAPTURE(after_selection.fx, after_held.fx, after_polish.fx);
+  // Round 2 held the focal length exactly where round 1 left it, or refined it.
+  CHECK(after_held.fx == after_selection.fx);
+  CHECK(after_polish.fx != after_selection.fx);
+  // The poses and points were still polished.
+  CHECK(held_summary.rounds[1].iterations >= 2);
+  CHECK(held_summary.rounds[1].final_rmse_px <= held_summary.rounds[1].initial_rmse_px);
+  // Here (no GPS, 60 selected tracks per image) round 1 leaves the focal length 1.5% off, and
+  // only the polish that refines it finds it: holding the intrinsics suits a selection that
+  // already determines them (`large`'s 1 M observations with GPS), not this one.
+  const double ate_held = scene.Ate(held), ate_polished = scene.Ate(polished);
+  INFO("ATE intrinsics held in round 2 " << ate_held << " m, refined " << ate_polished << " m");
+  CHECK(std::abs(after_polish.fx - scene.camera.fx) < 0.5 * std::abs(after_selection.fx - scene.camera.fx));
+  CHECK(ate_polished < 0.03);
+  CHECK(ate_held > ate_polished);
+  CHECK(ate_held < 0.2);
+}
+
 TEST_CASE("global refinement: refine_k2 fits a lens with k2 (COLMAP's RADIAL) and without it k2 is held", "[refine]") {
   // k2 = 0.02 moves a corner pixel by about 6 px. The model starts from k1 = k2 = 0 with the
   // focal length known and held: over a nadir block, focal length, k1, k2 and the flying height

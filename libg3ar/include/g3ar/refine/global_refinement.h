@@ -87,6 +87,12 @@ struct RefineOptions {
   // memory: on `large` 2,000,000 took the merge's peak from 4.34 to 2.42 GiB but the ATE from
   // 0.495 to 0.529 m, hence off by default.
   int polish_selection_min_observations = 0;
+  // A polishing round refines the intrinsics too; false holds them where the selecting rounds
+  // left them. The camera block that every observation of a physical camera shares puts a cell
+  // into the reduced camera system that every point updates (under a lock); on `large` holding
+  // it took round 2 from 84 to 69 s at the same ATE (0.444 / 0.442 m), but odm_seneca's two
+  // cameras need their polish (0.079 -> 0.089 m). The fast preset holds them. docs/merge.md.
+  bool polish_intrinsics = true;
   double loss_scale_px = 1.0;         // Cauchy loss scale (pixels); 0: squared loss in every round
   // The first robust_rounds rounds use the Cauchy loss (-1: all, unless the residuals' tail
   // says otherwise, below); the later ones (and the leftovers' round) plain least squares over
