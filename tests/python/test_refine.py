@@ -74,6 +74,12 @@ def test_refine_reconstruction_from_python(rng):
     defaults = g3ar.RefineOptions()
     assert not defaults.guided_new_tracks and defaults.guided_max_reprojection_px == 4.0
     assert defaults.polish_selection_min_observations == 0
+    # The fast preset (what `large` is measured with) trades the guided matches, iterations and the
+    # intrinsics' polish for time; the paper preset keeps the defaults.
+    fast = g3ar.PipelineOptions.preset_options("fast").merge.refine
+    assert defaults.polish_intrinsics and defaults.guided_matching and defaults.max_iterations == 30
+    assert (fast.polish_intrinsics, fast.guided_matching, fast.max_iterations) == (False, False, 15)
+    assert g3ar.PipelineOptions.preset_options("paper").merge.refine.polish_intrinsics
     with pytest.raises(ValueError, match="guided_max_reprojection_px"):
         g3ar.RefineOptions(guided_max_reprojection_px=0.0).check()
     assert not g3ar.RefineOptions().refine_k2 and g3ar.RefineOptions(refine_k2=True).refine_k2  # RADIAL on request

@@ -97,8 +97,9 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineOptions, mode, rounds, max
                                                 max_consecutive_invalid_steps, explicit_schur_complement,
                                                 track_selection_cell_px, track_selection_min_per_image,
                                                 track_selection_min_observations, track_selection_rounds,
-                                                polish_iterations, polish_selection_min_observations, polish_intrinsics, loss_scale_px,
-                                                robust_rounds, squared_loss_max_outlier_share, max_reprojection_px,
+                                                polish_iterations, polish_selection_min_observations,
+                                                polish_intrinsics, loss_scale_px, robust_rounds,
+                                                squared_loss_max_outlier_share, max_reprojection_px,
                                                 triangulation, share_intrinsics,
                                                 refine_focal, refine_principal_point, refine_distortion, refine_k2,
                                                 guided_matching, guided_neighbors, guided_min_overlap,
@@ -185,6 +186,14 @@ PipelineOptions PipelineOptions::Preset(const std::string& name) {
     mapper.ba_max_points = 8000;
     mapper.intermediate_ba_max_points = 3000;
     options.merge.assembler.point_stride = 4;
+    // The refinement, measured on `large` (`--from merge`, docs/benchmarks.md): no pose-guided
+    // matching (there it cost 93 s and left ATE 0.495 m against 0.429 m without), at most 15
+    // iterations per round (round 1 126 -> 62 s, 0.429 -> 0.444 m) and the intrinsics held in the
+    // polishing round (84 -> 69 s): 425 s -> 154 s.
+    RefineOptions& refine = options.merge.refine;
+    refine.guided_matching = false;
+    refine.max_iterations = 15;
+    refine.polish_intrinsics = false;
     return options;
   }
   std::string known;
