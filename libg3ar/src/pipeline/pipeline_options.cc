@@ -186,10 +186,10 @@ PipelineOptions PipelineOptions::Preset(const std::string& name) {
     mapper.ba_max_points = 8000;
     mapper.intermediate_ba_max_points = 3000;
     options.merge.assembler.point_stride = 4;
-    // The refinement, measured on `large` (`--from merge`, docs/benchmarks.md): no pose-guided
-    // matching (there it cost 93 s and left ATE 0.495 m against 0.429 m without), at most 15
-    // iterations per round (round 1 126 -> 62 s, 0.429 -> 0.444 m) and the intrinsics held in the
-    // polishing round (84 -> 69 s): 425 s -> 154 s.
+    // The refinement, measured on `large` (`--from merge`, docs/merge.md step 4): no pose-guided
+    // matching (there it cost 93 s and left ATE 0.495 m against 0.430 m without), at most 15
+    // iterations per round (round 1 118 -> 62 s, 0.430 -> 0.444 m) and the intrinsics held in the
+    // polishing round (84 -> 69 s); with all three, one pair of runs: 364 s -> 124 s, 0.443 m.
     RefineOptions& refine = options.merge.refine;
     refine.guided_matching = false;
     refine.max_iterations = 15;
