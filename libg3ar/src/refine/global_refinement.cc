@@ -229,6 +229,12 @@ std::set<uint32_t> PriorComponents(const Model& model, const PositionPriors& pri
   return result;
 }
 
+// Matches of each pair (model indices) under the model's epipolar geometry (defined below).
+PairInlierMatches MatchGuidedPairs(const Model& model, const std::vector<std::pair<uint32_t, uint32_t>>& pairs,
+                                   const std::vector<std::unordered_map<uint32_t, Eigen::Vector3d>>& points,
+                                   const FeatureAccess& access, const RefineOptions& options, int threads,
+                                   GuidedMatchingSummary* summary);
+
 class Refiner {
  public:
   Refiner(Model model, std::vector<GlobalTrack> tracks, const RefineOptions& options, const PositionPriors& priors)
@@ -778,6 +784,68 @@ class Refiner {
       for (size_t k = 0; k < ranked.size() && k < static_cast<size_t>(neighbors); ++k) result.insert(ranked[k].second);
     }
     return {result.begin(), result.end()};
+  }
+
+  // Pose-guided matches of images PnP has just placed (COLMAP's mapper continues a registered
+  // image's tracks the same way): each with the images into which the most of its points project
+  // (GuidedCandidates), and a match whose other keypoint observes a triangulated track extends
+  // that track with the placed image's keypoint, where the keypoint is in no track of the placed
+  // image yet, the track has no other keypoint of it, and it lies within max_reprojection_px of
+  // the point's projection. Returns the observations added.
+  size_t ExtendPlacedTracks(const std::vector<image_t>& placed, const FeatureAccess& features,
+                            const KeypointSource& keypoints, const PairInlierMatches& known,
+                            GuidedMatchingSummary* summary) {
+    std::unordered_set<uint32_t> indices;
+    for (image_t id : placed) {
+      if (const uint32_t i = IndexOf(id); i < model_.image_ids.size()) indices.insert(i);
+    }
+    std::vector<std::pair<uint32_t, uint32_t>> pairs;
+    for (const auto& pair : GuidedCandidates(known)) {
+      if (indices.count(pair.first) + indices.count(pair.second) == 1) pairs.push_back(pair);
+    }
+    if (pairs.empty()) return 0;
+    const PairInlierMatches matches = MatchGuidedPairs(model_, pairs, KeypointPoints(), features, options_, threads_,
+                                                       summary);
+    // (model index, keypoint) -> the triangulated track its agreeing observation belongs to.
+    const auto key = [](uint32_t image, uint32_t keypoint) { return (uint64_t{image} << 32) | keypoint; };
+    std::unordered_map<uint64_t, uint32_t> track_of;
+    for (uint32_t t = 0; t < tracks_.size(); ++t) {
+      if (!tracks_[t].triangulated) continue;
+      for (size_t e = 0; e < tracks_[t].image.size(); ++e) {
+        if (tracks_[t].inlier[e]) track_of.emplace(key(tracks_[t].image[e], tracks_[t].keypoint[e]), t);
+      }
+    }
+    std::unordered_map<image_t, uint32_t> index_of;
+    for (uint32_t i = 0; i < model_.image_ids.size(); ++i) index_of.emplace(model_.image_ids[i], i);
+    size_t added = 0;
+    for (const auto& [pair_key, list] : matches) {
+      const uint32_t a = index_of.at(static_cast<image_t>(pair_key >> 32));
+      const uint32_t b = index_of.at(static_cast<image_t>(pair_key & 0xffffffffu));
+      const bool a_placed = indices.count(a) > 0;
+      const uint32_t image = a_placed ? a : b, other = a_placed ? b : a;
+      const auto pixels = keypoints(model_.image_ids[image]);
+      const Camera& camera = model_.cameras[model_.camera_of_image[image]];
+      for (const auto& [first, second] : list) {
+        const uint32_t keypoint = a_placed ? first : second, other_keypoint = a_placed ? second : first;
+        if (keypoint >= pixels.rows() || track_of.count(key(image, keypoint)) > 0) continue;
+        const auto it = track_of.find(key(other, other_keypoint));
+        if (it == track_of.end()) continue;
+        GlobalTrack& track = tracks_[it->second];
+        if (std::find(track.image.begin(), track.image.end(), image) != track.image.end()) continue;
+        const Eigen::Vector2d pixel = pixels.row(keypoint).cast<double>().transpose();
+        if (!pixel.allFinite() ||
+            ReprojectionError(camera, model_.poses[image], track.position, pixel) > options_.max_reprojection_px) {
+          continue;
+        }
+        track.image.push_back(image);
+        track.keypoint.push_back(keypoint);
+        track.pixel.push_back(pixel);
+        track.inlier.push_back(1);
+        track_of.emplace(key(image, keypoint), it->second);
+        ++added;
+      }
+    }
+    return added;
   }
 
   // Per registered image (model index): the triangulated point of each keypoint that observes one.
@@ -1661,6 +1729,18 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
     if (!placed.empty() || !replaced.empty()) {
       std::vector<image_t> moved = placed;
       moved.insert(moved.end(), replaced.begin(), replaced.end());
+      if (guided_matching) {
+        const auto extend_start = std::chrono::steady_clock::now();
+        GuidedMatchingSummary extended;
+        const size_t added = refiner->ExtendPlacedTracks(moved, features, keypoints, *all_matches, &extended);
+        if (extended.failed_images > 0) {
+          summary.message += fmt::format("the features of {} images could not be read for the placed images' "
+                                         "pose-guided matching. ", extended.failed_images);
+        }
+        LogInfo("refine: pose-guided matching of the images PnP placed ({}): {} of {} candidate pairs, {} "
+                "observations added to their tracks ({:.1f} s)", moved.size(), extended.matched_pairs,
+                extended.candidate_pairs, added, SecondsSince(extend_start));
+      }
       const std::vector<uint32_t> local =
           options.leftover_neighbors < 0 ? std::vector<uint32_t>() : refiner->LocalImages(moved, options.leftover_neighbors);
       if (!round(false, local)) {

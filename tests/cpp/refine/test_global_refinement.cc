@@ -906,6 +906,51 @@ TEST_CASE("global refinement places leftovers the graph left without verified ma
   CHECK_THROWS_WITH(bad.Check(), Catch::Contains("leftover_partners"));
 }
 
+TEST_CASE("global refinement: a leftover PnP placed gains the observations pose-guided matching finds for it",
+          "[refine]") {
+  Scene scene(0.3);
+  // Image 9 keeps one verified pair, with 10, and 40 of its matches: enough for PnP (30), so the
+  // near images are not matched for it, and it is placed from those 40.
+  for (image_t other = 0; other < scene.truth.size(); ++other) {
+    if (other != 10) scene.matches.erase(PairKey(9, other));
+  }
+  scene.matches.at(PairKey(9, 10)).resize(40);
+  const SiftMatcher matcher;
+  const FeatureAccess features = scene.Features(matcher);
+  std::map<bool, Reconstruction> refined;
+  std::map<bool, RefineSummary> summaries;
+  for (const bool guided : {false, true}) {
+    refined[guided] = scene.PerturbedWithout({9});
+    RefineOptions options = LeftoverOptions();
+    options.guided_matching = guided;  // after round 1 for the merged images, and after PnP for the placed one
+    summaries[guided] =
+        RefineReconstruction(&refined[guided], scene.images, scene.matches, scene.Source(), options, {}, features);
+    REQUIRE(summaries[guided].applied);
+    REQUIRE(summaries[guided].registered_images == std::vector<image_t>{9});
+  }
+  size_t without = 0, with = 0;
+  for (const SparsePoint& point : refined[false].sparse_points) {
+    for (const PointObservation& observation : point.track) without += observation.image_id == 9 ? 1 : 0;
+  }
+  for (const SparsePoint& point : refined[true].sparse_points) {
+    for (const PointObservation& observation : point.track) with += observation.image_id == 9 ? 1 : 0;
+  }
+  const auto centre_error = [&](const Reconstruction& reconstruction) {
+    const TrajectoryError error = scene.Trajectory(reconstruction);
+    const Eigen::Vector3d centre = error.reference_from_estimate * reconstruction.FindImage(9)->ProjectionCenter();
+    return (centre - scene.truth[9].Inverse().translation).norm();
+  };
+  const double error_without = centre_error(refined[false]), error_with = centre_error(refined[true]);
+  CAPTURE(without, with, error_without, error_with);
+  // PnP's 40 inliers alone, or with the tracks its guided matches extend (every image here sees
+  // about 1,000 points), which hold it where its neighbours' points put it.
+  CHECK(without <= 40);
+  CHECK(with > 200);
+  CHECK(error_with < 0.05);
+  CHECK(error_with < error_without);
+  refined[true].Check();
+}
+
 TEST_CASE("global refinement: a leftover whose verified matches give no pose is matched with near images",
           "[refine]") {
   Scene scene(0.3);
