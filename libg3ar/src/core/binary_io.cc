@@ -1,5 +1,7 @@
 #include "g3ar/core/binary_io.h"
 
+#include "g3ar/core/atomic_file.h"
+
 #include <array>
 #include <cstring>
 #include <fstream>
@@ -84,17 +86,7 @@ void BinaryReader::Take(void* out, size_t size, const char* field) {
   offset_ += size;
 }
 
-void WriteTextFile(const fs::path& path, const std::string& text) {
-  if (path.has_parent_path()) fs::create_directories(path.parent_path());
-  const fs::path temporary = path.string() + ".tmp";
-  {
-    std::ofstream stream(temporary, std::ios::binary | std::ios::trunc);
-    if (!stream) G3AR_THROW_RUNTIME("cannot open {} for writing", temporary.string());
-    stream << text;
-    if (!stream) G3AR_THROW_RUNTIME("writing {} failed (disk full?)", temporary.string());
-  }
-  fs::rename(temporary, path);
-}
+void WriteTextFile(const fs::path& path, const std::string& text) { WriteFileAtomically(path, text); }
 
 std::string ReadTextFile(const fs::path& path) {
   std::ifstream in(path, std::ios::binary);
@@ -122,22 +114,17 @@ std::string ReadBinaryFile(const fs::path& path, const char* magic, uint32_t max
 void WriteSectionedBinaryFile(const fs::path& path, const char* magic, uint32_t version, const std::string& head,
                               const std::string& sections) {
   G3AR_CHECK_ARG(std::strlen(magic) == kMagicSize, "binary magic must be 8 characters");
-  if (path.has_parent_path()) fs::create_directories(path.parent_path());
-  const fs::path temporary = path.string() + ".tmp";
-  {
-    std::ofstream stream(temporary, std::ios::binary | std::ios::trunc);
-    if (!stream) G3AR_THROW_RUNTIME("cannot open {} for writing", temporary.string());
-    const uint64_t head_size = head.size();
-    const uint32_t crc = Crc32(head.data(), head.size());
-    stream.write(magic, kMagicSize);
-    stream.write(reinterpret_cast<const char*>(&version), sizeof(version));
-    stream.write(reinterpret_cast<const char*>(&head_size), sizeof(head_size));
-    stream.write(reinterpret_cast<const char*>(&crc), sizeof(crc));
-    stream.write(head.data(), static_cast<std::streamsize>(head.size()));
-    stream.write(sections.data(), static_cast<std::streamsize>(sections.size()));
-    if (!stream) G3AR_THROW_RUNTIME("writing {} failed (disk full?)", temporary.string());
-  }
-  fs::rename(temporary, path);
+  AtomicFileWriter writer(path);
+  std::ostream& stream = writer.stream();
+  const uint64_t head_size = head.size();
+  const uint32_t crc = Crc32(head.data(), head.size());
+  stream.write(magic, kMagicSize);
+  stream.write(reinterpret_cast<const char*>(&version), sizeof(version));
+  stream.write(reinterpret_cast<const char*>(&head_size), sizeof(head_size));
+  stream.write(reinterpret_cast<const char*>(&crc), sizeof(crc));
+  stream.write(head.data(), static_cast<std::streamsize>(head.size()));
+  stream.write(sections.data(), static_cast<std::streamsize>(sections.size()));
+  writer.Commit();
 }
 
 SectionedFileReader::SectionedFileReader(const fs::path& path, const char* magic, uint32_t max_version)

@@ -3,6 +3,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "g3ar/core/atomic_file.h"
 #include "g3ar/core/error.h"
 
 namespace g3ar {
@@ -109,10 +110,8 @@ CsvTable ReadCsv(const std::filesystem::path& path) {
   return ParseCsv(buffer.str(), path.string());
 }
 
-void WriteCsv(const std::filesystem::path& path, const std::vector<std::string>& header,
-              const std::vector<std::vector<std::string>>& rows) {
-  std::ofstream stream(path, std::ios::binary);
-  if (!stream) G3AR_THROW_RUNTIME("cannot write CSV file {}", path.string());
+std::string FormatCsv(const std::vector<std::string>& header, const std::vector<std::vector<std::string>>& rows) {
+  std::ostringstream stream;
   const auto write_row = [&](const std::vector<std::string>& row) {
     for (size_t i = 0; i < row.size(); ++i) stream << (i ? "," : "") << QuoteIfNeeded(row[i]);
     stream << '\n';
@@ -123,7 +122,12 @@ void WriteCsv(const std::filesystem::path& path, const std::vector<std::string>&
                    header.size());
     write_row(row);
   }
-  if (!stream) G3AR_THROW_RUNTIME("writing CSV file {} failed", path.string());
+  return stream.str();
+}
+
+void WriteCsv(const std::filesystem::path& path, const std::vector<std::string>& header,
+              const std::vector<std::vector<std::string>>& rows) {
+  WriteFileAtomically(path, FormatCsv(header, rows));
 }
 
 }  // namespace g3ar

@@ -7,6 +7,7 @@
 #include <sstream>
 #include <unordered_map>
 
+#include "g3ar/core/atomic_file.h"
 #include "g3ar/core/csv.h"
 #include "g3ar/core/error.h"
 #include "g3ar/core/image_metadata.h"
@@ -353,7 +354,7 @@ std::optional<image_t> ImageCollection::FindImage(const std::string& name) const
   return it->second;
 }
 
-void ImageCollection::WriteManifest(const fs::path& manifest_csv) const {
+std::string ImageCollection::ManifestText() const {
   const std::vector<std::string> header = {
       "file",    "sequence", "frame",           "datetime", "lat",      "lon",
       "alt",     "fx",       "fy",              "cx",       "cy",       "focal_mm",
@@ -380,8 +381,10 @@ void ImageCollection::WriteManifest(const fs::path& manifest_csv) const {
     }
     rows.push_back(std::move(row));
   }
-  WriteCsv(manifest_csv, header, rows);
+  return FormatCsv(header, rows);
 }
+
+void ImageCollection::WriteManifest(const fs::path& manifest_csv) const { WriteFileAtomically(manifest_csv, ManifestText()); }
 
 Eigen::Vector3d EnuOriginOf(const ImageCollection& images) {
   Eigen::Vector3d sum = Eigen::Vector3d::Zero();

@@ -8,6 +8,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "g3ar/core/atomic_file.h"
 #include "g3ar/core/error.h"
 #include "g3ar/eval/kd_tree.h"
 
@@ -191,11 +192,7 @@ std::string PoseEvaluationToJson(const PoseEvaluation& evaluation,
 
 void WriteEvaluationJson(const std::filesystem::path& path, const PoseEvaluation& evaluation,
                          const std::optional<ChamferDistance>& chamfer) {
-  if (path.has_parent_path()) std::filesystem::create_directories(path.parent_path());
-  std::ofstream stream(path);
-  if (!stream) G3AR_THROW_RUNTIME("cannot write {}", path.string());
-  stream << PoseEvaluationToJson(evaluation, chamfer) << '\n';
-  if (!stream) G3AR_THROW_RUNTIME("writing {} failed", path.string());
+  WriteFileAtomically(path, PoseEvaluationToJson(evaluation, chamfer) + "\n");
 }
 
 }  // namespace g3ar

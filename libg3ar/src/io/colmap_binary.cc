@@ -6,30 +6,28 @@
 #include <limits>
 #include <string>
 
+#include "g3ar/core/atomic_file.h"
 #include "g3ar/core/error.h"
 
 namespace g3ar {
 namespace {
 
-// Little-endian writer (x86-64 and ARM64 are little-endian; checked below).
+// Little-endian writer (x86-64 and ARM64 are little-endian; checked below) into an atomic file,
+// which Commit renames into place.
 class Writer {
  public:
-  explicit Writer(const std::filesystem::path& path) : path_(path), out_(path, std::ios::binary) {
-    if (!out_) G3AR_THROW_RUNTIME("cannot write {}", path.string());
-  }
+  explicit Writer(const std::filesystem::path& path) : file_(path) {}
   template <typename T>
   void Put(T value) {
-    out_.write(reinterpret_cast<const char*>(&value), sizeof(T));
+    file_.stream().write(reinterpret_cast<const char*>(&value), sizeof(T));
   }
-  void PutString(const std::string& text) { out_.write(text.c_str(), static_cast<std::streamsize>(text.size() + 1)); }
-  ~Writer() noexcept(false) {
-    out_.flush();
-    if (!out_) G3AR_THROW_RUNTIME("writing {} failed", path_.string());
+  void PutString(const std::string& text) {
+    file_.stream().write(text.c_str(), static_cast<std::streamsize>(text.size() + 1));
   }
+  void Commit() { file_.Commit(); }
 
  private:
-  std::filesystem::path path_;
-  std::ofstream out_;
+  AtomicFileWriter file_;
 };
 
 class Reader {
@@ -86,8 +84,14 @@ void WriteColmapBinaryModel(const std::filesystem::path& folder, const std::vect
   CheckLittleEndian();
   CheckColmapTracks(images, points);
   std::filesystem::create_directories(folder);
+  for (const ColmapImage& image : images) {  // before any file is written
+    G3AR_CHECK_ARG(image.name.find('\0') == std::string::npos, "image name holds a NUL: '{}'", image.name);
+  }
+  // All three written before any is renamed into place: a failure leaves the old model whole.
+  Writer cameras_file(folder / "cameras.bin"), images_file(folder / "images.bin"),
+      points_file(folder / "points3D.bin");
   {
-    Writer out(folder / "cameras.bin");
+    Writer& out = cameras_file;
     out.Put<uint64_t>(cameras.size());
     for (const Camera& camera : cameras) {
       camera.Check();
@@ -99,10 +103,9 @@ void WriteColmapBinaryModel(const std::filesystem::path& folder, const std::vect
     }
   }
   {
-    Writer out(folder / "images.bin");
+    Writer& out = images_file;
     out.Put<uint64_t>(images.size());
     for (const ColmapImage& image : images) {
-      G3AR_CHECK_ARG(image.name.find('\0') == std::string::npos, "image name holds a NUL: '{}'", image.name);
       out.Put<uint32_t>(image.image_id + 1);
       const Eigen::Vector4d q = QuaternionToWxyz(image.cam_from_world.rotation);
       for (int k = 0; k < 4; ++k) out.Put<double>(q[k]);
@@ -118,7 +121,7 @@ void WriteColmapBinaryModel(const std::filesystem::path& folder, const std::vect
       }
     }
   }
-  Writer out(folder / "points3D.bin");
+  Writer& out = points_file;
   out.Put<uint64_t>(points.size());
   for (const ColmapPoint3D& point : points) {
     out.Put<uint64_t>(point.point3D_id + 1);
@@ -131,6 +134,9 @@ void WriteColmapBinaryModel(const std::filesystem::path& folder, const std::vect
       out.Put<uint32_t>(index);
     }
   }
+  cameras_file.Commit();
+  images_file.Commit();
+  points_file.Commit();
 }
 
 ColmapModel ReadColmapBinaryModel(const std::filesystem::path& folder) {

@@ -11,6 +11,7 @@
 #include <fmt/ranges.h>
 #include <fmt/os.h>
 
+#include "g3ar/core/atomic_file.h"
 #include "g3ar/core/error.h"
 
 namespace g3ar {
@@ -64,9 +65,15 @@ void CheckColmapTracks(const std::vector<ColmapImage>& images, const std::vector
 void WriteColmapTextModel(const std::filesystem::path& folder, const std::vector<Camera>& cameras,
                           const std::vector<ColmapImage>& images, const std::vector<ColmapPoint3D>& points) {
   CheckColmapTracks(images, points);
-  std::filesystem::create_directories(folder);
+  for (const ColmapImage& image : images) {  // before any file is written
+    G3AR_CHECK_ARG(image.name.find_first_of(" \n") == std::string::npos,
+                   "COLMAP image names cannot hold spaces or newlines: '{}'", image.name);
+  }
+  // All three written before any is renamed into place: a failure leaves the old model whole.
+  AtomicFileWriter cameras_file(folder / "cameras.txt"), images_file(folder / "images.txt"),
+      points_file(folder / "points3D.txt");
   {
-    std::ofstream out(folder / "cameras.txt");
+    std::ostream& out = cameras_file.stream();
     out << "# Camera list with one line of data per camera:\n"
            "#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n"
         << "# Number of cameras: " << cameras.size() << "\n";
@@ -75,20 +82,17 @@ void WriteColmapTextModel(const std::filesystem::path& folder, const std::vector
       out << fmt::format("{} {} {} {} {:.17g}\n", camera.camera_id + 1, ColmapModelName(ColmapCameraModel(camera)),
                          camera.width, camera.height, fmt::join(ColmapCameraParams(camera), " "));
     }
-    if (!out) G3AR_THROW_RUNTIME("writing {} failed", (folder / "cameras.txt").string());
   }
   size_t observations = 0;
   for (const ColmapPoint3D& point : points) observations += point.track.size();
   {
-    std::ofstream out(folder / "images.txt");
+    std::ostream& out = images_file.stream();
     out << "# Image list with two lines of data per image:\n"
            "#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME\n"
            "#   POINTS2D[] as (X, Y, POINT3D_ID)\n"
         << fmt::format("# Number of images: {}, mean observations per image: {}\n", images.size(),
                        images.empty() ? 0.0 : static_cast<double>(observations) / images.size());
     for (const ColmapImage& image : images) {
-      G3AR_CHECK_ARG(image.name.find_first_of(" \n") == std::string::npos,
-                     "COLMAP image names cannot hold spaces or newlines: '{}'", image.name);
       const Eigen::Vector4d q = QuaternionToWxyz(image.cam_from_world.rotation);
       const Eigen::Vector3d& t = image.cam_from_world.translation;
       out << fmt::format("{} {:.17g} {:.17g} {:.17g} {:.17g} {:.17g} {:.17g} {:.17g} {} {}\n",
@@ -102,9 +106,8 @@ void WriteColmapTextModel(const std::filesystem::path& folder, const std::vector
       }
       out << line << "\n";
     }
-    if (!out) G3AR_THROW_RUNTIME("writing {} failed", (folder / "images.txt").string());
   }
-  std::ofstream out(folder / "points3D.txt");
+  std::ostream& out = points_file.stream();
   out << "# 3D point list with one line of data per point:\n"
          "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n"
       << fmt::format("# Number of points: {}, mean track length: {}\n", points.size(),
@@ -116,7 +119,9 @@ void WriteColmapTextModel(const std::filesystem::path& folder, const std::vector
     for (const auto& [image_id, index] : point.track) line += fmt::format(" {} {}", image_id + 1, index);
     out << line << "\n";
   }
-  if (!out) G3AR_THROW_RUNTIME("writing {} failed", (folder / "points3D.txt").string());
+  cameras_file.Commit();
+  images_file.Commit();
+  points_file.Commit();
 }
 
 int ColmapModelNumParams(int model, const std::string& source) {

@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 
 #include "g3ar/core/enum_names.h"
+#include "g3ar/core/atomic_file.h"
 #include "g3ar/core/error.h"
 #include "g3ar/io/colmap_binary.h"
 #include "g3ar/io/colmap_text.h"
@@ -172,9 +173,7 @@ void WriteNerfstudioTransforms(const fs::path& json_path, const Reconstruction& 
     WritePly(ply, sparse);
     json["ply_file_path"] = ply.filename().string();
   }
-  std::ofstream out(json_path);
-  out << json.dump(2) << "\n";
-  if (!out) G3AR_THROW_RUNTIME("writing {} failed", json_path.string());
+  WriteFileAtomically(json_path, json.dump(2) + "\n");
 }
 
 const char* ExportFormatName(ExportFormat format) {

@@ -5,6 +5,7 @@
 #include <sstream>
 #include <string>
 
+#include "g3ar/core/atomic_file.h"
 #include "g3ar/core/error.h"
 
 namespace g3ar {
@@ -14,9 +15,8 @@ void WritePly(const std::filesystem::path& path, const PointCloud& cloud) {
                  "PLY: {} points but {} colours", cloud.points.size(), cloud.colors.size());
   G3AR_CHECK_ARG(cloud.confidence.empty() || cloud.confidence.size() == cloud.points.size(),
                  "PLY: {} points but {} confidences", cloud.points.size(), cloud.confidence.size());
-  if (path.has_parent_path()) std::filesystem::create_directories(path.parent_path());
-  std::ofstream out(path, std::ios::binary);
-  if (!out) G3AR_THROW_RUNTIME("cannot write {}", path.string());
+  AtomicFileWriter file(path);
+  std::ostream& out = file.stream();
   const bool with_confidence = !cloud.confidence.empty();
   out << "ply\nformat binary_little_endian 1.0\nelement vertex " << cloud.points.size()
       << "\nproperty float x\nproperty float y\nproperty float z\n"
@@ -29,7 +29,7 @@ void WritePly(const std::filesystem::path& path, const PointCloud& cloud) {
     if (with_confidence) std::memcpy(record.data() + 15, &cloud.confidence[i], 4);
     out.write(record.data(), static_cast<std::streamsize>(record.size()));
   }
-  if (!out) G3AR_THROW_RUNTIME("writing {} failed", path.string());
+  file.Commit();
 }
 
 PointCloud ReadPly(const std::filesystem::path& path) {

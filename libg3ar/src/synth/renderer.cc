@@ -8,6 +8,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "g3ar/core/atomic_file.h"
 #include "g3ar/core/error.h"
 
 namespace g3ar {
@@ -221,13 +222,15 @@ void WriteImage(const RenderedView& view, const std::filesystem::path& path, int
   cv::Mat rgb(view.height, view.width, CV_8UC3, const_cast<uint8_t*>(view.rgb.data()));
   cv::Mat bgr;
   cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
-  bool written = false;
-  try {
-    written = cv::imwrite(path.string(), bgr, {cv::IMWRITE_JPEG_QUALITY, jpeg_quality});
+  std::vector<uchar> bytes;
+  bool encoded = false;
+  try {  // the format from the extension, as imwrite; written atomically
+    encoded = cv::imencode(path.extension().string(), bgr, bytes, {cv::IMWRITE_JPEG_QUALITY, jpeg_quality});
   } catch (const cv::Exception& e) {
     G3AR_THROW_RUNTIME("cannot write {}: {}", path.string(), e.what());
   }
-  if (!written) G3AR_THROW_RUNTIME("cannot write {}", path.string());
+  if (!encoded) G3AR_THROW_RUNTIME("cannot write {}: no encoder for '{}'", path.string(), path.extension().string());
+  WriteFileAtomically(path, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()));
 }
 
 }  // namespace g3ar

@@ -13,6 +13,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "g3ar/core/atomic_file.h"
 #include "g3ar/core/error.h"
 #include "g3ar/core/logging.h"
 #include "g3ar/core/progress.h"
@@ -127,14 +128,14 @@ void WriteNpy(const fs::path& path, const FloatRaster& raster) {
                                    raster.rows(), raster.cols());
   const size_t total = 10 + header.size() + 1;
   header += std::string((64 - total % 64) % 64, ' ') + "\n";
-  std::ofstream out(path, std::ios::binary);
-  if (!out) G3AR_THROW_RUNTIME("cannot write {}", path.string());
+  AtomicFileWriter file(path);
+  std::ostream& out = file.stream();
   out.write("\x93NUMPY\x01\x00", 8);
   const uint16_t length = static_cast<uint16_t>(header.size());
   out.write(reinterpret_cast<const char*>(&length), 2);
   out << header;
   out.write(reinterpret_cast<const char*>(raster.data()), static_cast<std::streamsize>(raster.size() * 4));
-  if (!out) G3AR_THROW_RUNTIME("writing {} failed", path.string());
+  file.Commit();
 }
 
 }  // namespace
@@ -376,7 +377,7 @@ size_t SyntheticSurvey::WriteDataset(const fs::path& root, const DatasetWriteOpt
       flights.push_back(entry);
     }
     json["flights"] = flights;
-    std::ofstream(gt / "survey.json") << json.dump(2) << "\n";
+    WriteFileAtomically(gt / "survey.json", json.dump(2) + "\n");
   }
 
   ProgressReporter progress("render", images_.size());

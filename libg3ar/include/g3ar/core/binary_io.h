@@ -91,8 +91,8 @@ class BinaryReader {
 };
 
 // `magic` must be exactly 8 characters.
-// Writes `text` to a temporary file beside `path`, then renames it into place: a reader never
-// sees half a file, and a hard link to the old file keeps the old content.
+// Writes `text` through AtomicFileWriter (core/atomic_file.h): a reader never sees half a file,
+// a failed write leaves the old one, and a hard link to the old file keeps the old content.
 void WriteTextFile(const std::filesystem::path& path, const std::string& text);
 // The whole file; throws std::invalid_argument when it cannot be read.
 std::string ReadTextFile(const std::filesystem::path& path);

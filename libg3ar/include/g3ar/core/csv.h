@@ -18,6 +18,9 @@ struct CsvTable {
 // lines are skipped; cells are trimmed of surrounding spaces unless quoted.
 CsvTable ReadCsv(const std::filesystem::path& path);
 CsvTable ParseCsv(const std::string& text, const std::string& source_name);
+// The CSV text of `rows` under `header`, cells quoted where they need it; WriteCsv writes it
+// atomically (core/atomic_file.h).
+std::string FormatCsv(const std::vector<std::string>& header, const std::vector<std::vector<std::string>>& rows);
 void WriteCsv(const std::filesystem::path& path, const std::vector<std::string>& header,
               const std::vector<std::vector<std::string>>& rows);
 

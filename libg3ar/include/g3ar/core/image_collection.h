@@ -100,6 +100,8 @@ class ImageCollection {
 
   // Writes the collection as a manifest CSV that FromManifest reads back unchanged.
   void WriteManifest(const std::filesystem::path& manifest_csv) const;
+  // The manifest's text, as WriteManifest writes it.
+  std::string ManifestText() const;
 
  private:
   // The collection of `images` (ids, priors and checks by Finalize).
