@@ -73,12 +73,12 @@ ChunkRunResult ChunkScheduler::Run(const ImageCollection& images, const std::vec
         try {
           ChunkPrediction prediction = backbone.Predict(images, chunk);
           CheckPredictionForChunk(prediction, chunk);
-          record.succeeded = true;
-          record.error.clear();
-          if (on_prediction) {
+          if (on_prediction) {  // saving it: a chunk whose prediction could not be kept has not succeeded
             std::lock_guard<std::mutex> lock(callback_mutex);
             on_prediction(prediction);
           }
+          record.succeeded = true;
+          record.error.clear();
           if (control.keep_predictions) predictions[index] = std::move(prediction);
         } catch (const std::exception& e) {
           record.error = e.what();

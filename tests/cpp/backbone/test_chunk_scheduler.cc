@@ -101,3 +101,28 @@ TEST_CASE("chunks run on several devices, a failing chunk is retried once, then 
   REQUIRE(b.seen == std::vector<chunk_t>{4, 4, 2, 2, 1});
   REQUIRE_THROWS_WITH(ChunkScheduler({}), Contains("at least one backbone"));
 }
+
+TEST_CASE("a chunk whose prediction cannot be saved (disk full) is retried, then reported failed, never counted") {
+  const ImageCollection images = Images(10);
+  std::vector<Chunk> chunks(2);
+  for (size_t k = 0; k < 2; ++k) {
+    chunks[k].chunk_id = static_cast<chunk_t>(k);
+    for (image_t i = 0; i < 5; ++i) chunks[k].core_images.push_back(static_cast<image_t>(5 * k + i));
+    chunks[k].members = chunks[k].core_images;
+  }
+  FakeBackbone backbone("a", {});
+  int saves = 0;
+  const auto save = [&](const ChunkPrediction& prediction) {
+    ++saves;
+    if (prediction.chunk_id == 1) throw std::runtime_error("disk full: cannot write chunk_00001.g3p");
+  };
+  const ChunkRunResult result = ChunkScheduler({&backbone}).Run(images, chunks, save);
+  REQUIRE(saves == 3);  // chunk 0 once, chunk 1 twice
+  REQUIRE(result.failed == std::vector<chunk_t>{1});
+  REQUIRE(result.records[0].succeeded);
+  REQUIRE_FALSE(result.records[1].succeeded);
+  REQUIRE(result.records[1].attempts == 2);
+  REQUIRE_THAT(result.records[1].error, Contains("disk full"));
+  REQUIRE(result.predictions.size() == 1);
+  REQUIRE(result.predictions[0].chunk_id == 0);
+}
