@@ -191,6 +191,20 @@ def test_python_m_g3ar_with_a_python_backbone_and_partial_inference(classical_ru
     assert sidecar["backbone"] == "simulated-pi3" and sidecar["host"]  # as the prediction names itself
     final = run(python_m + ["merge", workspace], pythonpath=str(tmp_path))
     assert "registered 67 of 67" in final.stdout and "(0 missing, 0 rescue)" in final.stdout
+    # --redo with a chunk list: every id is checked before anything is deleted, and only the
+    # chunks named are predicted again.
+    predictions = lambda: {p.name: p.stat().st_mtime_ns for p in workspace.glob("predictions/chunk_*.g3p")}
+    before = predictions()
+    bad = run(python_m + ["infer", workspace, "--chunks", "1,9999", "--redo"], pythonpath=str(tmp_path))
+    assert bad.returncode == 1 and "chunk 9999 does not exist" in bad.stderr, bad.stderr
+    assert predictions() == before
+    redo = run(python_m + ["infer", workspace, "--chunks", "1", "--redo"], pythonpath=str(tmp_path))
+    assert redo.returncode == 0, redo.stderr
+    assert "1 of 1 requested chunks predicted now, 0 already present" in redo.stdout
+    after = predictions()
+    assert after.keys() == before.keys() and after["chunk_00001.g3p"] != before["chunk_00001.g3p"]
+    assert {k: v for k, v in after.items() if k != "chunk_00001.g3p"} == \
+        {k: v for k, v in before.items() if k != "chunk_00001.g3p"}
 
 
 def test_errors_are_one_line_with_a_nonzero_code(classical_run, tiny, tmp_path):
@@ -257,3 +271,89 @@ def test_native_run_with_a_torchscript_backbone(classical_run, tiny, tmp_path):
     prediction = g3ar.Pipeline.open(workspace).prediction(0)
     assert prediction.width == 518 and prediction.images[0].is_dense
     np.testing.assert_allclose(prediction.images[0].depth, 2.0)
+
+
+def stage_status(stdout):
+    """The summary table's status per stage ('ran' or 'reused')."""
+    rows = [line.split() for line in stdout.splitlines()]
+    return {row[0]: row[1] for row in rows if len(row) >= 2 and row[0] in ("images", "graph", "chunk", "infer",
+                                                                          "merge")}
+
+
+def test_a_second_writer_is_refused_with_the_holders_pid_and_changes_nothing(classical_run, tmp_path):
+    import fcntl
+
+    workspace = tmp_path / "ws"
+    shutil.copytree(classical_run[0], workspace)
+    dataset = json.loads((workspace / "summary.json").read_text())["dataset"]
+    settings = (workspace / "workspace.json").read_bytes()
+    sidecars = sorted(p.name for p in workspace.glob("predictions/chunk_*.json"))
+    with open(workspace / ".g3ar.lock", "a+") as holder:  # another process writing the workspace
+        fcntl.flock(holder, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        holder.truncate(0)
+        holder.write("pid 4242 on survey-node, since 2026-12-24T00:00:00Z")
+        holder.flush()
+        for command in ([native(), "run", dataset, "--workspace", workspace, "--backbone", "simulated"],
+                        [native(), "infer", workspace, "--redo"],
+                        [native(), "export", workspace, "--format", "ply", "--out", tmp_path / "points.ply"]):
+            result = run(command)
+            assert result.returncode == 1, (command, result.stdout, result.stderr)
+            assert "is in use by another g3ar process (pid 4242 on survey-node" in result.stderr, result.stderr
+        assert (workspace / "workspace.json").read_bytes() == settings  # the refused backbone is not kept
+        assert sorted(p.name for p in workspace.glob("predictions/chunk_*.json")) == sidecars  # nothing forgotten
+        assert not (tmp_path / "points.ply").exists()
+        info = run([native(), "info", workspace])  # a reader needs no lock
+        assert info.returncode == 0 and "backbone classical" in info.stdout, info.stderr
+        fcntl.flock(holder, fcntl.LOCK_UN)
+    again = run([native(), "run", dataset, "--workspace", workspace])
+    assert again.returncode == 0, again.stderr
+    assert set(stage_status(again.stdout).values()) == {"reused"}
+
+
+def test_torn_records_are_reported_once_and_computed_again(classical_run, tmp_path):
+    workspace = tmp_path / "ws"
+    shutil.copytree(classical_run[0], workspace)
+    dataset = json.loads((workspace / "summary.json").read_text())["dataset"]
+    (workspace / "predictions" / "stage.json").write_bytes(b"")  # what a full disk left under an older g3ar
+    sidecar = sorted(workspace.glob("predictions/chunk_*.json"))[0]
+    sidecar.write_bytes(sidecar.read_bytes()[:20])  # a copy cut short
+    result = run([native(), "run", dataset, "--workspace", workspace])
+    assert result.returncode == 0, result.stderr
+    assert result.stderr.count("stage.json is damaged") == 1, result.stderr
+    assert result.stderr.count(f"{sidecar.name} is damaged") == 1, result.stderr
+    status = stage_status(result.stdout)
+    assert status["graph"] == "reused" and status["infer"] == "ran" and status["merge"] == "ran"
+    assert "registered 67 of 67" in result.stdout
+    assert json.loads(sidecar.read_text())["backbone"] == "classical"  # written anew
+    again = run([native(), "run", dataset, "--workspace", workspace])
+    assert set(stage_status(again.stdout).values()) == {"reused"} and "damaged" not in again.stderr
+
+
+def test_a_full_disk_says_so_and_the_rerun_resumes_once_space_is_freed(classical_run, tiny, tmp_path):
+    if os.geteuid() != 0 or shutil.which("mount") is None:
+        pytest.skip("mounting a small tmpfs needs root")
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    # Room for the features and the graph of this preset, not for the simulated predictions.
+    needed = sum(p.stat().st_size for folder in ("features", "graph", "chunks", "images")
+                 for p in (classical_run[0] / folder).rglob("*") if p.is_file())
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={needed + (1 << 20)}", "tmpfs", str(disk)],
+                             capture_output=True, text=True)
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.strip()}")
+    try:
+        workspace = disk / "ws"
+        command = [native(), "run", tiny, "--workspace", workspace, "--backbone", "simulated", "--preset", "fast"]
+        full = run(command)
+        assert full.returncode == 1, full.stdout
+        assert "disk full: cannot write " + str(workspace) in full.stderr, full.stderr
+        files = [p for p in workspace.rglob("*") if p.is_file()]
+        assert not [p for p in files if ".g3ar-tmp-" in p.name]      # no temporary file left
+        assert not [p for p in files if p.stat().st_size == 0]       # no empty file under a real name
+        subprocess.run(["mount", "-o", "remount,size=2g", str(disk)], check=True)
+        resumed = run(command)
+        assert resumed.returncode == 0, resumed.stderr
+        assert "registered 67 of 67" in resumed.stdout
+        assert stage_status(resumed.stdout)["graph"] == "reused"
+    finally:
+        subprocess.run(["umount", "-l", str(disk)], capture_output=True)

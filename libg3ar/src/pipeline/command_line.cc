@@ -60,6 +60,10 @@ InterruptScope::~InterruptScope() { std::signal(SIGINT, previous_); }
 
 const std::atomic<bool>* InterruptScope::flag() const { return &g_interrupted; }
 
+// Chunk ids are 32-bit; a plan of a million images holds ~15,000 chunks.
+constexpr unsigned long kMaxChunkId = 0xFFFFFFFFul;
+constexpr unsigned long kMaxChunkRange = 1000000ul;
+
 std::vector<uint32_t> ParseChunkList(const std::string& text) {
   std::vector<uint32_t> chunks;
   std::stringstream parts(text);
@@ -72,6 +76,7 @@ std::vector<uint32_t> ParseChunkList(const std::string& text) {
       if (dash == std::string::npos) {
         const unsigned long value = std::stoul(part, &used);
         G3AR_CHECK_ARG(used == part.size(), "chunk list '{}': '{}' is not a chunk id", text, part);
+        G3AR_CHECK_ARG(value < kMaxChunkId, "chunk list '{}': chunk id {} is out of range", text, part);
         chunks.push_back(static_cast<uint32_t>(value));
       } else {
         size_t used_last = 0;
@@ -79,6 +84,9 @@ std::vector<uint32_t> ParseChunkList(const std::string& text) {
         const unsigned long last = std::stoul(part.substr(dash + 1), &used_last);
         G3AR_CHECK_ARG(used == dash && used_last == part.size() - dash - 1 && first <= last,
                        "chunk list '{}': '{}' is not a range FIRST-LAST", text, part);
+        G3AR_CHECK_ARG(last < kMaxChunkId && last - first < kMaxChunkRange,
+                       "chunk list '{}': range {} is out of range (ids below {}, at most {} per range)", text, part,
+                       kMaxChunkId, kMaxChunkRange);
         for (unsigned long id = first; id <= last; ++id) chunks.push_back(static_cast<uint32_t>(id));
       }
     } catch (const std::logic_error& error) {
@@ -227,6 +235,7 @@ PipelineOptions RunOptions(const Arguments& a) {
 
 int Run(const Arguments& a, const CommandLineHooks& hooks, std::chrono::steady_clock::time_point start) {
   const PipelineOptions options = RunOptions(a);
+  const auto lock = WorkspaceLock::Acquire(a.workspace);  // for the whole command: no other run interleaves
   Pipeline pipeline(a.workspace, a.dataset, options);
   AttachBackbones(&pipeline, hooks);
   InterruptScope interrupt;
@@ -262,7 +271,11 @@ int Run(const Arguments& a, const CommandLineHooks& hooks, std::chrono::steady_c
 // `g3ar graph | chunk | infer | merge WS`.
 int RunStage(Stage stage, const Arguments& a, const CommandLineHooks& hooks, Pipeline& pipeline,
              std::chrono::steady_clock::time_point start) {
-  if (a.redo) pipeline.Forget(stage);
+  if (a.redo && stage == Stage::kInfer && !a.chunk_list.empty()) {
+    pipeline.ForgetPredictions(ParseChunkList(a.chunk_list));  // those chunks only, once every id is checked
+  } else if (a.redo) {
+    pipeline.Forget(stage);
+  }
   switch (stage) {
     case Stage::kGraph: {
       const GraphBuildResult& graph = pipeline.Graph();
@@ -317,6 +330,7 @@ int Dispatch(const Arguments& a, const CommandLineHooks& hooks) {
   }
   if (a.run->parsed()) return Run(a, hooks, start);
   Pipeline pipeline = Pipeline::Open(a.workspace);
+  const auto lock = WorkspaceLock::Acquire(a.workspace);  // the stages, export and eval write
   if (a.common.threads > 0 || a.workers > 0) {
     PipelineOptions options = pipeline.options();
     ApplyFlags(a, &options);

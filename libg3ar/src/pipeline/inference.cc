@@ -119,6 +119,7 @@ std::vector<Chunk> Pipeline::RescueChunks(const std::string& fingerprint) {
 }
 
 InferenceSummary Pipeline::Infer(const std::vector<chunk_t>& chunk_ids) {
+  const auto lock = LockForWriting();
   const ChunkPlan& plan = Plan();
   Images();
   const auto start = std::chrono::steady_clock::now();

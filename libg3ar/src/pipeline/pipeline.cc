@@ -36,6 +36,9 @@ struct Pipeline::State {
 };
 
 Pipeline::Pipeline(fs::path workspace, fs::path dataset, PipelineOptions options)
+    : Pipeline(std::move(workspace), std::move(dataset), std::move(options), true) {}
+
+Pipeline::Pipeline(fs::path workspace, fs::path dataset, PipelineOptions options, bool bind)
     : workspace_(std::move(workspace)), options_(std::move(options)), state_(std::make_unique<State>()) {
   RegisterBuiltinBackbones();
   options_.Check();
@@ -44,8 +47,12 @@ Pipeline::Pipeline(fs::path workspace, fs::path dataset, PipelineOptions options
   nlohmann::json settings = {{"format", kFormatVersion},
                              {"dataset", dataset_.string()},
                              {"options", nlohmann::json::parse(options_.ToJson())}};
+  if (!bind) return;
+  const auto lock = LockForWriting();
   WriteTextFile(workspace_.SettingsPath(), settings.dump(2) + "\n");
 }
+
+std::shared_ptr<WorkspaceLock> Pipeline::LockForWriting() const { return WorkspaceLock::Acquire(workspace_.root()); }
 
 Pipeline Pipeline::Open(fs::path workspace) {
   const fs::path settings_path = workspace / "workspace.json";
@@ -60,7 +67,7 @@ Pipeline Pipeline::Open(fs::path workspace) {
   G3AR_CHECK_ARG(settings.value("format", "") == kFormatVersion, "{}: format '{}', this g3ar reads '{}'",
                  settings_path.string(), settings.value("format", ""), kFormatVersion);
   return Pipeline(std::move(workspace), settings.at("dataset").get<std::string>(),
-                  PipelineOptions::FromJson(settings.at("options").dump()));
+                  PipelineOptions::FromJson(settings.at("options").dump()), false);
 }
 
 Pipeline::~Pipeline() = default;
@@ -83,16 +90,17 @@ const ImageCollection& Pipeline::Images() {
   const auto start = std::chrono::steady_clock::now();
   ImageCollection images = ImageCollection::FromDataset(dataset_, options_.images);
   G3AR_CHECK_ARG(images.NumImages() > 0, "dataset {} holds no images", dataset_.string());
-  const fs::path folder = workspace_.StageFolder(Stage::kImages);
-  fs::create_directories(folder);
-  const fs::path manifest = folder / "manifest.csv";
-  const fs::path fresh = folder / "manifest.csv.partial";
-  images.WriteManifest(fresh);
-  const std::string fingerprint = Fingerprint(
-      {kFormatVersion, dataset_.string(), StageOptionsJson(options_, Stage::kImages), ReadTextFile(fresh)});
-  const bool reused = workspace_.HasResult(Stage::kImages, fingerprint, {manifest});
-  fs::rename(fresh, manifest);
-  if (!reused) workspace_.RecordResult(Stage::kImages, fingerprint, SecondsSince(start));
+  const fs::path manifest = workspace_.StageFolder(Stage::kImages) / "manifest.csv";
+  const std::string text = images.ManifestText();
+  const std::string fingerprint =
+      Fingerprint({kFormatVersion, dataset_.string(), StageOptionsJson(options_, Stage::kImages), text});
+  // Reused only while the manifest on disk is this one (a reader of the workspace writes nothing).
+  const bool reused = workspace_.HasResult(Stage::kImages, fingerprint, {manifest}) && ReadTextFile(manifest) == text;
+  if (!reused) {
+    const auto lock = LockForWriting();
+    WriteTextFile(manifest, text);
+    workspace_.RecordResult(Stage::kImages, fingerprint, SecondsSince(start));
+  }
   LogInfo("images: {} in {} flights from {}", images.NumImages(), images.NumSequences(), dataset_.string());
   state_->images = std::move(images);
   state_->images_fingerprint = fingerprint;
@@ -138,6 +146,7 @@ const GraphBuildResult& Pipeline::Graph() {
   if (reused) {
     state_->graph = LoadGraphBuildResult(folder);
   } else {
+    const auto lock = LockForWriting();
     workspace_.ForgetRecord(Stage::kGraph);
     if (options_.chunking.method != ChunkingMethod::kGraph) {
       // The baselines' chunkings use no proximity graph: an empty one (no features, no pairs).
@@ -195,6 +204,7 @@ const ChunkPlan& Pipeline::Plan() {
   if (reused) {
     state_->plan = ChunkPlan::Load(path);
   } else {
+    const auto lock = LockForWriting();
     workspace_.ForgetRecord(Stage::kChunks);
     state_->plan = ComputePlan();
     state_->plan->Save(path);
@@ -239,9 +249,17 @@ const MergeResult& Pipeline::Merge() {
     ReadMergeReport(report, &merge);
     state_->merge = std::move(merge);
   } else {
+    const auto lock = LockForWriting();
     workspace_.ForgetRecord(Stage::kMerge);
-    G3AR_CHECK_ARG(!present.empty(), "merge: no chunk has a prediction in {} (run `g3ar infer` first)",
-                   workspace_.StageFolder(Stage::kInfer).string());
+    if (present.empty()) {
+      const std::optional<StageRecord> inferred = workspace_.ReadRecord(Stage::kInfer);
+      G3AR_CHECK_ARG(!inferred || inferred->fingerprint != infer_fingerprint,
+                     "merge: no chunk has a prediction in {}: the inference of {} failed for every chunk (its "
+                     "warnings say why); rerun `g3ar infer` or `g3ar run` to try again",
+                     workspace_.StageFolder(Stage::kInfer).string(), inferred ? inferred->finished_at : "");
+      G3AR_THROW_ARG("merge: no chunk has a prediction in {} (run `g3ar infer` first)",
+                     workspace_.StageFolder(Stage::kInfer).string());
+    }
     MergeStageOptions merge_options = options_.merge;
     if (merge_options.assembler.num_threads == -1) merge_options.assembler.num_threads = options_.num_threads;
     if (merge_options.refine.num_threads == -1) merge_options.refine.num_threads = options_.num_threads;
@@ -276,10 +294,26 @@ const MergeResult& Pipeline::Merge() {
 }
 
 void Pipeline::Forget(Stage stage) {
+  const auto lock = LockForWriting();
   for (int s = static_cast<int>(stage); s < kNumStages; ++s) workspace_.ForgetRecord(static_cast<Stage>(s));
   if (stage <= Stage::kImages) state_->images.reset();
   if (stage <= Stage::kGraph) state_->graph.reset();
   if (stage <= Stage::kChunks) state_->plan.reset();
+  state_->merge.reset();
+}
+
+void Pipeline::ForgetPredictions(const std::vector<chunk_t>& chunk_ids) {
+  const ChunkPlan& plan = Plan();
+  for (chunk_t id : chunk_ids) {  // every id before any file goes
+    G3AR_CHECK_ARG(id < plan.chunks.size(), "chunk {} does not exist: the plan has chunks 0-{}", id,
+                   plan.chunks.size() - 1);
+  }
+  const auto lock = LockForWriting();
+  for (chunk_t id : chunk_ids) {
+    fs::path sidecar = workspace_.PredictionPath(id);
+    fs::remove(workspace_.PredictionPath(id));
+    fs::remove(sidecar.replace_extension(".json"));
+  }
   state_->merge.reset();
 }
 
@@ -296,12 +330,14 @@ std::vector<StageRun> Pipeline::Run(std::optional<Stage> from) {
 
 fs::path Pipeline::Export(ExportFormat format, const fs::path& out, std::optional<uint32_t> component,
                           const PointExportOptions& points) {
+  const auto lock = LockForWriting();
   const MergeResult& merge = Merge();
   return ExportReconstruction(format, out, merge.reconstruction, Images(), component.value_or(merge.LargestComponent()),
                               points);
 }
 
 EvaluationResult Pipeline::Evaluate(const fs::path& gt_folder) {
+  const auto lock = LockForWriting();
   const EvaluationResult result = EvaluateAgainstGroundTruth(Merge().reconstruction, Images(), gt_folder);
   nlohmann::json json = nlohmann::json::parse(PoseEvaluationToJson(result.poses, result.chamfer));
   json["ground_truth"] = fs::absolute(gt_folder).lexically_normal().string();
@@ -314,6 +350,7 @@ EvaluationResult Pipeline::Evaluate(const fs::path& gt_folder) {
 }
 
 std::string Pipeline::WriteSummary() const {
+  const auto lock = LockForWriting();
   nlohmann::json stages = nlohmann::json::array();
   size_t peak = 0;
   for (const StageRun& run : stage_runs_) {

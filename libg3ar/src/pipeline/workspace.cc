@@ -1,5 +1,8 @@
 #include "g3ar/pipeline/workspace.h"
 
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/file.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -7,12 +10,18 @@
 #include <cmath>
 #include <cstdio>
 #include <chrono>
+#include <cerrno>
+#include <cstring>
 #include <fstream>
+#include <map>
+#include <mutex>
+#include <set>
 #include <sstream>
 
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
+#include "g3ar/core/atomic_file.h"
 #include "g3ar/core/binary_io.h"
 #include "g3ar/core/enum_names.h"
 #include "g3ar/core/error.h"
@@ -26,14 +35,30 @@ namespace {
 
 constexpr const char* kStageFolders[kNumStages] = {"images", "graph", "chunks", "predictions", "merge"};
 
+// Warns once per path and process.
+void WarnOnce(const fs::path& path, const std::string& message) {
+  static std::mutex mutex;
+  static std::set<std::string> warned;
+  std::lock_guard<std::mutex> lock(mutex);
+  if (warned.insert(path.string()).second) LogWarning("{}", message);
+}
+
+// A record (stage.json, a prediction's sidecar): nullopt when it is missing, and when it is
+// empty or torn (a disk that filled under an older g3ar, a copy cut short), which is reported
+// once: the stage or chunk is then computed again and the record written anew.
 std::optional<nlohmann::json> ReadJsonFile(const fs::path& path) {
   if (!fs::exists(path)) return std::nullopt;
   std::ifstream in(path);
   try {
-    return nlohmann::json::parse(in);
+    nlohmann::json json = nlohmann::json::parse(in);
+    if (json.is_object()) return json;
+    WarnOnce(path, fmt::format("{} is damaged (not a JSON object); treating it as missing: what it records is "
+                               "computed again", path.string()));
   } catch (const nlohmann::json::exception& error) {
-    G3AR_THROW_ARG("{} is not valid JSON ({}); delete it to redo the stage", path.string(), error.what());
+    WarnOnce(path, fmt::format("{} is damaged ({}); treating it as missing: what it records is computed again",
+                               path.string(), error.what()));
   }
+  return std::nullopt;
 }
 
 // Written next to the target and renamed over it: a crash never leaves half a file.
@@ -190,6 +215,76 @@ void Workspace::WriteRescuePlan(const std::string& fingerprint, const std::vecto
   }
   fs::create_directories(RescuePlanPath().parent_path());
   WriteJsonFile(RescuePlanPath(), {{"fingerprint", fingerprint}, {"chunks", list}});
+}
+
+namespace {
+
+std::mutex lock_mutex;
+std::map<std::string, std::weak_ptr<WorkspaceLock>> process_locks;
+
+// Removes the atomic writers' temporary files under `root` whose process is gone.
+size_t RemoveStaleTemporaries(const fs::path& root) {
+  size_t removed = 0;
+  std::error_code error;
+  for (fs::recursive_directory_iterator it(root, error), end; !error && it != end; it.increment(error)) {
+    if (!IsAtomicTemporary(it->path())) continue;
+    const std::string name = it->path().filename().string();
+    const size_t marker = name.rfind(".g3ar-tmp-");
+    const long pid = std::strtol(name.c_str() + marker + 10, nullptr, 10);
+    if (pid > 0 && pid != ::getpid() && ::kill(static_cast<pid_t>(pid), 0) == 0) continue;  // still writing
+    std::error_code ignored;
+    removed += fs::remove(it->path(), ignored);
+  }
+  return removed;
+}
+
+}  // namespace
+
+std::shared_ptr<WorkspaceLock> WorkspaceLock::Acquire(const fs::path& root) {
+  std::error_code error;
+  const fs::path canonical = fs::weakly_canonical(root, error);
+  const std::string key = (error ? root : canonical).string();
+  std::lock_guard<std::mutex> guard(lock_mutex);
+  if (const auto held = process_locks[key].lock()) return held;
+  if (!fs::exists(root)) fs::create_directories(root);
+  const fs::path path = PathFor(root);
+  const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (fd < 0) {
+    if (errno == EROFS || errno == EACCES) return nullptr;  // this process cannot write the workspace at all
+    G3AR_THROW_RUNTIME("cannot open the workspace lock {}: {}", path.string(), std::strerror(errno));
+  }
+  if (::flock(fd, LOCK_EX | LOCK_NB) != 0) {
+    const int flock_error = errno;
+    std::string holder(512, '\0');
+    const ssize_t n = ::pread(fd, holder.data(), holder.size() - 1, 0);
+    holder.resize(n > 0 ? static_cast<size_t>(n) : 0);
+    while (!holder.empty() && (holder.back() == '\n' || holder.back() == '\0')) holder.pop_back();
+    ::close(fd);
+    if (flock_error != EWOULDBLOCK) {
+      G3AR_THROW_RUNTIME("cannot lock the workspace {}: {}", root.string(), std::strerror(flock_error));
+    }
+    G3AR_THROW_RUNTIME("workspace {} is in use by another g3ar process ({}): wait for it to finish or stop it; one "
+                       "process at a time writes a workspace (`g3ar info` reads it without waiting)",
+                       root.string(), holder.empty() ? "holder unknown" : holder);
+  }
+  const std::string holder = fmt::format("pid {} on {}, since {}", ::getpid(), HostName(), NowUtc());
+  // Where the note cannot be written the lock holds without it (a second process names no pid).
+  if (::ftruncate(fd, 0) == 0) internal::WriteAll(fd, holder.data(), holder.size());
+  std::shared_ptr<WorkspaceLock> lock(new WorkspaceLock(key, fd));
+  lock->removed_temporaries_ = RemoveStaleTemporaries(root);
+  if (lock->removed_temporaries_ > 0) {
+    LogInfo("workspace {}: removed {} temporary files that interrupted runs left", root.string(),
+            lock->removed_temporaries_);
+  }
+  process_locks[key] = lock;
+  return lock;
+}
+
+WorkspaceLock::~WorkspaceLock() {
+  std::lock_guard<std::mutex> guard(lock_mutex);
+  const auto it = process_locks.find(key_);
+  if (it != process_locks.end() && it->second.expired()) process_locks.erase(it);
+  if (fd_ >= 0) ::close(fd_);  // releases the flock
 }
 
 std::string Fingerprint(const std::vector<std::string>& parts) {

@@ -69,7 +69,10 @@ struct InferenceSummary {
 class Pipeline {
  public:
   // Binds `workspace` to `dataset` with `options` (written to workspace.json); stages already in
-  // the workspace are reused where they still match.
+  // the workspace are reused where they still match. Every call that writes the workspace (this
+  // one, a stage that is not reused, Infer, Forget, Export, Evaluate, WriteSummary) holds its
+  // lock while it runs (WorkspaceLock: std::runtime_error when another process writes it); Open
+  // and the stages that are reused read without it.
   Pipeline(std::filesystem::path workspace, std::filesystem::path dataset, PipelineOptions options);
   // Opens a workspace a previous run bound (dataset and options from its workspace.json).
   static Pipeline Open(std::filesystem::path workspace);
@@ -97,6 +100,10 @@ class Pipeline {
   std::vector<StageRun> Run(std::optional<Stage> from = std::nullopt);
   // Forgets `stage`'s result and those of the stages after it.
   void Forget(Stage stage);
+  // Forgets the predictions of planned chunks `chunk_ids` only (`g3ar infer --chunks 2 --redo`),
+  // so the next Infer predicts them again and the others are kept. Throws std::invalid_argument,
+  // and forgets nothing, when an id is not a planned chunk.
+  void ForgetPredictions(const std::vector<chunk_t>& chunk_ids);
 
   // Backbones to predict with instead of building them from options.backbone.spec (Python
   // classes); one per worker, not owned, used by later Infer calls.
@@ -120,6 +127,11 @@ class Pipeline {
 
  private:
   struct State;
+  // `bind`: write workspace.json (the public constructor), or not (Open).
+  Pipeline(std::filesystem::path workspace, std::filesystem::path dataset, PipelineOptions options, bool bind);
+  // The workspace's lock (WorkspaceLock), for the call that writes; shared with the calls of this
+  // process that hold it already (the command line holds it for the whole command).
+  std::shared_ptr<WorkspaceLock> LockForWriting() const;
   // Adds this call's row for `stage` (stage_runs()).
   void RecordStage(Stage stage, bool reused, double seconds);
   std::string InferFingerprint();

@@ -10,12 +10,14 @@
 //   merge/reconstruction.g3r        the assembled reconstruction; merge/merge.json its report
 //   exports/, eval/, report/        what `g3ar export`, `g3ar eval` and `g3ar report` write
 //   summary.json                    the last run's stages: time, peak memory, reused or not
+//   .g3ar.lock                      the writing process's lock (WorkspaceLock) and its pid
 // Each stage folder holds stage.json: the fingerprint of the stage's inputs and options, and the
 // time and memory of the run that produced it. A stage whose fingerprint matches is reused.
 #pragma once
 
 #include <cstdint>
 #include <filesystem>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -88,6 +90,34 @@ class Workspace {
 
  private:
   std::filesystem::path root_;
+};
+
+// The advisory lock (flock) of the process that writes a workspace, on WORKSPACE/.g3ar.lock,
+// which names the holder (pid, host, start time). Commands that write (run, graph, chunk,
+// infer, merge, export, eval) take it before their first write; `g3ar info` and other readers
+// take none. A second process refuses with the holder's pid instead of interleaving its files
+// with the first one's. The kernel drops the lock when its process ends, kill -9 included, so no
+// lock outlives its holder. Pipelines of one process share one lock (a Python session may
+// open a workspace twice). A workspace this process may not write (a read-only file system, no
+// write permission) is not locked: Acquire returns null, and what the call writes fails on its own. Taking the lock removes the temporary files (core/atomic_file.h) that killed
+// processes left in the workspace.
+class WorkspaceLock {
+ public:
+  // Throws std::runtime_error when another process holds the lock.
+  static std::shared_ptr<WorkspaceLock> Acquire(const std::filesystem::path& root);
+  ~WorkspaceLock();
+  WorkspaceLock(const WorkspaceLock&) = delete;
+  WorkspaceLock& operator=(const WorkspaceLock&) = delete;
+
+  static std::filesystem::path PathFor(const std::filesystem::path& root) { return root / ".g3ar.lock"; }
+  // Temporary files removed when the lock was taken.
+  size_t removed_temporaries() const { return removed_temporaries_; }
+
+ private:
+  WorkspaceLock(std::string key, int fd) : key_(std::move(key)), fd_(fd) {}
+  std::string key_;
+  int fd_ = -1;
+  size_t removed_temporaries_ = 0;
 };
 
 // 64-bit FNV-1a of the parts, as 16 hex digits (stage fingerprints).
