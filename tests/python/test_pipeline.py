@@ -217,13 +217,20 @@ def test_errors_are_one_line_with_a_nonzero_code(classical_run, tiny, tmp_path):
         ([native(), "run", tiny, "--workspace", tmp_path / "w2", "--backbone", "python:x.Y"], 1,
          "python -m g3ar"),
         ([native(), "frobnicate"], 2, "frobnicate"),
+        # Checked before any work, and not kept in workspace.json (later commands would use it).
+        ([native(), "run", tiny, "--workspace", workspace, "--backbone", "foobar"], 1, "unknown backbone 'foobar'"),
+        ([native(), "run", tiny, "--workspace", workspace, "--backbone", f"torchscript:{tmp_path / 'none.pt'}"], 1,
+         "none.pt"),
     ]
+    settings = (workspace / "workspace.json").read_bytes()
     for command, code, text in cases:
         result = run(command)
         assert result.returncode == code, (command, result.stderr)
         lines = result.stderr.strip().splitlines()  # progress messages may come first
         errors = [line for line in lines if "error:" in line]
         assert errors == [lines[-1]] and text in lines[-1], (command, result.stderr)
+        assert "proximity graph" not in result.stderr, (command, result.stderr)
+    assert (workspace / "workspace.json").read_bytes() == settings
 
 
 def test_pipeline_options_are_dataclasses_with_presets():

@@ -63,24 +63,41 @@ std::vector<std::string> RegisteredBackbones() {
   return kinds;
 }
 
-std::vector<std::unique_ptr<Backbone>> MakeBackbones(const BackboneContext& context, size_t count) {
-  const std::string& spec = context.options.spec;
-  const std::string kind = context.options.Kind();
-  BackboneFactory factory;
+namespace {
+
+// The factory of `options.spec`; throws std::invalid_argument when its kind is not registered.
+BackboneFactory FactoryFor(const BackboneStageOptions& options) {
+  const std::string& spec = options.spec;
+  const std::string kind = options.Kind();
   {
     std::lock_guard<std::mutex> lock(RegistryMutex());
     const auto it = Registry().find(kind);
-    if (it != Registry().end()) factory = it->second;
+    if (it != Registry().end()) return it->second;
   }
-  if (!factory) {
-    std::string known;
-    for (const std::string& name : RegisteredBackbones()) known += (known.empty() ? "" : " | ") + name;
-    G3AR_CHECK_ARG(kind != "torchscript", "backbone '{}': this g3ar was built without libtorch (G3AR_WITH_TORCH)",
-                   spec);
-    G3AR_CHECK_ARG(kind != "python", "backbone '{}': Python backbones run from `python -m g3ar` or g3ar.Pipeline",
-                   spec);
-    G3AR_THROW_ARG("unknown backbone '{}' (known: {})", spec, known);
+  std::string known;
+  for (const std::string& name : RegisteredBackbones()) known += (known.empty() ? "" : " | ") + name;
+  G3AR_CHECK_ARG(kind != "torchscript", "backbone '{}': this g3ar was built without libtorch (G3AR_WITH_TORCH)",
+                 spec);
+  G3AR_CHECK_ARG(kind != "python", "backbone '{}': Python backbones run from `python -m g3ar` or g3ar.Pipeline",
+                 spec);
+  G3AR_THROW_ARG("unknown backbone '{}' (known: {})", spec, known);
+}
+
+}  // namespace
+
+void CheckBackboneSpec(const BackboneStageOptions& options) {
+  options.Check();
+  if (options.Kind() == "python") return;  // the classes come from the Python front door
+  FactoryFor(options);
+  if (options.Kind() == "torchscript") {
+    const std::filesystem::path model = options.Argument();
+    G3AR_CHECK_ARG(std::filesystem::is_regular_file(model), "backbone '{}': no TorchScript model file {}",
+                   options.spec, model.string());
   }
+}
+
+std::vector<std::unique_ptr<Backbone>> MakeBackbones(const BackboneContext& context, size_t count) {
+  const BackboneFactory factory = FactoryFor(context.options);
   std::vector<std::unique_ptr<Backbone>> backbones;
   for (size_t worker = 0; worker < count; ++worker) {
     BackboneContext for_worker = context;

@@ -235,9 +235,12 @@ PipelineOptions RunOptions(const Arguments& a) {
 
 int Run(const Arguments& a, const CommandLineHooks& hooks, std::chrono::steady_clock::time_point start) {
   const PipelineOptions options = RunOptions(a);
+  // Every option, the backbone included, is checked before any work and before workspace.json
+  // keeps it (the constructor checks the rest).
+  std::vector<Backbone*> python_backbones = PythonBackbones(options.backbone, hooks);
   const auto lock = WorkspaceLock::Acquire(a.workspace);  // for the whole command: no other run interleaves
   Pipeline pipeline(a.workspace, a.dataset, options);
-  AttachBackbones(&pipeline, hooks);
+  if (!python_backbones.empty()) pipeline.UseBackbones(std::move(python_backbones));
   InterruptScope interrupt;
   pipeline.SetCancelFlag(interrupt.flag());
   pipeline.Run(a.from.empty() ? std::nullopt : std::optional<Stage>(StageFromName(a.from)));

@@ -26,13 +26,17 @@ std::string Bytes(size_t bytes) {
 
 }  // namespace
 
-void AttachBackbones(Pipeline* pipeline, const CommandLineHooks& hooks) {
-  const BackboneStageOptions& backbone = pipeline->options().backbone;
-  if (backbone.Kind() != "python") return;
+std::vector<Backbone*> PythonBackbones(const BackboneStageOptions& backbone, const CommandLineHooks& hooks) {
+  if (backbone.Kind() != "python") return {};
   G3AR_CHECK_ARG(static_cast<bool>(hooks.make_backbones),
                  "backbone '{}': Python backbones run from `python -m g3ar` (this is the native g3ar)", backbone.spec);
   const size_t workers = backbone.num_workers == -1 ? 1 : static_cast<size_t>(backbone.num_workers);
-  pipeline->UseBackbones(hooks.make_backbones(backbone.spec, workers));
+  return hooks.make_backbones(backbone.spec, workers);
+}
+
+void AttachBackbones(Pipeline* pipeline, const CommandLineHooks& hooks) {
+  std::vector<Backbone*> backbones = PythonBackbones(pipeline->options().backbone, hooks);
+  if (!backbones.empty()) pipeline->UseBackbones(std::move(backbones));
 }
 
 void PrintInference(const InferenceSummary& summary) {

@@ -16,6 +16,9 @@ namespace g3ar {
 inline constexpr const char* kVersion = "0.1.0";
 
 // Backbones from the hooks for specs the library does not build (Python classes).
+// The Python backbones of a python:MODULE.CLASS spec, made by the Python front door's hook (none
+// for other specs); throws when the native g3ar is given one, or the class cannot be made.
+std::vector<Backbone*> PythonBackbones(const BackboneStageOptions& backbone, const CommandLineHooks& hooks);
 void AttachBackbones(Pipeline* pipeline, const CommandLineHooks& hooks);
 
 void PrintInference(const InferenceSummary& summary);

@@ -42,6 +42,7 @@ Pipeline::Pipeline(fs::path workspace, fs::path dataset, PipelineOptions options
     : workspace_(std::move(workspace)), options_(std::move(options)), state_(std::make_unique<State>()) {
   RegisterBuiltinBackbones();
   options_.Check();
+  if (bind) CheckBackboneSpec(options_.backbone);  // before workspace.json keeps it, not at inference
   G3AR_CHECK_ARG(fs::is_directory(dataset), "dataset {} is not a folder", dataset.string());
   dataset_ = fs::absolute(dataset).lexically_normal();
   nlohmann::json settings = {{"format", kFormatVersion},

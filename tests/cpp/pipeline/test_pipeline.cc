@@ -14,6 +14,7 @@
 #include <catch2/catch.hpp>
 #include <opencv2/imgcodecs.hpp>
 
+#include "g3ar/core/binary_io.h"
 #include "g3ar/io/colmap_text.h"
 #include "g3ar/pipeline/command_line.h"
 #include "g3ar/pipeline/pipeline.h"
@@ -421,8 +422,13 @@ TEST_CASE("a subset of chunks, a merge that reports the missing ones, and clear 
   REQUIRE_THROWS_WITH(Pipeline::Open(workspace / "nowhere"), Catch::Contains("not a g3ar workspace"));
   PipelineOptions unknown = SimulatedOptions();
   unknown.backbone.spec = "nerf";
-  Pipeline wrong(PreparedWorkspace("pipeline_unknown"), TinyDataset(), unknown);
-  REQUIRE_THROWS_WITH(wrong.Infer(), Catch::Contains("unknown backbone 'nerf'"));
+  // Refused when the workspace is bound, before any stage runs, and not kept in workspace.json.
+  const fs::path prepared = PreparedWorkspace("pipeline_unknown");
+  const std::string settings = ReadTextFile(prepared / "workspace.json");
+  REQUIRE_THROWS_WITH(Pipeline(prepared, TinyDataset(), unknown), Catch::Contains("unknown backbone 'nerf'"));
+  unknown.backbone.spec = "torchscript:" + (prepared / "missing.pt").string();
+  REQUIRE_THROWS_AS(Pipeline(prepared, TinyDataset(), unknown), std::invalid_argument);
+  REQUIRE(ReadTextFile(prepared / "workspace.json") == settings);
 }
 
 namespace {

@@ -74,6 +74,10 @@ using BackboneFactory = std::function<std::unique_ptr<Backbone>(const std::strin
 void RegisterBackbone(const std::string& kind, BackboneFactory factory);
 std::vector<std::string> RegisteredBackbones();
 
+// Checks, before any work, that MakeBackbones can make `options.spec`: its kind is registered
+// (python: the front door that attaches Python classes checks those) and a torchscript model
+// file exists. Throws std::invalid_argument naming the known kinds otherwise.
+void CheckBackboneSpec(const BackboneStageOptions& options);
 // `count` backbones of context.options.spec, one per worker (context.worker is set for each).
 // Throws std::invalid_argument when the spec's kind is not registered, naming the known ones.
 std::vector<std::unique_ptr<Backbone>> MakeBackbones(const BackboneContext& context, size_t count);
