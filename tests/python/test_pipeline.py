@@ -221,6 +221,8 @@ def test_errors_are_one_line_with_a_nonzero_code(classical_run, tiny, tmp_path):
         ([native(), "run", tiny, "--workspace", workspace, "--backbone", "foobar"], 1, "unknown backbone 'foobar'"),
         ([native(), "run", tiny, "--workspace", workspace, "--backbone", f"torchscript:{tmp_path / 'none.pt'}"], 1,
          "none.pt"),
+        ([native(), "run", tiny, "--workspace", workspace, "--gt", tmp_path / "nowhere"], 1, "no ground truth there"),
+        ([native(), "run", tiny, "--workspace", workspace, "--workers", "0"], 2, "not in range 1 to 1048576"),
     ]
     settings = (workspace / "workspace.json").read_bytes()
     for command, code, text in cases:

@@ -39,7 +39,7 @@ void ApplyLogging(const CommonFlags& flags) {
 void AddCommonFlags(CLI::App* command, CommonFlags* flags) {
   command->add_flag("-q,--quiet", flags->quiet, "only warnings and errors; no progress bars");
   command->add_flag("-v,--verbose", flags->verbose, "debug messages");
-  command->add_option("--threads", flags->threads, "CPU threads (default: all cores)")->check(CLI::PositiveNumber);
+  command->add_option("--threads", flags->threads, "CPU threads (default: all cores)")->check(CLI::Range(1, 1 << 20));
 }
 
 std::atomic<bool> g_interrupted{false};
@@ -156,7 +156,7 @@ void AddRunCommand(CLI::App* app, Arguments* a) {
       ->check(CLI::ExistingFile);
   run->add_option("--from", a->from, "redo this stage and those after it: images | graph | chunk | infer | merge");
   run->add_option("--workers", a->workers, "chunks predicted at once (default: one per core for classical)")
-      ->check(CLI::PositiveNumber);
+      ->check(CLI::Range(1, 1 << 20));
   run->add_option("--gt", a->gt, "ground truth to evaluate against (default: DATASET/gt when it exists)");
   run->add_flag("--no-export", a->no_export, "skip the default exports (exports/colmap, points.ply, transforms.json)");
   run->add_option("--refine", a->refine, "global refinement after the merge: ba (tracks + bundle adjustment) | none "
@@ -178,7 +178,7 @@ void AddStageCommands(CLI::App* app, Arguments* a) {
     a->stages[name] = command;
   }
   a->stages["infer"]->add_option("--chunks", a->chunk_list, "chunk ids, e.g. 3,7-9 (default: all missing)");
-  a->stages["infer"]->add_option("--workers", a->workers, "chunks predicted at once")->check(CLI::PositiveNumber);
+  a->stages["infer"]->add_option("--workers", a->workers, "chunks predicted at once")->check(CLI::Range(1, 1 << 20));
 }
 
 void AddWorkspaceCommands(CLI::App* app, Arguments* a) {
@@ -234,6 +234,8 @@ PipelineOptions RunOptions(const Arguments& a) {
 }
 
 int Run(const Arguments& a, const CommandLineHooks& hooks, std::chrono::steady_clock::time_point start) {
+  G3AR_CHECK_ARG(a.gt.empty() || fs::exists(fs::path(a.gt) / "images.txt"),
+                 "--gt {}: no ground truth there (a COLMAP text model with images.txt)", a.gt);
   const PipelineOptions options = RunOptions(a);
   // Every option, the backbone included, is checked before any work and before workspace.json
   // keeps it (the constructor checks the rest).

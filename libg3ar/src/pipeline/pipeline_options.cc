@@ -1,6 +1,7 @@
 #include "g3ar/features/sift_matcher.h"
 #include "g3ar/pipeline/pipeline_options.h"
 
+#include <cmath>
 #include <optional>
 
 #include <nlohmann/json.hpp>
@@ -118,12 +119,52 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(PipelineOptions, preset, images,
 namespace {
 
 // A key the defaults do not have is a typo or an option of another version: say which.
+// Whether a JSON number is a whole number in [low, high] (a float such as 95.7, 1e30 or NaN is
+// not: nlohmann would truncate or wrap it).
+bool WholeNumberIn(const nlohmann::json& value, double low, double high) {
+  if (value.is_number_integer()) {
+    if (value.is_number_unsigned()) return static_cast<double>(value.get<uint64_t>()) <= high;
+    const double v = static_cast<double>(value.get<int64_t>());
+    return v >= low && v <= high;
+  }
+  if (!value.is_number_float()) return false;
+  const double v = value.get<double>();
+  return std::isfinite(v) && v == std::floor(v) && v >= low && v <= high;
+}
+
+// Every given key is an option, and its value has the option's type (the default's JSON type:
+// int fields 32-bit, size_t / uint64_t fields non-negative, floats finite; an unset optional
+// number takes a number or null), so a wrong value names its key instead of wrapping.
 void CheckKnownKeys(const nlohmann::json& given, const nlohmann::json& known, const std::string& prefix) {
   if (!given.is_object() || !known.is_object()) return;
   for (const auto& [key, value] : given.items()) {
     const auto it = known.find(key);
-    G3AR_CHECK_ARG(it != known.end(), "unknown pipeline option '{}{}'", prefix, key);
-    CheckKnownKeys(value, *it, prefix + key + ".");
+    const std::string name = prefix + key;
+    G3AR_CHECK_ARG(it != known.end(), "unknown pipeline option '{}'", name);
+    const nlohmann::json& expected = *it;
+    const std::string got = value.dump();
+    if (expected.is_object()) {
+      G3AR_CHECK_ARG(value.is_object(), "pipeline option '{}' must be an object, got {}", name, got);
+      CheckKnownKeys(value, expected, name + ".");
+    } else if (expected.is_boolean()) {
+      G3AR_CHECK_ARG(value.is_boolean(), "pipeline option '{}' must be true or false, got {}", name, got);
+    } else if (expected.is_string()) {
+      G3AR_CHECK_ARG(value.is_string(), "pipeline option '{}' must be a string, got {}", name, got);
+    } else if (expected.is_number_unsigned()) {
+      G3AR_CHECK_ARG(WholeNumberIn(value, 0, 9007199254740992.0),
+                     "pipeline option '{}' must be a whole number >= 0, got {}", name, got);
+    } else if (expected.is_number_integer()) {
+      G3AR_CHECK_ARG(WholeNumberIn(value, -2147483648.0, 2147483647.0),
+                     "pipeline option '{}' must be a whole number (32-bit), got {}", name, got);
+    } else if (expected.is_number_float()) {
+      G3AR_CHECK_ARG(value.is_number() && std::isfinite(value.get<double>()),
+                     "pipeline option '{}' must be a finite number, got {}", name, got);
+    } else if (expected.is_null()) {
+      G3AR_CHECK_ARG(value.is_null() || (value.is_number() && std::isfinite(value.get<double>())),
+                     "pipeline option '{}' must be a number or null, got {}", name, got);
+    } else if (expected.is_array()) {
+      G3AR_CHECK_ARG(value.is_array(), "pipeline option '{}' must be a list, got {}", name, got);
+    }
   }
 }
 
@@ -153,7 +194,7 @@ void RetrievalStageOptions::Check() const {
 
 void ChunkingStageOptions::Check() const {
   ChunkerOptions::Check();
-  G3AR_CHECK_ARG(method == ChunkingMethod::kGraph || (overlap >= 0 && overlap < chunk_budget),
+  G3AR_CHECK_ARG(overlap >= 0 && (method == ChunkingMethod::kGraph || overlap < chunk_budget),
                  "chunking.overlap must be in [0, chunk_budget), got {} (chunk_budget {})", overlap, chunk_budget);
   G3AR_CHECK_ARG(similarity_neighbours >= 1, "chunking.similarity_neighbours must be >= 1, got {}",
                  similarity_neighbours);

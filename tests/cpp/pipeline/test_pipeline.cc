@@ -70,8 +70,23 @@ TEST_CASE("pipeline options round-trip through JSON, presets differ, typos are n
   REQUIRE(PipelineOptions::FromJson("{}", fast).ToJson() == fast.ToJson());
   REQUIRE_THROWS_WITH(PipelineOptions::FromJson(R"({"graph": {"retrieval": {"kk": 3}}})"),
                       Catch::Contains("graph.retrieval.kk"));
+  // A value of the wrong type names its key instead of being truncated, wrapped or dropped.
   REQUIRE_THROWS_WITH(PipelineOptions::FromJson(R"({"chunking": {"partition_budget": "many"}})"),
-                      Catch::Contains("pipeline options"));
+                      Catch::Contains("'chunking.partition_budget' must be a whole number"));
+  REQUIRE_THROWS_WITH(PipelineOptions::FromJson(R"({"chunking": {"partition_budget": 95.7}})"),
+                      Catch::Contains("'chunking.partition_budget' must be a whole number"));
+  REQUIRE_THROWS_WITH(PipelineOptions::FromJson(R"({"chunking": {"chunk_budget": 1e30}})"),
+                      Catch::Contains("'chunking.chunk_budget' must be a whole number (32-bit), got 1e+30"));
+  REQUIRE_THROWS_WITH(PipelineOptions::FromJson(R"({"chunking": {"chunk_budget": null}})"),
+                      Catch::Contains("got null"));
+  REQUIRE_THROWS_WITH(PipelineOptions::FromJson(R"({"merge": {"max_points": -1}})"),
+                      Catch::Contains("'merge.max_points' must be a whole number >= 0"));
+  REQUIRE_THROWS_WITH(PipelineOptions::FromJson(R"({"graph": {"propagation": 1}})"),
+                      Catch::Contains("'graph.propagation' must be true or false"));
+  REQUIRE_THROWS_WITH(PipelineOptions::FromJson(R"({"graph": 3})"), Catch::Contains("'graph' must be an object"));
+  REQUIRE_THROWS_WITH(PipelineOptions::FromJson(R"({"chunking": {"overlap": -3}})"),
+                      Catch::Contains("chunking.overlap must be in [0"));
+  REQUIRE(PipelineOptions::FromJson(R"({"chunking": {"partition_budget": 60.0}})").chunking.partition_budget == 60);
   REQUIRE_THROWS_WITH(PipelineOptions::FromJson("{not json"), Catch::Contains("not valid JSON"));
   REQUIRE_THROWS_WITH(PipelineOptions::FromJson(R"({"merge": {"topology": "ring"}})"), Catch::Contains("ring"));
   REQUIRE_THROWS_WITH(PipelineOptions::Preset("slow"), Catch::Contains("fast | paper | wide-retrieval"));
@@ -205,6 +220,10 @@ TEST_CASE("chunk lists parse ids and ranges") {
   REQUIRE_THROWS_WITH(ParseChunkList("3,x"), Catch::Contains("'x'"));
   REQUIRE_THROWS_WITH(ParseChunkList("9-7"), Catch::Contains("9-7"));
   REQUIRE_THROWS_WITH(ParseChunkList("1,,2"), Catch::Contains("empty entry"));
+  // Ids past 32 bits are refused, not wrapped (4294967297 was chunk 1), and a range is bounded.
+  REQUIRE_THROWS_WITH(ParseChunkList("4294967297"), Catch::Contains("out of range"));
+  REQUIRE_THROWS_WITH(ParseChunkList("0-4000000000"), Catch::Contains("at most 1000000 per range"));
+  REQUIRE(ParseChunkList("4294967294") == std::vector<uint32_t>{4294967294u});
 }
 
 namespace {
