@@ -2,8 +2,10 @@
 
 #include <algorithm>
 #include <chrono>
+#include <set>
 
 #include <fmt/format.h>
+
 #include <nlohmann/json.hpp>
 
 #include "g3ar/core/binary_io.h"
@@ -285,6 +287,7 @@ const MergeResult& Pipeline::Merge() {
     state_->merge->reconstruction.Save(workspace_.ReconstructionPath());
     WriteMergeReport(report, *state_->merge);
     workspace_.RecordResult(Stage::kMerge, fingerprint, SecondsSince(start));
+    SetAsideRejectedPredictions(state_->merge->rejected_predictions);
   }
   const MergeResult& merge = *state_->merge;
   LogInfo("merge: {} of {} images registered in {} components, {} points", merge.reconstruction.NumImages(),
@@ -292,6 +295,23 @@ const MergeResult& Pipeline::Merge() {
   state_->merge_fingerprint = fingerprint;
   RecordStage(Stage::kMerge, reused, SecondsSince(start));
   return merge;
+}
+
+void Pipeline::SetAsideRejectedPredictions(const std::vector<std::pair<chunk_t, std::string>>& rejected) {
+  std::set<chunk_t> done;
+  for (const auto& [chunk, reason] : rejected) {
+    if (!done.insert(chunk).second) continue;
+    const fs::path path = workspace_.PredictionPath(chunk);
+    fs::path sidecar = path;
+    sidecar.replace_extension(".json");
+    fs::path aside = path;
+    aside += ".damaged";
+    std::error_code error;
+    fs::rename(path, aside, error);  // kept for a look, out of every later stage's way
+    fs::remove(sidecar, error);      // no longer a prediction: the next inference makes it again
+    LogWarning("{}: set aside as {} ({}); the next `g3ar run` or `g3ar infer` predicts chunk {} again",
+               path.string(), aside.filename().string(), reason, chunk);
+  }
 }
 
 void Pipeline::Forget(Stage stage) {
@@ -377,6 +397,10 @@ std::string Pipeline::WriteSummary() const {
     json["components"] = merge.reconstruction.components.size();
     json["points"] = merge.reconstruction.NumPoints();
     json["missing_chunks"] = merge.missing_chunks;
+    // Set aside (chunk_NNNNN.g3p.damaged) and predicted again by the next inference.
+    nlohmann::json rejected = nlohmann::json::array();
+    for (const auto& [chunk, reason] : merge.rejected_predictions) rejected.push_back(chunk);
+    json["rejected_predictions"] = rejected;
     size_t failed = 0;
     for (const EdgeAlignment& alignment : merge.alignments) failed += !alignment.ok();
     json["failed_alignments"] = failed;

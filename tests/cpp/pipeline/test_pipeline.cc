@@ -416,6 +416,11 @@ TEST_CASE("a subset of chunks, a merge that reports the missing ones, and clear 
   REQUIRE(damaged.rejected_predictions.size() == 1);
   REQUIRE(damaged.rejected_predictions[0].first == 1);
   REQUIRE(damaged.missing_chunks.size() == num_chunks - 1);
+  // ... and out of every later stage's way: the next inference predicts it again.
+  const fs::path aside = reopened.workspace().PredictionPath(1).string() + ".damaged";
+  REQUIRE(fs::file_size(aside) == 100);
+  REQUIRE_FALSE(fs::exists(reopened.workspace().PredictionPath(1)));
+  REQUIRE(reopened.PredictedChunks() == std::vector<chunk_t>{0});
   // Exports write what they name.
   const fs::path colmap = reopened.Export(ExportFormat::kColmapText, workspace / "out" / "colmap");
   REQUIRE(ReadColmapTextModel(colmap).images.size() == damaged.reconstruction.components[0].num_images);
@@ -432,12 +437,22 @@ TEST_CASE("a subset of chunks, a merge that reports the missing ones, and clear 
   }
   Pipeline again = Pipeline::Open(workspace);
   const MergeResult& raster_damage = again.Merge();
-  REQUIRE(raster_damage.rejected_predictions.size() == 2);
-  REQUIRE(raster_damage.rejected_predictions[1].first == 0);
-  REQUIRE_THAT(raster_damage.rejected_predictions[1].second,
+  REQUIRE(raster_damage.rejected_predictions.size() == 1);
+  REQUIRE(raster_damage.rejected_predictions[0].first == 0);
+  REQUIRE_THAT(raster_damage.rejected_predictions[0].second,
                Catch::Contains("points left out") && Catch::Contains("CRC-32 mismatch"));
+  REQUIRE(fs::exists(again.workspace().PredictionPath(0).string() + ".damaged"));
   REQUIRE(raster_damage.reconstruction.NumImages() == damaged.reconstruction.NumImages());
   REQUIRE(raster_damage.reconstruction.NumPoints() == 0);
+  // Both chunks set aside are predicted again by the next inference and merged whole.
+  {
+    Pipeline repaired = Pipeline::Open(workspace);
+    REQUIRE(repaired.PredictedChunks().empty());
+    REQUIRE(repaired.Infer({0, 1}).inferred == 2);
+    const MergeResult& whole = repaired.Merge();
+    REQUIRE(whole.rejected_predictions.empty());
+    REQUIRE(whole.reconstruction.NumPoints() > points_before);
+  }
   REQUIRE_THROWS_WITH(Pipeline::Open(workspace / "nowhere"), Catch::Contains("not a g3ar workspace"));
   PipelineOptions unknown = SimulatedOptions();
   unknown.backbone.spec = "nerf";

@@ -148,6 +148,9 @@ class Pipeline {
   // The rescue chunks of the inference `fingerprint`: those recorded, else planned now for the
   // images no planned chunk's prediction registered.
   std::vector<Chunk> RescueChunks(const std::string& fingerprint);
+  // Moves the predictions the merge could not use whole to chunk_NNNNN.g3p.damaged and forgets
+  // their sidecars, so the next inference predicts them again instead of keeping them out.
+  void SetAsideRejectedPredictions(const std::vector<std::pair<chunk_t, std::string>>& rejected);
   // Per image: 1 when a planned chunk's prediction for `fingerprint` registered it.
   std::vector<uint8_t> RegisteredByPlan(const std::string& fingerprint);
 
