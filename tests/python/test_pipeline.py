@@ -366,3 +366,15 @@ def test_a_full_disk_says_so_and_the_rerun_resumes_once_space_is_freed(classical
         assert stage_status(resumed.stdout)["graph"] == "reused"
     finally:
         subprocess.run(["umount", "-l", str(disk)], capture_output=True)
+
+
+def test_a_name_the_colmap_export_cannot_hold_is_refused_before_any_work(tiny, tmp_path):
+    dataset = tmp_path / "spaced"
+    shutil.copytree(tiny, dataset)
+    (dataset / "images" / "nadir" / "00003.jpg").rename(dataset / "images" / "nadir" / "frame 3.jpg")
+    manifest = dataset / "metadata.csv"
+    manifest.write_text(manifest.read_text().replace("nadir/00003.jpg", "nadir/frame 3.jpg"))
+    result = run([native(), "run", dataset, "--workspace", tmp_path / "ws"])
+    assert result.returncode == 1, result.stdout
+    assert "image 'nadir/frame 3.jpg': COLMAP's text model cannot hold" in result.stderr, result.stderr
+    assert "proximity graph" not in result.stderr  # refused before the graph, not after every stage

@@ -10,6 +10,7 @@
 #include "g3ar/core/atomic_file.h"
 #include "g3ar/core/csv.h"
 #include "g3ar/core/error.h"
+#include "g3ar/core/logging.h"
 #include "g3ar/core/image_metadata.h"
 
 #include <fmt/ranges.h>
@@ -328,6 +329,62 @@ void ImageCollection::Finalize(const ImageCollectionOptions* options) {
       }
     }
   }
+  if (options != nullptr) DropImplausibleGps(&images_);
+}
+
+size_t DropImplausibleGps(std::vector<ImageInfo>* images) {
+  std::vector<double> latitudes, longitudes, altitudes;
+  const auto valid = [](const GpsPosition& gps) {
+    return std::isfinite(gps.latitude) && std::isfinite(gps.longitude) && std::isfinite(gps.altitude) &&
+           std::abs(gps.latitude) <= 90 && std::abs(gps.longitude) <= 180 && gps.altitude >= kMinGpsAltitude &&
+           gps.altitude <= kMaxGpsAltitude;
+  };
+  for (const ImageInfo& image : *images) {
+    if (!image.gps || !valid(*image.gps)) continue;
+    latitudes.push_back(image.gps->latitude);
+    longitudes.push_back(image.gps->longitude);
+    altitudes.push_back(image.gps->altitude);
+  }
+  const auto median = [](std::vector<double> values) {
+    std::nth_element(values.begin(), values.begin() + static_cast<std::ptrdiff_t>(values.size() / 2), values.end());
+    return values[values.size() / 2];
+  };
+  const bool any = !latitudes.empty();
+  const double lat0 = any ? median(latitudes) : 0, lon0 = any ? median(longitudes) : 0,
+               alt0 = any ? median(altitudes) : 0;
+  std::vector<std::string> dropped;
+  for (ImageInfo& image : *images) {
+    if (!image.gps) continue;
+    const GpsPosition& gps = *image.gps;
+    std::string reason;
+    if (!valid(gps)) {
+      reason = fmt::format("{}, {}, {} m", gps.latitude, gps.longitude, gps.altitude);
+    } else {
+      // Equirectangular distance to the median position: far enough from any survey's extent.
+      const double north = (gps.latitude - lat0) * kMetresPerDegree;
+      double east_degrees = std::abs(gps.longitude - lon0);
+      east_degrees = std::min(east_degrees, 360.0 - east_degrees);
+      const double east = east_degrees * kMetresPerDegree * std::cos(lat0 * M_PI / 180.0);
+      const double distance = std::hypot(north, east);
+      if (distance > kMaxGpsDistanceFromMedian) {
+        reason = fmt::format("{:.0f} km from the others' median position", distance / 1000.0);
+      } else if (std::abs(gps.altitude - alt0) > kMaxGpsAltitudeFromMedian) {
+        reason = fmt::format("altitude {} m, the others' median {:.1f} m", gps.altitude, alt0);
+      }
+    }
+    if (reason.empty()) continue;
+    dropped.push_back(fmt::format("{} ({})", image.name, reason));
+    image.gps.reset();
+  }
+  if (!dropped.empty()) {
+    const size_t shown = std::min<size_t>(dropped.size(), 5);
+    LogWarning("GPS of {} of {} images is implausible and not used (the images are reconstructed without it): "
+               "{}{}",
+               dropped.size(), images->size(),
+               fmt::join(std::vector<std::string>(dropped.begin(), dropped.begin() + static_cast<std::ptrdiff_t>(shown)), "; "),
+               dropped.size() > shown ? fmt::format("; and {} more", dropped.size() - shown) : "");
+  }
+  return dropped.size();
 }
 
 const ImageInfo& ImageCollection::Image(image_t image_id) const {

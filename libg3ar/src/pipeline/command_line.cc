@@ -243,6 +243,13 @@ int Run(const Arguments& a, const CommandLineHooks& hooks, std::chrono::steady_c
   const auto lock = WorkspaceLock::Acquire(a.workspace);  // for the whole command: no other run interleaves
   Pipeline pipeline(a.workspace, a.dataset, options);
   if (!python_backbones.empty()) pipeline.UseBackbones(std::move(python_backbones));
+  if (!a.no_export) {  // the default COLMAP text export cannot hold such names: say so before any work
+    for (const ImageInfo& image : pipeline.Images().images()) {
+      G3AR_CHECK_ARG(image.name.find_first_of(" \t\n\r") == std::string::npos,
+                     "image '{}': COLMAP's text model cannot hold a name with white space; rename the file, or "
+                     "run with --no-export and export with `g3ar export WS --format colmap-binary`", image.name);
+    }
+  }
   InterruptScope interrupt;
   pipeline.SetCancelFlag(interrupt.flag());
   pipeline.Run(a.from.empty() ? std::nullopt : std::optional<Stage>(StageFromName(a.from)));

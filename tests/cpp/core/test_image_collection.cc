@@ -138,3 +138,40 @@ TEST_CASE("CSV quoting round trip") {
   REQUIRE(table.rows[1][1] == "line\nbreak");
   REQUIRE_THROWS_WITH(ParseCsv("a\n\"open", "t"), Contains("unterminated"));
 }
+
+TEST_CASE("implausible GPS is dropped with a warning naming the files, the rest kept") {
+  const fs::path root = testing::FreshTempDir("manifest_gps");
+  const fs::path csv = root / "m.csv";
+  // Five photos of one survey near Zurich, one at "null island", one 1e7 m high, one whose
+  // altitude is 9 km off the others'.
+  WriteText(csv,
+            "file,lat,lon,alt\n"
+            "a.jpg,47.3770,8.5410,520\n"
+            "b.jpg,47.3771,8.5412,521\n"
+            "c.jpg,47.3772,8.5414,519\n"
+            "d.jpg,47.3773,8.5416,522\n"
+            "e.jpg,47.3774,8.5418,520\n"
+            "zero.jpg,0,0,0\n"
+            "high.jpg,47.3775,8.5420,10000000\n"
+            "off.jpg,47.3776,8.5422,9520\n");
+  ImageCollectionOptions options;
+  options.require_files = false;
+  options.read_metadata = false;
+  const ImageCollection images = ImageCollection::FromManifest(csv, root / "images", options);
+  for (const std::string name : {"a.jpg", "b.jpg", "c.jpg", "d.jpg", "e.jpg"}) {
+    REQUIRE(images.Image(*images.FindImage(name)).gps.has_value());
+  }
+  for (const std::string name : {"zero.jpg", "high.jpg", "off.jpg"}) {
+    INFO(name);
+    REQUIRE_FALSE(images.Image(*images.FindImage(name)).gps.has_value());
+  }
+  REQUIRE(images.Image(*images.FindImage("a.jpg")).gps->altitude == 520);
+  // The origin of the local frame stays at the survey.
+  REQUIRE(std::abs(EnuOriginOf(images).z() - 520.4) < 1e-9);
+  // The filter itself, on images made in code (which FromImages leaves as they are).
+  std::vector<ImageInfo> raw = testing::OneFlightImages(2);
+  raw[0].gps = GpsPosition{47.0, 8.0, 500.0};
+  raw[1].gps = GpsPosition{47.0, 8.0, 1e7};
+  REQUIRE(DropImplausibleGps(&raw) == 1);
+  REQUIRE_FALSE(raw[1].gps.has_value());
+}

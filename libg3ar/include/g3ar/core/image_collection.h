@@ -53,6 +53,21 @@ struct ImageInfo {
   std::optional<Eigen::Vector3d> attitude_deg;  // roll, pitch, yaw
 };
 
+// GPS a consumer or survey receiver cannot have given: the bounds of DropImplausibleGps.
+constexpr double kMinGpsAltitude = -1000.0;             // metres (the Dead Sea shore is -430 m)
+constexpr double kMaxGpsAltitude = 30000.0;             // metres (above any survey aircraft)
+constexpr double kMaxGpsDistanceFromMedian = 200000.0;  // metres from the collection's median position
+constexpr double kMaxGpsAltitudeFromMedian = 5000.0;    // metres from the collection's median altitude
+constexpr double kMetresPerDegree = 111319.49;          // of latitude (and of longitude at the equator)
+
+// Removes, with one warning naming the files, each GPS position that is not finite, lies outside
+// [-90, 90] x [-180, 180] or [kMinGpsAltitude, kMaxGpsAltitude], or lies more than
+// kMaxGpsDistanceFromMedian from the median position or kMaxGpsAltitudeFromMedian from the median
+// altitude of the others (a receiver's glitch: 0, 0 or an altitude of 1e7 m would move the
+// local ENU origin by hundreds of kilometres). Returns how many were removed. Datasets read
+// from disk pass through it.
+size_t DropImplausibleGps(std::vector<ImageInfo>* images);
+
 struct ImageCollectionOptions {
   // Throw when a listed image file does not exist (the message lists the missing files).
   bool require_files = true;
