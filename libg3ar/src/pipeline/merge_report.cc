@@ -198,7 +198,7 @@ void ReadMergeReport(const std::filesystem::path& path, MergeResult* merge) {
       merge->refinement = json.at("refinement").get<RefineSummary>();
     }
   } catch (const nlohmann::json::exception& error) {
-    G3AR_THROW_ARG("{} is not a merge report g3ar reads ({}); rerun `g3ar merge`", path.string(), error.what());
+    G3AR_THROW_ARG("{} is not a merge report g3ar reads ({})", path.string(), error.what());
   }
 }
 

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <functional>
 #include <set>
 
 #include <fmt/format.h>
@@ -35,6 +36,7 @@ struct Pipeline::State {
   std::string plan_fingerprint;
   std::optional<MergeResult> merge;
   std::string merge_fingerprint;
+  size_t damaged_stages = 0;  // stages whose recorded result could not be read, computed again
 };
 
 Pipeline::Pipeline(fs::path workspace, fs::path dataset, PipelineOptions options)
@@ -76,6 +78,18 @@ Pipeline Pipeline::Open(fs::path workspace) {
 Pipeline::~Pipeline() = default;
 Pipeline::Pipeline(Pipeline&&) noexcept = default;
 Pipeline& Pipeline::operator=(Pipeline&&) noexcept = default;
+
+bool Pipeline::LoadOrReport(Stage stage, const fs::path& what, const std::function<void()>& load) {
+  try {
+    load();
+    return true;
+  } catch (const std::exception& error) {
+    LogWarning("{} stage: {} is damaged ({}); computing the stage again", StageName(stage), what.string(),
+               error.what());
+    ++state_->damaged_stages;
+    return false;
+  }
+}
 
 void Pipeline::RecordStage(Stage stage, bool reused, double seconds) {
   StageRun run;
@@ -145,10 +159,11 @@ const GraphBuildResult& Pipeline::Graph() {
   const std::string fingerprint = Fingerprint({state_->images_fingerprint, StageOptionsJson(options_, Stage::kGraph),
                                                state_->matcher->Key()});
   const fs::path folder = workspace_.StageFolder(Stage::kGraph);
-  const bool reused = workspace_.HasResult(Stage::kGraph, fingerprint, {folder / "matches.g3m"});
+  bool reused = workspace_.HasResult(Stage::kGraph, fingerprint, {folder / "matches.g3m"});
   if (reused) {
-    state_->graph = LoadGraphBuildResult(folder);
-  } else {
+    reused = LoadOrReport(Stage::kGraph, folder, [&] { state_->graph = LoadGraphBuildResult(folder); });
+  }
+  if (!reused) {
     const auto lock = LockForWriting();
     workspace_.ForgetRecord(Stage::kGraph);
     if (options_.chunking.method != ChunkingMethod::kGraph) {
@@ -203,10 +218,9 @@ const ChunkPlan& Pipeline::Plan() {
   const std::string fingerprint =
       Fingerprint({state_->graph_fingerprint, StageOptionsJson(options_, Stage::kChunks)});
   const fs::path path = workspace_.StageFolder(Stage::kChunks) / "plan.g3c";
-  const bool reused = workspace_.HasResult(Stage::kChunks, fingerprint, {path});
-  if (reused) {
-    state_->plan = ChunkPlan::Load(path);
-  } else {
+  bool reused = workspace_.HasResult(Stage::kChunks, fingerprint, {path});
+  if (reused) reused = LoadOrReport(Stage::kChunks, path, [&] { state_->plan = ChunkPlan::Load(path); });
+  if (!reused) {
     const auto lock = LockForWriting();
     workspace_.ForgetRecord(Stage::kChunks);
     state_->plan = ComputePlan();
@@ -245,13 +259,16 @@ const MergeResult& Pipeline::Merge() {
   const std::string fingerprint =
       Fingerprint({infer_fingerprint, StageOptionsJson(options_, Stage::kMerge), predictions});
   const fs::path report = workspace_.StageFolder(Stage::kMerge) / "merge.json";
-  const bool reused = workspace_.HasResult(Stage::kMerge, fingerprint, {workspace_.ReconstructionPath(), report});
+  bool reused = workspace_.HasResult(Stage::kMerge, fingerprint, {workspace_.ReconstructionPath(), report});
   if (reused) {
-    MergeResult merge;
-    merge.reconstruction = Reconstruction::Load(workspace_.ReconstructionPath());
-    ReadMergeReport(report, &merge);
-    state_->merge = std::move(merge);
-  } else {
+    reused = LoadOrReport(Stage::kMerge, workspace_.StageFolder(Stage::kMerge), [&] {
+      MergeResult merge;
+      merge.reconstruction = Reconstruction::Load(workspace_.ReconstructionPath());
+      ReadMergeReport(report, &merge);
+      state_->merge = std::move(merge);
+    });
+  }
+  if (!reused) {
     const auto lock = LockForWriting();
     workspace_.ForgetRecord(Stage::kMerge);
     if (present.empty()) {
@@ -391,6 +408,7 @@ std::string Pipeline::WriteSummary() const {
     json["graph_components"] = state_->graph->stats.components;
   }
   if (state_->plan) json["chunks"] = state_->plan->chunks.size();
+  json["damaged_stages_recomputed"] = state_->damaged_stages;
   if (state_->merge) {
     const MergeResult& merge = *state_->merge;
     json["registered"] = merge.reconstruction.NumImages();

@@ -678,3 +678,39 @@ TEST_CASE("baseline chunkings (sequential, similarity order) and the pose-graph 
     REQUIRE(again.loop_alignments.size() == merge.loop_alignments.size());
   }
 }
+
+TEST_CASE("a reused stage whose files are damaged is computed again, and counted, not fatal") {
+  const fs::path workspace = PreparedWorkspace("pipeline_damaged_stage");
+  const size_t num_chunks = Pipeline::Open(workspace).Plan().chunks.size();
+  const auto last_reused = [](const Pipeline& pipeline) { return pipeline.stage_runs().back().reused; };
+  fs::resize_file(workspace / "chunks" / "plan.g3c", 10);  // torn
+  {
+    Pipeline pipeline = Pipeline::Open(workspace);
+    REQUIRE(pipeline.Plan().chunks.size() == num_chunks);
+    REQUIRE_FALSE(last_reused(pipeline));
+    REQUIRE_THAT(pipeline.WriteSummary(), Catch::Contains("\"damaged_stages_recomputed\": 1"));
+  }
+  {
+    std::fstream file(workspace / "graph" / "graph.g3g", std::ios::in | std::ios::out | std::ios::binary);
+    file.seekp(40);
+    file.put('\x5a');  // a flipped byte: the CRC-32 finds it
+  }
+  {
+    Pipeline pipeline = Pipeline::Open(workspace);
+    REQUIRE(pipeline.Graph().graph.NumEdges() > 0);
+    REQUIRE_FALSE(last_reused(pipeline));
+  }
+  {
+    Pipeline pipeline = Pipeline::Open(workspace);
+    REQUIRE(pipeline.Plan().chunks.size() == num_chunks);
+    REQUIRE(last_reused(pipeline));  // the plan's fingerprint is of the graph's inputs, not its bytes
+    REQUIRE(pipeline.Infer().failed.empty());
+    const size_t registered = pipeline.Merge().reconstruction.NumImages();
+    REQUIRE(registered > 0);
+    WriteTextFile(workspace / "merge" / "merge.json", "{\"num_images\": \"garbage\"}\n");
+    Pipeline again = Pipeline::Open(workspace);
+    REQUIRE(again.Merge().reconstruction.NumImages() == registered);
+    REQUIRE_FALSE(last_reused(again));
+  }
+  REQUIRE(Pipeline::Open(workspace).Merge().reconstruction.NumImages() > 0);
+}

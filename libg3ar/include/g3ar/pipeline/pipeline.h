@@ -148,6 +148,9 @@ class Pipeline {
   // The rescue chunks of the inference `fingerprint`: those recorded, else planned now for the
   // images no planned chunk's prediction registered.
   std::vector<Chunk> RescueChunks(const std::string& fingerprint);
+  // Runs `load` (a reused stage's files); false, with a warning naming `what`, when they are
+  // damaged, so the stage is computed again instead of failing every later run.
+  bool LoadOrReport(Stage stage, const std::filesystem::path& what, const std::function<void()>& load);
   // Moves the predictions the merge could not use whole to chunk_NNNNN.g3p.damaged and forgets
   // their sidecars, so the next inference predicts them again instead of keeping them out.
   void SetAsideRejectedPredictions(const std::vector<std::pair<chunk_t, std::string>>& rejected);
