@@ -374,7 +374,11 @@ def test_a_name_the_colmap_export_cannot_hold_is_refused_before_any_work(tiny, t
     (dataset / "images" / "nadir" / "00003.jpg").rename(dataset / "images" / "nadir" / "frame 3.jpg")
     manifest = dataset / "metadata.csv"
     manifest.write_text(manifest.read_text().replace("nadir/00003.jpg", "nadir/frame 3.jpg"))
+    shutil.copy(dataset / "images" / "nadir" / "00004.jpg", dataset / "images" / "nadir" / "unlisted.jpg")
     result = run([native(), "run", dataset, "--workspace", tmp_path / "ws"])
     assert result.returncode == 1, result.stdout
+    # A photo the manifest does not list is left out, and said so.
+    assert "left out, not in metadata.csv: 1 image file(s) under" in result.stderr, result.stderr
+    assert "nadir/unlisted.jpg" in result.stderr
     assert "image 'nadir/frame 3.jpg': COLMAP's text model cannot hold" in result.stderr, result.stderr
     assert "proximity graph" not in result.stderr  # refused before the graph, not after every stage

@@ -266,8 +266,28 @@ ImageCollection ImageCollection::FromDataset(const fs::path& dataset_root,
   G3AR_CHECK_ARG(fs::is_directory(images_root), "dataset {} has no images/ folder",
                  dataset_root.string());
   const fs::path manifest = dataset_root / "metadata.csv";
-  if (fs::is_regular_file(manifest)) return FromManifest(manifest, images_root, options);
-  return FromFolders(images_root, options);
+  if (!fs::is_regular_file(manifest)) return FromFolders(images_root, options);
+  ImageCollection images = FromManifest(manifest, images_root, options);
+  // Photos the manifest does not list are left out: said so, since a row lost in an edit would
+  // otherwise lose its photo without a word.
+  std::vector<std::string> unlisted;
+  std::error_code error;
+  for (fs::recursive_directory_iterator it(images_root, error), end; !error && it != end; it.increment(error)) {
+    if (!it->is_regular_file()) continue;
+    const std::string extension = ToLower(it->path().extension().string());
+    if (std::find(options.extensions.begin(), options.extensions.end(), extension) == options.extensions.end()) continue;
+    const std::string name = fs::relative(it->path(), images_root).generic_string();
+    if (!images.FindImage(name)) unlisted.push_back(name);
+  }
+  if (!unlisted.empty()) {
+    std::sort(unlisted.begin(), unlisted.end());
+    const size_t shown = std::min<size_t>(unlisted.size(), 5);
+    LogWarning("left out, not in {}: {} image file(s) under {}: {}{}", manifest.filename().string(), unlisted.size(),
+               images_root.string(),
+               fmt::join(std::vector<std::string>(unlisted.begin(), unlisted.begin() + static_cast<std::ptrdiff_t>(shown)), ", "),
+               unlisted.size() > shown ? fmt::format(" and {} more", unlisted.size() - shown) : "");
+  }
+  return images;
 }
 
 ImageCollection ImageCollection::FromImages(std::vector<ImageInfo> images,
