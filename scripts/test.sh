@@ -27,3 +27,6 @@ if command -v ccache >/dev/null; then
   CCACHE_DIR="${CCACHE_DIR:-$root/build/ccache}" ccache --show-stats | grep -iE "hits|misses" || true
 fi
 .venv/bin/python -m pytest tests/python
+# Fault injection (docs/reliability.md): `g3ar run` on tiny killed with SIGKILL at random moments,
+# rerun, exports compared byte for byte with an uninterrupted run's (~5 minutes for 20 points).
+.venv/bin/python scripts/fault_inject.py --points "${G3AR_FAULT_POINTS:-20}"
