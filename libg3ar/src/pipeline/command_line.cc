@@ -243,6 +243,7 @@ int Run(const Arguments& a, const CommandLineHooks& hooks, std::chrono::steady_c
   const auto lock = WorkspaceLock::Acquire(a.workspace);  // for the whole command: no other run interleaves
   Pipeline pipeline(a.workspace, a.dataset, options);
   if (!python_backbones.empty()) pipeline.UseBackbones(std::move(python_backbones));
+  if (!a.from.empty()) pipeline.Forget(StageFromName(a.from));  // what Run(from) does first
   if (!a.no_export) {  // the default COLMAP text export cannot hold such names: say so before any work
     for (const ImageInfo& image : pipeline.Images().images()) {
       G3AR_CHECK_ARG(image.name.find_first_of(" \t\n\r") == std::string::npos,
@@ -252,7 +253,7 @@ int Run(const Arguments& a, const CommandLineHooks& hooks, std::chrono::steady_c
   }
   InterruptScope interrupt;
   pipeline.SetCancelFlag(interrupt.flag());
-  pipeline.Run(a.from.empty() ? std::nullopt : std::optional<Stage>(StageFromName(a.from)));
+  pipeline.Run();
   if (pipeline.Cancelled()) {
     pipeline.WriteSummary();
     std::fprintf(stderr, "g3ar: interrupted; predictions made so far are kept, rerun the command to resume\n");
