@@ -205,6 +205,12 @@ ImageCollection ImageCollection::FromManifest(const fs::path& manifest_csv,
     ImageInfo image;
     image.name = row[*file_column];
     G3AR_CHECK_ARG(!image.name.empty(), "manifest line {}: empty 'file'", line);
+    // Names become paths under images/ and the workspace (features/KEY/NAME.g3f): none may lead
+    // outside them.
+    const fs::path name_path(image.name);
+    G3AR_CHECK_ARG(name_path.is_relative() && std::none_of(name_path.begin(), name_path.end(),
+                                                           [](const fs::path& part) { return part == ".."; }),
+                   "manifest line {}: '{}' is not a path inside images/ (absolute, or with '..')", line, image.name);
     G3AR_CHECK_ARG(seen_files.insert(image.name).second, "manifest line {}: '{}' is listed twice",
                    line, image.name);
     std::string sequence_name = cell("sequence").value_or(

@@ -105,6 +105,12 @@ TEST_CASE("ImageCollection manifest errors are clear") {
   REQUIRE_THROWS_WITH(ImageCollection::FromManifest(csv, root / "images"), Contains("not finite"));
   WriteText(csv, "file,lat\na.jpg,46\n");
   REQUIRE_THROWS_WITH(ImageCollection::FromManifest(csv, root / "images"), Contains("both lat and lon"));
+  // A name from the manifest never leads outside images/ (nor, as a feature file, outside the
+  // workspace).
+  WriteText(csv, "file\n../../etc/cron.d/x.jpg\n");
+  REQUIRE_THROWS_WITH(ImageCollection::FromManifest(csv, root / "images"), Contains("not a path inside images/"));
+  WriteText(csv, "file\n/tmp/x.jpg\n");
+  REQUIRE_THROWS_WITH(ImageCollection::FromManifest(csv, root / "images"), Contains("line 2: '/tmp/x.jpg'"));
   WriteText(csv, "file\na.jpg\nmissing.jpg\n");
   REQUIRE_THROWS_WITH(ImageCollection::FromManifest(csv, root / "images"),
                       Contains("1 of 2 images are missing") && Contains("missing.jpg"));
