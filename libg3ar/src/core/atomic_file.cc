@@ -5,6 +5,7 @@
 
 #include <atomic>
 #include <cerrno>
+#include <cstdlib>
 #include <cstring>
 #include <streambuf>
 #include <vector>
@@ -165,6 +166,12 @@ void WriteFileAtomically(const fs::path& path, std::string_view bytes) {
 
 bool IsAtomicTemporary(const fs::path& path) {
   return path.filename().string().find(kTemporaryMarker) != std::string::npos;
+}
+
+long AtomicTemporaryPid(const fs::path& path) {
+  const std::string name = path.filename().string();
+  const size_t marker = name.rfind(kTemporaryMarker);
+  return marker == std::string::npos ? 0 : std::strtol(name.c_str() + marker + std::strlen(kTemporaryMarker), nullptr, 10);
 }
 
 }  // namespace g3ar

@@ -26,6 +26,29 @@ std::string ToLower(std::string text) {
   return text;
 }
 
+// The image files under `root` with one of `extensions` (lower case), relative to it with '/',
+// sorted.
+std::vector<std::string> ImageFilesUnder(const fs::path& root, const std::vector<std::string>& extensions) {
+  std::vector<std::string> names;
+  for (const auto& entry : fs::recursive_directory_iterator(root)) {
+    if (!entry.is_regular_file()) continue;
+    const std::string extension = ToLower(entry.path().extension().string());
+    if (std::find(extensions.begin(), extensions.end(), extension) == extensions.end()) continue;
+    names.push_back(fs::relative(entry.path(), root).generic_string());
+  }
+  std::sort(names.begin(), names.end());
+  return names;
+}
+
+// The first `shown` of `items` for a message, then how many more.
+std::string FirstFew(const std::vector<std::string>& items, const std::string& separator, size_t shown = 5) {
+  shown = std::min(shown, items.size());
+  std::string text = fmt::format("{}", fmt::join(items.begin(), items.begin() + static_cast<std::ptrdiff_t>(shown),
+                                                 separator));
+  if (items.size() > shown) text += fmt::format("{}and {} more", separator, items.size() - shown);
+  return text;
+}
+
 // Days from 1970-01-01 to a proleptic Gregorian date.
 int64_t DaysFromCivil(int64_t year, int64_t month, int64_t day) {
   year -= month <= 2;
@@ -137,15 +160,8 @@ ImageCollection ImageCollection::FromFolders(const fs::path& images_root,
   G3AR_CHECK_ARG(fs::is_directory(images_root), "image folder {} does not exist",
                  images_root.string());
   std::map<std::string, std::vector<std::string>> files_by_folder;
-  for (const auto& entry : fs::recursive_directory_iterator(images_root)) {
-    if (!entry.is_regular_file()) continue;
-    const std::string extension = ToLower(entry.path().extension().string());
-    if (std::find(options.extensions.begin(), options.extensions.end(), extension) ==
-        options.extensions.end()) {
-      continue;
-    }
-    const fs::path relative = fs::relative(entry.path(), images_root);
-    files_by_folder[relative.parent_path().generic_string()].push_back(relative.generic_string());
+  for (const std::string& name : ImageFilesUnder(images_root, options.extensions)) {
+    files_by_folder[fs::path(name).parent_path().generic_string()].push_back(name);
   }
   G3AR_CHECK_ARG(!files_by_folder.empty(), "no images ({}...) found under {}",
                  options.extensions.front(), images_root.string());
@@ -277,21 +293,12 @@ ImageCollection ImageCollection::FromDataset(const fs::path& dataset_root,
   // Photos the manifest does not list are left out: said so, since a row lost in an edit would
   // otherwise lose its photo without a word.
   std::vector<std::string> unlisted;
-  std::error_code error;
-  for (fs::recursive_directory_iterator it(images_root, error), end; !error && it != end; it.increment(error)) {
-    if (!it->is_regular_file()) continue;
-    const std::string extension = ToLower(it->path().extension().string());
-    if (std::find(options.extensions.begin(), options.extensions.end(), extension) == options.extensions.end()) continue;
-    const std::string name = fs::relative(it->path(), images_root).generic_string();
+  for (const std::string& name : ImageFilesUnder(images_root, options.extensions)) {
     if (!images.FindImage(name)) unlisted.push_back(name);
   }
   if (!unlisted.empty()) {
-    std::sort(unlisted.begin(), unlisted.end());
-    const size_t shown = std::min<size_t>(unlisted.size(), 5);
-    LogWarning("left out, not in {}: {} image file(s) under {}: {}{}", manifest.filename().string(), unlisted.size(),
-               images_root.string(),
-               fmt::join(std::vector<std::string>(unlisted.begin(), unlisted.begin() + static_cast<std::ptrdiff_t>(shown)), ", "),
-               unlisted.size() > shown ? fmt::format(" and {} more", unlisted.size() - shown) : "");
+    LogWarning("left out, not in {}: {} image file(s) under {}: {}", manifest.filename().string(), unlisted.size(),
+               images_root.string(), FirstFew(unlisted, ", "));
   }
   return images;
 }
@@ -403,12 +410,8 @@ size_t DropImplausibleGps(std::vector<ImageInfo>* images) {
     image.gps.reset();
   }
   if (!dropped.empty()) {
-    const size_t shown = std::min<size_t>(dropped.size(), 5);
-    LogWarning("GPS of {} of {} images is implausible and not used (the images are reconstructed without it): "
-               "{}{}",
-               dropped.size(), images->size(),
-               fmt::join(std::vector<std::string>(dropped.begin(), dropped.begin() + static_cast<std::ptrdiff_t>(shown)), "; "),
-               dropped.size() > shown ? fmt::format("; and {} more", dropped.size() - shown) : "");
+    LogWarning("GPS of {} of {} images is implausible and not used (the images are reconstructed without it): {}",
+               dropped.size(), images->size(), FirstFew(dropped, "; "));
   }
   return dropped.size();
 }

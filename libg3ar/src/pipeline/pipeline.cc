@@ -319,13 +319,11 @@ void Pipeline::SetAsideRejectedPredictions(const std::vector<std::pair<chunk_t, 
   for (const auto& [chunk, reason] : rejected) {
     if (!done.insert(chunk).second) continue;
     const fs::path path = workspace_.PredictionPath(chunk);
-    fs::path sidecar = path;
-    sidecar.replace_extension(".json");
     fs::path aside = path;
     aside += ".damaged";
     std::error_code error;
     fs::rename(path, aside, error);  // kept for a look, out of every later stage's way
-    fs::remove(sidecar, error);      // no longer a prediction: the next inference makes it again
+    workspace_.ForgetPrediction(chunk);
     LogWarning("{}: set aside as {} ({}); the next `g3ar run` or `g3ar infer` predicts chunk {} again",
                path.string(), aside.filename().string(), reason, chunk);
   }
@@ -348,9 +346,8 @@ void Pipeline::ForgetPredictions(const std::vector<chunk_t>& chunk_ids) {
   }
   const auto lock = LockForWriting();
   for (chunk_t id : chunk_ids) {
-    fs::path sidecar = workspace_.PredictionPath(id);
+    workspace_.ForgetPrediction(id);
     fs::remove(workspace_.PredictionPath(id));
-    fs::remove(sidecar.replace_extension(".json"));
   }
   state_->merge.reset();
 }

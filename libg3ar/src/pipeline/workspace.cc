@@ -143,9 +143,14 @@ void Workspace::ForgetRecord(Stage stage) const {
   }
 }
 
+fs::path Workspace::PredictionRecordPath(chunk_t chunk_id) const {
+  return PredictionPath(chunk_id).replace_extension(".json");
+}
+
+void Workspace::ForgetPrediction(chunk_t chunk_id) const { fs::remove(PredictionRecordPath(chunk_id)); }
+
 std::optional<PredictionRecord> Workspace::ReadPredictionRecord(chunk_t chunk_id) const {
-  fs::path path = PredictionPath(chunk_id);
-  const auto json = ReadJsonFile(path.replace_extension(".json"));
+  const auto json = ReadJsonFile(PredictionRecordPath(chunk_id));
   if (!json) return std::nullopt;
   PredictionRecord record;
   record.fingerprint = json->value("fingerprint", "");
@@ -159,8 +164,7 @@ std::optional<PredictionRecord> Workspace::ReadPredictionRecord(chunk_t chunk_id
 }
 
 void Workspace::WritePredictionRecord(chunk_t chunk_id, const PredictionRecord& record) const {
-  fs::path path = PredictionPath(chunk_id);
-  WriteJsonFile(path.replace_extension(".json"), {{"chunk", chunk_id},
+  WriteJsonFile(PredictionRecordPath(chunk_id), {{"chunk", chunk_id},
                                                   {"fingerprint", record.fingerprint},
                                                   {"seconds", record.seconds},
                                                   {"attempts", record.attempts},
@@ -228,9 +232,7 @@ size_t RemoveStaleTemporaries(const fs::path& root) {
   std::error_code error;
   for (fs::recursive_directory_iterator it(root, error), end; !error && it != end; it.increment(error)) {
     if (!IsAtomicTemporary(it->path())) continue;
-    const std::string name = it->path().filename().string();
-    const size_t marker = name.rfind(".g3ar-tmp-");
-    const long pid = std::strtol(name.c_str() + marker + 10, nullptr, 10);
+    const long pid = AtomicTemporaryPid(it->path());
     if (pid > 0 && pid != ::getpid() && ::kill(static_cast<pid_t>(pid), 0) == 0) continue;  // still writing
     std::error_code ignored;
     removed += fs::remove(it->path(), ignored);

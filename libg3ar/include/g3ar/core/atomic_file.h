@@ -51,6 +51,8 @@ void WriteFileAtomically(const std::filesystem::path& path, std::string_view byt
 // Whether a name is a temporary file AtomicFileWriter makes ("NAME.g3ar-tmp-PID-N"), which a
 // process killed between creating and renaming it leaves behind.
 bool IsAtomicTemporary(const std::filesystem::path& path);
+// The pid in such a name (the process that was writing it); 0 for any other name.
+long AtomicTemporaryPid(const std::filesystem::path& path);
 
 namespace internal {
 // The message of a failed write of `path` with errno `error`: "disk full" for ENOSPC / EDQUOT.

@@ -60,6 +60,9 @@ class Workspace {
   std::filesystem::path SettingsPath() const { return root_ / "workspace.json"; }
   std::filesystem::path FeaturesFolder() const { return root_ / "features"; }
   std::filesystem::path PredictionPath(chunk_t chunk_id) const;
+  std::filesystem::path PredictionRecordPath(chunk_t chunk_id) const;  // its sidecar, chunk_NNNNN.json
+  // Removes a chunk's sidecar: its prediction no longer counts, and the next inference makes it.
+  void ForgetPrediction(chunk_t chunk_id) const;
   // The rescue chunks of the current inference (predictions/rescue.json).
   std::filesystem::path RescuePlanPath() const { return StageFolder(Stage::kInfer) / "rescue.json"; }
   std::filesystem::path ReconstructionPath() const { return StageFolder(Stage::kMerge) / "reconstruction.g3r"; }
