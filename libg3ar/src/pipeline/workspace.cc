@@ -107,13 +107,20 @@ fs::path Workspace::PredictionPath(chunk_t chunk_id) const {
 }
 
 std::optional<StageRecord> Workspace::ReadRecord(Stage stage) const {
-  const auto json = ReadJsonFile(StageFolder(stage) / "stage.json");
+  const fs::path path = StageFolder(stage) / "stage.json";
+  const auto json = ReadJsonFile(path);
   if (!json) return std::nullopt;
   StageRecord record;
-  record.fingerprint = json->value("fingerprint", "");
-  record.seconds = json->value("seconds", 0.0);
-  record.peak_rss_bytes = json->value("peak_rss_bytes", size_t{0});
-  record.finished_at = json->value("finished_at", "");
+  try {
+    record.fingerprint = json->value("fingerprint", "");
+    record.seconds = json->value("seconds", 0.0);
+    record.peak_rss_bytes = json->value("peak_rss_bytes", size_t{0});
+    record.finished_at = json->value("finished_at", "");
+  } catch (const nlohmann::json::exception& error) {  // a field of another type
+    WarnOnce(path, fmt::format("{} is damaged ({}); treating it as missing: what it records is computed again",
+                               path.string(), error.what()));
+    return std::nullopt;
+  }
   return record;
 }
 
@@ -150,16 +157,23 @@ fs::path Workspace::PredictionRecordPath(chunk_t chunk_id) const {
 void Workspace::ForgetPrediction(chunk_t chunk_id) const { fs::remove(PredictionRecordPath(chunk_id)); }
 
 std::optional<PredictionRecord> Workspace::ReadPredictionRecord(chunk_t chunk_id) const {
-  const auto json = ReadJsonFile(PredictionRecordPath(chunk_id));
+  const fs::path path = PredictionRecordPath(chunk_id);
+  const auto json = ReadJsonFile(path);
   if (!json) return std::nullopt;
   PredictionRecord record;
-  record.fingerprint = json->value("fingerprint", "");
-  record.seconds = json->value("seconds", 0.0);
-  record.attempts = json->value("attempts", 0);
-  record.device = json->value("device", size_t{0});
-  record.backbone = json->value("backbone", "");
-  record.host = json->value("host", "");
-  record.registered = json->value("registered", std::vector<image_t>());
+  try {
+    record.fingerprint = json->value("fingerprint", "");
+    record.seconds = json->value("seconds", 0.0);
+    record.attempts = json->value("attempts", 0);
+    record.device = json->value("device", size_t{0});
+    record.backbone = json->value("backbone", "");
+    record.host = json->value("host", "");
+    record.registered = json->value("registered", std::vector<image_t>());
+  } catch (const nlohmann::json::exception& error) {  // a field of another type
+    WarnOnce(path, fmt::format("{} is damaged ({}); treating it as missing: the chunk is predicted again",
+                               path.string(), error.what()));
+    return std::nullopt;
+  }
   return record;
 }
 
@@ -243,12 +257,17 @@ size_t RemoveStaleTemporaries(const fs::path& root) {
 }  // namespace
 
 std::shared_ptr<WorkspaceLock> WorkspaceLock::Acquire(const fs::path& root) {
+  // The process's locks are keyed by the folder's canonical path, taken once the folder exists:
+  // of a folder not made yet weakly_canonical keeps a relative path as it is, so `ws` (the
+  // command line's, before the run made it) and /abs/ws (the pipeline's) were two keys, and the
+  // process's second flock refused it its own workspace.
   std::error_code error;
-  const fs::path canonical = fs::weakly_canonical(root, error);
-  const std::string key = (error ? root : canonical).string();
+  if (!fs::exists(root, error)) fs::create_directories(root);
+  fs::path canonical = fs::canonical(root, error);
+  if (error) canonical = fs::absolute(root).lexically_normal();
+  const std::string key = canonical.string();
   std::lock_guard<std::mutex> guard(lock_mutex);
   if (const auto held = process_locks[key].lock()) return held;
-  if (!fs::exists(root)) fs::create_directories(root);
   const fs::path path = PathFor(root);
   const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
   if (fd < 0) {

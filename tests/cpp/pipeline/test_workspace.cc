@@ -12,6 +12,7 @@
 #include <catch2/catch.hpp>
 
 #include "g3ar/core/binary_io.h"
+#include "g3ar/pipeline/pipeline.h"
 #include "g3ar/pipeline/workspace.h"
 #include "test_utils.h"
 
@@ -79,6 +80,23 @@ TEST_CASE("a torn prediction sidecar makes its chunk missing, not the workspace 
   REQUIRE(ws.PredictedChunks("f1") == std::vector<chunk_t>{0});
 }
 
+// Found by tests/fuzz (fuzz_workspace_records): valid JSON whose fields have other types escaped
+// the readers as nlohmann::json::type_error, which no caller expects.
+TEST_CASE("a record whose fields have other types reads as missing, and workspace.json says it is damaged") {
+  const Workspace ws(FreshTempDir("ws_typed_records"));
+  fs::create_directories(ws.StageFolder(Stage::kInfer));
+  WriteTextFile(ws.StageFolder(Stage::kInfer) / "stage.json", R"({"fingerprint": 7, "seconds": "long"})");
+  REQUIRE_FALSE(ws.ReadRecord(Stage::kInfer).has_value());
+  WriteTextFile(ws.PredictionPath(0), "prediction bytes");
+  WriteTextFile(ws.PredictionRecordPath(0), R"({"fingerprint": "f1", "registered": 5})");
+  REQUIRE_FALSE(ws.ReadPredictionRecord(0).has_value());
+  REQUIRE(ws.PredictedChunks("f1").empty());
+  for (const char* settings : {R"({"format": 5})", R"([1, 2])", R"({"format": "g3ar-workspace 1", "dataset": 3})"}) {
+    WriteTextFile(ws.SettingsPath(), settings);
+    REQUIRE_THROWS_AS(Pipeline::Open(ws.root()), std::invalid_argument);
+  }
+}
+
 TEST_CASE("the workspace lock is a flock other processes see, shared within the process and released with it") {
   const fs::path root = FreshTempDir("ws_lock");
   const fs::path path = WorkspaceLock::PathFor(root);
@@ -93,6 +111,29 @@ TEST_CASE("the workspace lock is a flock other processes see, shared within the 
   lock.reset();
   REQUIRE(OtherProcessCanLock(path));
   REQUIRE(WorkspaceLock::Acquire(root) != nullptr);  // taken again after the release
+}
+
+// `g3ar run DATASET --workspace ws` with ws not made yet: the command line takes the lock by the
+// relative name before the folder exists, the pipeline by its absolute path; both are one lock.
+TEST_CASE("the workspace lock of a folder not made yet is one lock under its relative and absolute names") {
+  const fs::path parent = FreshTempDir("ws_lock_relative");
+  const fs::path previous = fs::current_path();
+  fs::current_path(parent);
+  std::shared_ptr<WorkspaceLock> by_relative = WorkspaceLock::Acquire("fresh/ws");
+  std::shared_ptr<WorkspaceLock> by_absolute;
+  std::shared_ptr<WorkspaceLock> by_dotted;
+  try {
+    by_absolute = WorkspaceLock::Acquire(parent / "fresh" / "ws");
+    by_dotted = WorkspaceLock::Acquire("fresh/./ws/../ws/");
+  } catch (...) {
+    fs::current_path(previous);
+    throw;
+  }
+  fs::current_path(previous);
+  REQUIRE(by_relative != nullptr);
+  REQUIRE(by_absolute == by_relative);
+  REQUIRE(by_dotted == by_relative);
+  REQUIRE(fs::is_regular_file(WorkspaceLock::PathFor(parent / "fresh" / "ws")));
 }
 
 TEST_CASE("taking the workspace lock removes the temporary files of writers that are gone, not of live ones") {
