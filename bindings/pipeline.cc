@@ -229,7 +229,8 @@ void BindPipeline(py::module_& m) {
       .def("export", &Pipeline::Export, py::arg("format"), py::arg("out"), py::arg("component") = py::none(),
            py::arg_v("points", PointExportOptions(), "PointExportOptions()"),
            py::call_guard<py::gil_scoped_release>())
-      .def("evaluate", &Pipeline::Evaluate, py::arg("gt_folder"), py::call_guard<py::gil_scoped_release>())
+      .def("evaluate", &Pipeline::Evaluate, py::arg("gt_folder"), py::arg("metrics_path") = std::filesystem::path(),
+           py::call_guard<py::gil_scoped_release>())
       .def_property_readonly("stage_runs", &Pipeline::stage_runs)
       .def("write_summary", &Pipeline::WriteSummary);
 

@@ -368,6 +368,60 @@ def test_a_full_disk_says_so_and_the_rerun_resumes_once_space_is_freed(classical
         subprocess.run(["umount", "-l", str(disk)], capture_output=True)
 
 
+def test_one_photo_is_refused_before_any_work_and_a_relative_new_workspace_runs(tiny, tmp_path):
+    """A folder of one photo says so at once (it said the inference failed, after the graph
+    stage); two photos, run from their parent with a workspace named relatively that does not exist
+    yet, register (the command line's lock by the relative name and the pipeline's by the absolute
+    one are one lock: the second refused the process its own workspace)."""
+    names = sorted(p.relative_to(tiny / "images") for p in (tiny / "images" / "nadir").glob("*.jpg"))[:2]
+    rows = (tiny / "metadata.csv").read_text().splitlines()
+    for count in (1, 2):
+        dataset = tmp_path / f"photos_{count}"
+        (dataset / "images" / "nadir").mkdir(parents=True)
+        for name in names[:count]:
+            shutil.copy(tiny / "images" / name, dataset / "images" / name)
+        listed = [row for row in rows[1:] if row.split(",")[0] in {str(n) for n in names[:count]}]
+        (dataset / "metadata.csv").write_text("\n".join([rows[0]] + listed) + "\n")
+    one = run([native(), "run", "photos_1", "--workspace", "ws_1"], cwd=tmp_path)
+    assert one.returncode == 1, one.stdout
+    assert "holds 1 image: registration needs at least 2 photos" in one.stderr, one.stderr
+    assert not (tmp_path / "ws_1" / "features").exists()  # no work was done
+    two = run([native(), "run", "photos_2", "--workspace", "new/ws_2", "--preset", "fast"], cwd=tmp_path)
+    assert two.returncode == 0, two.stderr
+    assert "registered 2 of 2" in two.stdout, two.stdout
+
+
+def test_a_read_only_workspace_is_read_exported_and_evaluated_without_a_write(classical_run, tiny, tmp_path):
+    """A workspace on a read-only mount (an archive, a colleague's share): the reading commands
+    work and leave it as it was; a command that must write it says why it cannot."""
+    if os.geteuid() != 0 or shutil.which("mount") is None:
+        pytest.skip("a read-only bind mount needs root (root also ignores chmod)")
+    source, workspace = tmp_path / "source", tmp_path / "ro"
+    shutil.copytree(classical_run[0], source)
+    workspace.mkdir()
+    subprocess.run(["mount", "--bind", str(source), str(workspace)], check=True)
+    try:
+        subprocess.run(["mount", "-o", "remount,bind,ro", str(workspace)], check=True)
+        before = {p: (p.stat().st_mtime_ns, p.stat().st_size) for p in source.rglob("*")}
+        info = run([native(), "info", workspace])
+        assert info.returncode == 0 and "merge    done" in info.stdout, info.stderr
+        exported = run([native(), "export", workspace, "--format", "colmap-text", "--out", tmp_path / "colmap"])
+        assert exported.returncode == 0, exported.stderr
+        assert (tmp_path / "colmap" / "images.txt").read_bytes() == \
+            (source / "exports" / "colmap" / "images.txt").read_bytes()
+        evaluated = run([native(), "eval", workspace, "--gt", tiny / "gt"])
+        assert evaluated.returncode == 0, evaluated.stderr
+        assert "ATE" in evaluated.stdout and "is read-only: the metrics are not written" in evaluated.stderr
+        elsewhere = run([native(), "eval", workspace, "--gt", tiny / "gt", "--out", tmp_path / "metrics.json"])
+        assert elsewhere.returncode == 0, elsewhere.stderr
+        assert json.loads((tmp_path / "metrics.json").read_text())["coverage"] == 1.0
+        written = run([native(), "run", tiny, "--workspace", workspace, "--preset", "paper"])
+        assert written.returncode == 1 and "Read-only file system" in written.stderr, written.stderr
+        assert {p: (p.stat().st_mtime_ns, p.stat().st_size) for p in source.rglob("*")} == before
+    finally:
+        subprocess.run(["umount", "-l", str(workspace)], capture_output=True)
+
+
 def test_a_name_the_colmap_export_cannot_hold_is_refused_before_any_work(tiny, tmp_path):
     dataset = tmp_path / "spaced"
     shutil.copytree(tiny, dataset)

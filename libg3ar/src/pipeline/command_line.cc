@@ -196,6 +196,7 @@ void AddWorkspaceCommands(CLI::App* app, Arguments* a) {
   a->eval->add_option("--gt", a->gt, "ground-truth folder (COLMAP text model, optional points.ply)")
       ->required()
       ->check(CLI::ExistingDirectory);
+  a->eval->add_option("--out", a->out, "where the metrics JSON goes (default: WORKSPACE/eval/metrics.json)");
   AddCommonFlags(a->eval, &a->common);
 
   a->report = app->add_subcommand("report", "write WS/report/index.html with figures (matplotlib)");
@@ -360,8 +361,9 @@ int Dispatch(const Arguments& a, const CommandLineHooks& hooks) {
     return 0;
   }
   if (a.eval->parsed()) {
-    PrintEvaluation(pipeline.Evaluate(a.gt));
-    std::printf("metrics: %s\n", (pipeline.workspace().EvalFolder() / "metrics.json").c_str());
+    PrintEvaluation(pipeline.Evaluate(a.gt, a.out));
+    const fs::path written = a.out.empty() ? pipeline.workspace().EvalFolder() / "metrics.json" : a.out;
+    if (lock != nullptr || !a.out.empty()) std::printf("metrics: %s\n", written.c_str());
     return 0;
   }
   return 2;

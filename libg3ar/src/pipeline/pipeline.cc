@@ -64,15 +64,20 @@ Pipeline Pipeline::Open(fs::path workspace) {
   G3AR_CHECK_ARG(fs::exists(settings_path), "{} is not a g3ar workspace (no workspace.json; `g3ar run DATASET "
                                             "--workspace {}` makes one)", workspace.string(), workspace.string());
   nlohmann::json settings;
+  std::string format, dataset, options;
   try {
     settings = nlohmann::json::parse(ReadTextFile(settings_path));
+    format = settings.is_object() ? settings.value("format", "") : "";
+    if (format == kFormatVersion) {
+      dataset = settings.at("dataset").get<std::string>();
+      options = settings.at("options").dump();
+    }
   } catch (const nlohmann::json::exception& error) {
-    G3AR_THROW_ARG("{} is not valid JSON ({})", settings_path.string(), error.what());
+    G3AR_THROW_ARG("{} is not a workspace record g3ar reads ({})", settings_path.string(), error.what());
   }
-  G3AR_CHECK_ARG(settings.value("format", "") == kFormatVersion, "{}: format '{}', this g3ar reads '{}'",
-                 settings_path.string(), settings.value("format", ""), kFormatVersion);
-  return Pipeline(std::move(workspace), settings.at("dataset").get<std::string>(),
-                  PipelineOptions::FromJson(settings.at("options").dump()), false);
+  G3AR_CHECK_ARG(format == kFormatVersion, "{}: format '{}', this g3ar reads '{}'", settings_path.string(), format,
+                 kFormatVersion);
+  return Pipeline(std::move(workspace), dataset, PipelineOptions::FromJson(options), false);
 }
 
 Pipeline::~Pipeline() = default;
@@ -154,6 +159,10 @@ std::unique_ptr<Retriever> Pipeline::MakeRetriever() {
 const GraphBuildResult& Pipeline::Graph() {
   if (state_->graph) return *state_->graph;
   const ImageCollection& images = Images();
+  // One photo has no pair to verify, chunk or align: said before any work, not as a failed
+  // inference after the graph stage.
+  G3AR_CHECK_ARG(images.NumImages() >= 2, "dataset {} holds {} image: registration needs at least 2 photos that "
+                 "overlap", dataset_.string(), images.NumImages());
   const auto start = std::chrono::steady_clock::now();
   FeatureStore& store = Features();
   const std::string fingerprint = Fingerprint({state_->images_fingerprint, StageOptionsJson(options_, Stage::kGraph),
@@ -371,16 +380,24 @@ fs::path Pipeline::Export(ExportFormat format, const fs::path& out, std::optiona
                               points);
 }
 
-EvaluationResult Pipeline::Evaluate(const fs::path& gt_folder) {
-  const auto lock = LockForWriting();
+EvaluationResult Pipeline::Evaluate(const fs::path& gt_folder, const fs::path& metrics_path) {
+  const auto lock = LockForWriting();  // null: this process cannot write the workspace
   const EvaluationResult result = EvaluateAgainstGroundTruth(Merge().reconstruction, Images(), gt_folder);
   nlohmann::json json = nlohmann::json::parse(PoseEvaluationToJson(result.poses, result.chamfer));
   json["ground_truth"] = fs::absolute(gt_folder).lexically_normal().string();
   json["extent"] = result.extent;
   json["ate_relative"] = result.ate_relative;
   json["reference_unmatched"] = result.reference_unmatched;
-  fs::create_directories(workspace_.EvalFolder());
-  WriteTextFile(workspace_.EvalFolder() / "metrics.json", json.dump(2) + "\n");
+  if (!metrics_path.empty()) {
+    if (metrics_path.has_parent_path()) fs::create_directories(metrics_path.parent_path());
+    WriteTextFile(metrics_path, json.dump(2) + "\n");
+  } else if (lock == nullptr) {
+    LogWarning("workspace {} is read-only: the metrics are not written (give a path for them: `g3ar eval ... --out "
+               "FILE`)", workspace_.root().string());
+  } else {
+    fs::create_directories(workspace_.EvalFolder());
+    WriteTextFile(workspace_.EvalFolder() / "metrics.json", json.dump(2) + "\n");
+  }
   return result;
 }
 

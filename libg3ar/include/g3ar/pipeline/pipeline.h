@@ -117,8 +117,10 @@ class Pipeline {
   std::filesystem::path Export(ExportFormat format, const std::filesystem::path& out,
                                std::optional<uint32_t> component = std::nullopt,
                                const PointExportOptions& points = {});
-  // Evaluates the merge against `gt_folder` and writes eval/metrics.json.
-  EvaluationResult Evaluate(const std::filesystem::path& gt_folder);
+  // Evaluates the merge against `gt_folder` and writes the metrics to `metrics_path` (default:
+  // eval/metrics.json). A read-only workspace is evaluated all the same: without a
+  // `metrics_path` the metrics are then not written, which a warning says.
+  EvaluationResult Evaluate(const std::filesystem::path& gt_folder, const std::filesystem::path& metrics_path = {});
 
   // The stages run or loaded by this object, in order (the summary's rows).
   const std::vector<StageRun>& stage_runs() const { return stage_runs_; }
