@@ -117,6 +117,12 @@ void ChunkPlan::Check() const {
   G3AR_CHECK_ARG(stats.size() == chunks.size(), "chunk plan: {} chunks but {} stats", chunks.size(),
                  stats.size());
   CheckChunks(chunks);
+  // Every image is some chunk's core image (checked below): a plan claiming more images than its
+  // chunks hold is refused before the coverage array is sized by the claim (a damaged count).
+  size_t core_images = 0;
+  for (const Chunk& chunk : chunks) core_images += chunk.core_images.size();
+  G3AR_CHECK_ARG(num_images <= core_images, "chunk plan: {} of {} images are in no chunk's core", num_images - core_images,
+                 num_images);
   std::vector<uint8_t> covered(num_images, 0);
   for (size_t k = 0; k < chunks.size(); ++k) {
     G3AR_CHECK_ARG(chunks[k].chunk_id == k, "chunk plan: chunk at position {} has id {}", k,

@@ -173,8 +173,14 @@ ColmapModel ReadColmapBinaryModel(const std::filesystem::path& folder) {
         const double x = in.Get<double>("point2D x");
         const double y = in.Get<double>("point2D y");
         const uint64_t id = in.Get<uint64_t>("point3D_id");
+        // COLMAP numbers points from 1 and writes 2^64 - 1 for none; 0 and ids beyond 2^63 - 1
+        // are no point3D id (the latter overflowed the conversion to a signed id).
+        const bool none = id == std::numeric_limits<uint64_t>::max();
+        G3AR_CHECK_ARG(none || (id >= 1 && id <= static_cast<uint64_t>(std::numeric_limits<int64_t>::max())),
+                       "{}: image {}'s point {} observes point3D id {}, which is no COLMAP id",
+                       (folder / "images.bin").string(), image.name, p, id);
         image.points2D.emplace_back(x - 0.5, y - 0.5);
-        image.point3D_ids.push_back(id == std::numeric_limits<uint64_t>::max() ? -1 : static_cast<int64_t>(id) - 1);
+        image.point3D_ids.push_back(none ? -1 : static_cast<int64_t>(id) - 1);
       }
       model.images.push_back(std::move(image));
     }

@@ -65,14 +65,23 @@ PointCloud ReadPly(const std::filesystem::path& path) {
   const std::vector<std::string> expected = {"float x", "float y", "float z", "uchar red",
                                              "uchar green", "uchar blue"};
   with_confidence = properties.size() == 7 && properties[6] == "float confidence";
-  G3AR_CHECK_ARG(std::equal(expected.begin(), expected.end(), properties.begin()) &&
-                     (properties.size() == 6 || with_confidence),
+  G3AR_CHECK_ARG((properties.size() == 6 || with_confidence) &&
+                     std::equal(expected.begin(), expected.end(), properties.begin()),
                  "{}: unsupported vertex properties", path.string());
+  // The header's count against the bytes after it, before anything is sized by it.
+  const size_t record_size = 15 + (with_confidence ? 4 : 0);
+  const std::streamoff body = in.tellg();
+  in.seekg(0, std::ios::end);
+  const std::streamoff end = in.tellg();
+  in.seekg(body);
+  G3AR_CHECK_ARG(body >= 0 && end >= body && count <= static_cast<uint64_t>(end - body) / record_size,
+                 "{}: the header announces {} vertices, the file holds {} bytes of them", path.string(), count,
+                 end - body);
   PointCloud cloud;
   cloud.points.resize(count);
   cloud.colors.resize(count);
   if (with_confidence) cloud.confidence.resize(count);
-  std::vector<char> record(15 + (with_confidence ? 4 : 0));
+  std::vector<char> record(record_size);
   for (size_t i = 0; i < count; ++i) {
     in.read(record.data(), static_cast<std::streamsize>(record.size()));
     G3AR_CHECK_ARG(in.good(), "{}: truncated at vertex {} of {}", path.string(), i, count);

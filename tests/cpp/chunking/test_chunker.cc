@@ -1,5 +1,6 @@
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <numeric>
 #include <random>
 #include <map>
@@ -8,6 +9,7 @@
 #include <catch2/catch.hpp>
 
 #include "g3ar/chunking/chunker.h"
+#include "g3ar/core/binary_io.h"
 #include "g3ar/merge/chunk_graph.h"
 #include "test_utils.h"
 
@@ -251,4 +253,20 @@ TEST_CASE("similarity order walks a line from its end and jumps between separate
   REQUIRE_THROWS_WITH(SimilarityOrder({{{1, NAN}}, {}}), Contains("scores image 1"));
   REQUIRE(ChunkingMethodFromName("similarity") == ChunkingMethod::kSimilarity);
   REQUIRE_THROWS_WITH(ChunkingMethodFromName("random"), Contains("graph | sequential | similarity"));
+}
+
+// Found by tests/fuzz (fuzz_plan): the image count of a plan sized its coverage check before the
+// chunks were compared with it, so a damaged count asked for gigabytes (or more than exist).
+TEST_CASE("a chunk plan claiming more images than its chunks hold is refused before anything is sized by it") {
+  const auto dir = testing::FreshTempDir("plan_count");
+  Chunker().Plan(TestGraph()).Save(dir / "plan.bin");
+  uint32_t version = 0;
+  std::string payload = ReadBinaryFile(dir / "plan.bin", "G3ARPLAN", 99, &version);
+  for (const uint64_t claimed : {uint64_t{1056}, uint64_t{1} << 62}) {  // the graph has 1,055 images
+    std::memcpy(payload.data(), &claimed, sizeof(claimed));  // num_images, the payload's first field
+    WriteBinaryFile(dir / "damaged.bin", "G3ARPLAN", version, payload);
+    REQUIRE_THROWS_AS(ChunkPlan::Load(dir / "damaged.bin"), std::invalid_argument);
+    REQUIRE_THROWS_WITH(ChunkPlan::Load(dir / "damaged.bin"), Contains(claimed == 1056 ? "1 of 1056 images are in no chunk's core"
+                                                                                 : "of 4611686018427387904 images"));
+  }
 }

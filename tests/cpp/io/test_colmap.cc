@@ -4,7 +4,9 @@
 
 #include <catch2/catch.hpp>
 
+#include "g3ar/core/binary_io.h"
 #include "g3ar/io/colmap_binary.h"
+#include "g3ar/io/ply.h"
 #include "test_utils.h"
 
 using namespace g3ar;
@@ -42,7 +44,7 @@ TestModel MakeTestModel() {
   // nothing.
   std::uniform_real_distribution<double> pixel(0, 1000);
   const std::vector<std::vector<image_t>> tracks = {{10, 11, 12}, {11, 13}, {10, 12, 13}};
-  model.images[0].points2D.emplace_back(pixel(rng), pixel(rng));
+  model.images[0].points2D.push_back(testing::Draw2(pixel, rng));
   model.images[0].point3D_ids.push_back(-1);
   for (size_t p = 0; p < tracks.size(); ++p) {
     ColmapPoint3D point;
@@ -53,7 +55,7 @@ TestModel MakeTestModel() {
     for (image_t id : tracks[p]) {
       ColmapImage& image = model.images[id - 10];
       point.track.emplace_back(id, static_cast<uint32_t>(image.points2D.size()));
-      image.points2D.emplace_back(pixel(rng), pixel(rng));
+      image.points2D.push_back(testing::Draw2(pixel, rng));
       image.point3D_ids.push_back(static_cast<int64_t>(p));
     }
     model.points.push_back(point);
@@ -163,4 +165,50 @@ TEST_CASE("a COLMAP binary model round-trips every camera and pose") {
     file.write(reinterpret_cast<const char*>(&model_id), 4);
   }
   REQUIRE_THROWS_WITH(ReadColmapBinaryModel(folder), Catch::Contains("model 11"));
+}
+
+// Found by tests/fuzz (fuzz_colmap_binary): an id past 2^63 - 1 overflowed the conversion to a
+// signed id (undefined behaviour), and 0 became "observes nothing" without a word.
+TEST_CASE("a COLMAP binary point3D id that is no COLMAP id is refused, naming the image") {
+  TestModel model = MakeTestModel();
+  model.images[4].points2D.emplace_back(5.0, 6.0);  // the last bytes of images.bin: its point3D id
+  model.images[4].point3D_ids.push_back(-1);
+  const fs::path folder = testing::FreshTempDir("colmap_binary_ids");
+  WriteColmapBinaryModel(folder, model.cameras, model.images, model.points);
+  REQUIRE(ReadColmapBinaryModel(folder).images[4].point3D_ids.back() == -1);
+  for (const uint64_t id : {uint64_t{1} << 63, uint64_t{0}}) {
+    std::fstream file(folder / "images.bin", std::ios::in | std::ios::out | std::ios::binary);
+    file.seekp(-8, std::ios::end);
+    file.write(reinterpret_cast<const char*>(&id), 8);
+    file.close();
+    REQUIRE_THROWS_AS(ReadColmapBinaryModel(folder), std::invalid_argument);
+    REQUIRE_THROWS_WITH(ReadColmapBinaryModel(folder), Catch::Contains("flight/IMG_4.jpg") &&
+                                                           Catch::Contains("which is no COLMAP id"));
+  }
+}
+
+// Found by tests/fuzz (fuzz_ply): a header with fewer properties was read past its end, and a
+// vertex count the file cannot hold sized the cloud before a byte of it was read.
+TEST_CASE("a PLY whose header lacks properties or announces more vertices than it holds is refused") {
+  const fs::path folder = testing::FreshTempDir("ply_damaged");
+  PointCloud cloud;
+  cloud.points = {Eigen::Vector3f(1, 2, 3), Eigen::Vector3f(4, 5, 6)};
+  cloud.colors = {{10, 20, 30}, {40, 50, 60}};
+  WritePly(folder / "points.ply", cloud);
+  const PointCloud read = ReadPly(folder / "points.ply");
+  REQUIRE(read.points == cloud.points);
+  REQUIRE(read.colors == cloud.colors);
+  const std::string properties =
+      "property float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\n"
+      "property uchar blue\n";
+  const std::string body(30, '\0');  // two vertices
+  WriteTextFile(folder / "few.ply", "ply\nformat binary_little_endian 1.0\nelement vertex 2\nproperty float x\n"
+                                    "end_header\n" + body);
+  REQUIRE_THROWS_WITH(ReadPly(folder / "few.ply"), Catch::Contains("unsupported vertex properties"));
+  for (const char* count : {"3", "1000000000000", "-1"}) {
+    WriteTextFile(folder / "many.ply", "ply\nformat binary_little_endian 1.0\nelement vertex " + std::string(count) +
+                                           "\n" + properties + "end_header\n" + body);
+    REQUIRE_THROWS_AS(ReadPly(folder / "many.ply"), std::invalid_argument);
+    REQUIRE_THROWS_WITH(ReadPly(folder / "many.ply"), Catch::Contains("the file holds 30 bytes of them"));
+  }
 }
