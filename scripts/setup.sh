@@ -12,6 +12,10 @@ debian_packages=(
   libceres-dev libexiv2-dev libcli11-dev
   python3-dev python3-venv
 )
+# scripts/sanitize.sh and scripts/fuzz.sh: Clang with its sanitizer and libFuzzer runtimes.
+if [[ -n "${G3AR_SETUP_SANITIZERS:-}" ]]; then
+  debian_packages+=(clang libclang-rt-14-dev)
+fi
 python_packages=(
   "numpy>=1.24" "pytest>=7.3" "scikit-build-core>=0.10" "pybind11>=2.11" "pybind11-stubgen>=2.5"
   # matplotlib draws `g3ar report`; nbclient, nbformat and ipykernel run the quickstart notebook in the tests.
