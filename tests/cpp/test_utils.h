@@ -48,16 +48,34 @@ inline std::filesystem::path FreshTempDir(const std::string& name) {
   return dir;
 }
 
+// Random vectors drawn in one order on every compiler. The tests' data (and the tolerances set on
+// them) came from GCC, which evaluates the arguments of Eigen::Vector3d(d(rng), d(rng), d(rng))
+// right to left; Clang evaluates them left to right, so the same seed gave other data and the
+// sanitizer build (Clang) tested other cases. These draw in GCC's order: the last coordinate first.
+template <typename Distribution, typename Rng>
+Eigen::Vector3d Draw3(Distribution& d, Rng& rng) {
+  const double z = d(rng), y = d(rng), x = d(rng);
+  return Eigen::Vector3d(x, y, z);
+}
+template <typename Distribution, typename Rng>
+Eigen::Vector2d Draw2(Distribution& d, Rng& rng) {
+  const double y = d(rng), x = d(rng);
+  return Eigen::Vector2d(x, y);
+}
+
 inline Eigen::Quaterniond RandomRotation(std::mt19937_64& rng) {
   std::normal_distribution<double> normal(0.0, 1.0);
-  return Eigen::Quaterniond(normal(rng), normal(rng), normal(rng), normal(rng)).normalized();
+  const double z = normal(rng), y = normal(rng), x = normal(rng), w = normal(rng);  // see Draw3
+  return Eigen::Quaterniond(w, x, y, z).normalized();
 }
 
 inline Sim3d RandomSim3(std::mt19937_64& rng, double max_log_scale = 1.5, double translation = 10.0) {
   std::uniform_real_distribution<double> uniform(-1.0, 1.0);
   std::normal_distribution<double> normal(0.0, translation);
-  return Sim3d(std::exp(max_log_scale * uniform(rng)), RandomRotation(rng),
-               Eigen::Vector3d(normal(rng), normal(rng), normal(rng)));
+  const Eigen::Vector3d t = Draw3(normal, rng);  // the arguments below in GCC's order (Draw3)
+  const Eigen::Quaterniond q = RandomRotation(rng);
+  const double scale = std::exp(max_log_scale * uniform(rng));
+  return Sim3d(scale, q, t);
 }
 
 // n random unit-norm rows of size dim: descriptors (the layout of ImageFeatures::descriptors).

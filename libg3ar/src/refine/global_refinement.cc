@@ -1584,7 +1584,8 @@ RefineSummary RefineReconstruction(Reconstruction* reconstruction, const ImageCo
   std::vector<SparsePoint> unrefined_points = refiner->Points(&mean_error, &observations);
   // Each move onto the GPS (here, and after every round) composes into summary.prior_alignments.
   const auto align_to_priors = [&]() {
-    for (const auto& [component, moved] : refiner->AlignToPriors()) {
+    for (const auto& [aligned, moved] : refiner->AlignToPriors()) {
+      const auto component = aligned;  // a structured binding is not captured before C++20 (Clang)
       const auto it = std::find_if(summary.prior_alignments.begin(), summary.prior_alignments.end(),
                                    [&](const auto& entry) { return entry.first == component; });
       if (it == summary.prior_alignments.end()) {

@@ -72,7 +72,7 @@ void Observe(const TestScene& scene, double noise_px, double outlier_fraction, u
       const Eigen::Vector2d pixel = scene.camera.ImgFromCam(in_cam);
       if (pixel.x() < 0 || pixel.y() < 0 || pixel.x() > 799 || pixel.y() > 599) continue;
       keypoint_of[i][p] = static_cast<int>((*images)[i].keypoints.size());
-      (*images)[i].keypoints.push_back(pixel + Eigen::Vector2d(noise(rng), noise(rng)));
+      (*images)[i].keypoints.push_back(pixel + testing::Draw2(noise, rng));
       if (point_of_keypoint != nullptr) (*point_of_keypoint)[i].push_back(static_cast<int>(p));
     }
   }
@@ -232,11 +232,11 @@ TEST_CASE("bundle adjustment recovers poses, points and the focal length from a 
   std::normal_distribution<double> normal(0.0, 1.0);
   std::vector<Rigid3d> poses = scene.cam_from_world;
   for (size_t i = 2; i < poses.size(); ++i) {  // 0 fixed, 1 fixes the scale
-    poses[i].rotation = Eigen::Quaterniond(Eigen::AngleAxisd(0.03, Eigen::Vector3d(normal(rng), normal(rng), normal(rng)).normalized())) * poses[i].rotation;
-    poses[i].translation += 1.0 * Eigen::Vector3d(normal(rng), normal(rng), normal(rng));
+    poses[i].rotation = Eigen::Quaterniond(Eigen::AngleAxisd(0.03, testing::Draw3(normal, rng).normalized())) * poses[i].rotation;
+    poses[i].translation += 1.0 * testing::Draw3(normal, rng);
   }
   std::vector<Eigen::Vector3d> points = scene.points;
-  for (Eigen::Vector3d& p : points) p += 0.3 * Eigen::Vector3d(normal(rng), normal(rng), normal(rng));
+  for (Eigen::Vector3d& p : points) p += 0.3 * testing::Draw3(normal, rng);
   std::vector<Camera> cameras = {scene.camera};
   cameras[0].fx *= 1.05;
   cameras[0].fy *= 1.05;
@@ -285,11 +285,11 @@ TEST_CASE("bundle adjustment: the direct sparse and the iterative Schur solvers 
   std::normal_distribution<double> normal(0.0, 1.0);
   std::vector<Rigid3d> start = scene.cam_from_world;
   for (size_t i = 2; i < start.size(); ++i) {
-    start[i].rotation = Eigen::Quaterniond(Eigen::AngleAxisd(0.02, Eigen::Vector3d(normal(rng), normal(rng), normal(rng)).normalized())) * start[i].rotation;
-    start[i].translation += 0.5 * Eigen::Vector3d(normal(rng), normal(rng), normal(rng));
+    start[i].rotation = Eigen::Quaterniond(Eigen::AngleAxisd(0.02, testing::Draw3(normal, rng).normalized())) * start[i].rotation;
+    start[i].translation += 0.5 * testing::Draw3(normal, rng);
   }
   std::vector<Eigen::Vector3d> start_points = scene.points;
-  for (Eigen::Vector3d& p : start_points) p += 0.2 * Eigen::Vector3d(normal(rng), normal(rng), normal(rng));
+  for (Eigen::Vector3d& p : start_points) p += 0.2 * testing::Draw3(normal, rng);
   BundleAdjustmentGauge gauge;
   gauge.constant_poses = {0};
   gauge.scale_image = 1;

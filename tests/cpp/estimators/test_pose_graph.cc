@@ -16,18 +16,20 @@ namespace {
 
 Sim3d RandomSim3(std::mt19937_64& rng) {
   std::uniform_real_distribution<double> unit(-1.0, 1.0);
-  return Sim3d(std::exp(0.6 * unit(rng)), testing::RandomRotation(rng),
-               Eigen::Vector3d(unit(rng), unit(rng), unit(rng)) * 10.0);
+  const Eigen::Vector3d translation = testing::Draw3(unit, rng) * 10.0;  // GCC's order (testing::Draw3)
+  const Eigen::Quaterniond rotation = testing::RandomRotation(rng);
+  return Sim3d(std::exp(0.6 * unit(rng)), rotation, translation);
 }
 
 // A small perturbation: rotation of `angle` radians about a random axis, translation of
 // `shift` in a random direction, scale by exp(log_scale).
 Sim3d Perturbation(std::mt19937_64& rng, double angle, double shift, double log_scale) {
   std::normal_distribution<double> normal(0.0, 1.0);
-  const Eigen::Vector3d axis = Eigen::Vector3d(normal(rng), normal(rng), normal(rng)).normalized();
-  const Eigen::Vector3d direction = Eigen::Vector3d(normal(rng), normal(rng), normal(rng)).normalized();
-  return Sim3d(std::exp(log_scale * normal(rng)), Eigen::Quaterniond(Eigen::AngleAxisd(angle * normal(rng), axis)),
-               shift * normal(rng) * direction);
+  const Eigen::Vector3d axis = testing::Draw3(normal, rng).normalized();
+  const Eigen::Vector3d direction = testing::Draw3(normal, rng).normalized();
+  const double step = shift * normal(rng);  // the arguments in GCC's order (testing::Draw3)
+  const double turn = angle * normal(rng);
+  return Sim3d(std::exp(log_scale * normal(rng)), Eigen::Quaterniond(Eigen::AngleAxisd(turn, axis)), step * direction);
 }
 
 struct PoseError {

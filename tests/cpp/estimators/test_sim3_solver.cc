@@ -26,11 +26,11 @@ Correspondences MakeCorrespondences(size_t n, double noise, double outlier_fract
   c.source.resize(n, 3);
   c.target.resize(n, 3);
   for (size_t i = 0; i < n; ++i) {
-    const Eigen::Vector3d x(box(rng), box(rng), box(rng));
+    const Eigen::Vector3d x = testing::Draw3(box, rng);
     Eigen::Vector3d y = c.target_from_source * x +
-                        noise * Eigen::Vector3d(normal(rng), normal(rng), normal(rng));
+                        noise * testing::Draw3(normal, rng);
     if (unit(rng) < outlier_fraction) {
-      const Eigen::Vector3d direction = Eigen::Vector3d(normal(rng), normal(rng), normal(rng)).normalized();
+      const Eigen::Vector3d direction = testing::Draw3(normal, rng).normalized();
       y += direction * (1.0 + 9.0 * unit(rng)) * c.target_from_source.scale;
     }
     c.source.row(i) = x.transpose();
@@ -75,8 +75,11 @@ TEST_CASE("IRLS (Huber) recovers a Sim3 from 10,000 noisy correspondences with 3
     REQUIRE(result.stats.points_used == 10000);
     REQUIRE(result.stats.inlier_fraction == Approx(0.70).margin(0.02));
     REQUIRE(result.stats.iterations >= 1);
-    // Noise is 0.01 per axis: the median residual sits among the inliers.
-    REQUIRE(result.stats.median_residual < 0.03 * truth.scale);
+    // Noise is 0.01 per axis in target units (not scaled by the Sim3): the median residual, about
+    // 0.015 (the median of a 3-D Gaussian's length, 1.54 sigma), sits among the inliers. (Bounded
+    // by 0.03 * scale, it failed for scales below 0.65: Clang draws other data from the same seeds,
+    // as it evaluates the arguments of Eigen::Vector3d(normal(rng), ...) in another order.)
+    REQUIRE(result.stats.median_residual < 0.03);
     REQUIRE(result.stats.rms_residual > result.stats.median_residual);
     // Plain least squares on the same data is visibly worse: the robust loop matters.
     const Sim3d plain = SolveSim3ClosedForm(c.source, c.target, Eigen::VectorXd());

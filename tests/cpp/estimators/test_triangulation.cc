@@ -5,6 +5,7 @@
 #include <catch2/catch.hpp>
 
 #include "g3ar/estimators/triangulation.h"
+#include "test_utils.h"
 
 namespace g3ar {
 namespace {
@@ -76,7 +77,7 @@ TEST_CASE("a point refined alone reaches the least-squares optimum, robustly wit
   std::normal_distribution<double> noise(0, 0.7);
   std::vector<TriangulationView> views;
   for (const Rigid3d& pose : poses) {
-    views.push_back({&camera, &pose, camera.ImgFromCam(pose * X) + Eigen::Vector2d(noise(rng), noise(rng))});
+    views.push_back({&camera, &pose, camera.ImgFromCam(pose * X) + testing::Draw2(noise, rng)});
   }
   const auto cost = [&](const Eigen::Vector3d& point) {
     double sum = 0;

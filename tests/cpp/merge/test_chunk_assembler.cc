@@ -33,8 +33,12 @@ RandomTree MakeRandomTree(int num_chunks, uint64_t seed) {
   Points3d landmarks(200, 3);
   for (Eigen::Index k = 0; k < landmarks.rows(); ++k) landmarks.row(k) << box(rng), box(rng), 0.4 * box(rng);
   for (size_t i = 0; i < num_images; ++i) {
-    const Eigen::Quaterniond tilt(Eigen::AngleAxisd(0.2 * box(rng) / 5.0, Eigen::Vector3d(box(rng), box(rng), 0).normalized()));
-    const Eigen::Vector3d center(box(rng), box(rng), -20.0);
+    // Drawn in GCC's order of the arguments (testing::Draw3).
+    const Eigen::Vector2d axis = testing::Draw2(box, rng);
+    const double angle = 0.2 * box(rng) / 5.0;
+    const Eigen::Quaterniond tilt(Eigen::AngleAxisd(angle, Eigen::Vector3d(axis.x(), axis.y(), 0).normalized()));
+    const Eigen::Vector2d xy = testing::Draw2(box, rng);
+    const Eigen::Vector3d center(xy.x(), xy.y(), -20.0);
     tree.cam_from_world.push_back(Rigid3d(tilt, center).Inverse());
   }
   for (int k = 0; k < num_chunks; ++k) {

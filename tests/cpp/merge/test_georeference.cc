@@ -28,7 +28,7 @@ GeoScene MakeGeoScene(bool straight, uint64_t seed) {
   for (int k = 0; k < 20; ++k) {
     const Eigen::Vector3d c(20.0 * (k % 5), straight ? 0.0 : 25.0 * (k / 5), 70.0 + noise(rng));
     centres.push_back(c);
-    Eigen::Vector3d gps_enu = c + Eigen::Vector3d(noise(rng), noise(rng), 2.0 * noise(rng));
+    Eigen::Vector3d gps_enu = c + testing::Draw3(noise, rng).cwiseProduct(Eigen::Vector3d(1, 1, 2));
     if (k == 7) gps_enu += Eigen::Vector3d(60, -40, 30);  // a GPS outlier
     const Eigen::Vector3d geo = site.GeodeticFromEnu(gps_enu);
     ImageInfo info;

@@ -126,9 +126,9 @@ struct Scene {
       image.camera.fy *= 1.03;
       image.camera.k1 = k1;
       image.camera.camera_id = static_cast<camera_t>(i);
-      const Eigen::Vector3d axis(normal(rng), normal(rng), normal(rng));
+      const Eigen::Vector3d axis = testing::Draw3(normal, rng);
       const Eigen::Quaterniond turn(Eigen::AngleAxisd(degrees * M_PI / 180, axis.normalized()));
-      const Eigen::Vector3d center = truth[i].Inverse().translation + metres * Eigen::Vector3d(normal(rng), normal(rng), normal(rng));
+      const Eigen::Vector3d center = truth[i].Inverse().translation + metres * testing::Draw3(normal, rng);
       const Eigen::Quaterniond rotation = (turn * truth[i].rotation).normalized();
       image.cam_from_world = Rigid3d(rotation, -(rotation * center));
       reconstruction.images.push_back(image);
@@ -162,7 +162,7 @@ struct Scene {
     PositionPriors priors;
     priors.components = {0};
     for (image_t i = 0; i < truth.size(); ++i) {
-      priors.positions[i] = truth[i].Inverse().translation + Eigen::Vector3d(noise(rng), noise(rng), noise(rng));
+      priors.positions[i] = truth[i].Inverse().translation + testing::Draw3(noise, rng);
     }
     return priors;
   }
