@@ -1,5 +1,6 @@
 #include <sstream>
 
+#include "g3ar/core/atomic_file.h"
 #include "g3ar/core/camera.h"
 #include "g3ar/core/image_collection.h"
 #include "g3ar/core/image_metadata.h"
@@ -248,6 +249,17 @@ void BindImageMetadata(py::module_& m) {
       .def_readwrite("sensor_width_mm", &ImageMetadata::sensor_width_mm)
       .def_readwrite("attitude_deg", &ImageMetadata::attitude_deg);
   MakeDataclass(metadata);
+  m.def(
+      "write_file_atomically",
+      [](const std::filesystem::path& path, const py::bytes& data) {
+        std::string bytes = data;
+        py::gil_scoped_release release;
+        WriteFileAtomically(path, bytes);
+      },
+      py::arg("path"), py::arg("data"),
+      "Writes bytes to path through g3ar's atomic writer (a temporary file beside it, fsync, rename): "
+      "a reader sees the old file or the whole new one; raises RuntimeError, saying 'disk full' "
+      "when it is, and leaves the old file when the write fails.");
   m.def("read_image_metadata", &ReadImageMetadata, py::arg("path"),
         "EXIF/XMP of an image file; raises RuntimeError when it cannot be read.");
   py::enum_<FocalSource> source(m, "FocalSource");

@@ -12,6 +12,7 @@ import argparse
 import base64
 import csv
 import html
+import io
 import json
 import sys
 from pathlib import Path
@@ -206,9 +207,11 @@ def write_report(workspace, out=None) -> Path:
         figure = build(plt, data)
         figure.tight_layout()
         png = out.parent / f"{name}.png"
-        figure.savefig(png)
+        buffer = io.BytesIO()
+        figure.savefig(buffer, format="png")
         plt.close(figure)
-        figures.append((title, png))
+        _core.write_file_atomically(png, buffer.getvalue())  # as every file g3ar writes: whole or not at all
+        figures.append((title, buffer.getvalue()))
 
     rows = [("dataset", data.settings.get("dataset", "")),
             ("backbone", data.settings.get("options", {}).get("backbone", {}).get("spec", "")),
@@ -232,8 +235,8 @@ def write_report(workspace, out=None) -> Path:
     table = "\n".join(f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(str(v))}</td></tr>" for k, v in rows)
     body = "\n".join(
         f'<h2>{html.escape(title)}</h2>\n<img alt="{html.escape(title)}" src="data:image/png;base64,'
-        f'{base64.b64encode(png.read_bytes()).decode()}">' for title, png in figures)
-    out.write_text(f"""<!DOCTYPE html>
+        f'{base64.b64encode(png).decode()}">' for title, png in figures)
+    _core.write_file_atomically(out, f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>g3ar report: {html.escape(str(data.root))}</title>
 <style>body {{ font-family: sans-serif; max-width: 1000px; margin: 2em auto; }}
 th {{ text-align: left; padding-right: 2em; }} img {{ max-width: 100%; }}</style></head>
@@ -241,7 +244,7 @@ th {{ text-align: left; padding-right: 2em; }} img {{ max-width: 100%; }}</style
 <table>{table}</table>
 {body}
 </body></html>
-""")
+""".encode())
     return out
 
 
