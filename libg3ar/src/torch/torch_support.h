@@ -8,7 +8,20 @@
 
 #include <torch/script.h>
 
+#include "g3ar/backbone/chunk_prediction.h"
+#include "g3ar/backbone/model_input.h"
+#include "g3ar/chunking/chunk.h"
+#include "g3ar/torch/torchscript_backbone.h"
+
 namespace g3ar::internal {
+
+// The backbone contract's check of what forward returned for the images of `chunk` packed in
+// `batch` (docs/backbones.md): a Dict[str, Tensor] with cam_from_world, intrinsics, depth and
+// confidence (points optional) of the contract's shapes, floating point, finite, rotations that
+// are rotations; the prediction it makes passes ChunkPrediction::Check. Throws
+// std::runtime_error naming the key (or image) that breaks it. Fuzzed by tests/fuzz.
+ChunkPrediction PredictionFromOutputs(const c10::IValue& result, const TorchScriptModelInfo& info, const Chunk& chunk,
+                                      const ModelInputBatch& batch);
 
 // The module at `path` on `device` (cpu | cuda | cuda:N), in eval mode, with its g3ar_contract
 // checked (1). Throws std::runtime_error (file) or std::invalid_argument (device, contract).

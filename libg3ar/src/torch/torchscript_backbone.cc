@@ -126,6 +126,17 @@ ChunkPrediction TorchScriptBackbone::Predict(const ImageCollection& images, cons
     G3AR_THROW_RUNTIME("backbone '{}' failed on chunk {} ({} images of {}x{}): {}", info.name, chunk.chunk_id, S, W, H,
                        e.what());
   }
+  return internal::PredictionFromOutputs(result, info, chunk, batch);
+}
+
+namespace internal {
+
+ChunkPrediction PredictionFromOutputs(const c10::IValue& result, const TorchScriptModelInfo& info, const Chunk& chunk,
+                                      const ModelInputBatch& batch) {
+  const int64_t S = batch.count, H = batch.height, W = batch.width;
+  G3AR_CHECK_ARG(S == static_cast<int64_t>(chunk.members.size()) && S == static_cast<int64_t>(batch.layouts.size()),
+                 "chunk {}: {} images, a batch of {} with {} layouts", chunk.chunk_id, chunk.members.size(), S,
+                 batch.layouts.size());
   if (!result.isGenericDict()) {
     G3AR_THROW_RUNTIME("backbone '{}': forward must return Dict[str, Tensor], got {}", info.name, result.tagKind());
   }
@@ -183,6 +194,8 @@ ChunkPrediction TorchScriptBackbone::Predict(const ImageCollection& images, cons
   prediction.Check();
   return prediction;
 }
+
+}  // namespace internal
 
 void RegisterTorchScriptBackbone() {
   RegisterBackbone("torchscript", [](const std::string& argument, const BackboneContext& context) {
