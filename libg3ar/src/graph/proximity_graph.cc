@@ -145,8 +145,8 @@ ProximityGraph ProximityGraph::Load(const std::filesystem::path& path) {
   const std::string payload = ReadBinaryFile(path, kGraphMagic, kGraphVersion, &version);
   BinaryReader reader(payload, path.string());
   const uint64_t num_images = reader.Read<uint64_t>("num_images");
-  G3AR_CHECK_ARG(num_images < (uint64_t{1} << 32), "{}: impossible image count {}", path.string(),
-                 num_images);
+  G3AR_CHECK_ARG(num_images <= kMaxImages, "{}: impossible image count {} (g3ar reads at most {})", path.string(),
+                 num_images, kMaxImages);
   ProximityGraph graph(num_images);
   const uint64_t num_edges = reader.ReadCount("edges", 29);
   for (uint64_t e = 0; e < num_edges; ++e) {

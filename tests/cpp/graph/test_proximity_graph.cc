@@ -1,8 +1,10 @@
 #include <catch2/catch.hpp>
 
+#include <cstring>
 #include <fstream>
 #include <tuple>
 
+#include "g3ar/core/binary_io.h"
 #include "g3ar/graph/graph_builder.h"
 #include "g3ar/graph/proximity_graph.h"
 #include "test_utils.h"
@@ -128,4 +130,22 @@ TEST_CASE("a graph build result round-trips through its folder, every field") {
     file.put('\x7f');
   }
   REQUIRE_THROWS_AS(LoadGraphBuildResult(folder), std::invalid_argument);
+}
+
+// Found by tests/fuzz (fuzz_graph): an image count below 2^32 was accepted, and a graph of 2^32
+// isolated images asked for 100 GB before an edge was read.
+TEST_CASE("a graph file claiming more images than g3ar reads is refused before anything is sized by it") {
+  const auto dir = testing::FreshTempDir("graph_count");
+  ProximityGraph(3).Save(dir / "graph.g3g");
+  uint32_t version = 0;
+  std::string payload = ReadBinaryFile(dir / "graph.g3g", "G3ARGRPH", 99, &version);
+  for (const uint64_t claimed : {kMaxImages + 1, uint64_t{0xffffffff}}) {
+    std::memcpy(payload.data(), &claimed, sizeof(claimed));  // num_images, the payload's first field
+    WriteBinaryFile(dir / "damaged.g3g", "G3ARGRPH", version, payload);
+    REQUIRE_THROWS_WITH(ProximityGraph::Load(dir / "damaged.g3g"), Contains("impossible image count"));
+  }
+  const uint64_t largest = kMaxImages;
+  std::memcpy(payload.data(), &largest, sizeof(largest));
+  WriteBinaryFile(dir / "largest.g3g", "G3ARGRPH", version, payload);
+  REQUIRE(ProximityGraph::Load(dir / "largest.g3g").NumImages() == kMaxImages);
 }

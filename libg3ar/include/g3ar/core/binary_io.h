@@ -18,6 +18,11 @@
 
 namespace g3ar {
 
+// The most images a file g3ar reads may describe: 250 times the largest surveys users bring
+// (40,761 photos). A count read from a file is checked against it before anything is sized by
+// it (a graph of 2^32 isolated images would ask for 100 GB).
+inline constexpr uint64_t kMaxImages = 10'000'000;
+
 uint32_t Crc32(const void* data, size_t size);
 
 class BinaryWriter {
