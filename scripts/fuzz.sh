@@ -5,7 +5,8 @@
 #   bash scripts/fuzz.sh [SECONDS] [TARGET...]     # each target for SECONDS (default 60)
 #   bash scripts/fuzz.sh --runs N [TARGET...]      # each target for N executions
 # Targets: prediction features graph plan reconstruction colmap_text colmap_binary ply
-# manifest_csv options_json exif workspace_records (default: all). Prints one line per target
+# manifest_csv options_json exif workspace_records, and torch_contract when the TorchScript
+# backbone is built (default: all built). Prints one line per target
 # (executions, executions per second, coverage) and exits 1 if any target found a crash, a leak,
 # a sanitizer report or a timeout; the input is in build/fuzz/artifacts/, the log in
 # build/fuzz/logs/. A finding becomes a regression test: put the input under
@@ -22,12 +23,11 @@ elif [[ "${1:-}" =~ ^[0-9]+$ ]]; then
   shift
 fi
 targets=("$@")
-if ((${#targets[@]} == 0)); then
-  targets=(prediction features graph plan reconstruction colmap_text colmap_binary ply manifest_csv options_json
-           exif workspace_records)
-fi
 build="${G3AR_SANITIZE_BUILD:-build/sanitize}"
 G3AR_SANITIZE_BUILD_ONLY=1 G3AR_SANITIZE_BUILD="$build" bash scripts/sanitize.sh
+if ((${#targets[@]} == 0)); then  # every target built (torch_contract with the TorchScript backbone)
+  for binary in "$build"/fuzz/g3ar_fuzz_*; do targets+=("${binary##*/g3ar_fuzz_}"); done
+fi
 out="$root/build/fuzz"
 mkdir -p "$out/logs" "$out/artifacts" "$out/corpus"
 if [[ ! -d "$out/seeds" ]]; then
@@ -42,12 +42,13 @@ fuzz_one() {
   local target="$1"
   shift
   mkdir -p "$out/corpus/$target"
-  local regressions=()
-  [[ -d tests/fuzz/regressions/$target ]] && regressions=(tests/fuzz/regressions/$target)
+  local inputs=()  # what exists of the seeds and the regressions (torch_contract has no seeds)
+  [[ -d $out/seeds/$target ]] && inputs+=("$out/seeds/$target")
+  [[ -d tests/fuzz/regressions/$target ]] && inputs+=(tests/fuzz/regressions/$target)
   # New inputs go to corpus/TARGET (the first folder); the seeds and regressions are only read.
   # -rss_limit_mb: a reader that believes a size field and allocates gigabytes is a finding.
   "$build/fuzz/g3ar_fuzz_$target" "$@" -rss_limit_mb=2048 -timeout=20 -max_len=65536 -print_final_stats=1 \
-    -artifact_prefix="$out/artifacts/$target-" "$out/corpus/$target" "$out/seeds/$target" "${regressions[@]}" \
+    -artifact_prefix="$out/artifacts/$target-" "$out/corpus/$target" "${inputs[@]}" \
     > "$out/logs/$target.log" 2>&1
 }
 export -f fuzz_one
