@@ -5,6 +5,7 @@
 # targets of scripts/fuzz.sh), builds, and runs ctest there.
 #   bash scripts/sanitize.sh                      # every C++ suite
 #   G3AR_SANITIZE_SUITES="core io" bash scripts/sanitize.sh   # only these suites (CI's subset)
+#   G3AR_SANITIZE_EXCLUDE='tiny survey' bash scripts/sanitize.sh  # leave out the tests matching this
 #   bash scripts/sanitize.sh -R 'ply|plan'        # more ctest arguments narrow it further
 #   G3AR_SANITIZE_BUILD_ONLY=1 bash scripts/sanitize.sh       # build only (scripts/fuzz.sh)
 # With torch in the venv (or G3AR_WITH_TORCH=ON) the TorchScript backbone, its suite and the
@@ -46,4 +47,7 @@ export ASAN_OPTIONS="${ASAN_OPTIONS:-detect_leaks=1:halt_on_error=1:abort_on_err
 export UBSAN_OPTIONS="${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}"
 # The install test builds an outside project against the installed (instrumented) libraries
 # without the sanitizer flags: it is the release build's test (scripts/test.sh), not this one's.
-ctest --test-dir "$build" --output-on-failure -j "$jobs" -E '^install: ' "${selection[@]}" "$@"
+# G3AR_SANITIZE_EXCLUDE: a regular expression of more tests to leave out (CI's slow ones).
+exclude='^install: '
+[[ -n "${G3AR_SANITIZE_EXCLUDE:-}" ]] && exclude+="|$G3AR_SANITIZE_EXCLUDE"
+ctest --test-dir "$build" --output-on-failure -j "$jobs" -E "$exclude" "${selection[@]}" "$@"
