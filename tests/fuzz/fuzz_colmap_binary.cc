@@ -4,11 +4,8 @@
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   using namespace g3ar;
-  fuzz::Parts parts(data, size);
-  const fuzz::Part cameras = parts.Take(), images = parts.Take(), points = parts.Rest();
-  fuzz::WriteScratch("binary/cameras.bin", cameras.data, cameras.size);
-  fuzz::WriteScratch("binary/images.bin", images.data, images.size);
-  fuzz::WriteScratch("binary/points3D.bin", points.data, points.size);
-  fuzz::ExpectCleanOutcome([&] { ReadColmapBinaryModel(fuzz::ScratchFolder() / "binary"); });
+  const std::array<const char*, 3> names = {"cameras.bin", "images.bin", "points3D.bin"};
+  const auto folder = fuzz::WriteFolder("binary", names, data, size);
+  fuzz::ExpectCleanOutcome([&] { ReadColmapBinaryModel(folder); });
   return 0;
 }

@@ -4,11 +4,8 @@
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   using namespace g3ar;
-  fuzz::Parts parts(data, size);
-  const fuzz::Part cameras = parts.Take(), images = parts.Take(), points = parts.Rest();
-  fuzz::WriteScratch("text/cameras.txt", cameras.data, cameras.size);
-  fuzz::WriteScratch("text/images.txt", images.data, images.size);
-  fuzz::WriteScratch("text/points3D.txt", points.data, points.size);
-  fuzz::ExpectCleanOutcome([&] { ReadColmapTextModel(fuzz::ScratchFolder() / "text"); });
+  const std::array<const char*, 3> names = {"cameras.txt", "images.txt", "points3D.txt"};
+  const auto folder = fuzz::WriteFolder("text", names, data, size);
+  fuzz::ExpectCleanOutcome([&] { ReadColmapTextModel(folder); });
   return 0;
 }

@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <array>
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
@@ -114,6 +115,18 @@ class Parts {
   const uint8_t* data_;
   size_t size_;
 };
+
+// A folder of the scratch folder holding one file per name, from the input's parts (Parts).
+template <size_t N>
+std::filesystem::path WriteFolder(const std::string& folder, const std::array<const char*, N>& names,
+                                  const uint8_t* data, size_t size) {
+  Parts parts(data, size);
+  for (size_t k = 0; k < N; ++k) {
+    const Part part = k + 1 < N ? parts.Take() : parts.Rest();
+    WriteScratch(folder + "/" + names[k], part.data, part.size);
+  }
+  return ScratchFolder() / folder;
+}
 
 // Runs `read` on fuzz input. g3ar's readers report bad input as std::invalid_argument (the
 // file is damaged or not what was asked for) or std::runtime_error (it cannot be read); both
