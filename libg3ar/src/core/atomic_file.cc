@@ -107,6 +107,17 @@ class AtomicFileWriter::Buffer : public std::streambuf {
 
 AtomicFileWriter::AtomicFileWriter(fs::path target) : target_(std::move(target)) {
   G3AR_CHECK_ARG(!target_.filename().empty(), "cannot write '{}': not a file name", target_.string());
+  std::error_code status_error;
+  // Links are followed to the file they name (made or not yet), as a plain write would.
+  for (int hops = 0; hops < 40 && fs::is_symlink(fs::symlink_status(target_, status_error)); ++hops) {
+    const fs::path named = fs::read_symlink(target_, status_error);
+    if (status_error) break;
+    target_ = named.is_absolute() ? named : target_.parent_path() / named;
+  }
+  const fs::file_status status = fs::status(target_, status_error);
+  G3AR_CHECK_ARG(!fs::exists(status) || fs::is_regular_file(status),
+                 "cannot write {}: it exists and is not a regular file (a device, a fifo or a folder); name a file",
+                 target_.string());
   const fs::path folder = target_.parent_path();
   if (!folder.empty()) {
     std::error_code error;

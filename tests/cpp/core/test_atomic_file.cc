@@ -1,6 +1,7 @@
 // The atomic writer: a reader sees the old file or the whole new one, a failed or abandoned
 // write leaves the old file and no temporary file, and disk-full errors say so with the path.
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <sys/resource.h>
 #include <unistd.h>
 
@@ -118,6 +119,30 @@ TEST_CASE("a full disk is reported as disk full, with the path") {
   REQUIRE(message.rfind("disk full: cannot write /ws/predictions/stage.json", 0) == 0);
   REQUIRE(internal::WriteErrorMessage("/ws/x", EDQUOT).rfind("disk full", 0) == 0);
   REQUIRE(internal::WriteErrorMessage("/ws/x", EIO).rfind("cannot write /ws/x: ", 0) == 0);
+}
+
+// Found writing to /dev/full through the Python binding: the rename replaced the device node with
+// a regular file. A link is written through; a device, a fifo or a folder is refused.
+TEST_CASE("an atomic write goes through a symbolic link and refuses a device, a fifo or a folder") {
+  const fs::path dir = FreshTempDir("atomic_special");
+  WriteFileAtomically(dir / "real.txt", "old");
+  fs::create_symlink(dir / "real.txt", dir / "link.txt");
+  WriteFileAtomically(dir / "link.txt", "new through the link");
+  REQUIRE(fs::is_symlink(dir / "link.txt"));
+  REQUIRE(ReadTextFile(dir / "real.txt") == "new through the link");
+  fs::create_symlink(dir / "not_yet.txt", dir / "dangling.txt");  // a link to a file not made yet
+  WriteFileAtomically(dir / "dangling.txt", "made");
+  REQUIRE(fs::is_symlink(dir / "dangling.txt"));
+  REQUIRE(ReadTextFile(dir / "not_yet.txt") == "made");
+  REQUIRE(::mkfifo((dir / "fifo").c_str(), 0644) == 0);
+  for (const fs::path& special : {fs::path("/dev/null"), dir / "fifo", dir}) {
+    const bool was_device = fs::is_character_file(special);
+    REQUIRE_THROWS_AS(WriteFileAtomically(special, "x"), std::invalid_argument);
+    REQUIRE_THROWS_WITH(WriteFileAtomically(special, "x"), Catch::Contains("is not a regular file"));
+    REQUIRE(fs::is_character_file(special) == was_device);  // /dev/null is still the device
+  }
+  REQUIRE(fs::is_fifo(dir / "fifo"));
+  for (const fs::directory_entry& entry : fs::directory_iterator(dir)) REQUIRE_FALSE(IsAtomicTemporary(entry.path()));
 }
 
 TEST_CASE("only the atomic writer's own temporary names count as temporary files") {
