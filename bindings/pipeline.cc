@@ -229,8 +229,16 @@ void BindPipeline(py::module_& m) {
       .def("export", &Pipeline::Export, py::arg("format"), py::arg("out"), py::arg("component") = py::none(),
            py::arg_v("points", PointExportOptions(), "PointExportOptions()"),
            py::call_guard<py::gil_scoped_release>())
-      .def("evaluate", &Pipeline::Evaluate, py::arg("gt_folder"), py::arg("metrics_path") = std::filesystem::path(),
-           py::call_guard<py::gil_scoped_release>())
+      .def(
+          "evaluate",
+          [](Pipeline& pipeline, const std::filesystem::path& gt_folder,
+             const std::optional<std::filesystem::path>& metrics_path) {
+            // None, not an empty path: pybind11 gives Path('') to C++ as ".".
+            return pipeline.Evaluate(gt_folder, metrics_path.value_or(std::filesystem::path()));
+          },
+          py::arg("gt_folder"), py::arg("metrics_path") = py::none(), py::call_guard<py::gil_scoped_release>(),
+          "Evaluates the merge against gt_folder; the metrics go to metrics_path (default: "
+          "WS/eval/metrics.json; a read-only workspace is evaluated without writing them).")
       .def_property_readonly("stage_runs", &Pipeline::stage_runs)
       .def("write_summary", &Pipeline::WriteSummary);
 

@@ -123,7 +123,7 @@ def test_report_has_its_figures(classical_run):
     assert "coverage" in page and "ATE RMSE" in page
 
 
-def test_python_pipeline_exposes_every_stage(classical_run):
+def test_python_pipeline_exposes_every_stage(classical_run, tiny, tmp_path):
     workspace, _ = classical_run
     pipeline = g3ar.Pipeline.open(workspace)
     assert pipeline.images().num_images == 67
@@ -138,6 +138,11 @@ def test_python_pipeline_exposes_every_stage(classical_run):
     assert isinstance(points, np.ndarray) and points.shape[1] == 3 and points.shape[0] > 1000
     assert all(run.reused for run in pipeline.stage_runs)
     assert merge.georeference[0].num_images == 67   # GPS in the manifest: local ENU, metres
+    written = json.loads((workspace / "eval" / "metrics.json").read_text())
+    evaluation = pipeline.evaluate(tiny / "gt")  # by default into the workspace, as `g3ar eval`
+    assert evaluation.poses.coverage == 1.0 and evaluation.poses.ate_rmse == pytest.approx(written["ate"]["rmse"])
+    pipeline.evaluate(tiny / "gt", metrics_path=tmp_path / "elsewhere.json")
+    assert json.loads((tmp_path / "elsewhere.json").read_text())["ate"] == written["ate"]
 
 
 BACKBONE_MODULE = '''
