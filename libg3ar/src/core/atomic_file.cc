@@ -107,14 +107,11 @@ class AtomicFileWriter::Buffer : public std::streambuf {
 
 AtomicFileWriter::AtomicFileWriter(fs::path target) : target_(std::move(target)) {
   G3AR_CHECK_ARG(!target_.filename().empty(), "cannot write '{}': not a file name", target_.string());
+  // What the rename would replace: a regular file, or a link (replaced itself, not written
+  // through: no link, say one planted in a workspace, leads a write elsewhere). A device, a
+  // fifo or a folder, or a link to one, is refused: the rename would replace the device node.
   std::error_code status_error;
-  // Links are followed to the file they name (made or not yet), as a plain write would.
-  for (int hops = 0; hops < 40 && fs::is_symlink(fs::symlink_status(target_, status_error)); ++hops) {
-    const fs::path named = fs::read_symlink(target_, status_error);
-    if (status_error) break;
-    target_ = named.is_absolute() ? named : target_.parent_path() / named;
-  }
-  const fs::file_status status = fs::status(target_, status_error);
+  const fs::file_status status = fs::status(target_, status_error);  // of what a link names
   G3AR_CHECK_ARG(!fs::exists(status) || fs::is_regular_file(status),
                  "cannot write {}: it exists and is not a regular file (a device, a fifo or a folder); name a file",
                  target_.string());

@@ -122,20 +122,23 @@ TEST_CASE("a full disk is reported as disk full, with the path") {
 }
 
 // Found writing to /dev/full through the Python binding: the rename replaced the device node with
-// a regular file. A link is written through; a device, a fifo or a folder is refused.
-TEST_CASE("an atomic write goes through a symbolic link and refuses a device, a fifo or a folder") {
+// a regular file. A link is replaced, not written through; a device, a fifo or a folder (or a
+// link to one) is refused.
+TEST_CASE("an atomic write replaces a symbolic link and refuses a device, a fifo or a folder") {
   const fs::path dir = FreshTempDir("atomic_special");
-  WriteFileAtomically(dir / "real.txt", "old");
-  fs::create_symlink(dir / "real.txt", dir / "link.txt");
-  WriteFileAtomically(dir / "link.txt", "new through the link");
-  REQUIRE(fs::is_symlink(dir / "link.txt"));
-  REQUIRE(ReadTextFile(dir / "real.txt") == "new through the link");
-  fs::create_symlink(dir / "not_yet.txt", dir / "dangling.txt");  // a link to a file not made yet
+  WriteFileAtomically(dir / "outside.txt", "old");
+  fs::create_symlink(dir / "outside.txt", dir / "link.txt");  // as if planted in a workspace
+  WriteFileAtomically(dir / "link.txt", "new");
+  REQUIRE_FALSE(fs::is_symlink(dir / "link.txt"));
+  REQUIRE(ReadTextFile(dir / "link.txt") == "new");
+  REQUIRE(ReadTextFile(dir / "outside.txt") == "old");  // what the link named is untouched
+  fs::create_symlink(dir / "not_yet.txt", dir / "dangling.txt");
   WriteFileAtomically(dir / "dangling.txt", "made");
-  REQUIRE(fs::is_symlink(dir / "dangling.txt"));
-  REQUIRE(ReadTextFile(dir / "not_yet.txt") == "made");
+  REQUIRE(ReadTextFile(dir / "dangling.txt") == "made");
+  REQUIRE_FALSE(fs::exists(dir / "not_yet.txt"));
   REQUIRE(::mkfifo((dir / "fifo").c_str(), 0644) == 0);
-  for (const fs::path& special : {fs::path("/dev/null"), dir / "fifo", dir}) {
+  fs::create_symlink("/dev/null", dir / "stdout");  // as /dev/stdout is a link
+  for (const fs::path& special : {fs::path("/dev/null"), dir / "fifo", dir, dir / "stdout"}) {
     const bool was_device = fs::is_character_file(special);
     REQUIRE_THROWS_AS(WriteFileAtomically(special, "x"), std::invalid_argument);
     REQUIRE_THROWS_WITH(WriteFileAtomically(special, "x"), Catch::Contains("is not a regular file"));

@@ -21,10 +21,10 @@ namespace g3ar {
 class AtomicFileWriter {
  public:
   // Creates the target's folder when needed and the temporary file; throws std::runtime_error
-  // when it cannot. A symbolic link is written through (the file it names is replaced, the link
-  // kept); a target that exists and is not a regular file (a device such as /dev/full or
-  // /dev/stdout's, a fifo, a folder) is refused with std::invalid_argument, as the rename would
-  // replace the device node or the link itself.
+  // when it cannot. A symbolic link is replaced by the new file, not written through (no link,
+  // say one planted in a workspace, leads a write elsewhere); a target that exists and is not a
+  // regular file, or a link to one (a device such as /dev/full or /dev/stdout, a fifo, a
+  // folder), is refused with std::invalid_argument, as the rename would replace the device node.
   explicit AtomicFileWriter(std::filesystem::path target);
   // Without Commit (an exception, an early return): removes the temporary file.
   ~AtomicFileWriter();
