@@ -13,10 +13,12 @@
 #include <cerrno>
 #include <cstring>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <mutex>
 #include <set>
 #include <sstream>
+#include <type_traits>
 
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
@@ -59,6 +61,45 @@ std::optional<nlohmann::json> ReadJsonFile(const fs::path& path) {
                                path.string(), error.what()));
   }
   return std::nullopt;
+}
+
+// A record's field, `fallback` when it is absent. Of another JSON type, or a number outside the
+// field's range, it is std::invalid_argument: found by fuzz_workspace_records, nlohmann's get<int>
+// of 3.3e30 was a float-to-int overflow (undefined behaviour), and of a string a type_error.
+template <typename T>
+T WholeNumber(const nlohmann::json& value, const char* key) {
+  static_assert(std::is_integral_v<T>);
+  const bool fits = value.is_number_unsigned() ? value.get<uint64_t>() <= uint64_t{std::numeric_limits<T>::max()}
+                    : value.is_number_integer()
+                        ? value.get<int64_t>() >= int64_t{std::numeric_limits<T>::min()} &&
+                              (std::is_unsigned_v<T> || value.get<int64_t>() <= int64_t(std::numeric_limits<T>::max()))
+                        : false;
+  G3AR_CHECK_ARG(fits, "field '{}' is not a whole number in [{}, {}]", key, std::numeric_limits<T>::min(),
+                 std::numeric_limits<T>::max());
+  return value.get<T>();
+}
+
+template <typename T>
+std::vector<T> WholeNumbers(const nlohmann::json& value, const char* key) {
+  G3AR_CHECK_ARG(value.is_array(), "field '{}' is not a list", key);
+  std::vector<T> numbers;
+  for (const nlohmann::json& number : value) numbers.push_back(WholeNumber<T>(number, key));
+  return numbers;
+}
+
+template <typename T>
+T Field(const nlohmann::json& json, const char* key, T fallback) {
+  const auto it = json.find(key);
+  if (it == json.end()) return fallback;
+  if constexpr (std::is_same_v<T, std::string>) {
+    G3AR_CHECK_ARG(it->is_string(), "field '{}' is not a string", key);
+    return it->get<std::string>();
+  } else if constexpr (std::is_floating_point_v<T>) {
+    G3AR_CHECK_ARG(it->is_number() && std::isfinite(it->get<double>()), "field '{}' is not a finite number", key);
+    return it->get<T>();
+  } else {
+    return WholeNumber<T>(*it, key);
+  }
 }
 
 // Written next to the target and renamed over it: a crash never leaves half a file.
@@ -112,11 +153,11 @@ std::optional<StageRecord> Workspace::ReadRecord(Stage stage) const {
   if (!json) return std::nullopt;
   StageRecord record;
   try {
-    record.fingerprint = json->value("fingerprint", "");
-    record.seconds = json->value("seconds", 0.0);
-    record.peak_rss_bytes = json->value("peak_rss_bytes", size_t{0});
-    record.finished_at = json->value("finished_at", "");
-  } catch (const nlohmann::json::exception& error) {  // a field of another type
+    record.fingerprint = Field<std::string>(*json, "fingerprint", "");
+    record.seconds = Field(*json, "seconds", 0.0);
+    record.peak_rss_bytes = Field(*json, "peak_rss_bytes", size_t{0});
+    record.finished_at = Field<std::string>(*json, "finished_at", "");
+  } catch (const std::invalid_argument& error) {  // a field of another type or range
     WarnOnce(path, fmt::format("{} is damaged ({}); treating it as missing: what it records is computed again",
                                path.string(), error.what()));
     return std::nullopt;
@@ -162,14 +203,16 @@ std::optional<PredictionRecord> Workspace::ReadPredictionRecord(chunk_t chunk_id
   if (!json) return std::nullopt;
   PredictionRecord record;
   try {
-    record.fingerprint = json->value("fingerprint", "");
-    record.seconds = json->value("seconds", 0.0);
-    record.attempts = json->value("attempts", 0);
-    record.device = json->value("device", size_t{0});
-    record.backbone = json->value("backbone", "");
-    record.host = json->value("host", "");
-    record.registered = json->value("registered", std::vector<image_t>());
-  } catch (const nlohmann::json::exception& error) {  // a field of another type
+    record.fingerprint = Field<std::string>(*json, "fingerprint", "");
+    record.seconds = Field(*json, "seconds", 0.0);
+    record.attempts = Field(*json, "attempts", 0);
+    record.device = Field(*json, "device", size_t{0});
+    record.backbone = Field<std::string>(*json, "backbone", "");
+    record.host = Field<std::string>(*json, "host", "");
+    if (const auto registered = json->find("registered"); registered != json->end()) {
+      record.registered = WholeNumbers<image_t>(*registered, "registered");
+    }
+  } catch (const std::invalid_argument& error) {  // a field of another type or range
     WarnOnce(path, fmt::format("{} is damaged ({}); treating it as missing: the chunk is predicted again",
                                path.string(), error.what()));
     return std::nullopt;
@@ -213,9 +256,9 @@ std::optional<std::vector<Chunk>> Workspace::ReadRescuePlan(const std::string& f
     std::vector<Chunk> chunks;
     for (const nlohmann::json& entry : json.at("chunks")) {
       Chunk chunk;
-      chunk.chunk_id = entry.at("chunk").get<chunk_t>();
-      chunk.core_images = entry.at("core_images").get<std::vector<image_t>>();
-      chunk.members = entry.at("members").get<std::vector<image_t>>();
+      chunk.chunk_id = WholeNumber<chunk_t>(entry.at("chunk"), "chunk");
+      chunk.core_images = WholeNumbers<image_t>(entry.at("core_images"), "core_images");
+      chunk.members = WholeNumbers<image_t>(entry.at("members"), "members");
       chunk.Check();
       chunks.push_back(std::move(chunk));
     }

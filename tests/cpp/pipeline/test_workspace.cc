@@ -91,6 +91,20 @@ TEST_CASE("a record whose fields have other types reads as missing, and workspac
   WriteTextFile(ws.PredictionRecordPath(0), R"({"fingerprint": "f1", "registered": 5})");
   REQUIRE_FALSE(ws.ReadPredictionRecord(0).has_value());
   REQUIRE(ws.PredictedChunks("f1").empty());
+  // Numbers out of their field's range (3.3e30 for an int was a float-to-int overflow, found by
+  // the fuzzer under UBSan), fractions and negative ids are damage too.
+  for (const char* sidecar : {R"({"fingerprint": "f1", "attempts": 3.3e30})", R"({"fingerprint": "f1", "attempts": 1.5})",
+                              R"({"fingerprint": "f1", "registered": [1, -1]})", R"({"fingerprint": "f1", "seconds": "1"})",
+                              R"({"fingerprint": "f1", "device": -2})"}) {
+    WriteTextFile(ws.PredictionRecordPath(0), sidecar);
+    REQUIRE_FALSE(ws.ReadPredictionRecord(0).has_value());
+  }
+  WriteTextFile(ws.PredictionRecordPath(0), R"({"fingerprint": "f1", "attempts": 2, "registered": [1, 2]})");
+  REQUIRE(ws.ReadPredictionRecord(0)->registered == std::vector<image_t>{1, 2});
+  REQUIRE(ws.ReadPredictionRecord(0)->attempts == 2);
+  WriteTextFile(ws.RescuePlanPath(), R"({"fingerprint": "f1", "chunks": [{"chunk": 1e30, "core_images": [0],
+                                           "members": [0]}]})");
+  REQUIRE_FALSE(ws.ReadRescuePlan("f1").has_value());
   for (const char* settings : {R"({"format": 5})", R"([1, 2])", R"({"format": "g3ar-workspace 1", "dataset": 3})"}) {
     WriteTextFile(ws.SettingsPath(), settings);
     REQUIRE_THROWS_AS(Pipeline::Open(ws.root()), std::invalid_argument);
