@@ -24,7 +24,8 @@ elif [[ "${1:-}" =~ ^[0-9]+$ ]]; then
 fi
 targets=("$@")
 build="${G3AR_SANITIZE_BUILD:-build/sanitize}"
-G3AR_SANITIZE_BUILD_ONLY=1 G3AR_SANITIZE_BUILD="$build" bash scripts/sanitize.sh
+G3AR_SANITIZE_BUILD_ONLY=1 G3AR_SANITIZE_BUILD="$build" G3AR_SANITIZE_TARGETS="g3ar_fuzzers g3ar_cli" \
+  bash scripts/sanitize.sh
 if ((${#targets[@]} == 0)); then  # every target built (torch_contract with the TorchScript backbone)
   for binary in "$build"/fuzz/g3ar_fuzz_*; do targets+=("${binary##*/g3ar_fuzz_}"); done
 fi

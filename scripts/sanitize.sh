@@ -32,7 +32,10 @@ cmake -S . -B "$build" -G Ninja -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=
   -DG3AR_BUILD_FUZZERS=ON -DG3AR_BUILD_TESTS=ON -DG3AR_LINK_CHECKS=OFF -DG3AR_BUILD_EXAMPLES=OFF \
   -DG3AR_WITH_TORCH="$with_torch" -DG3AR_TORCH_PYTHON="$venv_python" >/dev/null
 suites=(${G3AR_SANITIZE_SUITES:-})
-if ((${#suites[@]})); then
+if [[ -n "${G3AR_SANITIZE_TARGETS:-}" ]]; then  # scripts/fuzz.sh: the fuzz targets and g3ar only
+  cmake --build "$build" -j "$jobs" --target ${G3AR_SANITIZE_TARGETS}
+  selection=(-R "^fuzz:")
+elif ((${#suites[@]})); then
   targets=(g3ar_fuzzers g3ar_cli)
   for suite in "${suites[@]}"; do targets+=("g3ar_test_$suite"); done
   cmake --build "$build" -j "$jobs" --target "${targets[@]}"
