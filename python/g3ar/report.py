@@ -12,12 +12,12 @@ import argparse
 import base64
 import csv
 import html
-import io
 import json
 import sys
 from pathlib import Path
 
 from . import _core
+from ._files import save_figure, write_text
 
 EDGE_COLOURS = {"temporal": "#1f77b4", "retrieval": "#d62728", "propagation": "#2ca02c", "reconnection": "#9467bd"}
 
@@ -207,11 +207,8 @@ def write_report(workspace, out=None) -> Path:
         figure = build(plt, data)
         figure.tight_layout()
         png = out.parent / f"{name}.png"
-        buffer = io.BytesIO()
-        figure.savefig(buffer, format="png")
+        figures.append((title, save_figure(figure, png)))  # as every file g3ar writes: whole or not at all
         plt.close(figure)
-        _core.write_file_atomically(png, buffer.getvalue())  # as every file g3ar writes: whole or not at all
-        figures.append((title, buffer.getvalue()))
 
     rows = [("dataset", data.settings.get("dataset", "")),
             ("backbone", data.settings.get("options", {}).get("backbone", {}).get("spec", "")),
@@ -236,7 +233,7 @@ def write_report(workspace, out=None) -> Path:
     body = "\n".join(
         f'<h2>{html.escape(title)}</h2>\n<img alt="{html.escape(title)}" src="data:image/png;base64,'
         f'{base64.b64encode(png).decode()}">' for title, png in figures)
-    _core.write_file_atomically(out, f"""<!DOCTYPE html>
+    write_text(out, f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>g3ar report: {html.escape(str(data.root))}</title>
 <style>body {{ font-family: sans-serif; max-width: 1000px; margin: 2em auto; }}
 th {{ text-align: left; padding-right: 2em; }} img {{ max-width: 100%; }}</style></head>
@@ -244,7 +241,7 @@ th {{ text-align: left; padding-right: 2em; }} img {{ max-width: 100%; }}</style
 <table>{table}</table>
 {body}
 </body></html>
-""".encode())
+""")
     return out
 
 

@@ -2,11 +2,14 @@
 camera centres, the growth exponent, the tables; and one variant pair run end to end on tiny."""
 import json
 import os
+import shutil
+import subprocess
 
 import numpy as np
 import pytest
 
 import g3ar
+from g3ar import _files as g3ar_files
 from g3ar.evaluation import harness, runner, scenes, tables
 from g3ar.evaluation.variants import BY_KEY, VARIANTS
 
@@ -221,3 +224,41 @@ def test_a_rerun_of_some_variants_or_counts_replaces_only_their_rows(tmp_path):
     with pytest.raises(ValueError, match="no scaling run of \\[12345\\]"):
         harness.run_scaling(settings, [20, 12345])
     assert not (tmp_path / "work").exists()  # refused before anything was rendered
+
+
+def test_the_harness_writes_its_results_whole_or_not_at_all(tmp_path):
+    """The results (rows, tables, plots, subsets) go through g3ar's atomic writer: on a full disk
+    the old rows stay as they were, the error says 'disk full', and no temporary file is left."""
+    if os.geteuid() != 0 or shutil.which("mount") is None:
+        pytest.skip("mounting a small tmpfs needs root")
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(disk)],
+                             capture_output=True, text=True)
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.strip()}")
+    try:
+        path = disk / "results" / "rows.json"
+        harness._save_rows(path, [{"case": "a", "key": "g3ar", "v": 1}], {"case": "a"})
+        before = path.read_bytes()
+        with pytest.raises(RuntimeError, match="disk full"):
+            harness._save_rows(path, [{"case": "b", "key": "g3ar", "note": "x" * (1 << 20)}], {"case": "b"})
+        assert path.read_bytes() == before
+        assert sorted(p.name for p in path.parent.iterdir()) == ["rows.json"]
+        with pytest.raises(RuntimeError, match="disk full"):
+            g3ar_files.write_text(disk / "README.md", "y" * (1 << 20))
+        assert not (disk / "README.md").exists()
+    finally:
+        subprocess.run(["umount", "-l", str(disk)], capture_output=True)
+
+
+def test_a_copied_file_keeps_its_bytes_and_time(tmp_path):
+    source = tmp_path / "a.bin"
+    source.write_bytes(bytes(range(256)) * 3)
+    os.utime(source, ns=(1_500_000_000_000_000_000, 1_600_000_000_000_000_000))
+    copied = g3ar_files.copy_file(source, tmp_path / "deep" / "b.bin")
+    assert copied.read_bytes() == source.read_bytes()
+    assert copied.stat().st_mtime_ns == source.stat().st_mtime_ns
+    with pytest.raises(FileNotFoundError):
+        g3ar_files.copy_file(tmp_path / "missing.bin", tmp_path / "c.bin")
+    assert not (tmp_path / "c.bin").exists()

@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+from .._files import write_text
 from .harness import REAL, SCALING, SYNTHETIC_CASES, Settings, machine_description, run_real, run_scaling, run_synthetic
 from .tables import plots, real_table, scaling_table, synthetic_tables
 
@@ -49,7 +50,7 @@ def write_report(results: Path, quick: bool, command: str) -> str:
             lines.append("![real](real.png)\n")
         lines.append(real_table(real))
     text = "\n".join(lines)
-    (results / "README.md").write_text(text)
+    write_text(results / "README.md", text)
     return text
 
 
@@ -104,7 +105,7 @@ def main(argv=None) -> int:
         settings = Settings(quick=args.quick, work=work, results=results, shared_data=args.shared_data,
                             threads=args.threads, keep_workspaces=args.keep_workspaces, resume=args.resume,
                             log=log)
-        (results / "machine.json").write_text(json.dumps(machine_description(), indent=1))
+        write_text(results / "machine.json", json.dumps(machine_description(), indent=1))
         mode = "quick" if args.quick else "full"
         log(f"{mode} mode: synthetic {[c[:2] for c in SYNTHETIC_CASES[args.quick]]}, scaling {SCALING[args.quick]}, "
             f"real {REAL[args.quick]}; work folder {work}")

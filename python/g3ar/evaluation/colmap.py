@@ -10,6 +10,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from .._files import copy_file
 
 @dataclass
 class ColmapRun:
@@ -76,7 +77,7 @@ def run_colmap(dataset: Path, work: Path, matchings=("spatial", "sequential"), m
     runs = []
     for matching in matchings:
         matched = work / f"{matching}.db"
-        shutil.copy2(database, matched)
+        copy_file(database, matched)
         matching_options = pycolmap.FeatureMatchingOptions()
         matching_options.num_threads = threads
         log(f"  COLMAP: {matching} matching")
@@ -107,7 +108,7 @@ def run_colmap(dataset: Path, work: Path, matchings=("spatial", "sequential"), m
             if error:
                 continue
             database_copy = work / f"{matching}_{mapper}.db"
-            shutil.copy2(matched, database_copy)
+            copy_file(matched, database_copy)
             output = work / f"{matching}_{mapper}"
             output.mkdir()
             log(f"  COLMAP: {mapper} mapping after {matching} matching")

@@ -10,6 +10,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from .._files import write_text
 from .colmap import run_colmap
 from .runner import pipeline_options, run_g3ar
 from .scenes import camera_centres, nested_subset, synthetic_dataset
@@ -51,8 +52,7 @@ def _save_rows(path: Path, rows: List[Dict], replace: Dict) -> List[Dict]:
     existing = json.loads(path.read_text()) if path.exists() else []
     kept = [row for row in existing if any(row.get(k) != v for k, v in replace.items())]
     merged = kept + rows
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(merged, indent=1, default=float))
+    write_text(path, json.dumps(merged, indent=1, default=float))
     return merged
 
 
@@ -178,7 +178,7 @@ def reread_rows(path: Path, work: Path, log=print, only_scenes=None) -> List[Dic
     rows = json.loads(path.read_text()) if path.exists() else []
     if rows and rows[0].get("suite") == "real":
         rows = _reread_real(rows, work)
-        path.write_text(json.dumps(rows, indent=1, default=float))
+        write_text(path, json.dumps(rows, indent=1, default=float))
         log(f"re-read {len(rows)} rows of {path}")
         return rows
     out = []
@@ -196,7 +196,7 @@ def reread_rows(path: Path, work: Path, log=print, only_scenes=None) -> List[Dic
         fresh = _row_from_run(run, **labels)
         fresh.update({k: v for k, v in row.items() if k not in fresh})
         out.append(fresh)
-    path.write_text(json.dumps(out, indent=1, default=float))
+    write_text(path, json.dumps(out, indent=1, default=float))
     log(f"re-read {len(out)} rows of {path}")
     return out
 

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, List, Optional
 
+from .._files import copy_file, write_text
 STAGES = ("images", "graph", "chunk", "infer", "merge")
 _STAGE_FOLDERS = {"images": "images", "graph": "graph", "chunk": "chunks", "infer": "predictions", "merge": "merge"}
 
@@ -49,7 +50,7 @@ def link_workspace(source: Path, target: Path) -> None:
                     try:
                         os.link(path, destination)
                     except OSError:  # another file system
-                        shutil.copy2(path, destination)
+                        copy_file(path, destination)
 
 
 @dataclass
@@ -105,7 +106,7 @@ def run_g3ar(dataset: Path, workspace: Path, options: Dict, gt: Optional[Path] =
     if shares is not None and Path(shares).is_dir():
         link_workspace(Path(shares), workspace)
     options_file = workspace.parent / f"{workspace.name}.options.json"
-    options_file.write_text(json.dumps(options, indent=2))
+    write_text(options_file, json.dumps(options, indent=2))
     command = _g3ar_command() + ["run", str(dataset), "--workspace", str(workspace), "--options", str(options_file),
                                  "--no-export", "--quiet"]
     if gt is not None:
@@ -115,7 +116,7 @@ def run_g3ar(dataset: Path, workspace: Path, options: Dict, gt: Optional[Path] =
     start = time.perf_counter()
     process = subprocess.run(command, capture_output=True, text=True)
     wall = time.perf_counter() - start
-    (workspace.parent / f"{workspace.name}.log").write_text(process.stdout + process.stderr)
+    write_text(workspace.parent / f"{workspace.name}.log", process.stdout + process.stderr)
     result = G3arRun(workspace=str(workspace), ok=process.returncode == 0, wall_seconds=wall)
     if not result.ok:
         lines = [line for line in (process.stderr or process.stdout).strip().splitlines() if line.strip()]

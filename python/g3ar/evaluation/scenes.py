@@ -1,6 +1,7 @@
 """The harness's datasets: synthetic surveys (made once with `g3ar synth`, reused when present)
 and nested subsets of one survey for the scaling runs."""
 import csv
+import io
 import json
 import os
 import shutil
@@ -11,6 +12,7 @@ from typing import Dict, List, Tuple
 
 import numpy as np
 
+from .._files import copy_file, write_text
 
 def synthetic_dataset(preset: str, data_root: Path, seed: int = 1, log=print) -> Path:
     """DATA_ROOT/PRESET, rendered by `g3ar synth` unless it is already there with this version of
@@ -80,8 +82,9 @@ def nested_subset(dataset: Path, count: int, out: Path) -> Path:
         target = out / "images" / name
         target.parent.mkdir(parents=True, exist_ok=True)
         os.symlink((dataset / "images" / name).resolve(), target)
-    with open(dataset / "metadata.csv", newline="") as source, open(out / "metadata.csv", "w", newline="") as sink:
+    with open(dataset / "metadata.csv", newline="") as source:
         reader = csv.reader(source)
+        sink = io.StringIO()
         writer = csv.writer(sink)
         header = next(reader)
         writer.writerow(header)
@@ -89,14 +92,15 @@ def nested_subset(dataset: Path, count: int, out: Path) -> Path:
         for row in reader:
             if row[file_column] in keep:
                 writer.writerow(row)
-    shutil.copy2(dataset / "gt" / "survey.json", out / "gt" / "survey.json")
-    shutil.copy2(dataset / "gt" / "cameras.txt", out / "gt" / "cameras.txt")
+    write_text(out / "metadata.csv", sink.getvalue())
+    copy_file(dataset / "gt" / "survey.json", out / "gt" / "survey.json")
+    copy_file(dataset / "gt" / "cameras.txt", out / "gt" / "cameras.txt")
     kept = [(fields, points) for fields, points in _read_colmap_images(dataset / "gt" / "images.txt")
             if fields[9] in keep]
-    with open(out / "gt" / "images.txt", "w") as sink:
-        sink.write(f"# Image list with two lines of data per image (a subset of {dataset})\n")
-        sink.write(f"# Number of images: {len(kept)}\n")
-        for fields, points in kept:
-            sink.write(" ".join(fields) + "\n" + points + "\n")
-    marker.write_text(json.dumps({"source": str(dataset), "count": count}))
+    lines = [f"# Image list with two lines of data per image (a subset of {dataset})",
+             f"# Number of images: {len(kept)}"]
+    for fields, points in kept:
+        lines += [" ".join(fields), points]
+    write_text(out / "gt" / "images.txt", "\n".join(lines) + "\n")
+    write_text(marker, json.dumps({"source": str(dataset), "count": count}))
     return out

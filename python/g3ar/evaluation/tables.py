@@ -2,6 +2,7 @@
 from pathlib import Path
 from typing import Dict, List, Optional
 
+from .._files import save_figure
 from .harness import growth_exponent
 from .variants import GROUP_LABELS, GROUP_TITLES, VARIANTS
 
@@ -218,7 +219,7 @@ def plots(results: Path, synthetic: List[Dict], scaling: List[Dict], real: List[
             axis.set_title(title, fontsize=10)
         axes[0].legend(fontsize=7)
         figure.tight_layout()
-        figure.savefig(results / "comparison.png", dpi=110)
+        save_figure(figure, results / "comparison.png", dpi=110)
         plt.close(figure)
         written.append("comparison.png")
     good = sorted([r for r in scaling if r["ok"]], key=lambda r: r["count"])
@@ -233,7 +234,7 @@ def plots(results: Path, synthetic: List[Dict], scaling: List[Dict], real: List[
         axis.legend(fontsize=8)
         axis.set_title("scaling", fontsize=10)
         figure.tight_layout()
-        figure.savefig(results / "scaling.png", dpi=110)
+        save_figure(figure, results / "scaling.png", dpi=110)
         plt.close(figure)
         written.append("scaling.png")
     runs = [r for r in real if r["ok"]]
@@ -246,7 +247,7 @@ def plots(results: Path, synthetic: List[Dict], scaling: List[Dict], real: List[
         axis.set_ylabel("seconds")
         axis.set_title(f"{runs[0]['dataset']}: end-to-end time", fontsize=10)
         figure.tight_layout()
-        figure.savefig(results / "real.png", dpi=110)
+        save_figure(figure, results / "real.png", dpi=110)
         plt.close(figure)
         written.append("real.png")
     return written

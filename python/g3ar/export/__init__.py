@@ -13,10 +13,12 @@ confidence kind, pixel convention). Models TorchScript cannot compile are traced
 runs only at the traced number of views and size (``g3ar_traced_views``, 0 when scripted), so
 export one per chunk size you run, or use the Python backbones (``g3ar.backbones``).
 """
+import io
 from typing import Dict, Optional
 
 import torch
 
+from g3ar._files import write_bytes
 from g3ar.backbones import conversions
 
 CONTRACT_VERSION = 1
@@ -156,5 +158,7 @@ def export(wrapper: ContractModule, path, views: int = 8, height: Optional[int] 
             scripted_raw = torch.jit.trace(raw, example, strict=False, check_trace=False)
         wrapper.g3ar_traced_views = views
     exported = torch.jit.script(_Exported(wrapper, scripted_raw, torch.jit.script(_Converter(wrapper.g3ar_name))))
-    exported.save(str(path))
+    buffer = io.BytesIO()  # saved whole or not at all, as every file g3ar writes
+    torch.jit.save(exported, buffer)
+    write_bytes(path, buffer.getvalue())
     return exported
