@@ -38,9 +38,12 @@ TestScene MakeScene(int rows, int cols, size_t num_points, uint64_t seed) {
                                    50.0 + 2.0 * uniform(rng));
       // Looking down (camera z = world -z), yaw by row, a few degrees of tilt.
       const Eigen::Matrix3d down = (Eigen::Matrix3d() << 1, 0, 0, 0, -1, 0, 0, 0, -1).finished();
-      const Eigen::Matrix3d tilt = (Eigen::AngleAxisd(0.1 * uniform(rng), Eigen::Vector3d::UnitX()) *
-                                    Eigen::AngleAxisd(0.1 * uniform(rng), Eigen::Vector3d::UnitY()) *
-                                    Eigen::AngleAxisd(0.1 * uniform(rng), Eigen::Vector3d::UnitZ()))
+      // Drawn z, y, x: the order GCC evaluated the three factors of one product in, which the
+      // tolerances were set on (Clang draws x first; test_utils.h).
+      const double tilt_z = 0.1 * uniform(rng), tilt_y = 0.1 * uniform(rng), tilt_x = 0.1 * uniform(rng);
+      const Eigen::Matrix3d tilt = (Eigen::AngleAxisd(tilt_x, Eigen::Vector3d::UnitX()) *
+                                    Eigen::AngleAxisd(tilt_y, Eigen::Vector3d::UnitY()) *
+                                    Eigen::AngleAxisd(tilt_z, Eigen::Vector3d::UnitZ()))
                                        .toRotationMatrix();
       const Eigen::Matrix3d R = tilt * down;  // cam_from_world rotation
       scene.cam_from_world.emplace_back(Eigen::Quaterniond(R), -R * center);

@@ -118,7 +118,7 @@ TEST_CASE("SIFT keypoints lie where the blobs are, with and without resizing") {
   std::uniform_real_distribution<double> jitter(-5.0, 5.0);
   std::vector<Eigen::Vector2d> centres;
   for (int y = 30; y < 460; y += 40) {
-    for (int x = 30; x < 620; x += 40) centres.emplace_back(x + jitter(rng), y + jitter(rng));
+    for (int x = 30; x < 620; x += 40) centres.push_back(Eigen::Vector2d(x, y) + testing::Draw2(jitter, rng));
   }
   cv::Mat image(480, 640, CV_8U);
   for (int y = 0; y < image.rows; ++y) {

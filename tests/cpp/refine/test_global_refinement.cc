@@ -61,7 +61,8 @@ struct Scene {
         if (pixel.x() < 0 || pixel.y() < 0 || pixel.x() > 799 || pixel.y() > 599) continue;
         keypoint_of_point[i].emplace(static_cast<int>(p), static_cast<uint32_t>(seen.size()));
         point_of_keypoint[i].push_back(static_cast<int>(p));
-        seen.emplace_back(static_cast<float>(pixel.x() + noise(rng)), static_cast<float>(pixel.y() + noise(rng)));
+        const Eigen::Vector2d error = testing::Draw2(noise, rng);
+        seen.emplace_back(static_cast<float>(pixel.x() + error.x()), static_cast<float>(pixel.y() + error.y()));
       }
       keypoints[i].resize(static_cast<Eigen::Index>(seen.size()), 2);
       for (size_t k = 0; k < seen.size(); ++k) keypoints[i].row(static_cast<Eigen::Index>(k)) = seen[k].transpose();
