@@ -1,4 +1,5 @@
-"""Chunk inference on a local Ray instance: LPT over workers, one retry, failures reported."""
+"""Chunk inference on a local Ray instance: the largest chunks first to free workers, one retry,
+failures reported."""
 import functools
 import pathlib
 
@@ -36,8 +37,10 @@ def test_chunks_run_on_ray_workers_with_retry_and_isolation(local_ray, tmp_path)
     assert result.failed == [3], [r.error for r in result.records]
     assert [p.chunk_id for p in result.predictions] == [0, 1, 2]
     records = {r.chunk_id: r for r in result.records}
-    # LPT over {12, 6, 9, 5}: worker 0 gets 12 and 5, worker 1 gets 9 and 6.
-    assert (records[0].worker, records[3].worker, records[2].worker, records[1].worker) == (0, 0, 1, 1)
+    # By decreasing size {12, 9, 6, 5}: 12 starts on worker 0, 9 on worker 1, the others go to
+    # whichever is free first (chunk 2's retry stays on worker 1).
+    assert (records[0].worker, records[2].worker) == (0, 1)
+    assert {records[1].worker, records[3].worker} <= {0, 1}
     assert records[2].attempts == 2 and records[2].succeeded
     assert records[3].attempts == 2 and not records[3].succeeded and "device lost on chunk 3" in records[3].error
     for p, chunk in zip(result.predictions, chunks):

@@ -47,9 +47,13 @@ ChunkRunResult ChunkScheduler::Run(const ImageCollection& images, const std::vec
                                    const ChunkRunControl& control) const {
   CheckChunks(chunks);
   const auto start = std::chrono::steady_clock::now();
-  std::vector<double> costs;
-  for (const Chunk& chunk : chunks) costs.push_back(static_cast<double>(chunk.members.size()));
-  const std::vector<std::vector<size_t>> assignment = AssignLongestProcessingTime(costs, devices_.size());
+  // LPT with the real times: chunks by decreasing image count, each taken by the first device
+  // that is free (a static split by image counts left one worker idle while the other ran two).
+  std::vector<size_t> queue(chunks.size());
+  std::iota(queue.begin(), queue.end(), 0);
+  std::stable_sort(queue.begin(), queue.end(),
+                   [&](size_t a, size_t b) { return chunks[a].members.size() > chunks[b].members.size(); });
+  std::atomic<size_t> next{0};
   ChunkRunResult result;
   result.records.resize(chunks.size());
   std::vector<std::optional<ChunkPrediction>> predictions(chunks.size());
@@ -57,7 +61,8 @@ ChunkRunResult ChunkScheduler::Run(const ImageCollection& images, const std::vec
   ProgressReporter progress("infer", chunks.size());
   const auto work = [&](size_t device) {
     Backbone& backbone = *devices_[device];
-    for (size_t index : assignment[device]) {
+    for (size_t position = next++; position < queue.size(); position = next++) {
+      const size_t index = queue[position];
       const Chunk& chunk = chunks[index];
       ChunkRunRecord& record = result.records[index];
       record.chunk_id = chunk.chunk_id;

@@ -1,11 +1,12 @@
 """Chunk inference spread over a Ray cluster (or a local Ray instance): the same policy as the C++
-ChunkScheduler (longest processing time by image count, one retry, failed chunks reported, the
-run goes on), with one Ray actor per device holding its own backbone.
+ChunkScheduler (chunks by decreasing image count, each to the first free worker; one retry,
+failed chunks reported, the run goes on), with one Ray actor per device holding its own backbone.
 
 Workers read the images from ``dataset`` (a path every node can reach) and write each prediction
 to ``out_dir`` (likewise shared), the way a workspace collects predictions from other machines;
 the driver loads them back.
 """
+import collections
 import pathlib
 import time
 from dataclasses import dataclass, field
@@ -70,13 +71,18 @@ def run_chunks_on_ray(dataset, chunks: Sequence[_core.Chunk], make_backbone: Cal
     start = time.perf_counter()
     actor = ray.remote(_Worker)
     workers = [actor.options(**(worker_options or {})).remote(str(dataset), make_backbone) for _ in range(num_workers)]
-    assignment = _core.assign_longest_processing_time([float(len(c.members)) for c in chunks], num_workers)
     records = [RayChunkRecord(c.chunk_id, len(c.members), -1) for c in chunks]
+    # As ChunkScheduler: chunks by decreasing image count, each to the first worker that is free
+    # (one chunk in flight per worker; a retry stays on its worker).
+    queue = collections.deque(sorted(range(len(chunks)), key=lambda k: -len(chunks[k].members)))
     pending = {}
-    for w, indices in enumerate(assignment):
-        for index in indices:
-            records[index].worker = w
-            pending[_submit(workers[w], chunks[index], out)] = index
+
+    def start(worker: int, index: int) -> None:
+        records[index].worker = worker
+        pending[_submit(workers[worker], chunks[index], out)] = index
+
+    for w in range(min(num_workers, len(queue))):
+        start(w, queue.popleft())
     while pending:
         done, _ = ray.wait(list(pending), num_returns=1)
         index = pending.pop(done[0])
@@ -89,7 +95,10 @@ def run_chunks_on_ray(dataset, chunks: Sequence[_core.Chunk], make_backbone: Cal
         except Exception as error:  # noqa: BLE001 - a chunk's failure is reported, not raised
             record.error = str(error).strip().splitlines()[-1] if str(error).strip() else repr(error)
             if record.attempts < max_attempts:
-                pending[_submit(workers[record.worker], chunks[index], out)] = index
+                start(record.worker, index)
+                continue
+        if queue:
+            start(record.worker, queue.popleft())
     result = RayRunResult(records=records)
     for chunk, record in zip(chunks, records):
         if record.succeeded:

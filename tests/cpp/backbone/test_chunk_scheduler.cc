@@ -1,8 +1,12 @@
-// The chunk scheduler: LPT assignment, several devices, retry and isolation of failing chunks.
+// The chunk scheduler: the largest chunks first, each to the first free device, several devices, retry and isolation of failing chunks.
+#include <algorithm>
 #include <atomic>
+#include <chrono>
+#include <functional>
 #include <map>
 #include <mutex>
 #include <set>
+#include <thread>
 
 #include <catch2/catch.hpp>
 
@@ -93,13 +97,85 @@ TEST_CASE("chunks run on several devices, a failing chunk is retried once, then 
   REQUIRE_THAT(result.records[4].error, Contains("out of memory on chunk 4"));
   REQUIRE(result.records[0].attempts == 1);
   REQUIRE(result.records[0].peak_rss_bytes > 0);
-  // LPT over image counts {12, 5, 9, 7, 11, 6}: device 0 gets 12, 7, 6 (ids 0, 3, 5); device 1
-  // gets 11, 9, 5 (ids 4, 2, 1).
-  for (chunk_t c : {0u, 3u, 5u}) REQUIRE(result.records[c].device == 0);
-  for (chunk_t c : {4u, 2u, 1u}) REQUIRE(result.records[c].device == 1);
-  REQUIRE(a.seen == std::vector<chunk_t>{0, 3, 5});
-  REQUIRE(b.seen == std::vector<chunk_t>{4, 4, 2, 2, 1});
+  // The chunks go out by decreasing image count {12, 11, 9, 7, 6, 5} (ids 0, 4, 2, 3, 5, 1), each to
+  // the device that is free first: every device takes its chunks in that order, a retry stays on
+  // its device, and the two devices together run each chunk (once, or twice when it failed).
+  const std::vector<chunk_t> order = {0, 4, 2, 3, 5, 1};
+  std::vector<chunk_t> both;
+  for (const FakeBackbone* device : {&a, &b}) {
+    std::vector<size_t> positions;
+    for (chunk_t c : device->seen) positions.push_back(std::find(order.begin(), order.end(), c) - order.begin());
+    REQUIRE(std::is_sorted(positions.begin(), positions.end()));
+    both.insert(both.end(), device->seen.begin(), device->seen.end());
+  }
+  std::sort(both.begin(), both.end());
+  REQUIRE(both == std::vector<chunk_t>{0, 1, 2, 2, 3, 4, 4, 5});
+  for (const ChunkRunRecord& record : result.records) {
+    const std::vector<chunk_t>& seen = record.device == 0 ? a.seen : b.seen;
+    REQUIRE(std::count(seen.begin(), seen.end(), record.chunk_id) == record.attempts);
+  }
   REQUIRE_THROWS_WITH(ChunkScheduler({}), Contains("at least one backbone"));
+}
+
+namespace {
+
+// Calls `before` ahead of each prediction (to hold a device until another reaches a point).
+class HookedBackbone : public FakeBackbone {
+ public:
+  HookedBackbone(std::string name, std::function<void(const Chunk&)> before)
+      : FakeBackbone(std::move(name), {}), before_(std::move(before)) {}
+  ChunkPrediction Predict(const ImageCollection& images, const Chunk& chunk) override {
+    before_(chunk);
+    return FakeBackbone::Predict(images, chunk);
+  }
+
+ private:
+  std::function<void(const Chunk&)> before_;
+};
+
+// Waits up to 20 s for `flag`; false if it never came.
+bool WaitFor(const std::atomic<bool>& flag) {
+  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+  while (!flag.load() && std::chrono::steady_clock::now() < until) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  return flag.load();
+}
+
+}  // namespace
+
+TEST_CASE("a device that is free takes the next chunk: no static split leaves it idle while another queues two") {
+  // Image counts 10, 9, 8 on two devices. A split by counts gives device 0 {10} and device 1
+  // {9, 8}; here device 1's first chunk lasts until the chunk of 8 is done, so that one must go
+  // to device 0 once it is free (under the static split it waited behind device 1's first chunk
+  // and both of device 1's chunks failed).
+  const ImageCollection images = Images(27);
+  std::vector<Chunk> chunks;
+  image_t next = 0;
+  for (size_t size : {10, 9, 8}) {
+    Chunk c;
+    c.chunk_id = static_cast<chunk_t>(chunks.size());
+    for (size_t m = 0; m < size; ++m) c.core_images.push_back(next++);
+    c.members = c.core_images;
+    chunks.push_back(c);
+  }
+  std::atomic<bool> slow_started{false}, done{false};
+  // The fast device starts once the slow one has taken its first chunk (so each takes one of the
+  // first two); the slow one's chunks last until the last chunk is saved.
+  HookedBackbone fast("fast", [&](const Chunk&) { WaitFor(slow_started); });
+  HookedBackbone slow("slow", [&](const Chunk&) {
+    slow_started = true;
+    if (!WaitFor(done)) throw std::runtime_error("the other device never ran the last chunk");
+  });
+  const ChunkScheduler scheduler({&fast, &slow}, ChunkSchedulerOptions{/*max_attempts=*/1});
+  const ChunkRunResult result = scheduler.Run(images, chunks, [&](const ChunkPrediction& prediction) {
+    if (prediction.chunk_id == 2) done = true;
+  });
+  REQUIRE(result.failed.empty());
+  // Which of the two first chunks each device starts with is a race; the last is the fast one's.
+  REQUIRE(slow.seen.size() == 1);
+  REQUIRE(fast.seen.size() == 2);
+  REQUIRE(fast.seen.back() == 2);
+  REQUIRE(result.records[2].device == 0);
+  REQUIRE(result.records[slow.seen[0]].device == 1);
 }
 
 TEST_CASE("a chunk whose prediction cannot be saved (disk full) is retried, then reported failed, never counted") {

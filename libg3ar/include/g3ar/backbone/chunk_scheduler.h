@@ -1,8 +1,9 @@
 // Runs a backbone over chunks on several devices (docs/backbones.md: chunks are predicted on their own,
-// in parallel, on any number of devices): one backbone instance per device, chunks assigned by
-// image-count-weighted longest processing time (as in the paper's multi-GPU runs), each device
-// working through its list on its own thread. A chunk that throws is retried once on its device,
-// then reported as failed; the run goes on and nothing else is lost.
+// in parallel, on any number of devices): one backbone instance per device, each on its own
+// thread, taking the next chunk by decreasing image count as soon as it is free (longest
+// processing time first, as in the paper's multi-GPU runs, with the real times deciding which
+// device gets the next one). A chunk that throws is retried once on its device, then reported as
+// failed; the run goes on and nothing else is lost.
 #pragma once
 
 #include <atomic>
@@ -14,8 +15,9 @@
 
 namespace g3ar {
 
-// LPT: items by decreasing cost, each to the currently least loaded of `bins` (ties: lowest
-// index). Returns the item indices of each bin, in the order they were assigned.
+// LPT with estimated costs: items by decreasing cost, each to the currently least loaded of
+// `bins` (ties: lowest index). Returns the item indices of each bin, in the order they were
+// assigned. (ChunkScheduler applies the same rule with the real times.)
 std::vector<std::vector<size_t>> AssignLongestProcessingTime(const std::vector<double>& costs, size_t bins);
 
 struct ChunkSchedulerOptions {
