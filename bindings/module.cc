@@ -1,6 +1,8 @@
 // g3ar._core: the C++ library for Python. The bindings mirror the library's stages.
 #include <pybind11/pybind11.h>
 
+#include "g3ar/core/version.h"
+
 namespace py = pybind11;
 
 namespace g3ar::bindings {
@@ -20,6 +22,7 @@ void BindPipeline(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
   m.doc() = "g3ar: graph-guided neural visual geometry for aerial registration (C++ core)";
+  m.attr("__version__") = g3ar::kVersion;  // CMakeLists.txt's project() version (g3ar/core/version.h)
   g3ar::bindings::BindCore(m);
   g3ar::bindings::BindGraph(m);
   g3ar::bindings::BindFeatures(m);  // features, retrieval and graph building: after the graph type

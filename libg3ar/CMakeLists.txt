@@ -17,6 +17,9 @@ set(G3AR_STAGES core estimators features retrieval graph chunking backbone torch
 option(G3AR_LINK_CHECKS "Link each stage library on its own with --no-undefined" ${G3AR_BUILD_TESTS})
 
 set(G3AR_INCLUDE_DIR ${CMAKE_CURRENT_SOURCE_DIR}/include)
+# g3ar/core/version.h, from project()'s version: the one place it is written.
+set(G3AR_GENERATED_INCLUDE_DIR ${CMAKE_CURRENT_BINARY_DIR}/include)
+configure_file(include/g3ar/core/version.h.in ${G3AR_GENERATED_INCLUDE_DIR}/g3ar/core/version.h @ONLY)
 set(G3AR_LINK_CHECK_SOURCE ${CMAKE_CURRENT_BINARY_DIR}/link_check.cc)
 file(CONFIGURE OUTPUT ${G3AR_LINK_CHECK_SOURCE} CONTENT "// Empty: the link check links a stage library alone.\n")
 set_property(GLOBAL PROPERTY G3AR_STAGE_LIST "")
@@ -45,6 +48,7 @@ function(g3ar_add_library stage)
   set_target_properties(${target} PROPERTIES EXPORT_NAME ${stage} VERSION ${PROJECT_VERSION}
                                              SOVERSION ${PROJECT_VERSION_MAJOR})
   target_include_directories(${target} PUBLIC $<BUILD_INTERFACE:${G3AR_INCLUDE_DIR}>
+                                              $<BUILD_INTERFACE:${G3AR_GENERATED_INCLUDE_DIR}>
                                               $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
   list(TRANSFORM arg_DEPS PREPEND g3ar_ OUTPUT_VARIABLE stage_targets)
   target_link_libraries(${target} PUBLIC ${stage_targets} Eigen3::Eigen fmt::fmt Threads::Threads ${arg_LIBRARIES}
@@ -94,7 +98,9 @@ add_library(g3ar::g3ar ALIAS g3ar)
 target_link_libraries(g3ar INTERFACE ${stage_targets})
 
 # Installation: headers, libraries, and a relocatable g3arConfig.cmake for find_package(g3ar).
-install(DIRECTORY include/g3ar DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} COMPONENT devel)
+install(DIRECTORY include/g3ar DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} COMPONENT devel PATTERN "*.in" EXCLUDE)
+install(FILES ${G3AR_GENERATED_INCLUDE_DIR}/g3ar/core/version.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/g3ar/core
+        COMPONENT devel)
 install(TARGETS g3ar ${stage_targets} EXPORT g3arTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT devel
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT devel
@@ -107,4 +113,5 @@ write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/g3arConfigVersion.c
   COMPATIBILITY SameMinorVersion)
 install(FILES ${CMAKE_CURRENT_BINARY_DIR}/g3arConfig.cmake
               ${CMAKE_CURRENT_BINARY_DIR}/g3arConfigVersion.cmake
+              ${PROJECT_SOURCE_DIR}/cmake/g3arMetis.cmake
         DESTINATION ${G3AR_CMAKE_DIR} COMPONENT devel)

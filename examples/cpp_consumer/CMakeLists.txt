@@ -6,3 +6,5 @@ find_package(g3ar 0.1 REQUIRED)
 
 add_executable(g3ar_consumer main.cc)
 target_link_libraries(g3ar_consumer PRIVATE g3ar::g3ar)
+# The package's version (g3arConfigVersion.cmake) against the installed header's.
+target_compile_definitions(g3ar_consumer PRIVATE G3AR_PACKAGE_VERSION="${g3ar_VERSION}")

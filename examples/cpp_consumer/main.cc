@@ -1,6 +1,8 @@
 // Aligns a synthetic survey's chunks with the installed g3ar and checks the result.
 #include <cstdio>
+#include <cstring>
 
+#include <g3ar/core/version.h>
 #include <g3ar/eval/metrics.h>
 #include <g3ar/merge/chunk_assembler.h>
 #include <g3ar/synth/synthetic_chunks.h>
@@ -20,7 +22,9 @@ int main() {
 
   std::printf("consumer: %zu chunks, %zu images registered, ATE RMSE %.3g m\n",
               scene.chunks.size(), result.reconstruction.NumImages(), evaluation.ate_rmse);
-  const bool ok = evaluation.coverage == 1.0 && evaluation.ate_rmse < 1e-6;
+  std::printf("consumer: g3ar %s (package %s)\n", g3ar::kVersion, G3AR_PACKAGE_VERSION);
+  const bool ok = evaluation.coverage == 1.0 && evaluation.ate_rmse < 1e-6 &&
+                  std::strcmp(g3ar::kVersion, G3AR_PACKAGE_VERSION) == 0;
   std::printf(ok ? "consumer: ok\n" : "consumer: FAILED\n");
   return ok ? 0 : 1;
 }

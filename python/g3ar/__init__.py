@@ -14,8 +14,6 @@ ChunkAssembler) and the evaluation metrics. Arrays are numpy, options are keywor
 C++ log messages go to Python's logging module, logger "g3ar".
 """
 
-from importlib.metadata import PackageNotFoundError, version
-
 from . import _core
 from ._core import *  # noqa: F401,F403
 
@@ -23,9 +21,6 @@ _core._route_logs_to_python()
 
 from . import synth  # noqa: E402  (g3ar.synth.make_scene, simulated_backbone)
 
-try:
-    __version__ = version("g3ar")
-except PackageNotFoundError:  # running from a source tree
-    __version__ = "0.0.0+unknown"
+__version__ = _core.__version__  # CMakeLists.txt's project() version, as the package metadata's
 
 __all__ = [name for name in dir(_core) if not name.startswith("_")]

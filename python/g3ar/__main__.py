@@ -10,6 +10,7 @@ devices, a callable taking ``device`` gets ``cuda:0``, ``cuda:1``, ... .
 import importlib
 import inspect
 import logging
+import os
 import sys
 
 from . import _core
@@ -60,7 +61,9 @@ def main(argv=None) -> int:
     logging.basicConfig(stream=sys.stderr, level=logging.DEBUG, format="[g3ar %(levelname)s] %(message)s")
     for level in (logging.DEBUG, logging.INFO, logging.WARNING, logging.ERROR):
         logging.addLevelName(level, logging.getLevelName(level).lower())
-    return _core.run_command_line(args, make_backbones, _report, "python -m g3ar")
+    # `g3ar` when run as the package's console script, else `python -m g3ar`.
+    program = "g3ar" if os.path.basename(sys.argv[0]) == "g3ar" else "python -m g3ar"
+    return _core.run_command_line(args, make_backbones, _report, program)
 
 
 if __name__ == "__main__":

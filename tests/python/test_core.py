@@ -97,3 +97,29 @@ def test_package_ships_type_stubs():
     stub = (package / "_core.pyi").read_text()
     for name in ["class Sim3Solver", "class ChunkAssembler", "def evaluate_poses", "class ChunkPrediction"]:
         assert name in stub
+
+
+def test_one_version_string_reaches_python_the_package_metadata_and_both_commands():
+    """The version is written once, in CMakeLists.txt's project(): the bindings, the installed
+    package's metadata, the native `g3ar --version` and the console script all say it."""
+    import importlib.metadata
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    written = re.search(r"project\(g3ar VERSION ([0-9]+\.[0-9]+\.[0-9]+)", (root / "CMakeLists.txt").read_text())
+    assert written, "CMakeLists.txt has no project(g3ar VERSION x.y.z)"
+    assert g3ar.__version__ == written.group(1)
+    assert importlib.metadata.version("g3ar") == written.group(1)
+    scripts = [e for e in importlib.metadata.entry_points(group="console_scripts") if e.name == "g3ar"]
+    assert [e.value for e in scripts] == ["g3ar.__main__:main"]
+    script = Path(sys.executable).parent / "g3ar"
+    assert script.is_file(), "pip install . puts the g3ar console script beside the interpreter"
+    printed = subprocess.run([str(script), "--version"], capture_output=True, text=True)
+    assert printed.returncode == 0 and written.group(1) in printed.stdout, printed
+    native = root / "build" / "cpp" / "bin" / "g3ar"
+    if native.exists():
+        printed = subprocess.run([str(native), "--version"], capture_output=True, text=True)
+        assert printed.returncode == 0 and printed.stdout.strip() == written.group(1), printed

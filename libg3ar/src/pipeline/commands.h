@@ -7,13 +7,12 @@
 #include <string>
 #include <vector>
 
+#include "g3ar/core/version.h"
 #include "g3ar/pipeline/command_line.h"
 #include "g3ar/pipeline/pipeline.h"
 #include "g3ar/synth/survey.h"
 
 namespace g3ar {
-
-inline constexpr const char* kVersion = "0.1.0";
 
 // Backbones from the hooks for specs the library does not build (Python classes).
 // The Python backbones of a python:MODULE.CLASS spec, made by the Python front door's hook (none
