@@ -58,11 +58,13 @@ find_package(fmt REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(Threads REQUIRED)
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgcodecs imgproc features2d calib3d)
-# METIS ships no CMake config (and Ceres' FindMETIS misbehaves): find it under our own names.
-find_path(G3AR_METIS_INCLUDE_DIR metis.h REQUIRED)
-find_library(G3AR_METIS_LIBRARY metis REQUIRED)
+# METIS: g3ar::metis (cmake/g3arMetis.cmake; no CMake config of its own).
+include(cmake/g3arMetis.cmake)
+if(NOT TARGET g3ar::metis)
+  message(FATAL_ERROR "METIS not found (metis.h and libmetis; Debian: libmetis-dev)")
+endif()
 # Bundle adjustment of the classical backbone. Ceres' config brings its own FindMETIS (whose
-# METIS::METIS target is broken); g3ar links METIS through the variables above only.
+# METIS::METIS target is broken); g3ar links METIS through g3ar::metis only.
 find_package(Ceres 2 REQUIRED)
 # EXIF/XMP of the photos (GPS, focal length, attitude).
 find_package(exiv2 REQUIRED)

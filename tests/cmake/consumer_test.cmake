@@ -16,6 +16,15 @@ if(NOT EXISTS ${prefix}/lib/cmake/g3ar/g3arConfig.cmake AND
    NOT EXISTS ${prefix}/lib64/cmake/g3ar/g3arConfig.cmake)
   message(FATAL_ERROR "install did not produce g3arConfig.cmake under ${prefix}")
 endif()
+# The exported targets name their third-party libraries by target or name, never by this
+# machine's paths (the consumer's system keeps them elsewhere): METIS is g3ar::metis.
+file(GLOB target_files ${prefix}/lib*/cmake/g3ar/g3arTargets*.cmake)
+foreach(target_file IN LISTS target_files)
+  file(READ ${target_file} content)
+  if(content MATCHES "[^ \"]*libmetis[^ \";]*")
+    message(FATAL_ERROR "${target_file} links METIS by path (${CMAKE_MATCH_0}), not as g3ar::metis")
+  endif()
+endforeach()
 run_step(${CMAKE_COMMAND} -S ${CONSUMER_SOURCE_DIR} -B ${WORK_DIR}/build -G ${GENERATOR}
          -DCMAKE_PREFIX_PATH=${prefix} -DCMAKE_BUILD_TYPE=Release)
 run_step(${CMAKE_COMMAND} --build ${WORK_DIR}/build)
