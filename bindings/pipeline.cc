@@ -1,6 +1,8 @@
 #include "g3ar/chunking/rescue.h"
 #include "g3ar/pipeline/command_line.h"
 #include "g3ar/pipeline/pipeline.h"
+#include "g3ar/pipeline/thread_limit.h"
+#include "g3ar/core/threading.h"
 #include "helpers.h"
 
 #include <pybind11/functional.h>
@@ -258,6 +260,19 @@ void BindPipeline(py::module_& m) {
       py::arg("program") = "g3ar",
       "The g3ar command line (what `python -m g3ar` runs); returns the exit code.");
   m.def("parse_chunk_list", &ParseChunkList, py::arg("text"));
+  m.def(
+      "set_thread_limit",
+      [](int max_threads) {
+        if (max_threads > 0) {
+          ApplyThreadLimit(max_threads);
+        } else {
+          RemoveThreadLimit();
+        }
+      },
+      py::arg("max_threads"),
+      "The process's thread limit, as `--threads N`: g3ar's pools, OpenCV's and the backbones' "
+      "torch pools stay within it; <= 0 removes it. PipelineOptions.num_threads > 0 sets it too.");
+  m.def("thread_limit", &ThreadLimit, "The process's thread limit (0: none).");
 }
 
 }  // namespace g3ar::bindings

@@ -6,6 +6,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -441,3 +442,55 @@ def test_a_name_the_colmap_export_cannot_hold_is_refused_before_any_work(tiny, t
     assert "nadir/unlisted.jpg" in result.stderr
     assert "image 'nadir/frame 3.jpg': COLMAP's text model cannot hold" in result.stderr, result.stderr
     assert "proximity graph" not in result.stderr  # refused before the graph, not after every stage
+
+
+def _thread_cpu_ticks(pid):
+    """CPU clock ticks (user + system) of each live thread of `pid`."""
+    ticks = {}
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue  # the thread ended between the listing and the read
+        ticks[int(task.name)] = int(fields[11]) + int(fields[12])  # utime, stime (fields 14, 15)
+    return ticks
+
+
+def test_threads_1_keeps_one_thread_busy(tiny, tmp_path):
+    """`--threads 1` bounds every pool (g3ar's, OpenCV's inside SIFT and the graph's
+    verification, the refinement's Ceres): sampled every 0.25 s through the whole run, no second
+    thread is busy, and the process's CPU time stays within its wall time. (Before, OpenCV's
+    pool ran beside g3ar's thread: 2-5 busy threads.)"""
+    if not Path("/proc/self/task").is_dir():
+        pytest.skip("needs /proc")
+    command = [native(), "run", tiny, "--workspace", tmp_path / "ws", "--backbone", "simulated", "--preset", "fast",
+               "--threads", "1", "--no-export", "-q"]
+    log = tmp_path / "run.log"
+    start = time.perf_counter()
+    with open(log, "wb") as sink:
+        process = subprocess.Popen([str(part) for part in command], stdout=sink, stderr=subprocess.STDOUT)
+    tick = os.sysconf("SC_CLK_TCK")
+    window = 0.25
+    previous, second_busiest, worked = _thread_cpu_ticks(process.pid), [], {}
+    while True:
+        pid, status, usage = os.wait4(process.pid, os.WNOHANG)  # the child's own rusage once it ended
+        if pid == process.pid:
+            break
+        time.sleep(window)
+        now = _thread_cpu_ticks(process.pid)
+        deltas = sorted((now[t] - previous.get(t, 0) for t in now), reverse=True)
+        if now:
+            second_busiest.append(deltas[1] / tick / window if len(deltas) > 1 else 0.0)
+            previous = now
+            worked.update({t: max(worked.get(t, 0), ticks) for t, ticks in now.items()})
+    wall = time.perf_counter() - start
+    process.returncode = os.waitstatus_to_exitcode(status)
+    assert process.returncode == 0, log.read_text()
+    assert len(second_busiest) >= 8, "the run was too short to sample"
+    # Threads that did any work: one (OpenCV's pool, when it ran, added a thread per core, and
+    # each did some of the work however loaded the machine was).
+    busy_threads = [t for t, ticks in worked.items() if ticks / tick >= 0.1]
+    assert len(busy_threads) == 1, {t: worked[t] / tick for t in worked}
+    # A second thread at more than 30% of a core in any window is a second pool at work.
+    assert max(second_busiest) < 0.3, sorted(second_busiest)[-5:]
+    assert usage.ru_utime + usage.ru_stime < 1.05 * wall + 0.3, (usage.ru_utime, usage.ru_stime, wall)

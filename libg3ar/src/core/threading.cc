@@ -11,9 +11,18 @@
 
 namespace g3ar {
 
+namespace {
+std::atomic<int> thread_limit{0};
+}  // namespace
+
+void SetThreadLimit(int max_threads) { thread_limit.store(std::max(0, max_threads)); }
+
+int ThreadLimit() { return thread_limit.load(); }
+
 int ResolveNumThreads(int requested) {
-  if (requested > 0) return requested;
-  return std::max(1u, std::thread::hardware_concurrency());
+  const int threads = requested > 0 ? requested : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  const int limit = thread_limit.load();
+  return limit > 0 ? std::min(threads, limit) : threads;
 }
 
 void ParallelFor(size_t count, int num_threads, const std::function<void(size_t)>& body) {

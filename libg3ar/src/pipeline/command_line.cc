@@ -16,6 +16,7 @@
 #include "g3ar/core/logging.h"
 #include "g3ar/core/threading.h"
 #include "g3ar/pipeline/pipeline.h"
+#include "g3ar/pipeline/thread_limit.h"
 #include "g3ar/synth/survey.h"
 #include "commands.h"
 #include "g3ar/core/stopwatch.h"
@@ -330,6 +331,7 @@ int RunStage(Stage stage, const Arguments& a, const CommandLineHooks& hooks, Pip
 // The parsed command; 2 when none ran.
 int Dispatch(const Arguments& a, const CommandLineHooks& hooks) {
   ApplyLogging(a.common);
+  ApplyThreadLimit(a.common.threads);  // every command, synth included
   const auto start = std::chrono::steady_clock::now();
   if (a.synth->parsed()) {
     DatasetWriteOptions write = a.write;

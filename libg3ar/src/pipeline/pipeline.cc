@@ -13,6 +13,7 @@
 #include "g3ar/core/error.h"
 #include "g3ar/core/logging.h"
 #include "g3ar/core/threading.h"
+#include "g3ar/pipeline/thread_limit.h"
 #include "merge_report.h"
 #include "stage_options.h"
 #include "g3ar/core/stopwatch.h"
@@ -46,6 +47,7 @@ Pipeline::Pipeline(fs::path workspace, fs::path dataset, PipelineOptions options
     : workspace_(std::move(workspace)), options_(std::move(options)), state_(std::make_unique<State>()) {
   RegisterBuiltinBackbones();
   options_.Check();
+  ApplyThreadLimit(options_.num_threads);
   if (bind) CheckBackboneSpec(options_.backbone);  // before workspace.json keeps it, not at inference
   G3AR_CHECK_ARG(fs::is_directory(dataset), "dataset {} is not a folder", dataset.string());
   dataset_ = fs::absolute(dataset).lexically_normal();

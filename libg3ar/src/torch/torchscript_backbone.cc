@@ -1,11 +1,13 @@
 #include "g3ar/torch/torchscript_backbone.h"
 
+#include <ATen/Parallel.h>
 #include <torch/script.h>
 
 #include "torch_support.h"
 #include "g3ar/backbone/backbone_registry.h"
 #include "g3ar/core/error.h"
 #include "g3ar/core/logging.h"
+#include "g3ar/core/threading.h"
 
 namespace g3ar {
 namespace {
@@ -117,6 +119,8 @@ ChunkPrediction TorchScriptBackbone::Predict(const ImageCollection& images, cons
   const ModelInputBatch batch = LoadModelInputs(images, chunk.members, info.input);
   const int64_t S = batch.count, H = batch.height, W = batch.width;
   c10::InferenceMode inference;  // no autograd state for anything below
+  // `--threads N`: torch's intra-op pool (process-wide, all cores by default) within it too.
+  if (ThreadLimit() > 0 && at::get_num_threads() != ThreadLimit()) at::set_num_threads(ThreadLimit());
   const torch::Tensor input =
       torch::from_blob(const_cast<float*>(batch.data.data()), {S, 3, H, W}, torch::kFloat32).to(impl_->device, impl_->dtype);
   c10::IValue result;

@@ -34,6 +34,9 @@ class ContractBackbone(_core.Backbone):
     def predict(self, images, chunk):
         torch = self._torch
         batch, layouts = _core.load_model_inputs(images, list(chunk.members), self.input)
+        limit = _core.thread_limit()  # `--threads N` / PipelineOptions.num_threads: torch's pool too
+        if limit > 0 and torch.get_num_threads() != limit:
+            torch.set_num_threads(limit)
         with torch.inference_mode():
             autocast = self.dtype != torch.float32
             with torch.autocast(self.device.type, dtype=self.dtype, enabled=autocast):

@@ -1,4 +1,5 @@
 #include <atomic>
+#include <chrono>
 #include <thread>
 #include <vector>
 
@@ -57,4 +58,30 @@ TEST_CASE("ParallelFor runs every index once and rethrows a task's exception") {
                                     if (i == 37) throw std::runtime_error("task 37 failed");
                                   }),
                       "task 37 failed");
+}
+
+TEST_CASE("the process's thread limit caps every pool ParallelFor starts, whatever it asks for") {
+  REQUIRE(ThreadLimit() == 0);
+  const int cores = ResolveNumThreads(-1);
+  REQUIRE(cores >= 1);
+  REQUIRE(ResolveNumThreads(6) == 6);  // no limit: what is asked for
+  SetThreadLimit(1);
+  REQUIRE(ThreadLimit() == 1);
+  REQUIRE(ResolveNumThreads(-1) == 1);
+  REQUIRE(ResolveNumThreads(6) == 1);
+  // Asking for all cores or for 8 threads: every task runs on the calling thread.
+  for (int requested : {-1, 8}) {
+    std::vector<std::thread::id> ran_on(64);
+    ParallelFor(ran_on.size(), requested, [&](size_t i) {
+      ran_on[i] = std::this_thread::get_id();
+      std::this_thread::sleep_for(std::chrono::microseconds(200));  // room for another thread to join in
+    });
+    for (const std::thread::id& id : ran_on) REQUIRE(id == std::this_thread::get_id());
+  }
+  SetThreadLimit(3);
+  REQUIRE(ResolveNumThreads(8) == 3);
+  REQUIRE(ResolveNumThreads(2) == 2);
+  SetThreadLimit(-5);  // <= 0: none
+  REQUIRE(ThreadLimit() == 0);
+  REQUIRE(ResolveNumThreads(-1) == cores);
 }
