@@ -123,3 +123,14 @@ def test_one_version_string_reaches_python_the_package_metadata_and_both_command
     if native.exists():
         printed = subprocess.run([str(native), "--version"], capture_output=True, text=True)
         assert printed.returncode == 0 and printed.stdout.strip() == written.group(1), printed
+
+
+def test_the_thread_limit_is_set_read_and_removed_from_python():
+    try:
+        g3ar.set_thread_limit(3)
+        assert g3ar.thread_limit() == 3
+        g3ar.set_thread_limit(1)
+        assert g3ar.thread_limit() == 1
+    finally:
+        g3ar.set_thread_limit(0)
+    assert g3ar.thread_limit() == 0
