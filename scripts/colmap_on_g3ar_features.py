@@ -11,7 +11,7 @@ SIFT: x 512, uint8) instead of COLMAP's extraction; then
   --matches tracks   the pairs of g3ar's final tracks (exports/colmap) as verified matches,
 then COLMAP's incremental mapper. Prints the model and, with --reference, the ATE of camera
 centres against it after a Sim(3) fit (the evaluation's alignment). Needs pycolmap
-(scripts/setup.sh installs it). docs/evaluation.md, "The COLMAP pseudo-reference", has the figures.
+(scripts/setup.sh --full installs it). docs/evaluation.md, "The COLMAP pseudo-reference", has the figures.
 """
 import argparse
 import collections

@@ -14,7 +14,7 @@ WORKSPACE's feature store with FeatureStore.put, under the key of the preset's S
 `g3ar run` then uses them for every stage: retrieval, the graph, the chunks, the refinement.
 COLMAP's extraction is ~15x slower than g3ar's (7.5 s against 0.5 s for an 1,800 x 1,350 photo
 on one core), so this is a measurement, not a mode. docs/evaluation.md has the figures.
-Needs pycolmap (scripts/setup.sh installs it).
+Needs pycolmap (scripts/setup.sh --full installs it).
 """
 import argparse
 import sqlite3

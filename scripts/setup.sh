@@ -1,10 +1,23 @@
 #!/usr/bin/env bash
-# Installs everything g3ar needs on a fresh Debian 12 machine: the C++ libraries from Debian's
-# packages and a virtual environment (.venv) with the Python packages from PyPI.
-# Idempotent: when everything is present it only checks and returns in a second or two.
+# Installs what g3ar needs on a fresh Debian 12 machine: the C++ libraries from Debian's packages
+# and a virtual environment (.venv) with the Python packages from PyPI. Two profiles:
+#   bash scripts/setup.sh          the main job (build g3ar, run the classical CPU pipeline): the
+#                                  Debian packages and a venv with numpy and the build tools
+#   bash scripts/setup.sh --full   (or G3AR_SETUP_FULL=1) everything the tests use as well: torch
+#                                  (the TorchScript and Python backbones; ~4 GB), ray, pycolmap,
+#                                  matplotlib, the notebook and test packages. CI uses it.
+# Idempotent: when everything is present it only checks and returns in a second or two; a venv
+# set up --full stays full.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 venv="${G3AR_VENV:-$root/.venv}"
+full="${G3AR_SETUP_FULL:-}"
+for arg in "$@"; do
+  case "$arg" in
+    --full) full=1 ;;
+    *) echo "usage: scripts/setup.sh [--full]" >&2; exit 2 ;;
+  esac
+done
 
 debian_packages=(
   cmake ninja-build g++ pkg-config ccache
@@ -16,8 +29,10 @@ debian_packages=(
 if [[ -n "${G3AR_SETUP_SANITIZERS:-}" ]]; then
   debian_packages+=(clang libclang-rt-14-dev)
 fi
-python_packages=(
-  "numpy>=1.24" "pytest>=7.3" "scikit-build-core>=0.10" "pybind11>=2.11" "pybind11-stubgen>=2.5"
+# The main job's: numpy and what builds the Python package (pyproject.toml's build requirements).
+python_packages=("numpy>=1.24" "scikit-build-core>=0.10" "pybind11>=2.11" "pybind11-stubgen>=2.5")
+if [[ -n "$full" ]]; then python_packages+=(
+  "pytest>=7.3"
   # matplotlib draws `g3ar report`; nbclient, nbformat and ipykernel run the quickstart notebook in the tests.
   "matplotlib>=3.7" "nbclient>=0.8" "nbformat>=5.9" "ipykernel>=6"
   # torch 2.x: the TorchScript backbone links the libtorch inside this wheel (docs/toolchain.md).
@@ -29,7 +44,7 @@ python_packages=(
   "ray>=2.9"
   # pycolmap: the real COLMAP reads g3ar's exported models back in the tests.
   "pycolmap>=3.11"
-)
+); fi
 
 missing=()
 for p in "${debian_packages[@]}"; do
@@ -50,12 +65,17 @@ if [[ ! -x "$venv/bin/python" ]]; then
   echo "setup: creating virtual environment $venv from $python"
   "$python" -m venv "$venv"
 fi
+# The stamp lists the requirements installed so far: nothing to do when it holds all of these.
 stamp="$venv/.g3ar-requirements"
-wanted="$(printf '%s\n' "${python_packages[@]}")"
-if [[ ! -f "$stamp" || "$(cat "$stamp")" != "$wanted" ]]; then
-  echo "setup: installing Python packages into $venv"
+missing_python=()
+for p in "${python_packages[@]}"; do
+  [[ -f "$stamp" ]] && grep -qxF -- "$p" "$stamp" || missing_python+=("$p")
+done
+if ((${#missing_python[@]})); then
+  echo "setup: installing Python packages into $venv: ${missing_python[*]}"
   "$venv/bin/python" -m pip install -q --upgrade pip
   "$venv/bin/python" -m pip install -q "${python_packages[@]}"
-  printf '%s' "$wanted" > "$stamp"
+  { [[ -f "$stamp" ]] && cat "$stamp"; printf '%s\n' "${python_packages[@]}"; } | sort -u > "$stamp.new"
+  mv "$stamp.new" "$stamp"
 fi
-echo "setup: ready (venv: $venv)"
+echo "setup: ready ($([[ -n "$full" ]] && echo full || echo main-job) profile, venv: $venv)"

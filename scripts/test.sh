@@ -4,7 +4,7 @@
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
-bash scripts/setup.sh
+bash scripts/setup.sh --full  # the tests use torch, ray, pycolmap, matplotlib, pytest
 bash scripts/build.sh
 # The tests write workspaces (each C++ test process removes its own when it passes, pytest keeps
 # the failed ones): a full run needs about 4 GB free at its peak. Say so up front rather than fail
