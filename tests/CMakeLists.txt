@@ -33,7 +33,7 @@ target_link_libraries(g3ar_test_estimators PRIVATE Ceres::ceres)
 add_test(NAME "install: cpp_consumer builds against the installed package"
   COMMAND ${CMAKE_COMMAND}
     -DG3AR_BUILD_DIR=${PROJECT_BINARY_DIR}
-    -DCONSUMER_SOURCE_DIR=${PROJECT_SOURCE_DIR}/examples/cpp_consumer
+    -DCONSUMER_SOURCE_DIR=${PROJECT_SOURCE_DIR}/examples/cpp_consumer -DWITH_TORCH=${G3AR_WITH_TORCH}
     -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer
     -DGENERATOR=${CMAKE_GENERATOR}
     -P ${CMAKE_CURRENT_SOURCE_DIR}/cmake/consumer_test.cmake)

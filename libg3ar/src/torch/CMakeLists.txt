@@ -21,4 +21,11 @@ if(G3AR_WITH_TORCH)
     target_compile_options(g3ar_torch PRIVATE -Wall -Wextra)
   endif()
   g3ar_add_link_check(g3ar_torch)
+  # Installed with the other libraries: g3ar::g3ar_torch for find_package(g3ar) consumers (not in
+  # the umbrella g3ar::g3ar, so only a program that asks for it links libtorch). g3arConfig.cmake
+  # recreates the libtorch targets it links, at the torch this build used.
+  set_target_properties(g3ar_torch PROPERTIES EXPORT_NAME g3ar_torch)
+  install(TARGETS g3ar_torch EXPORT g3arTargets
+    ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT devel
+    LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT devel)
 endif()
