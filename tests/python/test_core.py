@@ -134,3 +134,19 @@ def test_the_thread_limit_is_set_read_and_removed_from_python():
     finally:
         g3ar.set_thread_limit(0)
     assert g3ar.thread_limit() == 0
+
+
+def test_the_package_declares_no_heavy_dependency_and_offers_the_extras():
+    """`pip install .` pulls only numpy; torch, ray, pycolmap and matplotlib are extras."""
+    import importlib.metadata
+    import re
+
+    by_extra = {}
+    for requirement in importlib.metadata.requires("g3ar") or []:
+        name = re.match(r"[A-Za-z0-9_.-]+", requirement).group(0)
+        extra = re.search(r"extra\s*==\s*['\"]([^'\"]+)['\"]", requirement)
+        by_extra.setdefault(extra.group(1) if extra else None, []).append(name)
+    assert by_extra[None] == ["numpy"]
+    for extra, package in (("report", "matplotlib"), ("torch", "torch"), ("ray", "ray"), ("colmap", "pycolmap"),
+                           ("test", "pytest")):
+        assert package in by_extra.get(extra, []), (extra, by_extra)
