@@ -5,6 +5,7 @@
 #include "g3ar/core/image_collection.h"
 #include "g3ar/core/image_metadata.h"
 #include "g3ar/core/logging.h"
+#include "g3ar/core/progress.h"
 #include "g3ar/core/reconstruction.h"
 #include "g3ar/core/rigid3.h"
 #include "g3ar/core/sim3.h"
@@ -249,6 +250,33 @@ void BindImageMetadata(py::module_& m) {
       .def_readwrite("sensor_width_mm", &ImageMetadata::sensor_width_mm)
       .def_readwrite("attitude_deg", &ImageMetadata::attitude_deg);
   MakeDataclass(metadata);
+  m.def(
+      "set_progress_sink",
+      [](py::object sink) {
+        if (sink.is_none()) {
+          SetProgressSink({});
+          return;
+        }
+        // The callable outlives this call in reporters on other threads: held, called and
+        // released under the GIL.
+        std::shared_ptr<py::object> held(new py::object(std::move(sink)), [](py::object* object) {
+          py::gil_scoped_acquire gil;
+          delete object;
+        });
+        SetProgressSink([held](const ProgressUpdate& update) {
+          py::gil_scoped_acquire gil;
+          try {
+            (*held)(update.reporter, update.label, update.done, update.total, update.seconds, update.finished);
+          } catch (py::error_already_set& error) {
+            throw std::runtime_error(error.what());  // reported by the reporter as a warning
+          }
+        });
+      },
+      py::arg("sink"),
+      "Calls sink(reporter, label, done, total, seconds, finished) for every progress reporter of the "
+      "library (features, graph verification, infer, merge, render), from the threads that do the "
+      "work, at most every 0.1 s per reporter plus its first and last update; None removes it. "
+      "g3ar.progress.bars() draws tqdm bars with it.");
   m.def(
       "write_file_atomically",
       [](const std::filesystem::path& path, const py::bytes& data) {

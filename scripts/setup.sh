@@ -35,6 +35,8 @@ if [[ -n "$full" ]]; then python_packages+=(
   "pytest>=7.3"
   # matplotlib draws `g3ar report`; nbclient, nbformat and ipykernel run the quickstart notebook in the tests.
   "matplotlib>=3.7" "nbclient>=0.8" "nbformat>=5.9" "ipykernel>=6"
+  # tqdm: g3ar.progress.bars, the stages' bars in notebooks.
+  "tqdm>=4.60"
   # torch 2.x: the TorchScript backbone links the libtorch inside this wheel (docs/toolchain.md).
   # PyPI's default is the CUDA build (~4 GB with its nvidia-* wheels, ~2 min to install here).
   # Below 2.16: torch 2.16 removed torch.jit.script and torch.jit.trace, which g3ar.export and

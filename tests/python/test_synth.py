@@ -67,3 +67,32 @@ def test_simulated_backbone_chunks_merge_back():
     assert evaluation.num_registered == 18
     assert evaluation.ate_rmse < 0.05
     assert set(backbone.chunk_frames()) == {0, 1, 2}
+
+
+def test_the_library_reports_its_progress_to_python_callbacks_and_tqdm_bars(tmp_path):
+    """The renderer's progress (a C++ reporter on worker threads) reaches a Python callback,
+    throttled, first and last update included; g3ar.progress.bars draws it as a tqdm bar."""
+    import io
+
+    import g3ar.progress
+
+    heard = []
+    g3ar.progress.set_callback(lambda *update: heard.append(update))
+    try:
+        survey = g3ar.synth.make_scene("tiny", seed=3, out=tmp_path / "a", **small_options())
+    finally:
+        g3ar.progress.set_callback(None)
+    render = [u for u in heard if u[0] == "render"]
+    assert render[0][1] == 0 and not render[0][4]
+    assert render[-1] == ("render", survey.num_images, survey.num_images, render[-1][3], True)
+    assert [u[1] for u in render] == sorted(u[1] for u in render)
+    assert len(render) < survey.num_images  # throttled, not one call per image
+    before = len(heard)
+    g3ar.synth.make_scene("tiny", seed=3, out=tmp_path / "b", **small_options())
+    assert len(heard) == before  # the callback removed: nothing more arrives
+
+    pytest.importorskip("tqdm")
+    drawn = io.StringIO()
+    with g3ar.progress.bars(file=drawn, ascii=True):
+        g3ar.synth.make_scene("tiny", seed=3, out=tmp_path / "c", **small_options())
+    assert "render: 100%" in drawn.getvalue() and f"{survey.num_images}/{survey.num_images}" in drawn.getvalue()

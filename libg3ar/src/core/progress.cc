@@ -15,7 +15,21 @@ namespace {
 constexpr auto kRedrawInterval = std::chrono::milliseconds(100);
 constexpr int kBarWidth = 30;
 
+std::mutex sink_mutex;
+std::shared_ptr<const ProgressSink> process_sink;
+std::atomic<uint64_t> next_serial{1};
+
+std::shared_ptr<const ProgressSink> CurrentSink() {
+  std::lock_guard<std::mutex> lock(sink_mutex);
+  return process_sink;
+}
+
 }  // namespace
+
+void SetProgressSink(ProgressSink sink) {
+  std::lock_guard<std::mutex> lock(sink_mutex);
+  process_sink = sink ? std::make_shared<const ProgressSink>(std::move(sink)) : nullptr;
+}
 
 bool ProgressReporter::TerminalAttached() { return isatty(fileno(stderr)) != 0; }
 
@@ -28,7 +42,12 @@ ProgressReporter::ProgressReporter(std::string label, size_t total, ProgressDisp
              LogEnabled(LogLevel::kInfo))),
       callback_(std::move(callback)),
       start_(std::chrono::steady_clock::now()),
-      last_draw_(start_ - kRedrawInterval) {}
+      last_draw_(start_ - kRedrawInterval),
+      sink_(CurrentSink()),
+      serial_(next_serial++),
+      last_told_(start_ - kRedrawInterval) {
+  Tell(false);
+}
 
 ProgressReporter::~ProgressReporter() { Finish(); }
 
@@ -40,6 +59,28 @@ void ProgressReporter::Advance(size_t steps) {
   const size_t done = done_.fetch_add(steps) + steps;
   if (callback_) callback_(std::min(done, total_), total_);
   if (draw_) MaybeDraw(false);
+  if (sink_) Tell(false);
+}
+
+void ProgressReporter::Tell(bool finished) {
+  if (!sink_) return;
+  std::unique_lock<std::mutex> lock(sink_mutex_, std::defer_lock);
+  if (finished) {
+    lock.lock();  // the last update always goes out
+  } else if (!lock.try_lock()) {
+    return;  // another thread is telling: this update is covered by the next one
+  }
+  if (told_finished_) return;
+  const auto now = std::chrono::steady_clock::now();
+  if (!finished && now - last_told_ < kRedrawInterval) return;
+  last_told_ = now;
+  told_finished_ = finished;
+  const ProgressUpdate update{serial_, label_, std::min(done_.load(), total_), total_, ElapsedSeconds(), finished};
+  try {
+    (*sink_)(update);
+  } catch (const std::exception& error) {  // a display's failure never stops the work
+    LogWarning("progress display failed on '{}': {}", label_, error.what());
+  }
 }
 
 std::string ProgressReporter::Render() const {
@@ -69,8 +110,11 @@ void ProgressReporter::Finish() {
       std::fflush(stderr);
     }
   }
-  std::lock_guard<std::mutex> lock(mutex_);
-  finished_ = true;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    finished_ = true;
+  }
+  Tell(true);
 }
 
 }  // namespace g3ar

@@ -1,5 +1,8 @@
+#include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <map>
+#include <mutex>
 #include <thread>
 #include <vector>
 
@@ -84,4 +87,55 @@ TEST_CASE("the process's thread limit caps every pool ParallelFor starts, whatev
   SetThreadLimit(-5);  // <= 0: none
   REQUIRE(ThreadLimit() == 0);
   REQUIRE(ResolveNumThreads(-1) == cores);
+}
+
+TEST_CASE("the progress sink hears every reporter, throttled, first and last included, and survives a failing sink") {
+  std::mutex mutex;
+  std::vector<ProgressUpdate> heard;
+  SetProgressSink([&](const ProgressUpdate& update) {
+    std::lock_guard<std::mutex> lock(mutex);
+    heard.push_back(update);
+  });
+  {
+    ProgressReporter progress("features", 400, ProgressDisplay::kNever);
+    ParallelFor(400, 2, [&](size_t) {
+      progress.Advance();
+      std::this_thread::sleep_for(std::chrono::microseconds(500));
+    });
+    progress.Finish();
+    progress.Finish();  // idempotent: one finished update
+  }
+  {
+    ProgressReporter second("infer", 3, ProgressDisplay::kNever);
+    second.Advance(3);
+  }  // the destructor finishes it
+  SetProgressSink({});
+  { ProgressReporter unheard("merge", 2, ProgressDisplay::kNever); unheard.Advance(2); }
+  std::map<uint64_t, std::vector<ProgressUpdate>> by_reporter;
+  for (const ProgressUpdate& update : heard) by_reporter[update.reporter].push_back(update);
+  REQUIRE(by_reporter.size() == 2);
+  for (const auto& entry : by_reporter) {
+    const std::vector<ProgressUpdate>& updates = entry.second;
+    REQUIRE(updates.front().done == 0);
+    REQUIRE_FALSE(updates.front().finished);
+    REQUIRE(updates.back().finished);
+    REQUIRE(updates.back().done == updates.back().total);
+    REQUIRE(std::count_if(updates.begin(), updates.end(), [](const ProgressUpdate& u) { return u.finished; }) == 1);
+    for (size_t k = 1; k < updates.size(); ++k) REQUIRE(updates[k].done >= updates[k - 1].done);
+  }
+  const std::vector<ProgressUpdate>& features = by_reporter.begin()->second;
+  REQUIRE(features.front().label == "features");
+  REQUIRE(features.back().total == 400);
+  // 400 advances over >= 0.1 s: throttled to one update per 100 ms, plus the first and the last.
+  REQUIRE(features.size() < 400 / 4);
+  REQUIRE(features.size() <= static_cast<size_t>(features.back().seconds / 0.1) + 3);
+  REQUIRE(std::next(by_reporter.begin())->second.front().label == "infer");
+  // A sink that throws: the work goes on (a warning says the display failed).
+  SetProgressSink([](const ProgressUpdate&) { throw std::runtime_error("display gone"); });
+  {
+    ProgressReporter progress("render", 5, ProgressDisplay::kNever);
+    REQUIRE_NOTHROW(progress.Advance(5));
+    REQUIRE(progress.done() == 5);
+  }
+  SetProgressSink({});
 }

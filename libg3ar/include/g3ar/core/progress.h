@@ -1,12 +1,15 @@
 // Progress of a long stage: a bar redrawn on stderr when stderr is a terminal, nothing when it
-// is not (CI logs, notebooks); an optional callback receives every update either way.
-// Thread-safe: workers call Advance() concurrently.
+// is not (CI logs, notebooks); an optional callback receives every update either way, and the
+// process's progress sink (SetProgressSink: a notebook's tqdm bars, g3ar.progress) a throttled
+// stream of them. Thread-safe: workers call Advance() concurrently.
 #pragma once
 
 #include <atomic>
 #include <chrono>
 #include <cstddef>
+#include <cstdint>
 #include <functional>
+#include <memory>
 #include <mutex>
 #include <string>
 
@@ -17,6 +20,21 @@ enum class ProgressDisplay {
   kAlways,  // always draw (tests of the renderer)
   kNever,
 };
+
+// What every reporter of the process tells, whatever its display: the label ("features",
+// "infer", ...), how far it is, and finished once, last. Calls come from the reporter's threads,
+// one at a time per reporter, at most every 100 ms per reporter (and always the first and the
+// last). An empty function removes the sink.
+struct ProgressUpdate {
+  uint64_t reporter = 0;  // which reporter (serial number within the process)
+  std::string label;
+  size_t done = 0;
+  size_t total = 0;
+  double seconds = 0;
+  bool finished = false;
+};
+using ProgressSink = std::function<void(const ProgressUpdate&)>;
+void SetProgressSink(ProgressSink sink);
 
 class ProgressReporter {
  public:
@@ -45,6 +63,7 @@ class ProgressReporter {
 
  private:
   void MaybeDraw(bool force);
+  void Tell(bool finished);  // the progress sink, throttled
 
   std::string label_;
   size_t total_;
@@ -55,6 +74,11 @@ class ProgressReporter {
   std::chrono::steady_clock::time_point last_draw_;
   std::mutex mutex_;
   bool finished_ = false;
+  std::shared_ptr<const ProgressSink> sink_;  // the sink when the reporter started
+  uint64_t serial_ = 0;
+  std::chrono::steady_clock::time_point last_told_;
+  std::mutex sink_mutex_;
+  bool told_finished_ = false;
 };
 
 }  // namespace g3ar
