@@ -79,7 +79,8 @@ void ProgressReporter::Tell(bool finished) {
   try {
     (*sink_)(update);
   } catch (const std::exception& error) {  // a display's failure never stops the work
-    LogWarning("progress display failed on '{}': {}", label_, error.what());
+    LogWarning("progress display failed on '{}' (no more updates of it): {}", label_, error.what());
+    told_finished_ = true;
   }
 }
 

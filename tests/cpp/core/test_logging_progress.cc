@@ -131,11 +131,17 @@ TEST_CASE("the progress sink hears every reporter, throttled, first and last inc
   REQUIRE(features.size() <= static_cast<size_t>(features.back().seconds / 0.1) + 3);
   REQUIRE(std::next(by_reporter.begin())->second.front().label == "infer");
   // A sink that throws: the work goes on (a warning says the display failed).
-  SetProgressSink([](const ProgressUpdate&) { throw std::runtime_error("display gone"); });
+  int calls = 0;
+  SetProgressSink([&](const ProgressUpdate&) {
+    ++calls;
+    throw std::runtime_error("display gone");
+  });
   {
     ProgressReporter progress("render", 5, ProgressDisplay::kNever);
+    std::this_thread::sleep_for(std::chrono::milliseconds(120));
     REQUIRE_NOTHROW(progress.Advance(5));
     REQUIRE(progress.done() == 5);
   }
+  REQUIRE(calls == 1);  // the first update failed: none after it, not even the last
   SetProgressSink({});
 }

@@ -24,7 +24,8 @@ enum class ProgressDisplay {
 // What every reporter of the process tells, whatever its display: the label ("features",
 // "infer", ...), how far it is, and finished once, last. Calls come from the reporter's threads,
 // one at a time per reporter, at most every 100 ms per reporter (and always the first and the
-// last). An empty function removes the sink.
+// last). A sink that throws is warned about once and told nothing more by that reporter. An
+// empty function removes the sink.
 struct ProgressUpdate {
   uint64_t reporter = 0;  // which reporter (serial number within the process)
   std::string label;
