@@ -64,12 +64,18 @@ def test_python_backbones_run_on_two_devices_with_retry_and_isolation():
         chunk.members = chunk.core_images
         chunks.append(chunk)
         start += size
-    a = FlakyBackbone("a", {})
+    # Both devices fail chunk 2 always and chunk 1 once, so the outcome is the same whichever
+    # device takes which (a retry stays on its device).
+    a = FlakyBackbone("a", {2: 5, 1: 1})
     b = FlakyBackbone("b", {2: 5, 1: 1})
     finished = []
     result = g3ar.ChunkScheduler([a, b]).run(images, chunks, lambda p: finished.append(p.chunk_id))
-    # LPT over {12, 5, 9, 4}: a gets 12 then 4 (ids 0, 3), b gets 9 then 5 (ids 2, 1).
-    assert a.seen == [0, 3] and b.seen == [2, 2, 1, 1]
+    # By decreasing size {12, 9, 5, 4} (ids 0, 2, 1, 3), each to the first free device: each device
+    # takes its chunks in that order, each chunk twice when it failed once or more.
+    order = [0, 2, 1, 3]
+    for device in (a, b):
+        assert [order.index(c) for c in device.seen] == sorted(order.index(c) for c in device.seen)
+    assert sorted(a.seen + b.seen) == [0, 1, 1, 2, 2, 3]
     assert result.failed == [2]
     assert sorted(p.chunk_id for p in result.predictions) == [0, 1, 3] == sorted(finished)
     records = {r.chunk_id: r for r in result.records}

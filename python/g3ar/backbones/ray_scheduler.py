@@ -77,12 +77,12 @@ def run_chunks_on_ray(dataset, chunks: Sequence[_core.Chunk], make_backbone: Cal
     queue = collections.deque(sorted(range(len(chunks)), key=lambda k: -len(chunks[k].members)))
     pending = {}
 
-    def start(worker: int, index: int) -> None:
+    def submit_to(worker: int, index: int) -> None:
         records[index].worker = worker
         pending[_submit(workers[worker], chunks[index], out)] = index
 
     for w in range(min(num_workers, len(queue))):
-        start(w, queue.popleft())
+        submit_to(w, queue.popleft())
     while pending:
         done, _ = ray.wait(list(pending), num_returns=1)
         index = pending.pop(done[0])
@@ -95,10 +95,10 @@ def run_chunks_on_ray(dataset, chunks: Sequence[_core.Chunk], make_backbone: Cal
         except Exception as error:  # noqa: BLE001 - a chunk's failure is reported, not raised
             record.error = str(error).strip().splitlines()[-1] if str(error).strip() else repr(error)
             if record.attempts < max_attempts:
-                start(record.worker, index)
+                submit_to(record.worker, index)
                 continue
         if queue:
-            start(record.worker, queue.popleft())
+            submit_to(record.worker, queue.popleft())
     result = RayRunResult(records=records)
     for chunk, record in zip(chunks, records):
         if record.succeeded:
