@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <limits>
 #include <set>
 #include <sstream>
 #include <unordered_map>
@@ -238,9 +239,10 @@ ImageCollection ImageCollection::FromManifest(const fs::path& manifest_csv,
     image.sequence_id = it->second;
     if (frame_column && !row[*frame_column].empty()) {
       const double frame = ParseNumber(row[*frame_column], "frame", line);
-      G3AR_CHECK_ARG(frame == std::floor(frame) && frame >= 0,
-                     "manifest line {}: frame must be a non-negative integer, got '{}'", line,
-                     row[*frame_column]);
+      // Below INT_MAX, so that the cast is defined and the next frame (frame + 1) fits.
+      G3AR_CHECK_ARG(frame == std::floor(frame) && frame >= 0 && frame < std::numeric_limits<int>::max(),
+                     "manifest line {}: frame must be a non-negative integer below {}, got '{}'", line,
+                     std::numeric_limits<int>::max(), row[*frame_column]);
       image.frame = static_cast<int>(frame);
     } else {
       image.frame = next_frame[image.sequence_id];

@@ -119,6 +119,15 @@ TEST_CASE("ImageCollection manifest errors are clear") {
   WriteText(csv, "file,frame\na.jpg,1\nb.jpg,1\n");
   Touch(root / "images" / "b.jpg");
   REQUIRE_THROWS_WITH(ImageCollection::FromManifest(csv, root / "images"), Contains("two images with frame 1"));
+  // A frame beyond int (found by fuzzing: 4.5e15 was cast to int, undefined behaviour), and
+  // INT_MAX itself, whose next frame would overflow.
+  WriteText(csv, "file,frame\na.jpg,4500740000000000\n");
+  REQUIRE_THROWS_WITH(ImageCollection::FromManifest(csv, root / "images"),
+                      Contains("line 2: frame must be a non-negative integer below 2147483647"));
+  WriteText(csv, "file,frame\na.jpg,2147483647\n");
+  REQUIRE_THROWS_WITH(ImageCollection::FromManifest(csv, root / "images"), Contains("below 2147483647"));
+  WriteText(csv, "file,frame\na.jpg,2147483646\n");
+  REQUIRE(ImageCollection::FromManifest(csv, root / "images").Image(0).frame == 2147483646);
   WriteText(csv, "file,frame\na.jpg,1,2\n");
   REQUIRE_THROWS_WITH(ImageCollection::FromManifest(csv, root / "images"), Contains("3 cells"));
   WriteText(csv, "file,datetime\na.jpg,yesterday\n");
