@@ -68,6 +68,11 @@ endif()
 find_package(Ceres 2 REQUIRED)
 # EXIF/XMP of the photos (GPS, focal length, attitude).
 find_package(exiv2 REQUIRED)
+# Georeferenced exports (UTM / EPSG CRSs, their WKT; Debian: libproj-dev, proj-data).
+find_package(PROJ REQUIRED CONFIG)  # any major version from 8.1 (its config accepts its own major only)
+if(PROJ_VERSION VERSION_LESS 8.1)
+  message(FATAL_ERROR "PROJ ${PROJ_VERSION} found, g3ar needs 8.1 or later")
+endif()
 # The g3ar command line (header-only, used inside the library only).
 find_package(CLI11 2 REQUIRED)
 

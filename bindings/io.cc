@@ -1,22 +1,37 @@
 #include "g3ar/io/colmap_binary.h"
 #include "g3ar/io/colmap_text.h"
+#include "g3ar/io/crs.h"
 #include "g3ar/io/exports.h"
+#include "g3ar/io/las.h"
 #include "g3ar/io/ply.h"
 #include "helpers.h"
 
 namespace g3ar::bindings {
 namespace {
 
-// (points (N, 3) float32, colors (N, 3) uint8, confidence (N,) or empty) of a cloud.
+using RowsXd = Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>;
+using ColorRows = Eigen::Matrix<uint8_t, Eigen::Dynamic, 3, Eigen::RowMajor>;
+
+RowsXd Rows(const std::vector<Eigen::Vector3d>& points) {
+  RowsXd rows(points.size(), 3);
+  for (size_t k = 0; k < points.size(); ++k) rows.row(static_cast<Eigen::Index>(k)) = points[k].transpose();
+  return rows;
+}
+
+ColorRows Colors(const std::vector<Eigen::Matrix<uint8_t, 3, 1>>& colors) {
+  ColorRows rows(colors.size(), 3);
+  for (size_t k = 0; k < colors.size(); ++k) rows.row(static_cast<Eigen::Index>(k)) = colors[k].transpose();
+  return rows;
+}
+
+// (points (N, 3) float32, or float64 for a cloud with double coordinates, colors (N, 3) uint8,
+// confidence (N,) or empty) of a cloud.
 py::tuple CloudArrays(const PointCloud& cloud) {
-  Eigen::Matrix<float, Eigen::Dynamic, 3, Eigen::RowMajor> points(cloud.points.size(), 3);
-  Eigen::Matrix<uint8_t, Eigen::Dynamic, 3, Eigen::RowMajor> colors(cloud.points.size(), 3);
-  for (size_t k = 0; k < cloud.points.size(); ++k) {
-    points.row(k) = cloud.points[k].transpose();
-    colors.row(k) = cloud.colors[k].transpose();
-  }
   Eigen::VectorXf confidence = Eigen::Map<const Eigen::VectorXf>(cloud.confidence.data(), cloud.confidence.size());
-  return py::make_tuple(points, colors, confidence);
+  if (!cloud.precise_points.empty()) return py::make_tuple(Rows(cloud.precise_points), Colors(cloud.colors), confidence);
+  Eigen::Matrix<float, Eigen::Dynamic, 3, Eigen::RowMajor> points(cloud.points.size(), 3);
+  for (size_t k = 0; k < cloud.points.size(); ++k) points.row(k) = cloud.points[k].transpose();
+  return py::make_tuple(points, Colors(cloud.colors), confidence);
 }
 
 }  // namespace
@@ -72,11 +87,50 @@ void BindIo(py::module_& m) {
         return py::make_tuple(model.cameras, model.images, model.points);
       },
       py::arg("folder"), "(cameras, images, points) of a COLMAP binary model");
+  m.def(
+      "read_colmap_text_model",
+      [](const std::filesystem::path& folder) {
+        ColmapModel model = ReadColmapTextModel(folder);
+        return py::make_tuple(model.cameras, model.images, model.points);
+      },
+      py::arg("folder"), "(cameras, images, points) of a COLMAP text model");
+  m.def(
+      "read_las",
+      [](const std::filesystem::path& path) {
+        const LasCloud cloud = ReadLas(path);
+        return py::make_tuple(Rows(cloud.points), Colors(cloud.colors), cloud.wkt);
+      },
+      py::arg("path"), "(points (N, 3) float64 in the file's CRS, colors (N, 3) uint8, the CRS's WKT) of a LAS 1.4 "
+                       "file as g3ar writes it");
+  m.def("utm_epsg_code", &UtmEpsgCode, py::arg("latitude"), py::arg("longitude"),
+        "The EPSG code of the WGS 84 UTM zone of a position (326zz north, 327zz south; Norway, Svalbard).");
+  py::class_<CrsTransform> crs(m, "CrsTransform",
+                               "A local ENU frame (origin lat, lon, height above mean sea level) mapped to UTM or an "
+                               "EPSG CRS through PROJ, point by point.");
+  crs.def(py::init<const Eigen::Vector3d&, const std::string&>(), py::arg("origin"), py::arg("crs") = "utm")
+      .def(
+          "from_enu",
+          [](const CrsTransform& transform, const RowsXd& enu) {
+            std::vector<Eigen::Vector3d> points(static_cast<size_t>(enu.rows()));
+            for (Eigen::Index k = 0; k < enu.rows(); ++k) points[static_cast<size_t>(k)] = enu.row(k).transpose();
+            return Rows(transform.FromEnu(points));
+          },
+          py::arg("enu"), py::call_guard<py::gil_scoped_release>(), "(N, 3) ENU metres -> (N, 3) in the CRS")
+      .def_property_readonly("origin", &CrsTransform::origin)
+      .def_property_readonly("definition", &CrsTransform::definition)
+      .def_property_readonly("name", &CrsTransform::name)
+      .def_property_readonly("horizontal_epsg", &CrsTransform::horizontal_epsg)
+      .def_property_readonly("vertical_datum", &CrsTransform::vertical_datum)
+      .def_property_readonly("wkt1", &CrsTransform::wkt1)
+      .def_property_readonly("wkt2", &CrsTransform::wkt2)
+      .def("__repr__", [](const CrsTransform& t) { return "CrsTransform(" + t.definition() + ")"; });
   m.def("read_ply",
         [](const std::filesystem::path& path) {
           return CloudArrays(ReadPly(path));
         },
-        py::arg("path"), "(points (N, 3) float32, colors (N, 3) uint8, confidence (N,) or empty)");
+        py::arg("path"),
+        "(points (N, 3) float32, or float64 for a PLY with double coordinates, colors (N, 3) uint8, confidence (N,) "
+        "or empty)");
   m.def("write_ply",
         [](const std::filesystem::path& path, const Eigen::Matrix<float, Eigen::Dynamic, 3, Eigen::RowMajor>& points,
            const Eigen::Matrix<uint8_t, Eigen::Dynamic, 3, Eigen::RowMajor>& colors,

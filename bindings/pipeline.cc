@@ -55,7 +55,8 @@ void BindPipeline(py::module_& m) {
   format.value("colmap_text", ExportFormat::kColmapText)
       .value("colmap_binary", ExportFormat::kColmapBinary)
       .value("ply", ExportFormat::kPly)
-      .value("nerfstudio", ExportFormat::kNerfstudio);
+      .value("nerfstudio", ExportFormat::kNerfstudio)
+      .value("las", ExportFormat::kLas);
   AcceptStringNames(format, &ExportFormatFromName, &ExportFormatName);
 
   py::class_<RetrievalStageOptions> retrieval(m, "RetrievalStageOptions");
@@ -229,8 +230,10 @@ void BindPipeline(py::module_& m) {
           py::arg("from_stage") = py::none(), "Every stage; from_stage redoes that stage and those after it.")
       .def("forget", &Pipeline::Forget, py::arg("stage"))
       .def("export", &Pipeline::Export, py::arg("format"), py::arg("out"), py::arg("component") = py::none(),
-           py::arg_v("points", PointExportOptions(), "PointExportOptions()"),
-           py::call_guard<py::gil_scoped_release>())
+           py::arg_v("points", PointExportOptions(), "PointExportOptions()"), py::arg("crs") = "",
+           py::call_guard<py::gil_scoped_release>(),
+           "Writes the reconstruction in `format` to `out`; crs: 'enu', 'utm' or 'EPSG:<code>' (default: utm for "
+           "las, enu otherwise). A georeferenced component also gets WS/exports/georeference.json.")
       .def(
           "evaluate",
           [](Pipeline& pipeline, const std::filesystem::path& gt_folder,

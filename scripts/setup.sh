@@ -22,7 +22,7 @@ done
 debian_packages=(
   cmake ninja-build g++ pkg-config ccache
   libeigen3-dev libfmt-dev catch2 nlohmann-json3-dev libopencv-dev libmetis-dev
-  libceres-dev libexiv2-dev libcli11-dev
+  libceres-dev libexiv2-dev libcli11-dev libproj-dev
   python3-dev python3-venv
 )
 # scripts/sanitize.sh and scripts/fuzz.sh: Clang with its sanitizer and libFuzzer runtimes.
@@ -46,6 +46,8 @@ if [[ -n "$full" ]]; then python_packages+=(
   "ray>=2.9"
   # pycolmap: the real COLMAP reads g3ar's exported models back in the tests.
   "pycolmap>=3.11"
+  # laspy and pyproj read the georeferenced exports back in the tests (the C++ side uses PROJ).
+  "laspy>=2.4" "pyproj>=3.5"
 ); fi
 
 missing=()

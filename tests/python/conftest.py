@@ -1,7 +1,23 @@
+import os
+
 import numpy as np
 import pytest
 
 import g3ar
+
+SHARED_DATA = os.path.join(os.path.dirname(__file__), "..", "..", "..", "shared", "data")
+
+
+@pytest.fixture(scope="session")
+def brighton(tmp_path_factory):
+    """g3ar.Pipeline run on the real brighton_beach photos (18 DJI images, GPS), fast preset: ~5 s."""
+    dataset = os.path.join(SHARED_DATA, "brighton_beach")
+    if not os.path.isdir(dataset):
+        pytest.skip("shared data not available")
+    workspace = tmp_path_factory.mktemp("brighton") / "ws"
+    pipeline = g3ar.Pipeline(workspace, dataset, g3ar.PipelineOptions.preset_options("fast"))
+    pipeline.run()
+    return pipeline, workspace
 
 
 def random_rotation(rng):

@@ -148,5 +148,5 @@ def test_the_package_declares_no_heavy_dependency_and_offers_the_extras():
         by_extra.setdefault(extra.group(1) if extra else None, []).append(name)
     assert by_extra[None] == ["numpy"]
     for extra, package in (("report", "matplotlib"), ("torch", "torch"), ("ray", "ray"), ("colmap", "pycolmap"),
-                           ("test", "pytest")):
+                           ("geo", "laspy"), ("geo", "pyproj"), ("test", "pytest")):
         assert package in by_extra.get(extra, []), (extra, by_extra)

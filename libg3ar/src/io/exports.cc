@@ -13,6 +13,7 @@
 #include "g3ar/core/error.h"
 #include "g3ar/io/colmap_binary.h"
 #include "g3ar/io/colmap_text.h"
+#include "g3ar/io/las.h"
 
 namespace g3ar {
 namespace fs = std::filesystem;
@@ -186,6 +187,8 @@ const char* ExportFormatName(ExportFormat format) {
       return "ply";
     case ExportFormat::kNerfstudio:
       return "nerfstudio";
+    case ExportFormat::kLas:
+      return "las";
   }
   return "unknown";
 }
@@ -193,30 +196,75 @@ const char* ExportFormatName(ExportFormat format) {
 ExportFormat ExportFormatFromName(const std::string& name) {
   return EnumFromName(name,
                       std::array{ExportFormat::kColmapText, ExportFormat::kColmapBinary, ExportFormat::kPly,
-                                 ExportFormat::kNerfstudio},
+                                 ExportFormat::kNerfstudio, ExportFormat::kLas},
                       &ExportFormatName, "export format");
 }
 
+Reconstruction TransformedComponent(const Reconstruction& reconstruction, uint32_t component, const Sim3d& crs_from_world) {
+  Reconstruction moved;
+  moved.components = reconstruction.components;
+  for (const RegisteredImage& image : reconstruction.images) {
+    if (image.component != component) continue;
+    moved.images.push_back(image);
+    moved.images.back().cam_from_world = crs_from_world.TransformCameraPose(image.cam_from_world);
+  }
+  for (const SparsePoint& point : reconstruction.sparse_points) {
+    if (point.component != component) continue;
+    moved.sparse_points.push_back(point);
+    moved.sparse_points.back().position = crs_from_world * point.position;
+  }
+  return moved;
+}
+
 fs::path ExportReconstruction(ExportFormat format, const fs::path& out, const Reconstruction& reconstruction,
-                              const ImageCollection& images, uint32_t component, const PointExportOptions& points) {
+                              const ImageCollection& images, uint32_t component, const PointExportOptions& points,
+                              const ExportCrs* crs) {
   G3AR_CHECK_ARG(component < reconstruction.components.size(), "component {} does not exist (the model has {})",
                  component, reconstruction.components.size());
+  G3AR_CHECK_ARG(crs == nullptr || crs->transform != nullptr, "an export CRS needs its transform");
+  const auto point_cloud = [&] {
+    PointCloudExportOptions options;
+    options.min_confidence = points.min_confidence;
+    options.voxel_size = points.voxel_size;
+    options.component = component;
+    PointCloud cloud = ExportPointCloud(reconstruction, options);
+    if (crs != nullptr) {
+      std::vector<Eigen::Vector3d> enu(cloud.points.size());
+      for (size_t k = 0; k < enu.size(); ++k) enu[k] = cloud.points[k].cast<double>();
+      cloud.precise_points = crs->transform->FromEnu(enu);
+    }
+    return cloud;
+  };
   switch (format) {
     case ExportFormat::kColmapText:
-    case ExportFormat::kColmapBinary:
-      ExportColmapModel(out, reconstruction, images,
-                        format == ExportFormat::kColmapText ? ColmapFormat::kText : ColmapFormat::kBinary, component);
+    case ExportFormat::kColmapBinary: {
+      const ColmapFormat colmap = format == ExportFormat::kColmapText ? ColmapFormat::kText : ColmapFormat::kBinary;
+      if (crs == nullptr) {
+        ExportColmapModel(out, reconstruction, images, colmap, component);
+      } else {
+        ExportColmapModel(out, TransformedComponent(reconstruction, component, crs->similarity.crs_from_world), images,
+                          colmap, component);
+      }
       break;
-    case ExportFormat::kPly: {
-      PointCloudExportOptions options;
-      options.min_confidence = points.min_confidence;
-      options.voxel_size = points.voxel_size;
-      options.component = component;
+    }
+    case ExportFormat::kPly:
       if (out.has_parent_path()) fs::create_directories(out.parent_path());
-      WritePly(out, ExportPointCloud(reconstruction, options));
+      WritePly(out, point_cloud());
+      break;
+    case ExportFormat::kLas: {
+      G3AR_CHECK_ARG(crs != nullptr, "LAS exports are georeferenced: give a CRS (--crs utm or EPSG:<code>); "
+                     "PLY holds the local frame");
+      PointCloud cloud = point_cloud();
+      LasCloud las;
+      las.points = std::move(cloud.precise_points);
+      las.colors = std::move(cloud.colors);
+      las.wkt = crs->transform->wkt1();
+      if (out.has_parent_path()) fs::create_directories(out.parent_path());
+      WriteLas(out, las);
       break;
     }
     case ExportFormat::kNerfstudio:
+      G3AR_CHECK_ARG(crs == nullptr, "nerfstudio's transforms.json stays in the local frame (--crs enu)");
       if (out.has_parent_path()) fs::create_directories(out.parent_path());
       WriteNerfstudioTransforms(out, reconstruction, images, component);
       break;

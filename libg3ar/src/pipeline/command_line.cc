@@ -118,7 +118,7 @@ struct Arguments {
   bool no_export = false;
   std::string chunk_list;
   bool redo = false;
-  std::string format;
+  std::string format, crs;
   fs::path out;
   int component = -1;
   PointExportOptions points;
@@ -185,11 +185,14 @@ void AddStageCommands(CLI::App* app, Arguments* a) {
 void AddWorkspaceCommands(CLI::App* app, Arguments* a) {
   a->exporter = app->add_subcommand("export", "write the reconstruction in another format");
   a->exporter->add_option("workspace", a->workspace, "workspace folder")->required()->check(CLI::ExistingDirectory);
-  a->exporter->add_option("--format", a->format, "colmap-text | colmap-binary | ply | nerfstudio")->required();
-  a->exporter->add_option("--out", a->out, "a folder (COLMAP) or a file (PLY, transforms.json)")->required();
+  a->exporter->add_option("--format", a->format, "colmap-text | colmap-binary | ply | las | nerfstudio")->required();
+  a->exporter->add_option("--out", a->out, "a folder (COLMAP) or a file (PLY, LAS, transforms.json)")->required();
+  a->exporter->add_option("--crs", a->crs,
+                          "enu (the local frame) | utm (the survey's zone) | EPSG:<code>; default: utm for las, enu "
+                          "otherwise");
   a->exporter->add_option("--component", a->component, "component to export (default: the largest)");
-  a->exporter->add_option("--min-confidence", a->points.min_confidence, "ply: normalised confidence a point needs");
-  a->exporter->add_option("--voxel", a->points.voxel_size, "ply: voxel size for downsampling (world units)");
+  a->exporter->add_option("--min-confidence", a->points.min_confidence, "ply, las: normalised confidence a point needs");
+  a->exporter->add_option("--voxel", a->points.voxel_size, "ply, las: voxel size for downsampling (metres when georeferenced)");
   AddCommonFlags(a->exporter, &a->common);
 
   a->eval = app->add_subcommand("eval", "compare the reconstruction with ground truth");
@@ -358,7 +361,7 @@ int Dispatch(const Arguments& a, const CommandLineHooks& hooks) {
   if (a.exporter->parsed()) {
     const fs::path written =
         pipeline.Export(ExportFormatFromName(a.format), a.out,
-                        a.component >= 0 ? std::optional<uint32_t>(a.component) : std::nullopt, a.points);
+                        a.component >= 0 ? std::optional<uint32_t>(a.component) : std::nullopt, a.points, a.crs);
     std::printf("export: %s -> %s\n", a.format.c_str(), written.c_str());
     return 0;
   }

@@ -374,12 +374,98 @@ std::vector<StageRun> Pipeline::Run(std::optional<Stage> from) {
   return std::vector<StageRun>(stage_runs_.begin() + static_cast<std::ptrdiff_t>(first), stage_runs_.end());
 }
 
+namespace {
+
+nlohmann::ordered_json CrsJson(const CrsTransform& transform, const CrsSimilarity& fit) {
+  nlohmann::ordered_json json;
+  json["crs"] = transform.definition();
+  json["name"] = transform.name();
+  json["horizontal_epsg"] = transform.horizontal_epsg();
+  json["vertical_datum"] = transform.vertical_datum();
+  json["ballpark_heights"] = transform.ballpark_heights();
+  nlohmann::ordered_json matrix = nlohmann::ordered_json::array();
+  const Eigen::Matrix4d m = fit.crs_from_world.ToMatrix();
+  for (int r = 0; r < 4; ++r) matrix.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
+  json["crs_from_world"] = matrix;
+  json["scale"] = fit.crs_from_world.scale;
+  json["fit"] = {{"samples", fit.num_samples}, {"rms_m", fit.rms_m}, {"max_m", fit.max_m}};
+  json["wkt"] = transform.wkt2();
+  return json;
+}
+
+// exports/georeference.json: where a georeferenced component's frame lies on the Earth.
+void WriteGeoreferenceJson(const fs::path& path, const GeoreferenceResult& georeference, const CrsTransform& utm,
+                           const CrsSimilarity& utm_fit, const CrsTransform* other, const CrsSimilarity* other_fit) {
+  nlohmann::ordered_json json;
+  json["component"] = georeference.component;
+  json["world_frame"] = "local east-north-up (x east, y north, z up) in metres, tangent at the origin";
+  json["origin"] = {{"latitude", georeference.origin.x()},
+                    {"longitude", georeference.origin.y()},
+                    {"height_m", georeference.origin.z()}};
+  json["vertical_datum"] = "EGM96 height (EPSG:5773): EXIF GPSAltitude is above mean sea level, and the world "
+                           "frame's heights are too";
+  json["gps_fit"] = {{"images", georeference.num_images},
+                     {"mean_error_m", georeference.mean_error_m},
+                     {"median_error_m", georeference.median_error_m},
+                     {"max_error_m", georeference.max_error_m}};
+  nlohmann::ordered_json utm_json = CrsJson(utm, utm_fit);
+  utm_json["epsg"] = utm.horizontal_epsg();
+  utm_json["zone"] = fmt::format("{}{}", utm.horizontal_epsg() % 100, utm.horizontal_epsg() < 32700 ? "N" : "S");
+  utm_json.erase("crs_from_world");  // the top level's utm_from_world
+  json["utm"] = utm_json;
+  const Eigen::Matrix4d m = utm_fit.crs_from_world.ToMatrix();
+  nlohmann::ordered_json matrix = nlohmann::ordered_json::array();
+  for (int r = 0; r < 4; ++r) matrix.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
+  json["utm_from_world"] = matrix;
+  if (other != nullptr && other_fit != nullptr) json["export_crs"] = CrsJson(*other, *other_fit);
+  WriteTextFile(path, json.dump(2) + "\n");
+}
+
+}  // namespace
+
 fs::path Pipeline::Export(ExportFormat format, const fs::path& out, std::optional<uint32_t> component,
-                          const PointExportOptions& points) {
+                          const PointExportOptions& points, const std::string& crs) {
   const auto lock = LockForWriting();
   const MergeResult& merge = Merge();
-  return ExportReconstruction(format, out, merge.reconstruction, Images(), component.value_or(merge.LargestComponent()),
-                              points);
+  const uint32_t exported = component.value_or(merge.LargestComponent());
+  G3AR_CHECK_ARG(exported < merge.reconstruction.components.size(), "component {} does not exist (the model has {})",
+                 exported, merge.reconstruction.components.size());
+  const std::string wanted = !crs.empty() ? crs : format == ExportFormat::kLas ? "utm" : "enu";
+  const bool local = wanted == "enu" || wanted == "ENU";
+  const GeoreferenceResult* georeference = nullptr;
+  for (const GeoreferenceResult& g : merge.georeference) {
+    if (g.component == exported) georeference = &g;
+  }
+  G3AR_CHECK_ARG(local || georeference != nullptr,
+                 "component {} is not georeferenced (it needs {} or more registered images with GPS that do not lie "
+                 "on one line): export it with --crs enu", exported, options_.merge.georeference_options.min_images);
+  std::unique_ptr<CrsTransform> utm, other;
+  CrsSimilarity utm_fit, other_fit;
+  if (georeference != nullptr) {
+    const std::vector<Eigen::Vector3d> samples = ComponentSamples(merge.reconstruction, exported);
+    utm = std::make_unique<CrsTransform>(georeference->origin, "utm");
+    utm_fit = FitCrsSimilarity(*utm, samples);
+    if (!local && wanted != "utm" && wanted != "UTM") {
+      other = std::make_unique<CrsTransform>(georeference->origin, wanted);
+      other_fit = FitCrsSimilarity(*other, samples);
+    }
+    if (lock != nullptr) {
+      WriteGeoreferenceJson(workspace_.ExportsFolder() / "georeference.json", *georeference, *utm, utm_fit,
+                            other.get(), other ? &other_fit : nullptr);
+    } else {
+      LogWarning("workspace {} is read-only: exports/georeference.json not written", workspace_.root().string());
+    }
+  }
+  ExportCrs export_crs;
+  if (!local) {
+    export_crs.transform = other ? other.get() : utm.get();
+    export_crs.similarity = other ? other_fit : utm_fit;
+    LogInfo("export: {} in {} (similarity for the poses within {:.3f} m rms, {:.3f} m max of the exact map)",
+            ExportFormatName(format), export_crs.transform->name(), export_crs.similarity.rms_m,
+            export_crs.similarity.max_m);
+  }
+  return ExportReconstruction(format, out, merge.reconstruction, Images(), exported, points,
+                              local ? nullptr : &export_crs);
 }
 
 EvaluationResult Pipeline::Evaluate(const fs::path& gt_folder, const fs::path& metrics_path) {

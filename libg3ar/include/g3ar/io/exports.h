@@ -10,6 +10,7 @@
 
 #include "g3ar/core/image_collection.h"
 #include "g3ar/core/reconstruction.h"
+#include "g3ar/io/crs.h"
 #include "g3ar/io/ply.h"
 
 namespace g3ar {
@@ -44,8 +45,8 @@ void ExportColmapModel(const std::filesystem::path& folder, const Reconstruction
 void WriteNerfstudioTransforms(const std::filesystem::path& json_path, const Reconstruction& reconstruction,
                                const ImageCollection& images, uint32_t component = 0);
 
-enum class ExportFormat { kColmapText, kColmapBinary, kPly, kNerfstudio };
-const char* ExportFormatName(ExportFormat format);  // colmap-text | colmap-binary | ply | nerfstudio
+enum class ExportFormat { kColmapText, kColmapBinary, kPly, kNerfstudio, kLas };
+const char* ExportFormatName(ExportFormat format);  // colmap-text | colmap-binary | ply | nerfstudio | las
 ExportFormat ExportFormatFromName(const std::string& name);
 
 struct PointExportOptions {
@@ -53,11 +54,25 @@ struct PointExportOptions {
   double voxel_size = 0.0;      // world units (metres when georeferenced); 0: every point
 };
 
+// A georeferenced export's CRS: `transform` maps the component's ENU frame to it exactly (the
+// point clouds, point by point), `similarity` comes closest to that map over the component (what
+// moves a COLMAP model's camera poses and sparse points, which must stay a consistent model).
+struct ExportCrs {
+  const CrsTransform* transform = nullptr;
+  CrsSimilarity similarity;
+};
+
+// The component's images and sparse points moved by `crs_from_world` (COLMAP models in a CRS).
+Reconstruction TransformedComponent(const Reconstruction& reconstruction, uint32_t component, const Sim3d& crs_from_world);
+
 // Writes `component` of the reconstruction in `format` to `out` (a folder for COLMAP, a file
-// otherwise; parent folders are made) and returns the path written. Throws
-// std::invalid_argument for a component that does not exist.
+// otherwise; parent folders are made) and returns the path written: in the component's own frame
+// without `crs`, else in that CRS (COLMAP, PLY with double coordinates, LAS). LAS needs a CRS;
+// nerfstudio's transforms.json stays in the local frame. Throws std::invalid_argument for a
+// component that does not exist or a format and CRS that do not go together.
 std::filesystem::path ExportReconstruction(ExportFormat format, const std::filesystem::path& out,
                                            const Reconstruction& reconstruction, const ImageCollection& images,
-                                           uint32_t component, const PointExportOptions& points = {});
+                                           uint32_t component, const PointExportOptions& points = {},
+                                           const ExportCrs* crs = nullptr);
 
 }  // namespace g3ar

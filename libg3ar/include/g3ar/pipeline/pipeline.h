@@ -113,10 +113,13 @@ class Pipeline {
   bool Cancelled() const { return cancel_ != nullptr && cancel_->load(); }
 
   // Writes the merged reconstruction (`component`, default the largest) in `format` to `out`
-  // (a folder for COLMAP, a file otherwise) and returns the path written.
+  // (a folder for COLMAP, a file otherwise) and returns the path written. `crs`: "enu" (the
+  // component's frame), "utm" or "EPSG:<code>" (io/crs.h; the component must be georeferenced);
+  // empty: utm for LAS, enu otherwise. A georeferenced component also gets
+  // exports/georeference.json (its ENU origin, datum, UTM zone and utm_from_world; docs/formats.md).
   std::filesystem::path Export(ExportFormat format, const std::filesystem::path& out,
                                std::optional<uint32_t> component = std::nullopt,
-                               const PointExportOptions& points = {});
+                               const PointExportOptions& points = {}, const std::string& crs = "");
   // Evaluates the merge against `gt_folder` and writes the metrics to `metrics_path` (default:
   // eval/metrics.json). A read-only workspace is evaluated all the same: without a
   // `metrics_path` the metrics are then not written, which a warning says.
