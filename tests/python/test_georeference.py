@@ -39,6 +39,7 @@ def test_las_in_utm_and_camera_centres_at_their_gps_fixes(brighton, tmp_path):
     # The survey's zone, by an independent rule: 6-degree zones from 180 W.
     assert epsg == 32600 + int((origin["longitude"] + 180) // 6) + 1 == 32615
     assert reference["utm"]["fit"]["max_m"] < 0.05
+    assert reference["utm"]["fit"]["cameras_max_m"] <= reference["utm"]["fit"]["max_m"]
 
     las = laspy.read(las_path)
     assert (las.header.version.major, las.header.version.minor) == (1, 4)

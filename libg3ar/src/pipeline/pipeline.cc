@@ -376,7 +376,20 @@ std::vector<StageRun> Pipeline::Run(std::optional<Stage> from) {
 
 namespace {
 
-nlohmann::ordered_json CrsJson(const CrsTransform& transform, const CrsSimilarity& fit) {
+// How far the similarity puts the component's camera centres from their exact CRS positions (the
+// fit's max_m also covers far sparse and dense points, where the Earth's curvature grows).
+double CameraResidualMax(const Reconstruction& reconstruction, uint32_t component, const CrsTransform& transform,
+                         const CrsSimilarity& fit) {
+  double max = 0;
+  for (const RegisteredImage& image : reconstruction.images) {
+    if (image.component != component) continue;
+    const Eigen::Vector3d centre = image.ProjectionCenter();
+    max = std::max(max, (fit.crs_from_world * centre - transform.FromEnu(centre)).norm());
+  }
+  return max;
+}
+
+nlohmann::ordered_json CrsJson(const CrsTransform& transform, const CrsSimilarity& fit, double cameras_max_m) {
   nlohmann::ordered_json json;
   json["crs"] = transform.definition();
   json["name"] = transform.name();
@@ -388,14 +401,19 @@ nlohmann::ordered_json CrsJson(const CrsTransform& transform, const CrsSimilarit
   for (int r = 0; r < 4; ++r) matrix.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
   json["crs_from_world"] = matrix;
   json["scale"] = fit.crs_from_world.scale;
-  json["fit"] = {{"samples", fit.num_samples}, {"rms_m", fit.rms_m}, {"max_m", fit.max_m}};
+  json["fit"] = {
+      {"samples", fit.num_samples}, {"rms_m", fit.rms_m}, {"max_m", fit.max_m}, {"cameras_max_m", cameras_max_m}};
   json["wkt"] = transform.wkt2();
   return json;
 }
 
 // exports/georeference.json: where a georeferenced component's frame lies on the Earth.
-void WriteGeoreferenceJson(const fs::path& path, const GeoreferenceResult& georeference, const CrsTransform& utm,
-                           const CrsSimilarity& utm_fit, const CrsTransform* other, const CrsSimilarity* other_fit) {
+void WriteGeoreferenceJson(const fs::path& path, const GeoreferenceResult& georeference,
+                           const Reconstruction& reconstruction, const CrsTransform& utm, const CrsSimilarity& utm_fit,
+                           const CrsTransform* other, const CrsSimilarity* other_fit) {
+  const auto cameras_max = [&](const CrsTransform& transform, const CrsSimilarity& fit) {
+    return CameraResidualMax(reconstruction, georeference.component, transform, fit);
+  };
   nlohmann::ordered_json json;
   json["component"] = georeference.component;
   json["world_frame"] = "local east-north-up (x east, y north, z up) in metres, tangent at the origin";
@@ -408,7 +426,7 @@ void WriteGeoreferenceJson(const fs::path& path, const GeoreferenceResult& geore
                      {"mean_error_m", georeference.mean_error_m},
                      {"median_error_m", georeference.median_error_m},
                      {"max_error_m", georeference.max_error_m}};
-  nlohmann::ordered_json utm_json = CrsJson(utm, utm_fit);
+  nlohmann::ordered_json utm_json = CrsJson(utm, utm_fit, cameras_max(utm, utm_fit));
   utm_json["epsg"] = utm.horizontal_epsg();
   utm_json["zone"] = fmt::format("{}{}", utm.horizontal_epsg() % 100, utm.horizontal_epsg() < 32700 ? "N" : "S");
   utm_json.erase("crs_from_world");  // the top level's utm_from_world
@@ -417,7 +435,9 @@ void WriteGeoreferenceJson(const fs::path& path, const GeoreferenceResult& geore
   nlohmann::ordered_json matrix = nlohmann::ordered_json::array();
   for (int r = 0; r < 4; ++r) matrix.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
   json["utm_from_world"] = matrix;
-  if (other != nullptr && other_fit != nullptr) json["export_crs"] = CrsJson(*other, *other_fit);
+  if (other != nullptr && other_fit != nullptr) {
+    json["export_crs"] = CrsJson(*other, *other_fit, cameras_max(*other, *other_fit));
+  }
   WriteTextFile(path, json.dump(2) + "\n");
 }
 
@@ -450,8 +470,8 @@ fs::path Pipeline::Export(ExportFormat format, const fs::path& out, std::optiona
       other_fit = FitCrsSimilarity(*other, samples);
     }
     if (lock != nullptr) {
-      WriteGeoreferenceJson(workspace_.ExportsFolder() / "georeference.json", *georeference, *utm, utm_fit,
-                            other.get(), other ? &other_fit : nullptr);
+      WriteGeoreferenceJson(workspace_.ExportsFolder() / "georeference.json", *georeference, merge.reconstruction,
+                            *utm, utm_fit, other.get(), other ? &other_fit : nullptr);
     } else {
       LogWarning("workspace {} is read-only: exports/georeference.json not written", workspace_.root().string());
     }
@@ -460,9 +480,11 @@ fs::path Pipeline::Export(ExportFormat format, const fs::path& out, std::optiona
   if (!local) {
     export_crs.transform = other ? other.get() : utm.get();
     export_crs.similarity = other ? other_fit : utm_fit;
-    LogInfo("export: {} in {} (similarity for the poses within {:.3f} m rms, {:.3f} m max of the exact map)",
-            ExportFormatName(format), export_crs.transform->name(), export_crs.similarity.rms_m,
-            export_crs.similarity.max_m);
+    LogInfo("export: {} in {} (the poses' similarity is within {:.3f} m of the exact map at the cameras, {:.3f} m "
+            "rms and {:.3f} m max over the component's points)",
+            ExportFormatName(format), export_crs.transform->name(),
+            CameraResidualMax(merge.reconstruction, exported, *export_crs.transform, export_crs.similarity),
+            export_crs.similarity.rms_m, export_crs.similarity.max_m);
   }
   return ExportReconstruction(format, out, merge.reconstruction, Images(), exported, points,
                               local ? nullptr : &export_crs);
