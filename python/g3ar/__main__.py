@@ -58,7 +58,10 @@ def _report(args):
 def main(argv=None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     # The library's messages arrive through logging (logger "g3ar"): shown as the native command shows them.
-    logging.basicConfig(stream=sys.stderr, level=logging.DEBUG, format="[g3ar %(levelname)s] %(message)s")
+    # Other libraries' loggers (matplotlib's font matching, ray) only from warnings on; the C++
+    # side already filters g3ar's by -q / -v.
+    logging.basicConfig(stream=sys.stderr, level=logging.WARNING, format="[g3ar %(levelname)s] %(message)s")
+    logging.getLogger("g3ar").setLevel(logging.DEBUG)
     for level in (logging.DEBUG, logging.INFO, logging.WARNING, logging.ERROR):
         logging.addLevelName(level, logging.getLevelName(level).lower())
     # `g3ar` when run as the package's console script, else `python -m g3ar`.

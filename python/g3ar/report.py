@@ -13,6 +13,7 @@ import base64
 import csv
 import html
 import json
+import logging
 import sys
 from pathlib import Path
 
@@ -249,7 +250,11 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="g3ar report", description=__doc__.splitlines()[0])
     parser.add_argument("workspace")
     parser.add_argument("--out", help="HTML file to write (default WS/report/index.html)")
+    parser.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug messages")
     args = parser.parse_args(argv)
+    if args.quiet or args.verbose:
+        logging.getLogger("g3ar").setLevel(logging.WARNING if args.quiet else logging.DEBUG)
     try:
         path = write_report(args.workspace, args.out)
     except (ValueError, OSError) as error:

@@ -122,6 +122,14 @@ def test_report_has_its_figures(classical_run):
         assert (workspace / "report" / f"{figure}.png").stat().st_size > 1000
     assert page.count("<img") >= 5
     assert "coverage" in page and "ATE RMSE" in page
+    # Other libraries' debug messages stay out (matplotlib's font matching printed ~400 lines).
+    assert "findfont" not in result.stderr and len(result.stderr.splitlines()) < 10, result.stderr
+    quiet = run([native(), "report", workspace, "-q", "--out", workspace / "report" / "quiet.html"])
+    assert quiet.returncode == 0 and quiet.stderr == "", quiet.stderr
+    verbose = run([native(), "report", workspace, "-v", "--out", workspace / "report" / "verbose.html"])
+    assert verbose.returncode == 0 and "findfont" not in verbose.stderr, verbose.stderr
+    info = run([native(), "info", workspace, "-q"])
+    assert info.returncode == 0 and "merge" in info.stdout, info.stderr
 
 
 def test_python_pipeline_exposes_every_stage(classical_run, tiny, tmp_path):

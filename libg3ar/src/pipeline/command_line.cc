@@ -37,9 +37,13 @@ void ApplyLogging(const CommonFlags& flags) {
   if (flags.verbose) SetLogLevel(LogLevel::kDebug);
 }
 
-void AddCommonFlags(CLI::App* command, CommonFlags* flags) {
+void AddLogFlags(CLI::App* command, CommonFlags* flags) {
   command->add_flag("-q,--quiet", flags->quiet, "only warnings and errors; no progress bars");
   command->add_flag("-v,--verbose", flags->verbose, "debug messages");
+}
+
+void AddCommonFlags(CLI::App* command, CommonFlags* flags) {
+  AddLogFlags(command, flags);
   command->add_option("--threads", flags->threads, "CPU threads (default: all cores)")->check(CLI::Range(1, 1 << 20));
 }
 
@@ -206,9 +210,11 @@ void AddWorkspaceCommands(CLI::App* app, Arguments* a) {
   a->report = app->add_subcommand("report", "write WS/report/index.html with figures (matplotlib)");
   a->report->allow_extras();
   a->report->add_option("workspace", a->workspace, "workspace folder")->required()->check(CLI::ExistingDirectory);
+  AddLogFlags(a->report, &a->common);
 
   a->info = app->add_subcommand("info", "version, presets and backbones; a workspace's stages");
   a->info->add_option("workspace", a->workspace, "workspace folder (optional)");
+  AddLogFlags(a->info, &a->common);
 }
 
 // --threads and --workers over `options`.
@@ -344,6 +350,8 @@ int Dispatch(const Arguments& a, const CommandLineHooks& hooks) {
   if (a.info->parsed()) return Info(a.workspace);
   if (a.report->parsed()) {
     std::vector<std::string> forwarded = {a.workspace.string()};
+    if (a.common.quiet) forwarded.push_back("--quiet");  // the report's own process logs as this one
+    if (a.common.verbose) forwarded.push_back("--verbose");
     for (const std::string& extra : a.report->remaining()) forwarded.push_back(extra);
     return RunReport(forwarded, hooks);
   }
