@@ -66,8 +66,6 @@ endif()
 # Bundle adjustment of the classical backbone. Ceres' config brings its own FindMETIS (whose
 # METIS::METIS target is broken); g3ar links METIS through g3ar::metis only.
 find_package(Ceres 2 REQUIRED)
-# EXIF/XMP of the photos (GPS, focal length, attitude).
-find_package(exiv2 REQUIRED)
 # Georeferenced exports (UTM / EPSG CRSs, their WKT; Debian: libproj-dev, proj-data).
 find_package(PROJ REQUIRED CONFIG)  # any major version from 8.1 (its config accepts its own major only)
 if(PROJ_VERSION VERSION_LESS 8.1)

@@ -237,7 +237,7 @@ void BindImageCollection(py::module_& m) {
 }
 
 void BindImageMetadata(py::module_& m) {
-  py::class_<ImageMetadata> metadata(m, "ImageMetadata", "What a photo's EXIF/XMP says (exiv2).");
+  py::class_<ImageMetadata> metadata(m, "ImageMetadata", "What a photo's EXIF/XMP says (JPEG, TIFF or PNG).");
   metadata.def(py::init<>())
       .def_readwrite("width", &ImageMetadata::width)
       .def_readwrite("height", &ImageMetadata::height)

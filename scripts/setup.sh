@@ -22,7 +22,7 @@ done
 debian_packages=(
   cmake ninja-build g++ pkg-config ccache
   libeigen3-dev libfmt-dev catch2 nlohmann-json3-dev libopencv-dev libmetis-dev
-  libceres-dev libexiv2-dev libcli11-dev libproj-dev
+  libceres-dev libcli11-dev libproj-dev
   python3-dev python3-venv
 )
 # scripts/sanitize.sh and scripts/fuzz.sh: Clang with its sanitizer and libFuzzer runtimes.

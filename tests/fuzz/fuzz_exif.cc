@@ -1,4 +1,5 @@
-// A photo's EXIF and XMP (GPS, time, focal length, DJI and senseFly attitude), read through exiv2.
+// A photo's EXIF and XMP (GPS, time, focal length, DJI and senseFly attitude), read by libg3ar's
+// own reader (core/exif_reader.h): JPEG, TIFF or PNG, told apart by signature, not by the name.
 #include "fuzz_common.h"
 #include "g3ar/core/image_metadata.h"
 

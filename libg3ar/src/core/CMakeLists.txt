@@ -1,5 +1,4 @@
 # Shared types and conventions: transforms, cameras, the image collection, reconstruction, I/O.
 g3ar_add_library(core
-  SOURCES atomic_file.cc binary_io.cc camera.cc csv.cc geodesy.cc image_collection.cc image_metadata.cc logging.cc
-          progress.cc reconstruction.cc rigid3.cc sim3.cc threading.cc
-  PRIVATE_LIBRARIES exiv2lib)
+  SOURCES atomic_file.cc binary_io.cc camera.cc csv.cc exif_reader.cc geodesy.cc image_collection.cc
+          image_metadata.cc logging.cc progress.cc reconstruction.cc rigid3.cc sim3.cc threading.cc)

@@ -1,68 +1,65 @@
 #include "g3ar/core/image_metadata.h"
 
 #include <cmath>
-#include <mutex>
+#include <utility>
 
-#include <exiv2/exiv2.hpp>
-
+#include "exif_reader.h"
 #include "g3ar/core/error.h"
 
 namespace g3ar {
 namespace {
 
-void InitializeExiv2() {
-  static std::once_flag once;
-  std::call_once(once, [] {
-    Exiv2::XmpParser::initialize();
-    Exiv2::LogMsg::setLevel(Exiv2::LogMsg::mute);  // warnings about odd maker notes are noise here
-  });
-}
+using internal::TiffDirectories;
+using internal::TiffIfd;
+using internal::XmpProperties;
 
-std::optional<double> ExifNumber(const Exiv2::ExifData& exif, const char* key, long component = 0) {
-  const auto it = exif.findKey(Exiv2::ExifKey(key));
-  if (it == exif.end() || it->count() <= component) return std::nullopt;
-  const Exiv2::Rational r = it->toRational(component);
-  if (r.second == 0) return std::nullopt;
-  const double value = static_cast<double>(r.first) / r.second;
-  return std::isfinite(value) ? std::optional<double>(value) : std::nullopt;
-}
+// EXIF 2.32 tag numbers: IFD0 (exiv2's Exif.Image), the Exif IFD (Exif.Photo), the GPS IFD.
+constexpr uint16_t kMake = 0x010F, kModel = 0x0110, kDateTime = 0x0132;
+constexpr uint16_t kDateTimeOriginal = 0x9003, kFocalLength = 0x920A, kPixelXDimension = 0xA002,
+                   kFocalPlaneXResolution = 0xA20E, kFocalPlaneResolutionUnit = 0xA210,
+                   kFocalLengthIn35mmFilm = 0xA405;
+constexpr uint16_t kGpsLatitudeRef = 1, kGpsLatitude = 2, kGpsLongitudeRef = 3, kGpsLongitude = 4,
+                   kGpsAltitudeRef = 5, kGpsAltitude = 6;
 
-std::optional<std::string> ExifText(const Exiv2::ExifData& exif, const char* key) {
-  const auto it = exif.findKey(Exiv2::ExifKey(key));
-  if (it == exif.end()) return std::nullopt;
-  std::string text = it->toString();
-  while (!text.empty() && (text.back() == ' ' || text.back() == '\0')) text.pop_back();
-  if (text.empty()) return std::nullopt;
+constexpr const char* kDjiNamespace = "http://www.dji.com/drone-dji/1.0/";
+constexpr const char* kSenseFlyNamespace = "http://ns.sensefly.com/sensefly/1.0/";
+
+std::optional<std::string> ExifText(const TiffDirectories& exif, TiffIfd ifd, uint16_t tag) {
+  std::optional<std::string> text = exif.Text(ifd, tag);
+  if (!text) return std::nullopt;
+  while (!text->empty() && (text->back() == ' ' || text->back() == '\0')) text->pop_back();
+  if (text->empty()) return std::nullopt;
   return text;
 }
 
-// Looked up by key text: constructing an Exiv2::XmpKey throws for prefixes exiv2 does not know
-// (drone-dji, sensefly).
-std::optional<double> XmpNumber(const Exiv2::XmpData& xmp, const std::string& key) {
-  for (const Exiv2::Xmpdatum& datum : xmp) {
-    if (datum.key() != key) continue;
-    try {
-      const double value = std::stod(datum.toString());
-      return std::isfinite(value) ? std::optional<double>(value) : std::nullopt;
-    } catch (const std::exception&) {
-      return std::nullopt;
-    }
+std::optional<double> XmpNumber(const XmpProperties& xmp, const char* namespace_uri, const char* prefix,
+                                const char* name) {
+  const auto text = xmp.Find(namespace_uri, prefix, name);
+  if (!text) return std::nullopt;
+  try {
+    const double value = std::stod(*text);
+    return std::isfinite(value) ? std::optional<double>(value) : std::nullopt;
+  } catch (const std::exception&) {
+    return std::nullopt;
   }
-  return std::nullopt;
 }
 
 // Degrees, minutes, seconds (three rationals) signed by the reference letter.
-std::optional<double> GpsAngle(const Exiv2::ExifData& exif, const char* key, const char* ref_key, char negative) {
-  const auto d = ExifNumber(exif, key, 0), m = ExifNumber(exif, key, 1), s = ExifNumber(exif, key, 2);
+std::optional<double> GpsAngle(const TiffDirectories& exif, uint16_t tag, uint16_t ref_tag, char negative) {
+  const auto d = exif.Number(TiffIfd::kGps, tag, 0), m = exif.Number(TiffIfd::kGps, tag, 1),
+             s = exif.Number(TiffIfd::kGps, tag, 2);
   if (!d) return std::nullopt;
   double value = *d + m.value_or(0) / 60.0 + s.value_or(0) / 3600.0;
-  const auto ref = ExifText(exif, ref_key);
+  const auto ref = ExifText(exif, TiffIfd::kGps, ref_tag);
   if (ref && !ref->empty() && (*ref)[0] == negative) value = -value;
   return value;
 }
 
-// Millimetres per unit of FocalPlaneResolutionUnit (2: inch, 3: cm, 4: mm, 5: um).
+// Millimetres per unit of FocalPlaneResolutionUnit (2: inch, 3: cm, 4: mm, 5: um). The range
+// check comes first: a rational unit may be any double, and converting one past INT_MAX to int
+// is undefined.
 std::optional<double> MillimetresPerUnit(double unit) {
+  if (!(unit >= 0 && unit < 6)) return std::nullopt;
   switch (static_cast<int>(unit)) {
     case 2: return 25.4;
     case 3: return 10.0;
@@ -72,12 +69,12 @@ std::optional<double> MillimetresPerUnit(double unit) {
   }
 }
 
-void ReadExif(const Exiv2::ExifData& exif, ImageMetadata* metadata) {
-  metadata->make = ExifText(exif, "Exif.Image.Make").value_or("");
-  metadata->model = ExifText(exif, "Exif.Image.Model").value_or("");
-  for (const char* key : {"Exif.Photo.DateTimeOriginal", "Exif.Image.DateTime"}) {
+void ReadExif(const TiffDirectories& exif, ImageMetadata* metadata) {
+  metadata->make = ExifText(exif, TiffIfd::kImage, kMake).value_or("");
+  metadata->model = ExifText(exif, TiffIfd::kImage, kModel).value_or("");
+  for (const auto& [ifd, tag] : {std::pair(TiffIfd::kExif, kDateTimeOriginal), std::pair(TiffIfd::kImage, kDateTime)}) {
     if (metadata->timestamp) break;
-    if (const auto text = ExifText(exif, key)) {
+    if (const auto text = ExifText(exif, ifd, tag)) {
       try {
         metadata->timestamp = ParseDateTime(*text);
       } catch (const std::invalid_argument&) {
@@ -85,35 +82,37 @@ void ReadExif(const Exiv2::ExifData& exif, ImageMetadata* metadata) {
       }
     }
   }
-  const auto lat = GpsAngle(exif, "Exif.GPSInfo.GPSLatitude", "Exif.GPSInfo.GPSLatitudeRef", 'S');
-  const auto lon = GpsAngle(exif, "Exif.GPSInfo.GPSLongitude", "Exif.GPSInfo.GPSLongitudeRef", 'W');
+  const auto lat = GpsAngle(exif, kGpsLatitude, kGpsLatitudeRef, 'S');
+  const auto lon = GpsAngle(exif, kGpsLongitude, kGpsLongitudeRef, 'W');
   if (lat && lon && std::abs(*lat) <= 90 && std::abs(*lon) <= 180 && (*lat != 0 || *lon != 0)) {
-    double altitude = ExifNumber(exif, "Exif.GPSInfo.GPSAltitude").value_or(0);
-    const auto below = ExifNumber(exif, "Exif.GPSInfo.GPSAltitudeRef");
+    double altitude = exif.Number(TiffIfd::kGps, kGpsAltitude).value_or(0);
+    const auto below = exif.Number(TiffIfd::kGps, kGpsAltitudeRef);
     if (below && *below == 1) altitude = -altitude;
     metadata->gps = GpsPosition{*lat, *lon, altitude};
   }
-  if (const auto f = ExifNumber(exif, "Exif.Photo.FocalLength"); f && *f > 0) metadata->focal_mm = f;
-  if (const auto f = ExifNumber(exif, "Exif.Photo.FocalLengthIn35mmFilm"); f && *f > 0) metadata->focal_35mm = f;
-  const auto resolution = ExifNumber(exif, "Exif.Photo.FocalPlaneXResolution");
-  const auto unit = MillimetresPerUnit(ExifNumber(exif, "Exif.Photo.FocalPlaneResolutionUnit").value_or(2));
-  const double width = ExifNumber(exif, "Exif.Photo.PixelXDimension").value_or(metadata->width);
+  if (const auto f = exif.Number(TiffIfd::kExif, kFocalLength); f && *f > 0) metadata->focal_mm = f;
+  if (const auto f = exif.Number(TiffIfd::kExif, kFocalLengthIn35mmFilm); f && *f > 0) metadata->focal_35mm = f;
+  const auto resolution = exif.Number(TiffIfd::kExif, kFocalPlaneXResolution);
+  const auto unit = MillimetresPerUnit(exif.Number(TiffIfd::kExif, kFocalPlaneResolutionUnit).value_or(2));
+  const double width = exif.Number(TiffIfd::kExif, kPixelXDimension).value_or(metadata->width);
   if (resolution && *resolution > 0 && unit && width > 0) {
     const double sensor_width = width / *resolution * *unit;
     if (sensor_width > 0.5 && sensor_width < 100) metadata->sensor_width_mm = sensor_width;
   }
 }
 
-void ReadXmp(const Exiv2::XmpData& xmp, ImageMetadata* metadata) {
+void ReadXmp(const XmpProperties& xmp, ImageMetadata* metadata) {
   if (xmp.empty()) return;
   struct AttitudeKeys {
-    const char *roll, *pitch, *yaw;
+    const char *namespace_uri, *prefix, *roll, *pitch, *yaw;
   };
   // DJI gimbal (the camera's own attitude), then senseFly's aircraft IMU (camera body-fixed).
   for (const AttitudeKeys& keys :
-       {AttitudeKeys{"Xmp.drone-dji.GimbalRollDegree", "Xmp.drone-dji.GimbalPitchDegree", "Xmp.drone-dji.GimbalYawDegree"},
-        AttitudeKeys{"Xmp.sensefly.RollAngle", "Xmp.sensefly.PitchAngle", "Xmp.sensefly.Heading"}}) {
-    const auto roll = XmpNumber(xmp, keys.roll), pitch = XmpNumber(xmp, keys.pitch), yaw = XmpNumber(xmp, keys.yaw);
+       {AttitudeKeys{kDjiNamespace, "drone-dji", "GimbalRollDegree", "GimbalPitchDegree", "GimbalYawDegree"},
+        AttitudeKeys{kSenseFlyNamespace, "sensefly", "RollAngle", "PitchAngle", "Heading"}}) {
+    const auto roll = XmpNumber(xmp, keys.namespace_uri, keys.prefix, keys.roll),
+               pitch = XmpNumber(xmp, keys.namespace_uri, keys.prefix, keys.pitch),
+               yaw = XmpNumber(xmp, keys.namespace_uri, keys.prefix, keys.yaw);
     if (roll || pitch || yaw) {
       metadata->attitude_deg = Eigen::Vector3d(roll.value_or(0), pitch.value_or(0), yaw.value_or(0));
       return;
@@ -124,21 +123,12 @@ void ReadXmp(const Exiv2::XmpData& xmp, ImageMetadata* metadata) {
 }  // namespace
 
 ImageMetadata ReadImageMetadata(const std::filesystem::path& path) {
-  InitializeExiv2();
+  const internal::ImageMetadataBlocks blocks = internal::ReadImageMetadataBlocks(path);
   ImageMetadata metadata;
-  try {
-    Exiv2::Image::AutoPtr image = Exiv2::ImageFactory::open(path.string());
-    G3AR_CHECK_ARG(image.get() != nullptr, "cannot open {}", path.string());
-    image->readMetadata();
-    metadata.width = image->pixelWidth();
-    metadata.height = image->pixelHeight();
-    ReadExif(image->exifData(), &metadata);
-    ReadXmp(image->xmpData(), &metadata);
-  } catch (const Exiv2::Error& error) {
-    G3AR_THROW_RUNTIME("cannot read the metadata of {}: {}", path.string(), error.what());
-  } catch (const std::invalid_argument& error) {
-    G3AR_THROW_RUNTIME("cannot read the metadata of {}: {}", path.string(), error.what());
-  }
+  metadata.width = blocks.width;
+  metadata.height = blocks.height;
+  ReadExif(blocks.exif, &metadata);
+  ReadXmp(XmpProperties(blocks.xmp), &metadata);
   return metadata;
 }
 

@@ -1,5 +1,6 @@
 // What a photo's own metadata says about it: EXIF (time, GPS, focal length, sensor size through
-// the focal-plane resolution) and XMP (DJI gimbal and senseFly attitude), read with exiv2; and the
+// the focal-plane resolution) and XMP (DJI gimbal and senseFly attitude) of a JPEG, TIFF or PNG, read
+// by libg3ar itself (no exiv2: its GPL would bind every program linking libg3ar); and the
 // initial camera that a prior gives (docs/formats.md, "Dataset layout": a manifest's
 // values win, the photo's metadata fills what the manifest leaves empty).
 #pragma once
