@@ -161,7 +161,7 @@ TEST_CASE("PLY with double coordinates keeps projected positions bit for bit") {
   REQUIRE(back.confidence == cloud.confidence);
 }
 
-TEST_CASE("COLMAP, PLY and LAS exports of a component in UTM; LAS needs a CRS, nerfstudio refuses one") {
+TEST_CASE("COLMAP, PLY and LAS exports of a component in UTM (LAS needs a CRS, nerfstudio refuses one)") {
   const fs::path root = testing::FreshTempDir("utm_exports");
   const Eigen::Vector3d origin(41.0347606, -83.3054654, 280.0);
   std::vector<ImageInfo> infos(4);
