@@ -4,7 +4,7 @@
 # (tests/fuzz/make_seeds.py, from a real run of the sanitized g3ar) and what earlier runs found.
 #   bash scripts/fuzz.sh [SECONDS] [TARGET...]     # each target for SECONDS (default 60)
 #   bash scripts/fuzz.sh --runs N [TARGET...]      # each target for N executions
-# Targets: prediction features graph plan reconstruction colmap_text colmap_binary ply
+# Targets: prediction features graph plan reconstruction colmap_text colmap_binary ply las
 # manifest_csv options_json exif workspace_records, and torch_contract when the TorchScript
 # backbone is built (default: all built). Prints one line per target
 # (executions, executions per second, coverage) and exits 1 if any target found a crash, a leak,

@@ -1,7 +1,7 @@
 # libFuzzer targets, one per reader of outside or workspace bytes (docs/reliability.md,
 # "Fuzzing"); built with G3AR_BUILD_FUZZERS (Clang), run by scripts/fuzz.sh on the seed corpus
 # tests/fuzz/make_seeds.py writes from a real run.
-set(G3AR_FUZZ_TARGETS prediction features graph plan reconstruction colmap_text colmap_binary ply
+set(G3AR_FUZZ_TARGETS prediction features graph plan reconstruction colmap_text colmap_binary ply las
                       manifest_csv options_json exif workspace_records)
 foreach(name IN LISTS G3AR_FUZZ_TARGETS)
   add_executable(g3ar_fuzz_${name} fuzz_${name}.cc)

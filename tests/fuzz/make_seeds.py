@@ -3,11 +3,11 @@
 
     python tests/fuzz/make_seeds.py --g3ar build/cpp/bin/g3ar --out CORPUS [--work DIR]
 
-A four-image subset of the synthetic `tiny` survey goes through `g3ar run` (fast preset, 250
-features: files of a few kilobytes, which the fuzzer mutates quickly), its COLMAP model is
-exported in binary too, and a second run with 8 features gives small feature files. Every file
-becomes the seed of the target that reads it, as it is (the raw form) and, for the container
-files, in the form the targets rebuild the header and CRC of (fuzz_common.h: the version byte,
+A seven-image subset of the synthetic `tiny` survey (two strips) goes through `g3ar run` (fast
+preset, 250 features: files of a few kilobytes, which the fuzzer mutates quickly), its COLMAP
+model is exported in binary too and its points as LAS, and a second run with 8 features gives
+small feature files. Every file becomes the seed of the target that reads it, as it is (the raw
+form) and, for the container files, in the form the targets rebuild the header and CRC of (fuzz_common.h: the version byte,
 then the payload). The photos' EXIF/XMP seeds are the metadata segments of the real photos of
 ../shared/data (DJI and senseFly), in front of an 8 x 8 JPEG. Prints how many seeds each target
 has.
@@ -78,9 +78,12 @@ def main() -> int:
     g3ar = args.g3ar.resolve()
     try:
         run([g3ar, "synth", "--preset", "tiny", "--seed", "1", "--out", work / "tiny", "-q"])
-        dataset = work / "four"
+        dataset = work / "subset"
         (dataset / "images" / "nadir").mkdir(parents=True, exist_ok=True)
-        rows = (work / "tiny" / "metadata.csv").read_text().splitlines()[:5]
+        # Frames 0-3 of the first strip and frames 11-13 beside them on the second, so that the GPS
+        # positions span a plane (the LAS export needs it; images of one strip lie on a line).
+        lines = (work / "tiny" / "metadata.csv").read_text().splitlines()
+        rows = [lines[0]] + lines[1:5] + lines[12:15]
         (dataset / "metadata.csv").write_text("\n".join(rows) + "\n")
         for row in rows[1:]:
             name = row.split(",")[0]
@@ -93,6 +96,7 @@ def main() -> int:
                  "--options", work / f"options_{features}.json"], check=features != 8)
         ws = work / "ws"
         run([g3ar, "export", ws, "--format", "colmap-binary", "--out", work / "binary", "-q"])
+        run([g3ar, "export", ws, "--format", "las", "--out", work / "points.las", "-q"])
 
         seeds: dict = {}
         add = lambda target, name, data: seeds.setdefault(target, {}).__setitem__(name, data)
@@ -115,6 +119,7 @@ def main() -> int:
             parts(*(read(work / "binary" / f) for f in ["cameras.bin", "images.bin", "points3D.bin"])))
         for name in ["points.ply", "transforms_sparse.ply"]:
             add("ply", name, read(ws / "exports" / name))
+        add("las", "export", read(work / "points.las"))
         add("manifest_csv", "metadata", read(dataset / "metadata.csv"))
         add("manifest_csv", "manifest", read(ws / "images" / "manifest.csv"))
         settings = json.loads((ws / "workspace.json").read_text())
