@@ -7,8 +7,8 @@ A seven-image subset of the synthetic `tiny` survey (two strips) goes through `g
 preset, 250 features: files of a few kilobytes, which the fuzzer mutates quickly), its COLMAP
 model is exported in binary too and its points as LAS, and a second run with 8 features gives
 small feature files. Every file becomes the seed of the target that reads it, as it is (the raw
-form) and, for the container files, in the form the targets rebuild the header and CRC of (fuzz_common.h: the version byte,
-then the payload). The photos' EXIF/XMP seeds are the metadata segments of the real photos of
+form) and, for the container files, in the form the targets rebuild the header and CRC of
+(fuzz_common.h: the version byte, then the payload). The photos' EXIF/XMP seeds are the metadata segments of the real photos of
 ../shared/data (DJI and senseFly), in front of an 8 x 8 JPEG. Prints how many seeds each target
 has.
 """
