@@ -221,12 +221,14 @@ void AppendUtf8(uint32_t code, std::string* out) {
 // XML's five named entities and character references; anything else is kept as written.
 void AppendDecoded(std::string_view text, std::string* out) {
   for (size_t k = 0; k < text.size();) {
-    const size_t semicolon = text[k] == '&' ? text.find(';', k) : std::string_view::npos;
-    if (semicolon == std::string_view::npos || semicolon - k > 12) {
+    // The longest reference is 12 characters after the '&': look no further (a long run of '&'
+    // without ';' would otherwise make this quadratic).
+    const size_t semicolon = text[k] == '&' ? text.substr(k, 14).find(';') : std::string_view::npos;  // from k
+    if (semicolon == std::string_view::npos || semicolon > 12) {
       out->push_back(text[k++]);
       continue;
     }
-    const std::string_view entity = text.substr(k + 1, semicolon - k - 1);
+    const std::string_view entity = text.substr(k + 1, semicolon - 1);
     static constexpr std::pair<std::string_view, char> kNamed[] = {
         {"lt", '<'}, {"gt", '>'}, {"amp", '&'}, {"quot", '"'}, {"apos", '\''}};
     bool decoded = false;
@@ -256,7 +258,7 @@ void AppendDecoded(std::string_view text, std::string* out) {
       }
     }
     if (decoded) {
-      k = semicolon + 1;
+      k += semicolon + 1;
     } else {
       out->push_back(text[k++]);
     }

@@ -294,6 +294,15 @@ TEST_CASE("XMP attitude as elements (senseFly) and as attributes (DJI), by names
     const ImageMetadata m = ReadImageMetadata(WriteFile(root / "attributes.jpg", Jpeg(tiff, xmp)));
     REQUIRE(m.attitude_deg.value() == Eigen::Vector3d(0, -89.9, 45));
   }
+  SECTION("character references decoded where they stand, a long run of '&' kept as text") {
+    const std::string xmp = XmpPacket(
+        "<rdf:Description rdf:about='" + std::string(100000, '&') + "x;' "
+        "xmlns:drone-dji='http://www.dji.com/drone-dji/1.0/' drone-dji:GimbalRollDegree='2&#x2e;25'\n"
+        "   drone-dji:GimbalPitchDegree='&#x2D;1&#46;5' drone-dji:GimbalYawDegree='&#52;&#x35;'/>");
+    // In a PNG's iTXt: a JPEG segment could not hold it.
+    const ImageMetadata m = ReadImageMetadata(WriteFile(root / "references.png", Png(tiff, xmp, 640, 480)));
+    REQUIRE(m.attitude_deg.value() == Eigen::Vector3d(2.25, -1.5, 45));
+  }
   SECTION("DJI's gimbal wins over senseFly's IMU; a missing angle is 0") {
     const std::string xmp = XmpPacket(
         "<rdf:Description rdf:about='' xmlns:sensefly='http://ns.sensefly.com/sensefly/1.0/'>"
