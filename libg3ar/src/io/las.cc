@@ -70,6 +70,19 @@ void WriteLas(const std::filesystem::path& path, const LasCloud& cloud, double s
     G3AR_CHECK_ARG((max[axis] - offset[axis]) / scale < limit, "LAS: the cloud spans {} m on axis {}, too wide for "
                    "int32 steps of {} m", max[axis] - min[axis], axis, scale);
   }
+  // The points as stored (whole steps of `scale` from the offset), and the header's bounds from
+  // those: the spec asks for the extents of the stored coordinates, which rounding can move by
+  // half a step from the input's.
+  const auto count = [&](size_t k, int axis) {
+    return static_cast<int32_t>(std::llround((cloud.points[k][axis] - offset[axis]) / scale));
+  };
+  for (size_t k = 0; k < cloud.points.size(); ++k) {
+    for (int axis = 0; axis < 3; ++axis) {
+      const double stored = offset[axis] + count(k, axis) * scale;
+      min[axis] = k == 0 ? stored : std::min(min[axis], stored);
+      max[axis] = k == 0 ? stored : std::max(max[axis], stored);
+    }
+  }
   const bool with_wkt = !cloud.wkt.empty();
   const uint32_t vlr_bytes = with_wkt ? kVlrHeaderSize + static_cast<uint32_t>(cloud.wkt.size() + 1) : 0;
 
@@ -124,8 +137,8 @@ void WriteLas(const std::filesystem::path& path, const LasCloud& cloud, double s
   for (size_t k = 0; k < cloud.points.size(); ++k) {
     std::memset(record, 0, sizeof(record));
     for (int axis = 0; axis < 3; ++axis) {
-      const int32_t count = static_cast<int32_t>(std::llround((cloud.points[k][axis] - offset[axis]) / scale));
-      std::memcpy(record + 4 * axis, &count, 4);
+      const int32_t stored = count(k, axis);
+      std::memcpy(record + 4 * axis, &stored, 4);
     }
     record[14] = 0x11;  // return 1 of 1
     record[16] = 1;     // classification: unclassified
