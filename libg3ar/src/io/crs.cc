@@ -100,6 +100,20 @@ CrsTransform::CrsTransform(const Eigen::Vector3d& origin, const std::string& crs
   G3AR_CHECK_ARG(horizontal != nullptr && proj_get_type(horizontal.get()) == PJ_TYPE_PROJECTED_CRS,
                  "CRS '{}' ({}) is not a projected CRS: exports need one (e.g. utm)", crs, proj_get_name(target));
   name_ = proj_get_name(target);
+  // The similarity and the LAS scale are in metres: a CRS in feet would mix units.
+  for (const PJ* sub : {horizontal.get(), vertical.get()}) {
+    if (sub == nullptr) continue;
+    std::unique_ptr<PJ, decltype(&proj_destroy)> cs(proj_crs_get_coordinate_system(context, sub), &proj_destroy);
+    const int axes = cs != nullptr ? proj_cs_get_axis_count(context, cs.get()) : 0;
+    G3AR_CHECK_ARG(axes > 0, "PROJ gives no axes for {} ({})", proj_get_name(sub), ProjError(context));
+    for (int axis = 0; axis < axes; ++axis) {
+      double to_metre = 0;
+      const char* unit = nullptr;
+      proj_cs_get_axis_info(context, cs.get(), axis, nullptr, nullptr, nullptr, &to_metre, &unit, nullptr, nullptr);
+      G3AR_CHECK_ARG(to_metre == 1.0, "CRS '{}' ({}) has axes in {}: exports need a CRS in metres", crs, name_,
+                     unit != nullptr ? unit : "an unknown unit");
+    }
+  }
   if (const char* authority = proj_get_id_auth_name(horizontal.get(), 0);
       authority != nullptr && std::string(authority) == "EPSG") {
     horizontal_epsg_ = std::atoi(proj_get_id_code(horizontal.get(), 0));
@@ -107,6 +121,9 @@ CrsTransform::CrsTransform(const Eigen::Vector3d& origin, const std::string& crs
   vertical_datum_ = vertical != nullptr ? proj_get_name(vertical.get()) : "";
   wkt1_ = Wkt(context, target, PJ_WKT1_GDAL);
   wkt2_ = Wkt(context, target, PJ_WKT2_2019);
+  if (wkt1_.empty() || wkt2_.empty()) {  // a LAS without its CRS would be no use
+    G3AR_THROW_RUNTIME("PROJ cannot write {} as WKT ({})", name_, ProjError(context));
+  }
 
   PJ* source = proj_create(context, kSourceCrs);
   if (source == nullptr) {
@@ -146,7 +163,8 @@ std::vector<Eigen::Vector3d> CrsTransform::FromEnu(const std::vector<Eigen::Vect
     const Eigen::Vector3d geodetic = proj_->frame.GeodeticFromEnu(point);
     proj_errno_reset(proj_->operation);
     const PJ_COORD result =
-        proj_trans(proj_->operation, PJ_FWD, proj_coord(geodetic.y(), geodetic.x(), geodetic.z(), 0));
+        // Time HUGE_VAL: no epoch (0 would be the year 0 to a time-dependent Helmert step).
+        proj_trans(proj_->operation, PJ_FWD, proj_coord(geodetic.y(), geodetic.x(), geodetic.z(), HUGE_VAL));
     const Eigen::Vector3d xyz(result.xyz.x, result.xyz.y, result.xyz.z);
     if (proj_errno(proj_->operation) != 0 || !xyz.allFinite() || std::abs(xyz.x()) > 1e12) {
       G3AR_THROW_RUNTIME("PROJ cannot transform ({:.7f}, {:.7f}, {:.2f}) to {} ({})", geodetic.x(), geodetic.y(),
