@@ -111,3 +111,32 @@ def test_crs_choices_and_errors(brighton, tmp_path):
     with pytest.raises(ValueError, match="local frame"):
         pipeline.export("nerfstudio", tmp_path / "t.json", crs="utm")
     assert not (tmp_path / "x.las").exists()
+
+
+def test_a_survey_beyond_utm_exports_in_a_polar_crs(tmp_path):
+    """At 85 S there is no UTM zone: an export in UTM says so, the others go on (georeference.json
+    records why it has no utm_from_world), and a polar CRS holds the points exactly."""
+    dataset = tmp_path / "polar"
+    g3ar.synth.make_scene("tiny", seed=1, out=dataset, enu_origin=[-85.0, 10.0, 300.0])
+    options = g3ar.PipelineOptions.preset_options("fast")
+    options.mergefrom({"backbone": {"spec": "simulated"}})
+    pipeline = g3ar.Pipeline(tmp_path / "ws", dataset, options)
+    pipeline.run()
+    with pytest.raises(ValueError, match="outside UTM"):
+        pipeline.export("las", tmp_path / "utm.las")
+    local, _, _ = g3ar.read_ply(pipeline.export("ply", tmp_path / "local.ply", crs="ENU"))
+    reference = json.loads((tmp_path / "ws" / "exports" / "georeference.json").read_text())
+    assert "outside UTM" in reference["utm"]["error"] and "utm_from_world" not in reference
+    las_path = pipeline.export("las", tmp_path / "polar.las", crs="EPSG:3031")
+    reference = json.loads((tmp_path / "ws" / "exports" / "georeference.json").read_text())
+    assert reference["export_crs"]["horizontal_epsg"] == 3031
+    las = laspy.read(las_path)
+    assert las.header.parse_crs().sub_crs_list[0].to_epsg() == 3031
+    origin = reference["origin"]
+    lat, lon, h = enu_to_geodetic((origin["latitude"], origin["longitude"], origin["height_m"]),
+                                  local.astype(np.float64))
+    assert abs(np.median(lat) + 85.0) < 0.01
+    x, y = pyproj.Transformer.from_crs("EPSG:4326", "EPSG:3031", always_xy=True).transform(lon, lat)
+    np.testing.assert_allclose(las.x, x, atol=0.002)
+    np.testing.assert_allclose(las.y, y, atol=0.002)
+    np.testing.assert_allclose(las.z, h, atol=0.002)

@@ -1,6 +1,7 @@
 #include "g3ar/pipeline/pipeline.h"
 
 #include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <functional>
 #include <set>
@@ -409,8 +410,8 @@ nlohmann::ordered_json CrsJson(const CrsTransform& transform, const CrsSimilarit
 
 // exports/georeference.json: where a georeferenced component's frame lies on the Earth.
 void WriteGeoreferenceJson(const fs::path& path, const GeoreferenceResult& georeference,
-                           const Reconstruction& reconstruction, const CrsTransform& utm, const CrsSimilarity& utm_fit,
-                           const CrsTransform* other, const CrsSimilarity* other_fit) {
+                           const Reconstruction& reconstruction, const CrsTransform* utm, const CrsSimilarity& utm_fit,
+                           const std::string& utm_error, const CrsTransform* other, const CrsSimilarity* other_fit) {
   const auto cameras_max = [&](const CrsTransform& transform, const CrsSimilarity& fit) {
     return CameraResidualMax(reconstruction, georeference.component, transform, fit);
   };
@@ -426,15 +427,19 @@ void WriteGeoreferenceJson(const fs::path& path, const GeoreferenceResult& geore
                      {"mean_error_m", georeference.mean_error_m},
                      {"median_error_m", georeference.median_error_m},
                      {"max_error_m", georeference.max_error_m}};
-  nlohmann::ordered_json utm_json = CrsJson(utm, utm_fit, cameras_max(utm, utm_fit));
-  utm_json["epsg"] = utm.horizontal_epsg();
-  utm_json["zone"] = fmt::format("{}{}", utm.horizontal_epsg() % 100, utm.horizontal_epsg() < 32700 ? "N" : "S");
-  utm_json.erase("crs_from_world");  // the top level's utm_from_world
-  json["utm"] = utm_json;
-  const Eigen::Matrix4d m = utm_fit.crs_from_world.ToMatrix();
-  nlohmann::ordered_json matrix = nlohmann::ordered_json::array();
-  for (int r = 0; r < 4; ++r) matrix.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
-  json["utm_from_world"] = matrix;
+  if (utm != nullptr) {
+    nlohmann::ordered_json utm_json = CrsJson(*utm, utm_fit, cameras_max(*utm, utm_fit));
+    utm_json["epsg"] = utm->horizontal_epsg();
+    utm_json["zone"] = fmt::format("{}{}", utm->horizontal_epsg() % 100, utm->horizontal_epsg() < 32700 ? "N" : "S");
+    utm_json.erase("crs_from_world");  // the top level's utm_from_world
+    json["utm"] = utm_json;
+    const Eigen::Matrix4d m = utm_fit.crs_from_world.ToMatrix();
+    nlohmann::ordered_json matrix = nlohmann::ordered_json::array();
+    for (int r = 0; r < 4; ++r) matrix.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
+    json["utm_from_world"] = matrix;
+  } else {
+    json["utm"] = {{"error", utm_error}};  // e.g. a survey beyond UTM's latitudes
+  }
   if (other != nullptr && other_fit != nullptr) {
     json["export_crs"] = CrsJson(*other, *other_fit, cameras_max(*other, *other_fit));
   }
@@ -451,7 +456,10 @@ fs::path Pipeline::Export(ExportFormat format, const fs::path& out, std::optiona
   G3AR_CHECK_ARG(exported < merge.reconstruction.components.size(), "component {} does not exist (the model has {})",
                  exported, merge.reconstruction.components.size());
   const std::string wanted = !crs.empty() ? crs : format == ExportFormat::kLas ? "utm" : "enu";
-  const bool local = wanted == "enu" || wanted == "ENU";
+  std::string lowered = wanted;
+  std::transform(lowered.begin(), lowered.end(), lowered.begin(), [](unsigned char c) { return std::tolower(c); });
+  const bool local = lowered == "enu";
+  const bool want_utm = lowered == "utm";
   const GeoreferenceResult* georeference = nullptr;
   for (const GeoreferenceResult& g : merge.georeference) {
     if (g.component == exported) georeference = &g;
@@ -463,15 +471,26 @@ fs::path Pipeline::Export(ExportFormat format, const fs::path& out, std::optiona
   CrsSimilarity utm_fit, other_fit;
   if (georeference != nullptr) {
     const std::vector<Eigen::Vector3d> samples = ComponentSamples(merge.reconstruction, exported);
-    utm = std::make_unique<CrsTransform>(georeference->origin, "utm");
-    utm_fit = FitCrsSimilarity(*utm, samples);
-    if (!local && wanted != "utm" && wanted != "UTM") {
+    // The UTM part of georeference.json is written with every export; only an export in UTM
+    // needs it to exist (a polar survey has no UTM zone and exports in ENU or its own CRS).
+    std::string utm_error;
+    try {
+      utm = std::make_unique<CrsTransform>(georeference->origin, "utm");
+      utm_fit = FitCrsSimilarity(*utm, samples);
+    } catch (const std::exception& error) {
+      if (want_utm) throw;
+      utm.reset();
+      utm_error = error.what();
+      LogWarning("export: no UTM frame for component {} ({}); georeference.json has no utm_from_world", exported,
+                 utm_error);
+    }
+    if (!local && !want_utm) {
       other = std::make_unique<CrsTransform>(georeference->origin, wanted);
       other_fit = FitCrsSimilarity(*other, samples);
     }
     if (lock != nullptr) {
       WriteGeoreferenceJson(workspace_.ExportsFolder() / "georeference.json", *georeference, merge.reconstruction,
-                            *utm, utm_fit, other.get(), other ? &other_fit : nullptr);
+                            utm.get(), utm_fit, utm_error, other.get(), other ? &other_fit : nullptr);
     } else {
       LogWarning("workspace {} is read-only: exports/georeference.json not written", workspace_.root().string());
     }
