@@ -63,6 +63,15 @@ TEST_CASE("ENU to UTM: false easting on the central meridian, scale 0.9996, curv
   REQUIRE_THROWS_WITH(CrsTransform(Eigen::Vector3d(45, -81, 0), "EPSG:4326"), Catch::Contains("not a projected CRS"));
   REQUIRE_THROWS_WITH(CrsTransform(Eigen::Vector3d(45, -81, 0), "EPSG:999999"), Catch::Contains("does not know"));
   REQUIRE_THROWS_WITH(CrsTransform(Eigen::Vector3d(45, -81, 0), "mercator"), Catch::Contains("enu, utm or EPSG"));
+  // New York Long Island in US survey feet: the similarity and LAS's millimetres are metric.
+  REQUIRE_THROWS_WITH(CrsTransform(Eigen::Vector3d(40.7, -73.9, 0), "EPSG:2263"), Catch::Contains("axes in"));
+  // Beyond UTM's latitudes a polar CRS still works (Antarctic Polar Stereographic, true scale at
+  // 71 S): 1 km of northing in the tangent plane is about 1 km of map distance.
+  REQUIRE_THROWS_WITH(CrsTransform(Eigen::Vector3d(-85, 10, 0), "utm"), Catch::Contains("outside UTM"));
+  const CrsTransform polar(Eigen::Vector3d(-85, 10, 0), "EPSG:3031");
+  REQUIRE(polar.definition() == "EPSG:3031+5773");
+  const double step = (polar.FromEnu(Eigen::Vector3d(0, 1000, 0)) - polar.FromEnu(Eigen::Vector3d::Zero())).norm();
+  REQUIRE(step == Approx(1000.0).epsilon(0.03));
   REQUIRE_THROWS_WITH(CrsTransform(Eigen::Vector3d(std::nan(""), -81, 0), "utm"), Catch::Contains("not a position"));
   REQUIRE_THROWS_WITH(utm.FromEnu(Eigen::Vector3d(std::nan(""), 0, 0)), Catch::Contains("non-finite"));
 }
@@ -121,15 +130,18 @@ TEST_CASE("LAS 1.4 round trip: header, WKT record, millimetre coordinates, colou
   REQUIRE(header.generating_software.rfind("g3ar ", 0) == 0);
   REQUIRE(back.wkt == cloud.wkt);
   REQUIRE(back.colors == cloud.colors);
-  Eigen::Vector3d min = cloud.points[0], max = cloud.points[0];
+  // The header's bounds are those of the stored (millimetre) coordinates, as the spec asks.
+  Eigen::Vector3d min = back.points[0], max = back.points[0], input_min = cloud.points[0];
   for (size_t k = 0; k < cloud.points.size(); ++k) {
     REQUIRE((back.points[k] - cloud.points[k]).cwiseAbs().maxCoeff() <= 0.0005 + 1e-9);
-    min = min.cwiseMin(cloud.points[k]);
-    max = max.cwiseMax(cloud.points[k]);
+    min = min.cwiseMin(back.points[k]);
+    max = max.cwiseMax(back.points[k]);
+    input_min = input_min.cwiseMin(cloud.points[k]);
   }
   REQUIRE(header.min == min);
   REQUIRE(header.max == max);
-  REQUIRE(header.offset == min.array().floor().matrix());
+  REQUIRE(header.min != input_min);  // random coordinates are not whole millimetres
+  REQUIRE(header.offset == input_min.array().floor().matrix());
   // Bad input: a cloud too wide for int32 millimetres, a NaN, mismatched colours, a truncated file.
   LasCloud wide;
   wide.points = {Eigen::Vector3d::Zero(), Eigen::Vector3d(3e6, 0, 0)};
