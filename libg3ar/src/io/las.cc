@@ -8,6 +8,7 @@
 #include <limits>
 
 #include "g3ar/core/atomic_file.h"
+#include "g3ar/core/binary_io.h"
 #include "g3ar/core/error.h"
 #include "g3ar/core/version.h"
 
@@ -21,26 +22,12 @@ constexpr uint16_t kRecordSize6 = 30;
 constexpr uint16_t kWktEncodingBit = 1 << 4;
 constexpr uint16_t kWktRecordId = 2112;
 
-// Little-endian writes into a byte buffer (LAS is little-endian throughout).
-class Bytes {
- public:
-  template <typename T>
-  void Put(T value) {
-    char raw[sizeof(T)];
-    std::memcpy(raw, &value, sizeof(T));
-    data_.append(raw, sizeof(T));
-  }
-  void PutText(const std::string& text, size_t width) {  // zero-padded, truncated to `width`
-    std::string field = text.substr(0, width);
-    field.resize(width, '\0');
-    data_ += field;
-  }
-  void PutRaw(const std::string& bytes) { data_ += bytes; }
-  const std::string& data() const { return data_; }
-
- private:
-  std::string data_;
-};
+// A text field of a fixed width: zero-padded, truncated to `width`.
+void WriteFixedText(BinaryWriter* out, const std::string& text, size_t width) {
+  std::string field = text.substr(0, width);
+  field.resize(width, '\0');
+  out->WriteRaw(field);
+}
 
 template <typename T>
 T Get(const std::string& bytes, size_t offset) {
@@ -86,53 +73,53 @@ void WriteLas(const std::filesystem::path& path, const LasCloud& cloud, double s
   const bool with_wkt = !cloud.wkt.empty();
   const uint32_t vlr_bytes = with_wkt ? kVlrHeaderSize + static_cast<uint32_t>(cloud.wkt.size() + 1) : 0;
 
-  Bytes header;
-  header.PutText("LASF", 4);
-  header.Put<uint16_t>(0);                                  // file source id
-  header.Put<uint16_t>(with_wkt ? kWktEncodingBit : 0);     // global encoding: the CRS is WKT
-  header.PutText("", 16);                                   // project GUID
-  header.Put<uint8_t>(1);
-  header.Put<uint8_t>(4);
-  header.PutText("g3ar", 32);                               // system identifier
-  header.PutText(std::string("g3ar ") + kVersion, 32);      // generating software
+  BinaryWriter header;  // little-endian, as LAS is throughout
+  WriteFixedText(&header, "LASF", 4);
+  header.Write<uint16_t>(0);  // file source id
+  header.Write<uint16_t>(with_wkt ? kWktEncodingBit : 0);  // global encoding: the CRS is WKT
+  WriteFixedText(&header, "", 16);  // project GUID
+  header.Write<uint8_t>(1);
+  header.Write<uint8_t>(4);
+  WriteFixedText(&header, "g3ar", 32);  // system identifier
+  WriteFixedText(&header, std::string("g3ar ") + kVersion, 32);  // generating software
   const std::time_t now = std::time(nullptr);
   std::tm utc{};
   gmtime_r(&now, &utc);
-  header.Put<uint16_t>(static_cast<uint16_t>(utc.tm_yday + 1));
-  header.Put<uint16_t>(static_cast<uint16_t>(utc.tm_year + 1900));
-  header.Put<uint16_t>(kHeaderSize);
-  header.Put<uint32_t>(kHeaderSize + vlr_bytes);            // offset to the points
-  header.Put<uint32_t>(with_wkt ? 1 : 0);                   // variable length records
-  header.Put<uint8_t>(7);
-  header.Put<uint16_t>(kRecordSize7);
-  header.Put<uint32_t>(0);                                  // legacy counts: 0 for formats 6-10
-  for (int r = 0; r < 5; ++r) header.Put<uint32_t>(0);
-  for (int axis = 0; axis < 3; ++axis) header.Put<double>(scale);
-  for (int axis = 0; axis < 3; ++axis) header.Put<double>(offset[axis]);
+  header.Write<uint16_t>(static_cast<uint16_t>(utc.tm_yday + 1));
+  header.Write<uint16_t>(static_cast<uint16_t>(utc.tm_year + 1900));
+  header.Write<uint16_t>(kHeaderSize);
+  header.Write<uint32_t>(kHeaderSize + vlr_bytes);  // offset to the points
+  header.Write<uint32_t>(with_wkt ? 1 : 0);  // variable length records
+  header.Write<uint8_t>(7);
+  header.Write<uint16_t>(kRecordSize7);
+  header.Write<uint32_t>(0);  // legacy counts: 0 for formats 6-10
+  for (int r = 0; r < 5; ++r) header.Write<uint32_t>(0);
+  for (int axis = 0; axis < 3; ++axis) header.Write<double>(scale);
+  for (int axis = 0; axis < 3; ++axis) header.Write<double>(offset[axis]);
   for (int axis = 0; axis < 3; ++axis) {
-    header.Put<double>(max[axis]);
-    header.Put<double>(min[axis]);
+    header.Write<double>(max[axis]);
+    header.Write<double>(min[axis]);
   }
-  header.Put<uint64_t>(0);                                  // waveform data
-  header.Put<uint64_t>(0);                                  // first extended VLR
-  header.Put<uint32_t>(0);                                  // extended VLRs
-  header.Put<uint64_t>(cloud.points.size());
-  header.Put<uint64_t>(cloud.points.size());                // every point is return 1
-  for (int r = 1; r < 15; ++r) header.Put<uint64_t>(0);
-  if (header.data().size() != kHeaderSize) G3AR_THROW_RUNTIME("LAS header is {} bytes", header.data().size());
+  header.Write<uint64_t>(0);  // waveform data
+  header.Write<uint64_t>(0);  // first extended VLR
+  header.Write<uint32_t>(0);  // extended VLRs
+  header.Write<uint64_t>(cloud.points.size());
+  header.Write<uint64_t>(cloud.points.size());  // every point is return 1
+  for (int r = 1; r < 15; ++r) header.Write<uint64_t>(0);
+  if (header.buffer().size() != kHeaderSize) G3AR_THROW_RUNTIME("LAS header is {} bytes", header.buffer().size());
   if (with_wkt) {
-    header.Put<uint16_t>(0);
-    header.PutText("LASF_Projection", 16);
-    header.Put<uint16_t>(kWktRecordId);
-    header.Put<uint16_t>(static_cast<uint16_t>(cloud.wkt.size() + 1));
-    header.PutText("OGC WKT coordinate system", 32);
-    header.PutRaw(cloud.wkt);
-    header.Put<uint8_t>(0);
+    header.Write<uint16_t>(0);
+    WriteFixedText(&header, "LASF_Projection", 16);
+    header.Write<uint16_t>(kWktRecordId);
+    header.Write<uint16_t>(static_cast<uint16_t>(cloud.wkt.size() + 1));
+    WriteFixedText(&header, "OGC WKT coordinate system", 32);
+    header.WriteRaw(cloud.wkt);
+    header.Write<uint8_t>(0);
   }
 
   AtomicFileWriter file(path);
   std::ostream& out = file.stream();
-  out.write(header.data().data(), static_cast<std::streamsize>(header.data().size()));
+  out.write(header.buffer().data(), static_cast<std::streamsize>(header.buffer().size()));
   char record[kRecordSize7];
   for (size_t k = 0; k < cloud.points.size(); ++k) {
     std::memset(record, 0, sizeof(record));

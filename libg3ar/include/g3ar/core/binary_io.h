@@ -43,6 +43,8 @@ class BinaryWriter {
     WriteArray(values.data(), values.size());
   }
   void WriteString(const std::string& text) { WriteArray(text.data(), text.size()); }
+  // Bytes as they are, with no count (fixed layouts of other formats: LAS).
+  void WriteRaw(const std::string& bytes) { Append(bytes.data(), bytes.size()); }
   const std::string& buffer() const { return buffer_; }
 
  private:
