@@ -35,6 +35,15 @@ std::string Wkt(PJ_CONTEXT* context, const PJ* crs, PJ_WKT_TYPE type) {
 
 }  // namespace
 
+CrsKind CrsKindOf(const std::string& crs) {
+  const std::string lowered = Lower(crs);
+  if (lowered == "enu") return CrsKind::kLocal;
+  if (lowered == "utm") return CrsKind::kUtm;
+  G3AR_CHECK_ARG(lowered.rfind("epsg:", 0) == 0 && lowered.size() > 5, "CRS '{}' is not one of enu, utm or EPSG:<code>",
+                 crs);
+  return CrsKind::kEpsg;
+}
+
 int UtmEpsgCode(double latitude, double longitude) {
   G3AR_CHECK_ARG(std::isfinite(latitude) && std::isfinite(longitude), "position ({}, {}) is not finite", latitude,
                  longitude);
@@ -70,12 +79,11 @@ struct CrsTransform::Proj {
 CrsTransform::CrsTransform(const Eigen::Vector3d& origin, const std::string& crs) : origin_(origin) {
   G3AR_CHECK_ARG(origin.allFinite() && std::abs(origin.x()) <= 90, "ENU origin ({}, {}, {}) is not a position",
                  origin.x(), origin.y(), origin.z());
-  const std::string lowered = Lower(crs);
-  if (lowered == "utm") {
+  const CrsKind kind = CrsKindOf(crs);
+  G3AR_CHECK_ARG(kind != CrsKind::kLocal, "'{}' is the local frame itself: nothing to transform to", crs);
+  if (kind == CrsKind::kUtm) {
     definition_ = "EPSG:" + std::to_string(UtmEpsgCode(origin.x(), origin.y())) + "+" + kMeanSeaLevel;
   } else {
-    G3AR_CHECK_ARG(lowered.rfind("epsg:", 0) == 0 && lowered.size() > 5,
-                   "CRS '{}' is not one of enu, utm or EPSG:<code>", crs);
     definition_ = "EPSG:" + crs.substr(5);
   }
   proj_ = std::make_unique<Proj>(origin);

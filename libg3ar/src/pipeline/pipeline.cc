@@ -1,7 +1,6 @@
 #include "g3ar/pipeline/pipeline.h"
 
 #include <algorithm>
-#include <cctype>
 #include <chrono>
 #include <functional>
 #include <set>
@@ -390,6 +389,13 @@ double CameraResidualMax(const Reconstruction& reconstruction, uint32_t componen
   return max;
 }
 
+nlohmann::ordered_json MatrixJson(const Sim3d& transform) {  // 4 x 4, row-major
+  const Eigen::Matrix4d m = transform.ToMatrix();
+  nlohmann::ordered_json matrix = nlohmann::ordered_json::array();
+  for (int r = 0; r < 4; ++r) matrix.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
+  return matrix;
+}
+
 nlohmann::ordered_json CrsJson(const CrsTransform& transform, const CrsSimilarity& fit, double cameras_max_m) {
   nlohmann::ordered_json json;
   json["crs"] = transform.definition();
@@ -397,10 +403,7 @@ nlohmann::ordered_json CrsJson(const CrsTransform& transform, const CrsSimilarit
   json["horizontal_epsg"] = transform.horizontal_epsg();
   json["vertical_datum"] = transform.vertical_datum();
   json["ballpark_heights"] = transform.ballpark_heights();
-  nlohmann::ordered_json matrix = nlohmann::ordered_json::array();
-  const Eigen::Matrix4d m = fit.crs_from_world.ToMatrix();
-  for (int r = 0; r < 4; ++r) matrix.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
-  json["crs_from_world"] = matrix;
+  json["crs_from_world"] = MatrixJson(fit.crs_from_world);
   json["scale"] = fit.crs_from_world.scale;
   json["fit"] = {
       {"samples", fit.num_samples}, {"rms_m", fit.rms_m}, {"max_m", fit.max_m}, {"cameras_max_m", cameras_max_m}};
@@ -433,10 +436,7 @@ void WriteGeoreferenceJson(const fs::path& path, const GeoreferenceResult& geore
     utm_json["zone"] = fmt::format("{}{}", utm->horizontal_epsg() % 100, utm->horizontal_epsg() < 32700 ? "N" : "S");
     utm_json.erase("crs_from_world");  // the top level's utm_from_world
     json["utm"] = utm_json;
-    const Eigen::Matrix4d m = utm_fit.crs_from_world.ToMatrix();
-    nlohmann::ordered_json matrix = nlohmann::ordered_json::array();
-    for (int r = 0; r < 4; ++r) matrix.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
-    json["utm_from_world"] = matrix;
+    json["utm_from_world"] = MatrixJson(utm_fit.crs_from_world);
   } else {
     json["utm"] = {{"error", utm_error}};  // e.g. a survey beyond UTM's latitudes
   }
@@ -456,10 +456,9 @@ fs::path Pipeline::Export(ExportFormat format, const fs::path& out, std::optiona
   G3AR_CHECK_ARG(exported < merge.reconstruction.components.size(), "component {} does not exist (the model has {})",
                  exported, merge.reconstruction.components.size());
   const std::string wanted = !crs.empty() ? crs : format == ExportFormat::kLas ? "utm" : "enu";
-  std::string lowered = wanted;
-  std::transform(lowered.begin(), lowered.end(), lowered.begin(), [](unsigned char c) { return std::tolower(c); });
-  const bool local = lowered == "enu";
-  const bool want_utm = lowered == "utm";
+  const CrsKind kind = CrsKindOf(wanted);
+  const bool local = kind == CrsKind::kLocal;
+  const bool want_utm = kind == CrsKind::kUtm;
   const GeoreferenceResult* georeference = nullptr;
   for (const GeoreferenceResult& g : merge.georeference) {
     if (g.component == exported) georeference = &g;

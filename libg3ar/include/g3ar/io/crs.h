@@ -25,12 +25,17 @@ namespace g3ar {
 // latitude outside UTM's [-80, 84] degrees or a non-finite position.
 int UtmEpsgCode(double latitude, double longitude);
 
+// What an export's `--crs` names, whatever its case: the local ENU frame ("enu"), the survey's
+// UTM zone ("utm") or an EPSG code ("EPSG:<code>"). Throws std::invalid_argument for anything else.
+enum class CrsKind { kLocal, kUtm, kEpsg };
+CrsKind CrsKindOf(const std::string& crs);
+
 class CrsTransform {
  public:
   // `origin`: the ENU frame's origin (latitude, longitude in degrees, height in metres above mean
   // sea level). `crs`: "utm" (the origin's zone), "EPSG:<code>" or "EPSG:<horizontal>+<vertical>".
-  // Throws std::invalid_argument for a CRS PROJ does not know, one that is not projected
-  // (geographic degrees cannot hold a camera pose), or a non-finite origin.
+  // Throws std::invalid_argument for "enu", a CRS PROJ does not know, one that is not projected
+  // (geographic degrees cannot hold a camera pose) or not in metres, or a non-finite origin.
   CrsTransform(const Eigen::Vector3d& origin, const std::string& crs);
   ~CrsTransform();
   CrsTransform(const CrsTransform&) = delete;
