@@ -58,14 +58,9 @@ std::vector<std::vector<ScoredImage>> TorchScriptRetriever::Retrieve(const Image
     progress.Advance();
   }
   progress.Finish();
-  Eigen::MatrixXd similarity(n, n);
-  for (size_t i = 0; i < n; ++i) {
-    for (size_t j = 0; j < n; ++j) similarity(i, j) = descriptors[i].dot(descriptors[j]);
-  }
-  if (impl_->standardize_per_flight && images.NumSequences() > 1) {
-    similarity = StandardizePerFlight(images, similarity, exclude_temporal_window);
-  }
-  return TopKByScore(images, similarity, top_k, exclude_temporal_window);
+  Eigen::MatrixXf columns(descriptors.empty() ? 0 : descriptors[0].size(), static_cast<Eigen::Index>(n));
+  for (size_t i = 0; i < n; ++i) columns.col(static_cast<Eigen::Index>(i)) = descriptors[i].cast<float>();
+  return TopKByCosine(images, columns, top_k, exclude_temporal_window, impl_->standardize_per_flight);
 }
 
 }  // namespace g3ar

@@ -5,6 +5,7 @@
 #include <random>
 #include <set>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include <catch2/catch.hpp>
@@ -283,4 +284,149 @@ TEST_CASE("retriever options: Check() names the bad value, the retrievers check 
   const TableMatcher matcher({});
   const FeatureStore store(root / "features", matcher);
   REQUIRE_THROWS_AS(VladRetriever(store, vocabulary), std::invalid_argument);
+}
+
+namespace {
+
+// The dense reference the k-d tree replaces: every pair's horizontal distance, sorted.
+std::vector<std::vector<ScoredImage>> DenseGpsNeighbours(const ImageCollection& images, int top_k, int window,
+                                                         double max_distance) {
+  const size_t n = images.NumImages();
+  std::vector<Eigen::Vector3d> enu(n, Eigen::Vector3d::Constant(NAN));
+  std::optional<EnuFrame> frame;
+  for (size_t i = 0; i < n; ++i) {
+    const auto& gps = images.Image(i).gps;
+    if (!gps) continue;
+    if (!frame) frame.emplace(Eigen::Vector3d(gps->latitude, gps->longitude, gps->altitude));
+    enu[i] = frame->EnuFromGeodetic(Eigen::Vector3d(gps->latitude, gps->longitude, gps->altitude));
+  }
+  Eigen::MatrixXd similarity = Eigen::MatrixXd::Constant(n, n, NAN);
+  for (size_t i = 0; i < n; ++i) {
+    for (size_t j = 0; j < n; ++j) {
+      if (!enu[i].allFinite() || !enu[j].allFinite()) continue;
+      const double distance = (enu[i] - enu[j]).head<2>().norm();
+      if (max_distance <= 0 || distance <= max_distance) similarity(i, j) = -distance;
+    }
+  }
+  return TopKByScore(images, similarity, top_k, window);
+}
+
+void RequireSameLists(const std::vector<std::vector<ScoredImage>>& got,
+                      const std::vector<std::vector<ScoredImage>>& want) {
+  REQUIRE(got.size() == want.size());
+  for (size_t i = 0; i < got.size(); ++i) {
+    INFO("image " << i);
+    REQUIRE(Ids(got[i]) == Ids(want[i]));
+    for (size_t r = 0; r < got[i].size(); ++r) REQUIRE(got[i][r].score == want[i][r].score);
+  }
+}
+
+// The process's peak resident memory from now on (Linux: writing 5 to clear_refs resets VmHWM);
+// false when the kernel refuses (the caller then bounds the growth of the old peak).
+bool ResetPeakResident() {
+  std::ofstream clear("/proc/self/clear_refs");
+  clear << "5";
+  clear.flush();
+  return static_cast<bool>(clear);
+}
+
+// A field of /proc/self/status in bytes ("VmRSS", "VmHWM": now, the peak).
+size_t StatusBytes(const std::string& field) {
+  std::ifstream status("/proc/self/status");
+  std::string line;
+  while (std::getline(status, line)) {
+    if (line.rfind(field + ":", 0) == 0) return std::stoull(line.substr(field.size() + 1)) * 1024;
+  }
+  return 0;
+}
+
+}  // namespace
+
+TEST_CASE("GPS retrieval (k-d tree): the dense search's lists, ties, windows and radius included") {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> coordinate(-300, 300);
+  std::vector<Shot> shots;
+  // Two ordered flights on a 20 m grid (many equal distances: ties go to the smaller id), a third
+  // flight of random positions without frame order, and a few images without GPS.
+  for (int f = 0; f < 2; ++f) {
+    for (int k = 0; k < 150; ++k) {
+      shots.push_back({static_cast<sequence_t>(f), k, Eigen::Vector3d(20.0 * (k % 15), 20.0 * (k / 15) + f * 10, 0)});
+    }
+  }
+  for (int k = 0; k < 200; ++k) {
+    const bool located = k % 25 != 0;
+    shots.push_back({2, k, located ? std::optional<Eigen::Vector3d>(Eigen::Vector3d(coordinate(rng), coordinate(rng), 5))
+                                   : std::nullopt,
+                     false});
+  }
+  const ImageCollection images = GpsCollection(shots, {"a", "b", "c"});
+  for (const auto& [k, window, radius] : std::vector<std::tuple<int, int, double>>{
+           {1, 0, 0}, {8, 0, 0}, {8, 3, 0}, {50, 2, 0}, {20, 1, 45.0}, {600, 0, 0}}) {
+    INFO("k " << k << " window " << window << " radius " << radius);
+    GpsRetrieverOptions options;
+    options.max_distance = radius;
+    RequireSameLists(GpsRetriever(options).Retrieve(images, k, window), DenseGpsNeighbours(images, k, window, radius));
+  }
+}
+
+TEST_CASE("cosine top-k in row blocks: the dense lists, standardised per flight or not") {
+  std::mt19937 rng(11);
+  std::normal_distribution<float> gauss;
+  std::vector<Shot> shots;
+  for (int k = 0; k < 90; ++k) shots.push_back({static_cast<sequence_t>(k % 3), k / 3, std::nullopt});
+  const ImageCollection images = GpsCollection(shots, {"a", "b", "c"});
+  Eigen::MatrixXf descriptors(24, 90);
+  for (Eigen::Index i = 0; i < descriptors.size(); ++i) descriptors.data()[i] = gauss(rng);
+  descriptors.colwise().normalize();
+  descriptors.col(17).setZero();  // an image without a descriptor
+  const Eigen::MatrixXd dense = (descriptors.transpose() * descriptors).cast<double>();
+  Eigen::MatrixXd masked = dense;
+  masked.row(17).setConstant(NAN);
+  masked.col(17).setConstant(NAN);
+  for (int window : {0, 2}) {
+    RequireSameLists(TopKByCosine(images, descriptors, 7, window, false), TopKByScore(images, masked, 7, window));
+    RequireSameLists(TopKByCosine(images, descriptors, 7, window, true),
+                     TopKByScore(images, StandardizePerFlight(images, masked, window), 7, window));
+  }
+  const auto lists = TopKByCosine(images, descriptors, 7, 0, true);
+  REQUIRE(lists[17].empty());
+  for (const auto& row : lists) {
+    for (const ScoredImage& s : row) REQUIRE(s.image_id != 17);
+  }
+  REQUIRE_THROWS_AS(TopKByCosine(images, descriptors.leftCols(89), 7, 0, false), std::invalid_argument);
+  descriptors(3, 4) = NAN;
+  REQUIRE_THROWS_WITH(TopKByCosine(images, descriptors, 7, 0, false), Contains("NaN"));
+}
+
+TEST_CASE("retrieval memory is O(N k): 20,000 images without an N x N matrix") {
+  // 20,000 images in two flights: a dense similarity matrix would be 3.2 GB of doubles.
+  constexpr int kImages = 20000;
+  std::vector<Shot> shots;
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> coordinate(0, 5000);
+  for (int k = 0; k < kImages; ++k) {
+    shots.push_back({static_cast<sequence_t>(k % 2), k / 2, Eigen::Vector3d(coordinate(rng), coordinate(rng), 0)});
+  }
+  const ImageCollection images = GpsCollection(shots, {"a", "b"});
+  Eigen::MatrixXf descriptors(16, kImages);
+  std::normal_distribution<float> gauss;
+  for (Eigen::Index i = 0; i < descriptors.size(); ++i) descriptors.data()[i] = gauss(rng);
+  descriptors.colwise().normalize();
+  const bool reset = ResetPeakResident();
+  const size_t before = StatusBytes(reset ? "VmRSS" : "VmHWM");
+  const auto gps = GpsRetriever().Retrieve(images, 50, 3);
+  const size_t after_gps = StatusBytes("VmHWM");
+  const auto cosine = TopKByCosine(images, descriptors, 50, 3, true);
+  const size_t grown = StatusBytes("VmHWM") - std::min(StatusBytes("VmHWM"), before);
+  INFO("peak grew by " << grown / (1 << 20) << " MiB, " << (after_gps - std::min(after_gps, before)) / (1 << 20)
+                       << " MiB after GPS (peak reset: " << reset << ")");
+  // The lists (2 x 20,000 x 50 x 16 bytes = 32 MB) and a 32 MiB block, with room to spare; an
+  // N x N matrix of doubles would add 3,200 MB.
+  REQUIRE(grown < (size_t{400} << 20));
+  REQUIRE(gps.size() == kImages);
+  REQUIRE(cosine.size() == kImages);
+  for (size_t i = 0; i < kImages; i += 997) {
+    REQUIRE(gps[i].size() == 50);
+    REQUIRE(cosine[i].size() == 50);
+  }
 }

@@ -30,7 +30,7 @@ struct GpsRetrieverOptions {
 };
 
 // Nearest neighbours by horizontal GPS distance (score = -distance). Images without GPS get no
-// neighbours.
+// neighbours. A 2-D k-d tree answers each query: memory O(N k), time O(N log N) for a survey.
 class GpsRetriever : public Retriever {
  public:
   explicit GpsRetriever(const GpsRetrieverOptions& options = {});
@@ -54,7 +54,8 @@ struct VladOptions {
   void Check() const;
 };
 
-// VLAD with intra-normalisation, signed square root and L2 normalisation; cosine similarity.
+// VLAD with intra-normalisation, signed square root and L2 normalisation; cosine similarity
+// (TopKByCosine: the vectors in floats, words x dim x N; the similarities a block of rows at a time).
 class VladRetriever : public Retriever {
  public:
   VladRetriever(const FeatureStore& store, const VladOptions& options = {});
@@ -76,5 +77,22 @@ Eigen::MatrixXd StandardizePerFlight(const ImageCollection& images, const Eigen:
 std::vector<std::vector<ScoredImage>> TopKByScore(const ImageCollection& images,
                                                   const Eigen::MatrixXd& similarity, int top_k,
                                                   int exclude_temporal_window);
+
+// The same two steps on rows first_row .. first_row + rows.rows() - 1 of an N-column similarity
+// matrix (the dense functions above are these on every row): the blocks of a survey too large for
+// N x N. StandardizeRowsPerFlight works in place; TopKOfRows writes (*result)[first_row + r].
+void StandardizeRowsPerFlight(const ImageCollection& images, Eigen::Ref<Eigen::MatrixXd> rows, size_t first_row,
+                              int exclude_temporal_window);
+void TopKOfRows(const ImageCollection& images, const Eigen::Ref<const Eigen::MatrixXd>& rows, size_t first_row,
+                int top_k, int exclude_temporal_window, std::vector<std::vector<ScoredImage>>* result);
+
+// Top-k by cosine similarity between the columns of `descriptors` (dim x N, unit or zero columns;
+// a zero column, an image without a descriptor, gets no neighbours and is no one's), standardised
+// per flight when asked and there are several: the same lists as TopKByScore over the dense
+// product, computed a block of rows at a time (at most ~32 MiB of similarities), so memory is
+// O(N dim + N k), never N x N.
+std::vector<std::vector<ScoredImage>> TopKByCosine(const ImageCollection& images, const Eigen::MatrixXf& descriptors,
+                                                   int top_k, int exclude_temporal_window,
+                                                   bool standardize_per_flight);
 
 }  // namespace g3ar
