@@ -7,7 +7,7 @@ endif()
 find_package(pybind11 2.10 CONFIG REQUIRED)
 
 pybind11_add_module(_core
-  module.cc core.cc features.cc backbone.cc graph.cc chunking.cc refine.cc merge.cc io.cc eval.cc synth.cc pipeline.cc)
+  module.cc core.cc features.cc backbone.cc graph.cc chunking.cc refine.cc merge.cc io.cc eval.cc synth.cc pipeline.cc graph_executor.cc)
 target_link_libraries(_core PRIVATE g3ar::g3ar)
 
 # The options' field docstrings: the comments of the public headers' data members, collected into

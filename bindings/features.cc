@@ -32,7 +32,7 @@ void BindFeatures(py::module_& m) {
       .def_readwrite("first_octave", &SiftMatcherOptions::first_octave,
                      "-1 (OpenCV doubles the image first) or 0 (the image's own resolution, faster)")
       .def_readwrite("coarsest_levels", &SiftMatcherOptions::coarsest_levels,
-                     "keep whole scale levels from the coarsest down (COLMAP's rule), not the strongest responses");
+                     "keep whole scale levels from the coarsest down (COLMAP's rule), not the strongest responses")
   MakeDataclass(options);
   m.attr("PAPER_MIN_WEIGHT") = kPaperMinWeight;
   m.attr("SIFT_MIN_WEIGHT") = kSiftMinWeight;
@@ -173,9 +173,6 @@ void BindFeatures(py::module_& m) {
              return all;
            },
            "The edges' and the weak pairs' inlier matches, as refine_reconstruction takes them");
-  m.def("build_proximity_graph", &BuildProximityGraph, py::arg("images"), py::arg("store"), py::arg("matcher"),
-        py::arg("retriever") = nullptr, py::arg_v("options", GraphBuilderOptions(), "GraphBuilderOptions()"),
-        py::call_guard<py::gil_scoped_release>());
   m.def("save_graph_build_result", &SaveGraphBuildResult, py::arg("result"), py::arg("folder"),
         "Writes FOLDER/graph.g3g and FOLDER/matches.g3m.");
   m.def("load_graph_build_result", &LoadGraphBuildResult, py::arg("folder"));

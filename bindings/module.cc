@@ -18,6 +18,8 @@ void BindIo(py::module_& m);
 void BindEval(py::module_& m);
 void BindSynth(py::module_& m);
 void BindPipeline(py::module_& m);
+void BindGraphExecutor(py::module_& m);
+void BindGraphTasks(py::module_& m);
 }  // namespace g3ar::bindings
 
 PYBIND11_MODULE(_core, m) {
@@ -34,5 +36,7 @@ PYBIND11_MODULE(_core, m) {
   g3ar::bindings::BindIo(m);
   g3ar::bindings::BindEval(m);
   g3ar::bindings::BindSynth(m);
+  g3ar::bindings::BindGraphExecutor(m);  // the pipeline takes executors
   g3ar::bindings::BindPipeline(m);  // nests the options of every stage
+  g3ar::bindings::BindGraphTasks(m);  // the graph's task functions take a Pipeline
 }

@@ -198,6 +198,15 @@ void BindPipeline(py::module_& m) {
            py::call_guard<py::gil_scoped_release>())
       .def("graph", &Pipeline::Graph, py::return_value_policy::reference_internal,
            py::call_guard<py::gil_scoped_release>())
+      .def("use_graph_executor", &Pipeline::UseGraphExecutor, py::arg("executor"), py::keep_alive<1, 2>(),
+           "Build the graph with this GraphExecutor (e.g. g3ar.distributed.RayGraphExecutor); None: here.")
+      .def("graph_shard", &Pipeline::GraphShard, py::arg("shard"), py::call_guard<py::gil_scoped_release>(),
+           "Shard I/N's part of the first graph step not complete (docs/distributed.md); returns what it did.")
+      .def("gather_graph_shards", &Pipeline::GatherGraphShards, py::return_value_policy::reference_internal,
+           py::call_guard<py::gil_scoped_release>(),
+           "The graph from the shards' files; raises GraphShardsPending while a step misses shards.")
+      .def("tasks_for_graph", &Pipeline::TasksForGraph, py::keep_alive<0, 1>(),
+           "The images, feature store and options the graph stage's tasks use.")
       .def("plan", &Pipeline::Plan, py::return_value_policy::reference_internal,
            py::call_guard<py::gil_scoped_release>())
       .def(
@@ -251,16 +260,18 @@ void BindPipeline(py::module_& m) {
       "run_command_line",
       [](const std::vector<std::string>& args,
          std::function<std::vector<Backbone*>(const std::string&, size_t)> make_backbones,
-         std::function<int(const std::vector<std::string>&)> report, const std::string& program) {
+         std::function<int(const std::vector<std::string>&)> report, const std::string& program,
+         std::function<GraphExecutor*(const std::string&, const std::string&, const std::string&)> make_graph_executor) {
         CommandLineHooks hooks;
         hooks.make_backbones = std::move(make_backbones);
+        hooks.make_graph_executor = std::move(make_graph_executor);
         hooks.report = std::move(report);
         hooks.program = program;
         py::gil_scoped_release release;
         return RunCommandLine(args, hooks);
       },
       py::arg("args"), py::arg("make_backbones") = nullptr, py::arg("report") = nullptr,
-      py::arg("program") = "g3ar",
+      py::arg("program") = "g3ar", py::arg("make_graph_executor") = nullptr,
       "The g3ar command line (what `python -m g3ar` runs); returns the exit code.");
   m.def("parse_chunk_list", &ParseChunkList, py::arg("text"));
   m.def(

@@ -3,6 +3,9 @@ executable (both run the library's command line), plus backbones written in Pyth
 
     python -m g3ar run data/tiny --workspace ws --backbone python:g3ar.backbones.VGGT
 
+``--executor ray [--ray-address ADDR]`` runs the graph stage's tasks on a Ray cluster
+(g3ar.distributed.RayGraphExecutor; docs/distributed.md).
+
 ``python:MODULE.NAME`` names a Backbone subclass or any callable returning a Backbone (the
 factories ``g3ar.backbones.VGGT``, ``Pi3``, ``DA3``). With several workers and as many CUDA
 devices, a callable taking ``device`` gets ``cuda:0``, ``cuda:1``, ... .
@@ -55,6 +58,12 @@ def _report(args):
     return report_main(args)
 
 
+def _graph_executor(name: str, workspace: str, address: str):
+    from .distributed import make_graph_executor
+
+    return make_graph_executor(name, workspace, address)
+
+
 def main(argv=None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     # The library's messages arrive through logging (logger "g3ar"): shown as the native command shows them.
@@ -66,7 +75,7 @@ def main(argv=None) -> int:
         logging.addLevelName(level, logging.getLevelName(level).lower())
     # `g3ar` when run as the package's console script, else `python -m g3ar`.
     program = "g3ar" if os.path.basename(sys.argv[0]) == "g3ar" else "python -m g3ar"
-    return _core.run_command_line(args, make_backbones, _report, program)
+    return _core.run_command_line(args, make_backbones, _report, program, _graph_executor)
 
 
 if __name__ == "__main__":

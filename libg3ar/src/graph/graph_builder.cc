@@ -1,15 +1,5 @@
 #include "g3ar/graph/graph_builder.h"
 
-#include <unordered_map>
-
-#include <memory>
-
-#include <numeric>
-
-#include <mutex>
-
-#include <list>
-
 #include <algorithm>
 #include <chrono>
 #include <map>
@@ -23,57 +13,6 @@
 #include "g3ar/core/threading.h"
 
 namespace g3ar {
-namespace {
-
-// The features of the images being verified, loaded from the store on demand and kept while they
-// fit the budget (least recently used leave first): a survey of thousands of images does not hold
-// all its descriptors at once.
-class FeatureCache {
- public:
-  FeatureCache(const FeatureStore& store, const ImageCollection& images, size_t budget_bytes)
-      : store_(store), images_(images), budget_(budget_bytes) {}
-
-  std::shared_ptr<const ImageFeatures> Get(image_t image_id) {
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      const auto it = entries_.find(image_id);
-      if (it != entries_.end()) {
-        recent_.splice(recent_.begin(), recent_, it->second.second);
-        return it->second.first;
-      }
-    }
-    auto features = std::make_shared<const ImageFeatures>(store_.Get(images_, image_id));
-    const size_t bytes = Bytes(*features);
-    std::lock_guard<std::mutex> lock(mutex_);
-    const auto it = entries_.find(image_id);
-    if (it != entries_.end()) return it->second.first;  // another thread loaded it meanwhile
-    recent_.push_front(image_id);
-    entries_.emplace(image_id, std::make_pair(features, recent_.begin()));
-    bytes_ += bytes;
-    while (bytes_ > budget_ && recent_.size() > 1) {
-      const image_t oldest = recent_.back();
-      bytes_ -= Bytes(*entries_.at(oldest).first);
-      entries_.erase(oldest);
-      recent_.pop_back();
-    }
-    return features;
-  }
-
- private:
-  static size_t Bytes(const ImageFeatures& f) {
-    return sizeof(float) * static_cast<size_t>(f.keypoints.size() + f.scales.size() + f.descriptors.size());
-  }
-
-  const FeatureStore& store_;
-  const ImageCollection& images_;
-  const size_t budget_;
-  std::mutex mutex_;
-  std::list<image_t> recent_;
-  std::unordered_map<image_t, std::pair<std::shared_ptr<const ImageFeatures>, std::list<image_t>::iterator>> entries_;
-  size_t bytes_ = 0;
-};
-
-}  // namespace
 
 void RetrievalCandidateOptions::Check() const {
   G3AR_CHECK_ARG(k >= 0 && keep >= 0 && keep <= std::max(k, 0) && ratio >= 1,
@@ -144,21 +83,31 @@ std::vector<CandidatePair> PropagationCandidates(const ProximityGraph& g0,
 
 GraphBuildResult BuildProximityGraph(const ImageCollection& images, const FeatureStore& store,
                                      const Matcher& matcher, const Retriever* retriever,
-                                     const GraphBuilderOptions& options) {
+                                     const GraphBuilderOptions& options, GraphExecutor* executor) {
   options.Check();
   const size_t n = images.NumImages();
   GraphBuildResult result;
   result.graph = ProximityGraph(n);
   GraphStats& stats = result.stats;
 
+  LocalGraphExecutor local;
+  GraphExecutor& run = executor != nullptr ? *executor : local;
+  GraphTasks tasks;
+  tasks.images = &images;
+  tasks.store = &store;
+  tasks.matcher = &matcher;
+  tasks.verification = options.verification;
+  tasks.num_threads = options.num_threads;
+  tasks.feature_memory_mb = options.feature_memory_mb;
+
   auto start = std::chrono::steady_clock::now();
-  store.ExtractAll(images, options.num_threads);
-  FeatureCache features(store, images, static_cast<size_t>(options.feature_memory_mb) << 20);
+  run.ExtractFeatures(tasks);
   stats.feature_seconds = SecondsSince(start);
   start = std::chrono::steady_clock::now();
 
   std::set<uint64_t> tried;
   std::map<uint64_t, VerificationResult> failed;  // sub-threshold results, for reconnection
+  size_t round = 0;
   const auto verify = [&](std::vector<CandidatePair> pairs, const char* label) {
     // Drop pairs tried before (a pair is verified once, under the first kind that proposed it).
     std::vector<CandidatePair> fresh;
@@ -167,23 +116,9 @@ GraphBuildResult BuildProximityGraph(const ImageCollection& images, const Featur
       if (tried.insert(PairKey(p.image_id1, p.image_id2)).second) fresh.push_back(p);
     }
     for (const CandidatePair& p : fresh) ++stats.proposed[static_cast<int>(p.kind)];
-    std::vector<VerificationResult> results(fresh.size());
-    // Verified in order of the smaller image id, so that the cache holds an image while its pairs
-    // are verified; results keep the proposal order.
-    std::vector<size_t> order(fresh.size());
-    std::iota(order.begin(), order.end(), 0);
-    const auto key = [&](size_t k) { return PairKey(std::min(fresh[k].image_id1, fresh[k].image_id2),
-                                                    std::max(fresh[k].image_id1, fresh[k].image_id2)); };
-    std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return key(a) < key(b); });
-    ProgressReporter progress(label, fresh.size());
-    ParallelFor(fresh.size(), options.num_threads, [&](size_t j) {
-      const size_t k = order[j];
-      const std::shared_ptr<const ImageFeatures> a = features.Get(fresh[k].image_id1);
-      const std::shared_ptr<const ImageFeatures> b = features.Get(fresh[k].image_id2);
-      results[k] = VerifyPair(*a, *b, matcher, options.verification);
-      progress.Advance();
-    });
-    progress.Finish();
+    std::vector<VerificationResult> results = run.Verify(tasks, round++, fresh, label);
+    G3AR_CHECK_ARG(results.size() == fresh.size(), "graph executor: {} results for {} pairs ({})", results.size(),
+                   fresh.size(), label);
     stats.pairs_tried += fresh.size();
     std::vector<std::pair<image_t, image_t>> verified;
     for (size_t k = 0; k < fresh.size(); ++k) {
@@ -210,7 +145,7 @@ GraphBuildResult BuildProximityGraph(const ImageCollection& images, const Featur
   std::vector<CandidatePair> first_round = TemporalCandidates(images, options.temporal_window);
   std::vector<std::vector<ScoredImage>> retrieved;
   if (retriever != nullptr && options.retrieval.k > 0) {
-    retrieved = retriever->Retrieve(images, options.retrieval.k, options.temporal_window);
+    retrieved = run.Retrieve(tasks, *retriever, options.retrieval.k, options.temporal_window);
     G3AR_CHECK_ARG(retrieved.size() == n, "retriever returned {} lists for {} images", retrieved.size(), n);
     for (image_t i = 0; i < n; ++i) {
       for (size_t r = 0; r < retrieved[i].size() && r < static_cast<size_t>(options.retrieval.keep); ++r) {

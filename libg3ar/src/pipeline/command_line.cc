@@ -117,11 +117,14 @@ struct Arguments {
   DatasetWriteOptions write;
   // run, the single stages, export, eval, report, info
   fs::path dataset, workspace;
-  std::string backbone, preset = "paper", from, options_file, gt, refine;
+  std::string backbone, preset = "paper", from, until, options_file, gt, refine;
   int workers = 0;
   bool no_export = false;
   std::string chunk_list;
   bool redo = false;
+  std::string executor = "local", ray_address;  // run, graph: --executor, --ray-address
+  std::string graph_shard;    // graph --shard I/N
+  bool graph_gather = false;  // graph --gather
   std::string format, crs;
   fs::path out;
   int component = -1;
@@ -147,6 +150,23 @@ void AddSynthCommand(CLI::App* app, Arguments* a) {
   AddCommonFlags(a->synth, &a->common);
 }
 
+void AddExecutorOptions(CLI::App* command, Arguments* a) {
+  command->add_option("--executor", a->executor, "where the graph stage's tasks run: local | ray (from `python -m "
+                                                 "g3ar`; docs/distributed.md)")
+      ->check(CLI::IsMember({"local", "ray"}));
+  command->add_option("--ray-address", a->ray_address, "--executor ray: the cluster (ray://HOST:PORT or HOST:PORT; "
+                                                       "default: $RAY_ADDRESS, else a local instance)");
+}
+
+// The executor of --executor for `pipeline` (null: local), kept alive by the hooks' owner.
+void AttachGraphExecutor(const Arguments& a, const CommandLineHooks& hooks, Pipeline* pipeline) {
+  G3AR_CHECK_ARG(a.ray_address.empty() || a.executor == "ray", "--ray-address needs --executor ray");
+  if (a.executor == "local") return;
+  G3AR_CHECK_ARG(static_cast<bool>(hooks.make_graph_executor), "--executor {} runs from `python -m g3ar` (this is the "
+                 "native g3ar)", a.executor);
+  pipeline->UseGraphExecutor(hooks.make_graph_executor(a.executor, pipeline->workspace().root().string(), a.ray_address));
+}
+
 void AddRunCommand(CLI::App* app, Arguments* a) {
   CLI::App* run = a->run = app->add_subcommand("run", "images to a registered reconstruction: every stage, reusing valid ones");
   run->add_option("dataset", a->dataset, "DATASET (images/, optional metadata.csv and gt/)")
@@ -160,6 +180,10 @@ void AddRunCommand(CLI::App* app, Arguments* a) {
   run->add_option("--options", a->options_file, "a JSON file of pipeline options (fields it omits come from --preset, else the defaults)")
       ->check(CLI::ExistingFile);
   run->add_option("--from", a->from, "redo this stage and those after it: images | graph | chunk | infer | merge");
+  AddExecutorOptions(run, a);
+  run->add_option("--until", a->until, "stop after this stage (no exports): images | graph | chunk | infer; "
+                                       "`--until images` binds a workspace for sharded graph runs")
+      ->check(CLI::IsMember({"images", "graph", "chunk", "infer"}));
   run->add_option("--workers", a->workers, "chunks predicted at once (default: one per core for classical)")
       ->check(CLI::Range(1, 1 << 20));
   run->add_option("--gt", a->gt, "ground truth to evaluate against (default: DATASET/gt when it exists)");
@@ -182,6 +206,14 @@ void AddStageCommands(CLI::App* app, Arguments* a) {
     AddCommonFlags(command, &a->common);
     a->stages[name] = command;
   }
+  AddExecutorOptions(a->stages["graph"], a);
+  CLI::Option* shard = a->stages["graph"]->add_option(
+      "--shard", a->graph_shard, "I/N: do shard I's part of the first graph step not complete (batch arrays; "
+                                 "docs/distributed.md), then stop");
+  CLI::Option* gather = a->stages["graph"]->add_flag(
+      "--gather", a->graph_gather, "build the graph from the shards' files; exit 3 while a step still misses shards");
+  shard->excludes(gather);
+  shard->excludes("--redo");
   a->stages["infer"]->add_option("--chunks", a->chunk_list, "chunk ids, e.g. 3,7-9 (default: all missing)");
   a->stages["infer"]->add_option("--workers", a->workers, "chunks predicted at once")->check(CLI::Range(1, 1 << 20));
 }
@@ -254,6 +286,7 @@ int Run(const Arguments& a, const CommandLineHooks& hooks, std::chrono::steady_c
   const auto lock = WorkspaceLock::Acquire(a.workspace);  // for the whole command: no other run interleaves
   Pipeline pipeline(a.workspace, a.dataset, options);
   if (!python_backbones.empty()) pipeline.UseBackbones(std::move(python_backbones));
+  AttachGraphExecutor(a, hooks, &pipeline);
   if (!a.from.empty()) pipeline.Forget(StageFromName(a.from));  // what Run(from) does first
   if (!a.no_export) {  // the default COLMAP text export cannot hold such names: say so before any work
     for (const ImageInfo& image : pipeline.Images().images()) {
@@ -264,6 +297,17 @@ int Run(const Arguments& a, const CommandLineHooks& hooks, std::chrono::steady_c
   }
   InterruptScope interrupt;
   pipeline.SetCancelFlag(interrupt.flag());
+  if (!a.until.empty()) {
+    const Stage until = StageFromName(a.until);
+    pipeline.Images();
+    if (until >= Stage::kGraph) pipeline.Graph();
+    if (until >= Stage::kChunks) pipeline.Plan();
+    if (until >= Stage::kInfer) PrintInference(pipeline.Infer());
+    pipeline.WriteSummary();
+    std::printf("g3ar run: %s -> %s until %s\n", a.dataset.c_str(), a.workspace.c_str(), a.until.c_str());
+    PrintSummary(pipeline, nullptr, SecondsSince(start));
+    return pipeline.Cancelled() ? 130 : 0;
+  }
   pipeline.Run();
   if (pipeline.Cancelled()) {
     pipeline.WriteSummary();
@@ -302,7 +346,16 @@ int RunStage(Stage stage, const Arguments& a, const CommandLineHooks& hooks, Pip
   }
   switch (stage) {
     case Stage::kGraph: {
-      const GraphBuildResult& graph = pipeline.Graph();
+      const GraphBuildResult* built = nullptr;
+      if (a.graph_gather) {
+        try {
+          built = &pipeline.GatherGraphShards();
+        } catch (const GraphShardsPending& pending) {
+          std::printf("graph: not complete: %s\n", pending.what());
+          return 3;
+        }
+      }
+      const GraphBuildResult& graph = built != nullptr ? *built : pipeline.Graph();
       std::printf("graph: %zu images, %zu edges, %zu components\n", pipeline.Images().NumImages(),
                   graph.graph.NumEdges(), graph.stats.components);
       break;
@@ -357,12 +410,18 @@ int Dispatch(const Arguments& a, const CommandLineHooks& hooks) {
   }
   if (a.run->parsed()) return Run(a, hooks, start);
   Pipeline pipeline = Pipeline::Open(a.workspace);
+  if (!a.graph_shard.empty()) {  // no workspace lock: the shards of a step run at once
+    const GraphShard shard = ParseGraphShard(a.graph_shard);  // --threads: the process's limit, set above
+    std::printf("%s\n", pipeline.GraphShard(shard).c_str());
+    return 0;
+  }
   const auto lock = WorkspaceLock::Acquire(a.workspace);  // the stages, export and eval write
   if (a.common.threads > 0 || a.workers > 0) {
     PipelineOptions options = pipeline.options();
     ApplyFlags(a, &options);
     pipeline = Pipeline(a.workspace, pipeline.dataset(), options);
   }
+  if (a.stages.at("graph")->parsed()) AttachGraphExecutor(a, hooks, &pipeline);
   for (const auto& [name, command] : a.stages) {
     if (command->parsed()) return RunStage(StageFromName(name), a, hooks, pipeline, start);
   }

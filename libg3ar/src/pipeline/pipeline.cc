@@ -13,6 +13,7 @@
 #include "g3ar/core/error.h"
 #include "g3ar/core/logging.h"
 #include "g3ar/core/threading.h"
+#include "g3ar/graph/graph_shards.h"
 #include "g3ar/pipeline/thread_limit.h"
 #include "merge_report.h"
 #include "stage_options.h"
@@ -38,6 +39,8 @@ struct Pipeline::State {
   std::optional<MergeResult> merge;
   std::string merge_fingerprint;
   size_t damaged_stages = 0;  // stages whose recorded result could not be read, computed again
+  GraphExecutor* graph_executor = nullptr;  // UseGraphExecutor's (not owned)
+  bool graph_shard = false;  // a GraphShard call: writes only its shard's files, never the workspace
 };
 
 Pipeline::Pipeline(fs::path workspace, fs::path dataset, PipelineOptions options)
@@ -59,7 +62,12 @@ Pipeline::Pipeline(fs::path workspace, fs::path dataset, PipelineOptions options
   WriteTextFile(workspace_.SettingsPath(), settings.dump(2) + "\n");
 }
 
-std::shared_ptr<WorkspaceLock> Pipeline::LockForWriting() const { return WorkspaceLock::Acquire(workspace_.root()); }
+std::shared_ptr<WorkspaceLock> Pipeline::LockForWriting() const {
+  G3AR_CHECK_ARG(!state_->graph_shard, "a graph shard writes only its own files, and {}'s images stage is not "
+                 "recorded (or changed): run `g3ar graph {} --gather` once before the shards",
+                 workspace_.root().string(), workspace_.root().string());
+  return WorkspaceLock::Acquire(workspace_.root());
+}
 
 Pipeline Pipeline::Open(fs::path workspace) {
   const fs::path settings_path = workspace / "workspace.json";
@@ -158,6 +166,51 @@ std::unique_ptr<Retriever> Pipeline::MakeRetriever() {
   return nullptr;
 }
 
+std::string Pipeline::GraphFingerprint() {
+  Images();
+  Features();
+  return Fingerprint({state_->images_fingerprint, StageOptionsJson(options_, Stage::kGraph), state_->matcher->Key()});
+}
+
+GraphTasks Pipeline::TasksForGraph() {
+  const ImageCollection& images = Images();
+  GraphTasks tasks;
+  tasks.images = &images;
+  tasks.store = &Features();
+  tasks.matcher = state_->matcher.get();
+  tasks.verification = options_.graph.verification;
+  tasks.num_threads = options_.graph.num_threads == -1 ? options_.num_threads : options_.graph.num_threads;
+  tasks.feature_memory_mb = options_.graph.feature_memory_mb;
+  return tasks;
+}
+
+fs::path Pipeline::GraphShardsFolder() const { return workspace_.StageFolder(Stage::kGraph) / "shards"; }
+
+std::string Pipeline::GraphShard(const struct GraphShard& shard) {
+  G3AR_CHECK_ARG(options_.chunking.method == ChunkingMethod::kGraph, "chunking '{}' builds no proximity graph: "
+                 "nothing to shard", ChunkingMethodName(options_.chunking.method));
+  state_->graph_shard = true;
+  struct Reset {
+    bool* flag;
+    ~Reset() { *flag = false; }
+  } reset{&state_->graph_shard};
+  const std::string fingerprint = GraphFingerprint();
+  if (workspace_.HasResult(Stage::kGraph, fingerprint, {workspace_.StageFolder(Stage::kGraph) / "matches.g3m"})) {
+    return "graph: already built (gathered); nothing left for shards";
+  }
+  ShardedGraphExecutor executor(GraphShardsFolder(), fingerprint, shard);
+  GraphBuilderOptions graph_options = options_.graph;
+  if (graph_options.num_threads == -1) graph_options.num_threads = options_.num_threads;
+  const std::unique_ptr<Retriever> retriever = MakeRetriever();
+  try {
+    BuildProximityGraph(Images(), Features(), *state_->matcher, retriever.get(), graph_options, &executor);
+  } catch (const GraphShardDone& done) {
+    return done.what();
+  }
+  return fmt::format("graph shard {}/{}: every step is complete, nothing left for shards: run `g3ar graph {} "
+                     "--gather`", shard.index, shard.count, workspace_.root().string());
+}
+
 const GraphBuildResult& Pipeline::Graph() {
   if (state_->graph) return *state_->graph;
   const ImageCollection& images = Images();
@@ -167,8 +220,7 @@ const GraphBuildResult& Pipeline::Graph() {
                  "overlap", dataset_.string(), images.NumImages());
   const auto start = std::chrono::steady_clock::now();
   FeatureStore& store = Features();
-  const std::string fingerprint = Fingerprint({state_->images_fingerprint, StageOptionsJson(options_, Stage::kGraph),
-                                               state_->matcher->Key()});
+  const std::string fingerprint = GraphFingerprint();
   const fs::path folder = workspace_.StageFolder(Stage::kGraph);
   bool reused = workspace_.HasResult(Stage::kGraph, fingerprint, {folder / "matches.g3m"});
   if (reused) {
@@ -186,11 +238,13 @@ const GraphBuildResult& Pipeline::Graph() {
       GraphBuilderOptions graph_options = options_.graph;
       if (graph_options.num_threads == -1) graph_options.num_threads = options_.num_threads;
       const std::unique_ptr<Retriever> retriever = MakeRetriever();
-      store.ExtractAll(images, options_.num_threads);
-      state_->graph = BuildProximityGraph(images, store, *state_->matcher, retriever.get(), graph_options);
+      state_->graph = BuildProximityGraph(images, store, *state_->matcher, retriever.get(), graph_options,
+                                          state_->graph_executor);
     }
     SaveGraphBuildResult(*state_->graph, folder);
     workspace_.RecordResult(Stage::kGraph, fingerprint, SecondsSince(start));
+    std::error_code ignored;
+    fs::remove_all(GraphShardsFolder(), ignored);  // a sharded build's files: the result holds them all now
   }
   const GraphBuildResult& graph = *state_->graph;
   LogInfo("graph: {} edges, {} components", graph.graph.NumEdges(), graph.stats.components);
@@ -198,6 +252,21 @@ const GraphBuildResult& Pipeline::Graph() {
   RecordStage(Stage::kGraph, reused, SecondsSince(start));
   return graph;
 }
+
+const GraphBuildResult& Pipeline::GatherGraphShards() {
+  if (state_->graph) return *state_->graph;
+  ShardedGraphExecutor executor(GraphShardsFolder(), GraphFingerprint(), std::nullopt);
+  GraphExecutor* previous = state_->graph_executor;
+  state_->graph_executor = &executor;
+  struct Restore {
+    GraphExecutor** slot;
+    GraphExecutor* value;
+    ~Restore() { *slot = value; }
+  } restore{&state_->graph_executor, previous};
+  return Graph();
+}
+
+void Pipeline::UseGraphExecutor(GraphExecutor* executor) { state_->graph_executor = executor; }
 
 ChunkPlan Pipeline::ComputePlan() {
   const ChunkingStageOptions& chunking = options_.chunking;

@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "g3ar/features/feature_store.h"
+#include "g3ar/graph/graph_executor.h"
 #include "g3ar/graph/proximity_graph.h"
 #include "g3ar/graph/verification.h"
 #include "g3ar/retrieval/retriever.h"
@@ -58,11 +59,6 @@ struct GraphBuilderOptions {
   void Check() const;
 };
 
-struct CandidatePair {
-  image_t image_id1 = kInvalidImageId, image_id2 = kInvalidImageId;
-  EdgeKind kind = EdgeKind::kTemporal;
-};
-
 struct GraphStats {
   std::vector<size_t> proposed = std::vector<size_t>(kNumEdgeKinds, 0);  // by EdgeKind
   std::vector<size_t> verified = std::vector<size_t>(kNumEdgeKinds, 0);
@@ -99,9 +95,11 @@ std::vector<CandidatePair> PropagationCandidates(const ProximityGraph& g0,
                                                  const std::vector<std::pair<image_t, image_t>>& retrieval_edges,
                                                  const std::vector<std::pair<image_t, image_t>>& tried);
 
+// `executor` runs the extraction, retrieval and each round's verification (graph_executor.h;
+// null: a LocalGraphExecutor); every executor gives the same result.
 GraphBuildResult BuildProximityGraph(const ImageCollection& images, const FeatureStore& store,
                                      const Matcher& matcher, const Retriever* retriever,
-                                     const GraphBuilderOptions& options = {});
+                                     const GraphBuilderOptions& options = {}, GraphExecutor* executor = nullptr);
 
 // A graph stage's result on disk: FOLDER/graph.g3g (ProximityGraph::Save) and FOLDER/matches.g3m
 // (inlier matches of every edge and of the weak pairs, every attempt, the statistics;

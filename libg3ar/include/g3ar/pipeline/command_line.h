@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "g3ar/backbone/backbone.h"
+#include "g3ar/graph/graph_executor.h"
 
 namespace g3ar {
 
@@ -28,6 +29,11 @@ struct CommandLineHooks {
   // command runs `PYTHON -m g3ar report ...`, since the figures are drawn with matplotlib;
   // PYTHON is $G3AR_REPORT_PYTHON, else report_python, else python3.
   std::function<int(const std::vector<std::string>& args)> report;
+  // The graph executor of `--executor NAME` other than local (ray: Python's RayGraphExecutor) for
+  // a workspace, with --ray-address ADDRESS (may be empty); kept alive by the caller. Empty: such
+  // executors are an error.
+  std::function<GraphExecutor*(const std::string& name, const std::string& workspace, const std::string& address)>
+      make_graph_executor;
   std::string report_python;
   std::string program = "g3ar";  // the name usage lines show
 };

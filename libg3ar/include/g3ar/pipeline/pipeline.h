@@ -31,6 +31,7 @@
 #include "g3ar/features/feature_store.h"
 #include "g3ar/features/sift_matcher.h"
 #include "g3ar/graph/graph_builder.h"
+#include "g3ar/graph/graph_shards.h"
 #include "g3ar/io/exports.h"
 #include "g3ar/merge/streaming_merge.h"
 #include "g3ar/pipeline/pipeline_options.h"
@@ -87,6 +88,20 @@ class Pipeline {
   // The stages, each computed or loaded once per Pipeline object.
   const ImageCollection& Images();
   const GraphBuildResult& Graph();
+  // Runs later graph builds (Graph(), Run()) on `executor` (graph/graph_executor.h: a cluster's,
+  // Python's RayGraphExecutor); null: this process's threads. Not owned. The result is the same.
+  void UseGraphExecutor(GraphExecutor* executor);
+  // The graph stage by a batch system's array jobs (graph/graph_shards.h, docs/distributed.md).
+  // GraphShard does shard I/N's part of the first step not complete and returns what it did; it
+  // takes no workspace lock and writes only its shard's file (and the features of its images),
+  // so N of them run at once on any machines sharing the workspace; it needs the images stage
+  // recorded (a gather does that). GatherGraphShards builds and saves the graph when every step is
+  // complete, else throws GraphShardsPending naming the step and the shards missing.
+  std::string GraphShard(const struct GraphShard& shard);
+  const GraphBuildResult& GatherGraphShards();
+  // What the graph stage's tasks need (graph/graph_executor.h): this workspace's images, feature
+  // store and matcher, and its verification options; valid while the Pipeline lives.
+  GraphTasks TasksForGraph();
   const ChunkPlan& Plan();
   // Predicts the requested chunks (all planned ones when empty) that have no valid prediction
   // yet. Throws on an unknown chunk id.
@@ -137,6 +152,8 @@ class Pipeline {
   // The workspace's lock (WorkspaceLock), for the call that writes; shared with the calls of this
   // process that hold it already (the command line holds it for the whole command).
   std::shared_ptr<WorkspaceLock> LockForWriting() const;
+  std::string GraphFingerprint();  // of the graph stage's inputs and options
+  std::filesystem::path GraphShardsFolder() const;  // graph/shards
   // Adds this call's row for `stage` (stage_runs()).
   void RecordStage(Stage stage, bool reused, double seconds);
   std::string InferFingerprint();
