@@ -33,6 +33,8 @@ void BindFeatures(py::module_& m) {
                      "-1 (OpenCV doubles the image first) or 0 (the image's own resolution, faster)")
       .def_readwrite("coarsest_levels", &SiftMatcherOptions::coarsest_levels,
                      "keep whole scale levels from the coarsest down (COLMAP's rule), not the strongest responses")
+      .def_readwrite("reduced_decode", &SiftMatcherOptions::reduced_decode,
+                     "decode a JPEG at 1/2, 1/4 or 1/8 (libjpeg's DCT scaling) when the detector runs at or below it");
   MakeDataclass(options);
   m.attr("PAPER_MIN_WEIGHT") = kPaperMinWeight;
   m.attr("SIFT_MIN_WEIGHT") = kSiftMinWeight;

@@ -1,6 +1,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <fstream>
 #include <limits>
 
 #include <fmt/format.h>
@@ -9,6 +10,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "g3ar/core/error.h"
+#include "g3ar/core/image_metadata.h"
 #include "g3ar/features/sift_matcher.h"
 #include "nearest_neighbours.h"
 
@@ -32,10 +34,11 @@ SiftMatcher::SiftMatcher(const SiftMatcherOptions& options) : options_(options) 
 
 std::string SiftMatcher::Key() const {
   // "-v2": keypoints without OpenCV's quarter-pixel shift (below); features stored before it
-  // have no suffix and are extracted again.
-  return fmt::format("sift-{}px-{}f-c{}-{}{}{}-v2", options_.max_image_size, options_.max_features,
+  // have no suffix and are extracted again. "-rd": reduced JPEG decoding.
+  return fmt::format("sift-{}px-{}f-c{}-{}{}{}{}-v2", options_.max_image_size, options_.max_features,
                      options_.contrast_threshold, options_.root_sift ? "root" : "l2",
-                     options_.first_octave == 0 ? "-o0" : "", options_.coarsest_levels ? "-coarse" : "");
+                     options_.first_octave == 0 ? "-o0" : "", options_.coarsest_levels ? "-coarse" : "",
+                     options_.reduced_decode ? "-rd" : "");
 }
 
 double SiftMatcher::CalibratedMinWeight() const {
@@ -67,25 +70,88 @@ std::vector<cv::KeyPoint> CoarsestLevels(std::vector<cv::KeyPoint> keypoints, in
   return keypoints;
 }
 
+// With the full image's size from its header: a JPEG whose detector scale is <= 1/2 decoded at
+// 1/f (f = 8, 4 or 2, the largest with scale x f <= 1) into *gray, the full size (orientation
+// applied) in *width, *height; returns f, or 1 (nothing decoded) when no reduction applies, the
+// file is not a JPEG, or the decoded size is not the header's reduced (then a full decode).
+template <typename Scale>
+int ReducedDecodeFactor(const std::filesystem::path& path, const Scale& detector_scale, cv::Mat* gray, int* width,
+                        int* height) {
+  {
+    std::ifstream file(path, std::ios::binary);
+    unsigned char magic[3] = {0, 0, 0};
+    if (!file.read(reinterpret_cast<char*>(magic), 3) || magic[0] != 0xFF || magic[1] != 0xD8 || magic[2] != 0xFF) {
+      return 1;
+    }
+  }
+  ImageMetadata metadata;
+  try {
+    metadata = ReadImageMetadata(path);
+  } catch (const std::exception&) {
+    return 1;  // the full decode says what is wrong
+  }
+  const int w = metadata.width, h = metadata.height;
+  if (w <= 0 || h <= 0) return 1;
+  const double scale = detector_scale(w, h);  // the same either way round (longer side)
+  int factor = 1;
+  for (int f : {8, 4, 2}) {
+    if (scale * f <= 1.0) {
+      factor = f;
+      break;
+    }
+  }
+  if (factor == 1) return 1;
+  const int flag = factor == 8 ? cv::IMREAD_REDUCED_GRAYSCALE_8
+                   : factor == 4 ? cv::IMREAD_REDUCED_GRAYSCALE_4
+                                 : cv::IMREAD_REDUCED_GRAYSCALE_2;
+  cv::Mat reduced = cv::imread(path.string(), flag);
+  const auto up = [&](int size) { return (size + factor - 1) / factor; };  // libjpeg's reduced size
+  if (reduced.cols == up(w) && reduced.rows == up(h)) {
+    *width = w;
+    *height = h;
+  } else if (reduced.cols == up(h) && reduced.rows == up(w)) {  // EXIF orientation turned it
+    *width = h;
+    *height = w;
+  } else {
+    return 1;
+  }
+  *gray = std::move(reduced);
+  return factor;
+}
+
 }  // namespace
 
 ImageFeatures SiftMatcher::Extract(const std::filesystem::path& image_path) const {
   if (!std::filesystem::is_regular_file(image_path)) {
     G3AR_THROW_RUNTIME("cannot read image {}: no such file", image_path.string());
   }
-  const cv::Mat gray = cv::imread(image_path.string(), cv::IMREAD_GRAYSCALE);
+  // The detector's scale of the full image: max_image_size on the longer side; first octave 0,
+  // half of that, which OpenCV's doubled first octave brings back.
+  const auto detector_scale = [&](int width, int height) {
+    return std::min(1.0, static_cast<double>(options_.max_image_size) / std::max(width, height)) *
+           (options_.first_octave == 0 ? 0.5 : 1.0);
+  };
+  cv::Mat gray;
+  int width = 0, height = 0;  // of the full image as decoded (EXIF orientation applied)
+  int factor = 1;             // the decode's reduction
+  if (options_.reduced_decode) factor = ReducedDecodeFactor(image_path, detector_scale, &gray, &width, &height);
+  if (factor == 1) {
+    gray = cv::imread(image_path.string(), cv::IMREAD_GRAYSCALE);
+    width = gray.cols;
+    height = gray.rows;
+  }
   if (gray.empty()) {
     G3AR_THROW_RUNTIME("cannot read image {} (missing, or not a decodable image)", image_path.string());
   }
   ImageFeatures features;
-  features.width = gray.cols;
-  features.height = gray.rows;
-  // First octave 0: half the size, which OpenCV's doubled first octave brings back.
-  const double scale =
-      std::min(1.0, static_cast<double>(options_.max_image_size) / std::max(gray.cols, gray.rows)) *
-      (options_.first_octave == 0 ? 0.5 : 1.0);
+  features.width = width;
+  features.height = height;
+  const double scale = detector_scale(width, height);
+  // The decoded pixel j is the full image's f j + (f - 1) / 2, the integer-centre rule at 1 / f,
+  // so the rest of the way is a resize by scale x f and the keypoints map back by `scale` alone.
+  const double rest = scale * factor;
   cv::Mat resized = gray;
-  if (scale < 1.0) cv::resize(gray, resized, cv::Size(), scale, scale, cv::INTER_AREA);
+  if (rest < 1.0) cv::resize(gray, resized, cv::Size(), rest, rest, cv::INTER_AREA);
   std::vector<cv::KeyPoint> keypoints;
   cv::Mat descriptors;
   if (options_.coarsest_levels) {

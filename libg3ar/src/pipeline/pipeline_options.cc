@@ -47,7 +47,8 @@ G3AR_ENUM_JSON(ChunkingMethod, ChunkingMethodName, ChunkingMethodFromName)
 
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ImageCollectionOptions, require_files, read_metadata, extensions)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(SiftMatcherOptions, max_image_size, max_features, contrast_threshold,
-                                                ratio, guided_ratio, mutual, root_sift, first_octave, coarsest_levels)
+                                                ratio, guided_ratio, mutual, root_sift, first_octave, coarsest_levels,
+                                                reduced_decode)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(VladOptions, vocabulary_size, descriptors_per_image,
                                                 kmeans_iterations, seed, standardize_per_flight)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GpsRetrieverOptions, max_distance)

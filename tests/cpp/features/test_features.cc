@@ -156,6 +156,61 @@ TEST_CASE("SIFT keypoints lie where the blobs are, with and without resizing") {
   REQUIRE(std::abs(offset.y()) < 0.06);
 }
 
+TEST_CASE("SIFT on a JPEG decoded at 1/2 and 1/4 (libjpeg's DCT scaling): keypoints where the blobs are") {
+  const fs::path dir = testing::FreshTempDir("sift_reduced");
+  const int m = GENERATE(1, 2);  // 640 x 480 (decoded at 1/2) or 1280 x 960 (at 1/4), the detector at 320 px
+  std::mt19937_64 rng(9);
+  std::uniform_real_distribution<double> jitter(-5.0 * m, 5.0 * m);
+  std::vector<Eigen::Vector2d> centres;
+  for (int y = 30 * m; y < 460 * m; y += 40 * m) {
+    for (int x = 30 * m; x < 620 * m; x += 40 * m) centres.push_back(Eigen::Vector2d(x, y) + testing::Draw2(jitter, rng));
+  }
+  cv::Mat image(480 * m, 640 * m, CV_8U);
+  const double sigma = 6.0 * m;
+  for (int y = 0; y < image.rows; ++y) {
+    for (int x = 0; x < image.cols; ++x) {
+      double value = 20;
+      for (const Eigen::Vector2d& c : centres) {
+        const double d2 = (Eigen::Vector2d(x, y) - c).squaredNorm();
+        if (d2 < 16 * sigma * sigma) value += 200 * std::exp(-d2 / (2 * sigma * sigma));
+      }
+      image.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(std::lround(value));
+    }
+  }
+  REQUIRE(cv::imwrite((dir / "blobs.jpg").string(), image, {cv::IMWRITE_JPEG_QUALITY, 98}));
+  CAPTURE(m);
+  for (const bool reduced : {true, false}) {
+    CAPTURE(reduced);
+    SiftMatcherOptions options;
+    options.max_image_size = 320;
+    options.reduced_decode = reduced;
+    const ImageFeatures features = SiftMatcher(options).Extract(dir / "blobs.jpg");
+    REQUIRE(features.width == 640 * m);  // the full image's size, whatever the decode
+    REQUIRE(features.height == 480 * m);
+    Eigen::Vector2d offset = Eigen::Vector2d::Zero();
+    int near = 0;
+    for (Eigen::Index k = 0; k < features.keypoints.rows(); ++k) {
+      const Eigen::Vector2d p = features.keypoints.row(k).transpose().cast<double>();
+      double best = 1e9;
+      Eigen::Vector2d nearest;
+      for (const Eigen::Vector2d& c : centres) {
+        if ((p - c).norm() < best) best = (p - c).norm(), nearest = c;
+      }
+      if (best < 1.5 * m) offset += p - nearest, ++near;
+    }
+    REQUIRE(near >= static_cast<int>(centres.size()));
+    offset /= near;
+    CAPTURE(near, offset.transpose());
+    // A decoded pixel mapped to the corner of its block instead of its centre would be off by
+    // (f - 1) / 2 = 0.5 or 1.5 pixels.
+    REQUIRE(std::abs(offset.x()) < 0.1 * m);
+    REQUIRE(std::abs(offset.y()) < 0.1 * m);
+  }
+  SiftMatcherOptions off;
+  off.reduced_decode = false;
+  REQUIRE(SiftMatcher(off).Key() != SiftMatcher().Key());
+}
+
 TEST_CASE("SIFT feature budget: the strongest responses, or whole scale levels from the coarsest down") {
   // Wide faint blobs (sigma 8 px, +60 grey levels) among many small bright ones (sigma 1.5 px every 10 px, +150-220):
   // with a budget below what is detected, the strongest responses are the small blobs', COLMAP's

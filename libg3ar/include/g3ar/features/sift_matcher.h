@@ -42,6 +42,11 @@ struct SiftMatcherOptions {
   // references: brighton_beach 0.141 -> 0.096 m ATE (18 / 18, one chunk instead of 13);
   // odm_seneca 0.1645 -> 0.1448 m, 165 -> 166 of 167 registered (docs/graph.md).
   bool coarsest_levels = true;
+  // A JPEG the detector sees at half its size or less is decoded at 1/2, 1/4 or 1/8 (libjpeg's
+  // DCT scaling, OpenCV's IMREAD_REDUCED_*: the largest factor that keeps at least the
+  // detector's size), then resized the rest of the way: the decode and the resize of full-size
+  // pixels are skipped. false: a full decode, then INTER_AREA.
+  bool reduced_decode = true;
   void Check() const;
 };
 
