@@ -142,3 +142,52 @@ TEST_CASE("graph shards: steps run by N processes and a gather give the local gr
   fs::resize_file(round0, fs::file_size(round0) - 9);
   REQUIRE_THROWS_AS(tiny.Gather(), std::invalid_argument);
 }
+
+TEST_CASE("verification results cross processes as bytes: every field back, damage refused") {
+  std::vector<CandidatePair> pairs = {{0, 5, EdgeKind::kTemporal}, {7, 2, EdgeKind::kRetrieval}, {3, 4, EdgeKind::kPropagation}};
+  std::vector<VerificationResult> results(3);
+  results[0].num_matches = 120;
+  results[0].num_inliers = 3;
+  results[0].coverage1 = 0.25;
+  results[0].coverage2 = 0.5;
+  results[0].weight = 1.5;
+  results[0].verified = true;
+  results[0].guided = true;
+  results[0].F << 1, 2, 3, 4, 5, 6, 7, 8, 9;
+  results[0].inliers = {{1, 2}, {3, 4}, {5, 6}};
+  results[1].num_matches = 9;  // too few to fit: no model, no inliers
+  results[2].num_matches = 40;
+  results[2].num_inliers = 1;
+  results[2].weight = 0.1;
+  results[2].inliers = {{9, 10}};
+  const std::string bytes = EncodeVerifications(pairs, results);
+  const std::vector<VerificationResult> back = DecodeVerifications(bytes, pairs, "test");
+  REQUIRE(back.size() == 3);
+  for (size_t k = 0; k < 3; ++k) {
+    REQUIRE(back[k].num_matches == results[k].num_matches);
+    REQUIRE(back[k].num_inliers == results[k].num_inliers);
+    REQUIRE(back[k].coverage1 == results[k].coverage1);
+    REQUIRE(back[k].coverage2 == results[k].coverage2);
+    REQUIRE(back[k].weight == results[k].weight);
+    REQUIRE(back[k].verified == results[k].verified);
+    REQUIRE(back[k].guided == results[k].guided);
+    REQUIRE(back[k].F == results[k].F);
+    REQUIRE(back[k].inliers == results[k].inliers);
+  }
+  // Other pairs, or the same in another order: refused.
+  std::vector<CandidatePair> swapped = pairs;
+  std::swap(swapped[0], swapped[1]);
+  REQUIRE_THROWS_WITH(DecodeVerifications(bytes, swapped, "test"), Contains("is for pair (0, 5), expected (7, 2)"));
+  REQUIRE_THROWS_AS(DecodeVerifications(bytes, {pairs[0]}, "test"), std::invalid_argument);
+  // Every truncation and a byte appended: refused, never read past the end.
+  for (size_t size = 0; size < bytes.size(); ++size) {
+    INFO("truncated to " << size);
+    REQUIRE_THROWS_AS(DecodeVerifications(bytes.substr(0, size), pairs, "test"), std::invalid_argument);
+  }
+  REQUIRE_THROWS_AS(DecodeVerifications(bytes + "x", pairs, "test"), std::invalid_argument);
+  // An inlier count that disagrees with the list.
+  results[2].num_inliers = 2;
+  REQUIRE_THROWS_WITH(DecodeVerifications(EncodeVerifications(pairs, results), pairs, "test"),
+                      Contains("inlier values for 2 inliers"));
+  REQUIRE_THROWS_AS(EncodeVerifications(pairs, {results[0]}), std::invalid_argument);
+}
