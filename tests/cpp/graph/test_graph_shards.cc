@@ -95,7 +95,7 @@ TEST_CASE("graph shards: parsing I/N") {
   }
 }
 
-TEST_CASE("graph shards: steps run by N processes and a gather give the local graph, pair for pair") {
+TEST_CASE("graph shards on the tiny survey: steps run by N processes and a gather give the local graph, pair for pair") {
   const TinyGraph tiny("graph_shards");
   const GraphBuildResult local = tiny.Build(tiny.root / "features", nullptr);
   REQUIRE(local.graph.NumEdges() > 50);

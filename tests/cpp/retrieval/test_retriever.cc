@@ -398,9 +398,26 @@ TEST_CASE("cosine top-k in row blocks: the dense lists, standardised per flight 
   REQUIRE_THROWS_WITH(TopKByCosine(images, descriptors, 7, 0, false), Contains("NaN"));
 }
 
+#if defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define G3AR_TEST_UNDER_ASAN 1
+#endif
+#endif
+#if defined(__SANITIZE_ADDRESS__)
+#define G3AR_TEST_UNDER_ASAN 1
+#endif
+
 TEST_CASE("retrieval memory is O(N k): 20,000 images without an N x N matrix") {
-  // 20,000 images in two flights: a dense similarity matrix would be 3.2 GB of doubles.
+  // 20,000 images in two flights: a dense similarity matrix would be 3.2 GB of doubles. Under
+  // AddressSanitizer (its shadow memory and quarantine of freed blocks) the peak says nothing:
+  // 2,000 images, lists checked only.
+#ifdef G3AR_TEST_UNDER_ASAN
+  constexpr int kImages = 2000;
+  constexpr bool kMeasure = false;
+#else
   constexpr int kImages = 20000;
+  constexpr bool kMeasure = true;
+#endif
   std::vector<Shot> shots;
   std::mt19937 rng(5);
   std::uniform_real_distribution<double> coordinate(0, 5000);
@@ -422,10 +439,10 @@ TEST_CASE("retrieval memory is O(N k): 20,000 images without an N x N matrix") {
                        << " MiB after GPS (peak reset: " << reset << ")");
   // The lists (2 x 20,000 x 50 x 16 bytes = 32 MB) and a 32 MiB block, with room to spare; an
   // N x N matrix of doubles would add 3,200 MB.
-  REQUIRE(grown < (size_t{400} << 20));
+  if (kMeasure) REQUIRE(grown < (size_t{400} << 20));
   REQUIRE(gps.size() == kImages);
   REQUIRE(cosine.size() == kImages);
-  for (size_t i = 0; i < kImages; i += 997) {
+  for (size_t i = 0; i < kImages; i += 97) {
     REQUIRE(gps[i].size() == 50);
     REQUIRE(cosine[i].size() == 50);
   }
