@@ -222,8 +222,7 @@ void GpsRetrieverOptions::Check() const {
 
 GpsRetriever::GpsRetriever(const GpsRetrieverOptions& options) : options_(options) { options_.Check(); }
 
-std::vector<std::vector<ScoredImage>> GpsRetriever::Retrieve(const ImageCollection& images, int top_k,
-                                                             int exclude_temporal_window) const {
+std::vector<Eigen::Vector3d> LocalEnuPositions(const ImageCollection& images) {
   const size_t n = images.NumImages();
   std::vector<Eigen::Vector3d> enu(n, Eigen::Vector3d::Constant(NAN));
   std::optional<EnuFrame> frame;
@@ -233,6 +232,13 @@ std::vector<std::vector<ScoredImage>> GpsRetriever::Retrieve(const ImageCollecti
     if (!frame) frame.emplace(Eigen::Vector3d(gps->latitude, gps->longitude, gps->altitude));
     enu[i] = frame->EnuFromGeodetic(Eigen::Vector3d(gps->latitude, gps->longitude, gps->altitude));
   }
+  return enu;
+}
+
+std::vector<std::vector<ScoredImage>> GpsRetriever::Retrieve(const ImageCollection& images, int top_k,
+                                                             int exclude_temporal_window) const {
+  const size_t n = images.NumImages();
+  const std::vector<Eigen::Vector3d> enu = LocalEnuPositions(images);
   std::vector<uint32_t> located;
   for (size_t i = 0; i < n; ++i) {
     if (enu[i].allFinite()) located.push_back(static_cast<uint32_t>(i));

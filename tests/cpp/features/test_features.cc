@@ -39,6 +39,45 @@ class CountingMatcher : public Matcher {
   SiftMatcher sift_;
 };
 
+// A 640 m x 480 m image of Gaussian blobs (sigma pixels, drawn out to d^2 < reach2) on a 40 m grid
+// jittered by +-5 m; *centres gets their centres (pixel (x, y) is centred at (x, y): the
+// integer-centre convention).
+cv::Mat RenderBlobs(int m, double sigma, double reach2, std::mt19937_64* rng, std::vector<Eigen::Vector2d>* centres) {
+  std::uniform_real_distribution<double> jitter(-5.0 * m, 5.0 * m);
+  for (int y = 30 * m; y < 460 * m; y += 40 * m) {
+    for (int x = 30 * m; x < 620 * m; x += 40 * m) centres->push_back(Eigen::Vector2d(x, y) + testing::Draw2(jitter, *rng));
+  }
+  cv::Mat image(480 * m, 640 * m, CV_8U);
+  for (int y = 0; y < image.rows; ++y) {
+    for (int x = 0; x < image.cols; ++x) {
+      double value = 20;
+      for (const Eigen::Vector2d& c : *centres) {
+        const double d2 = (Eigen::Vector2d(x, y) - c).squaredNorm();
+        if (d2 < reach2) value += 200 * std::exp(-d2 / (2 * sigma * sigma));
+      }
+      image.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(std::lround(value));
+    }
+  }
+  return image;
+}
+
+// The mean of keypoint - nearest centre over the keypoints within `radius` of one (*near of them).
+Eigen::Vector2d MeanOffsetToBlobs(const ImageFeatures& features, const std::vector<Eigen::Vector2d>& centres,
+                                  double radius, int* near) {
+  Eigen::Vector2d offset = Eigen::Vector2d::Zero();
+  *near = 0;
+  for (Eigen::Index k = 0; k < features.keypoints.rows(); ++k) {
+    const Eigen::Vector2d p = features.keypoints.row(k).transpose().cast<double>();
+    double best = 1e9;
+    Eigen::Vector2d nearest;
+    for (const Eigen::Vector2d& c : centres) {
+      if ((p - c).norm() < best) best = (p - c).norm(), nearest = c;
+    }
+    if (best < radius) offset += p - nearest, ++*near;
+  }
+  return *near > 0 ? Eigen::Vector2d(offset / *near) : offset;
+}
+
 }  // namespace
 
 TEST_CASE("descriptor matching recovers a permutation, ratio and mutual tests reject ambiguity") {
@@ -115,22 +154,8 @@ TEST_CASE("SIFT features of two rendered views match consistently with the true 
 TEST_CASE("SIFT keypoints lie where the blobs are, with and without resizing") {
   const fs::path dir = testing::FreshTempDir("sift_blobs");
   std::mt19937_64 rng(5);
-  std::uniform_real_distribution<double> jitter(-5.0, 5.0);
   std::vector<Eigen::Vector2d> centres;
-  for (int y = 30; y < 460; y += 40) {
-    for (int x = 30; x < 620; x += 40) centres.push_back(Eigen::Vector2d(x, y) + testing::Draw2(jitter, rng));
-  }
-  cv::Mat image(480, 640, CV_8U);
-  for (int y = 0; y < image.rows; ++y) {
-    for (int x = 0; x < image.cols; ++x) {
-      double value = 20;  // pixel (x, y) is centred at (x, y): the integer-centre convention
-      for (const Eigen::Vector2d& c : centres) {
-        const double d2 = (Eigen::Vector2d(x, y) - c).squaredNorm();
-        if (d2 < 300) value += 200 * std::exp(-d2 / (2 * 3.0 * 3.0));
-      }
-      image.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(std::lround(value));
-    }
-  }
+  const cv::Mat image = RenderBlobs(1, 3.0, 300, &rng, &centres);
   REQUIRE(cv::imwrite((dir / "blobs.png").string(), image));
   SiftMatcherOptions options;
   const int mode = GENERATE(0, 1, 2);  // as is; resized to 480 px; first octave 0
@@ -138,19 +163,9 @@ TEST_CASE("SIFT keypoints lie where the blobs are, with and without resizing") {
   if (mode == 2) options.first_octave = 0;
   CAPTURE(mode);
   const ImageFeatures features = SiftMatcher(options).Extract(dir / "blobs.png");
-  Eigen::Vector2d offset = Eigen::Vector2d::Zero();
   int near = 0;
-  for (Eigen::Index k = 0; k < features.keypoints.rows(); ++k) {
-    const Eigen::Vector2d p = features.keypoints.row(k).transpose().cast<double>();
-    double best = 1e9;
-    Eigen::Vector2d nearest;
-    for (const Eigen::Vector2d& c : centres) {
-      if ((p - c).norm() < best) best = (p - c).norm(), nearest = c;
-    }
-    if (best < 1.5) offset += p - nearest, ++near;
-  }
+  const Eigen::Vector2d offset = MeanOffsetToBlobs(features, centres, 1.5, &near);
   REQUIRE(near >= static_cast<int>(centres.size()));
-  offset /= near;
   CAPTURE(near, offset.transpose());
   REQUIRE(std::abs(offset.x()) < 0.06);
   REQUIRE(std::abs(offset.y()) < 0.06);
@@ -160,23 +175,9 @@ TEST_CASE("SIFT on a JPEG decoded at 1/2 and 1/4 (libjpeg's DCT scaling): keypoi
   const fs::path dir = testing::FreshTempDir("sift_reduced");
   const int m = GENERATE(1, 2);  // 640 x 480 (decoded at 1/2) or 1280 x 960 (at 1/4), the detector at 320 px
   std::mt19937_64 rng(9);
-  std::uniform_real_distribution<double> jitter(-5.0 * m, 5.0 * m);
   std::vector<Eigen::Vector2d> centres;
-  for (int y = 30 * m; y < 460 * m; y += 40 * m) {
-    for (int x = 30 * m; x < 620 * m; x += 40 * m) centres.push_back(Eigen::Vector2d(x, y) + testing::Draw2(jitter, rng));
-  }
-  cv::Mat image(480 * m, 640 * m, CV_8U);
   const double sigma = 6.0 * m;
-  for (int y = 0; y < image.rows; ++y) {
-    for (int x = 0; x < image.cols; ++x) {
-      double value = 20;
-      for (const Eigen::Vector2d& c : centres) {
-        const double d2 = (Eigen::Vector2d(x, y) - c).squaredNorm();
-        if (d2 < 16 * sigma * sigma) value += 200 * std::exp(-d2 / (2 * sigma * sigma));
-      }
-      image.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(std::lround(value));
-    }
-  }
+  const cv::Mat image = RenderBlobs(m, sigma, 16 * sigma * sigma, &rng, &centres);
   REQUIRE(cv::imwrite((dir / "blobs.jpg").string(), image, {cv::IMWRITE_JPEG_QUALITY, 98}));
   CAPTURE(m);
   for (const bool reduced : {true, false}) {
@@ -187,19 +188,9 @@ TEST_CASE("SIFT on a JPEG decoded at 1/2 and 1/4 (libjpeg's DCT scaling): keypoi
     const ImageFeatures features = SiftMatcher(options).Extract(dir / "blobs.jpg");
     REQUIRE(features.width == 640 * m);  // the full image's size, whatever the decode
     REQUIRE(features.height == 480 * m);
-    Eigen::Vector2d offset = Eigen::Vector2d::Zero();
     int near = 0;
-    for (Eigen::Index k = 0; k < features.keypoints.rows(); ++k) {
-      const Eigen::Vector2d p = features.keypoints.row(k).transpose().cast<double>();
-      double best = 1e9;
-      Eigen::Vector2d nearest;
-      for (const Eigen::Vector2d& c : centres) {
-        if ((p - c).norm() < best) best = (p - c).norm(), nearest = c;
-      }
-      if (best < 1.5 * m) offset += p - nearest, ++near;
-    }
+    const Eigen::Vector2d offset = MeanOffsetToBlobs(features, centres, 1.5 * m, &near);
     REQUIRE(near >= static_cast<int>(centres.size()));
-    offset /= near;
     CAPTURE(near, offset.transpose());
     // A decoded pixel mapped to the corner of its block instead of its centre would be off by
     // (f - 1) / 2 = 0.5 or 1.5 pixels.

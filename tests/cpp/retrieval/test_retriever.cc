@@ -292,14 +292,7 @@ namespace {
 std::vector<std::vector<ScoredImage>> DenseGpsNeighbours(const ImageCollection& images, int top_k, int window,
                                                          double max_distance) {
   const size_t n = images.NumImages();
-  std::vector<Eigen::Vector3d> enu(n, Eigen::Vector3d::Constant(NAN));
-  std::optional<EnuFrame> frame;
-  for (size_t i = 0; i < n; ++i) {
-    const auto& gps = images.Image(i).gps;
-    if (!gps) continue;
-    if (!frame) frame.emplace(Eigen::Vector3d(gps->latitude, gps->longitude, gps->altitude));
-    enu[i] = frame->EnuFromGeodetic(Eigen::Vector3d(gps->latitude, gps->longitude, gps->altitude));
-  }
+  const std::vector<Eigen::Vector3d> enu = LocalEnuPositions(images);
   Eigen::MatrixXd similarity = Eigen::MatrixXd::Constant(n, n, NAN);
   for (size_t i = 0; i < n; ++i) {
     for (size_t j = 0; j < n; ++j) {

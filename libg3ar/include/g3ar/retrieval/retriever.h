@@ -29,6 +29,10 @@ struct GpsRetrieverOptions {
   void Check() const;
 };
 
+// Each image's GPS position in the ENU frame of the first image that has one (metres; NaN for an
+// image without GPS).
+std::vector<Eigen::Vector3d> LocalEnuPositions(const ImageCollection& images);
+
 // Nearest neighbours by horizontal GPS distance (score = -distance). Images without GPS get no
 // neighbours. A 2-D k-d tree answers each query: memory O(N k), time O(N log N) for a survey.
 class GpsRetriever : public Retriever {
