@@ -76,6 +76,15 @@ std::vector<std::vector<ScoredImage>> GraphExecutor::Retrieve(const GraphTasks& 
   return retriever.Retrieve(*tasks.images, top_k, exclude_temporal_window);
 }
 
+std::vector<size_t> PairKeyOrder(const std::vector<CandidatePair>& pairs) {
+  std::vector<size_t> order(pairs.size());
+  std::iota(order.begin(), order.end(), 0);
+  const auto key = [&](size_t k) { return PairKey(std::min(pairs[k].image_id1, pairs[k].image_id2),
+                                                  std::max(pairs[k].image_id1, pairs[k].image_id2)); };
+  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return key(a) < key(b); });
+  return order;
+}
+
 struct LocalGraphExecutor::Cache {
   const FeatureStore* store = nullptr;
   std::unique_ptr<FeatureCache> features;
@@ -107,11 +116,7 @@ std::vector<VerificationResult> LocalGraphExecutor::Verify(const GraphTasks& tas
   std::vector<VerificationResult> results(pairs.size());
   // Verified in order of the smaller image id, so that the cache holds an image while its pairs
   // are verified; results keep the given order.
-  std::vector<size_t> order(pairs.size());
-  std::iota(order.begin(), order.end(), 0);
-  const auto key = [&](size_t k) { return PairKey(std::min(pairs[k].image_id1, pairs[k].image_id2),
-                                                  std::max(pairs[k].image_id1, pairs[k].image_id2)); };
-  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return key(a) < key(b); });
+  const std::vector<size_t> order = PairKeyOrder(pairs);
   ProgressReporter progress(label, pairs.size());
   FeatureCache& features = *cache_->features;
   ParallelFor(pairs.size(), tasks.num_threads, [&](size_t j) {

@@ -245,11 +245,7 @@ std::vector<VerificationResult> ShardedGraphExecutor::Verify(const GraphTasks& t
   if (pairs.empty()) return {};
   const std::string step = fmt::format("round{}", round);
   // Slices of the pairs in key order (a shard's pairs share images), as LocalGraphExecutor verifies them.
-  std::vector<size_t> order(pairs.size());
-  std::iota(order.begin(), order.end(), 0);
-  const auto key = [&](size_t k) { return PairKey(std::min(pairs[k].image_id1, pairs[k].image_id2),
-                                                  std::max(pairs[k].image_id1, pairs[k].image_id2)); };
-  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return key(a) < key(b); });
+  const std::vector<size_t> order = PairKeyOrder(pairs);
   const auto slice_of = [&](int index, int count) {
     const auto [begin, end] = Slice(pairs.size(), index, count);
     return std::vector<size_t>(order.begin() + static_cast<std::ptrdiff_t>(begin),

@@ -172,15 +172,22 @@ std::string Pipeline::GraphFingerprint() {
   return Fingerprint({state_->images_fingerprint, StageOptionsJson(options_, Stage::kGraph), state_->matcher->Key()});
 }
 
+GraphBuilderOptions Pipeline::GraphOptions() const {
+  GraphBuilderOptions graph_options = options_.graph;
+  if (graph_options.num_threads == -1) graph_options.num_threads = options_.num_threads;
+  return graph_options;
+}
+
 GraphTasks Pipeline::TasksForGraph() {
   const ImageCollection& images = Images();
+  const GraphBuilderOptions graph_options = GraphOptions();
   GraphTasks tasks;
   tasks.images = &images;
   tasks.store = &Features();
   tasks.matcher = state_->matcher.get();
-  tasks.verification = options_.graph.verification;
-  tasks.num_threads = options_.graph.num_threads == -1 ? options_.num_threads : options_.graph.num_threads;
-  tasks.feature_memory_mb = options_.graph.feature_memory_mb;
+  tasks.verification = graph_options.verification;
+  tasks.num_threads = graph_options.num_threads;
+  tasks.feature_memory_mb = graph_options.feature_memory_mb;
   return tasks;
 }
 
@@ -199,11 +206,9 @@ std::string Pipeline::GraphShard(const struct GraphShard& shard) {
     return "graph: already built (gathered); nothing left for shards";
   }
   ShardedGraphExecutor executor(GraphShardsFolder(), fingerprint, shard);
-  GraphBuilderOptions graph_options = options_.graph;
-  if (graph_options.num_threads == -1) graph_options.num_threads = options_.num_threads;
   const std::unique_ptr<Retriever> retriever = MakeRetriever();
   try {
-    BuildProximityGraph(Images(), Features(), *state_->matcher, retriever.get(), graph_options, &executor);
+    BuildProximityGraph(Images(), Features(), *state_->matcher, retriever.get(), GraphOptions(), &executor);
   } catch (const GraphShardDone& done) {
     return done.what();
   }
@@ -235,10 +240,8 @@ const GraphBuildResult& Pipeline::Graph() {
       empty.graph = ProximityGraph(images.NumImages());
       state_->graph = std::move(empty);
     } else {
-      GraphBuilderOptions graph_options = options_.graph;
-      if (graph_options.num_threads == -1) graph_options.num_threads = options_.num_threads;
       const std::unique_ptr<Retriever> retriever = MakeRetriever();
-      state_->graph = BuildProximityGraph(images, store, *state_->matcher, retriever.get(), graph_options,
+      state_->graph = BuildProximityGraph(images, store, *state_->matcher, retriever.get(), GraphOptions(),
                                           state_->graph_executor);
     }
     SaveGraphBuildResult(*state_->graph, folder);

@@ -66,6 +66,10 @@ class LocalGraphExecutor : public GraphExecutor {
   std::unique_ptr<Cache> cache_;
 };
 
+// The indices of `pairs` in key order (smaller id, then larger; stable): the order a round is
+// verified in, so a slice of it shares images.
+std::vector<size_t> PairKeyOrder(const std::vector<CandidatePair>& pairs);
+
 // Extracts (or finds stored) the features of `image_ids` (a task of a distributed run).
 void ExtractImageFeatures(const GraphTasks& tasks, const std::vector<image_t>& image_ids);
 

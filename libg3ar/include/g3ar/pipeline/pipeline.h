@@ -153,6 +153,7 @@ class Pipeline {
   // process that hold it already (the command line holds it for the whole command).
   std::shared_ptr<WorkspaceLock> LockForWriting() const;
   std::string GraphFingerprint();  // of the graph stage's inputs and options
+  GraphBuilderOptions GraphOptions() const;  // options.graph, its threads -1 resolved to options.num_threads
   std::filesystem::path GraphShardsFolder() const;  // graph/shards
   // Adds this call's row for `stage` (stage_runs()).
   void RecordStage(Stage stage, bool reused, double seconds);
