@@ -151,7 +151,7 @@ void BindSurvey(py::module_& m) {
       .def_readwrite("render", &SurveyOptions::render)
       .def_readwrite("seed", &SurveyOptions::seed)
       .def_static("preset_options", &SurveyOptions::Preset, py::arg("name"), py::arg("seed") = 0,
-                  "tiny | small | city | large")
+                  "tiny | small | city | large | xlarge")
       .def_static("preset_names", &SurveyOptions::PresetNames)
       .def("check", &SurveyOptions::Check);
   MakeDataclass(options);

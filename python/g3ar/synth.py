@@ -26,7 +26,7 @@ PRESETS = tuple(SurveyOptions.preset_names())
 def make_scene(preset: str = "tiny", seed: int = 0, out: Optional[Union[str, os.PathLike]] = None, *,
                depth_maps: bool = False, jpeg_quality: int = 92, point_spacing: float = 1.0,
                num_threads: int = -1, **overrides: Any) -> SyntheticSurvey:
-    """Builds a survey from a preset (tiny | small | city | large) and optional overrides of
+    """Builds a survey from a preset (tiny | small | city | large | xlarge) and optional overrides of
     SurveyOptions fields (nested `scene` and `render` accept dicts); with `out`, renders and writes
     the dataset folder there. Returns the SyntheticSurvey (ground truth, renderer, collection)."""
     options = SurveyOptions.preset_options(preset, seed)

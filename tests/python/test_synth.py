@@ -38,7 +38,7 @@ def test_rendered_depth_matches_ray_casting():
 
 
 def test_presets_and_overrides():
-    assert set(g3ar.synth.PRESETS) == {"tiny", "small", "city", "large"}
+    assert set(g3ar.synth.PRESETS) == {"tiny", "small", "city", "large", "xlarge"}
     options = g3ar.SurveyOptions.preset_options("small", 0)
     assert len(options.flights) == 3
     assert options.flights[2].pattern == g3ar.FlightPattern.oblique

@@ -141,7 +141,7 @@ struct Arguments {
 
 void AddSynthCommand(CLI::App* app, Arguments* a) {
   a->synth = app->add_subcommand("synth", "render a synthetic multi-flight survey with ground truth");
-  a->synth->add_option("--preset", a->synth_preset, "tiny | small | city | large")->required();
+  a->synth->add_option("--preset", a->synth_preset, "tiny | small | city | large | xlarge")->required();
   a->synth->add_option("--seed", a->synth_seed, "scene and flight seed");
   a->synth->add_option("--out", a->synth_out, "dataset folder to write")->required();
   a->synth->add_flag("--depth", a->write.depth_maps, "also write ground-truth depth maps");

@@ -140,7 +140,7 @@ void WriteNpy(const fs::path& path, const FloatRaster& raster) {
 
 }  // namespace
 
-std::vector<std::string> SurveyOptions::PresetNames() { return {"tiny", "small", "city", "large"}; }
+std::vector<std::string> SurveyOptions::PresetNames() { return {"tiny", "small", "city", "large", "xlarge"}; }
 
 SurveyOptions SurveyOptions::Preset(const std::string& name, uint64_t seed) {
   SurveyOptions options;
@@ -178,8 +178,19 @@ SurveyOptions SurveyOptions::Preset(const std::string& name, uint64_t seed) {
                        Oblique("oblique_30", 30, 4, 140, 600, 600, 0.6),
                        Lawnmower("revisit_high", 45, 180, 600, 600, 0.72, 0.62),
                        Orbit("orbit", 420, 150, 45, 500)};
+  } else if (name == "xlarge") {
+    // `large` over 1.84x the area (about 10,000 images): the scale benchmark's survey.
+    options.scene.size_x = options.scene.size_y = 1900;
+    options.scene.margin = 400;
+    options.scene.terrain_resolution = 7;
+    options.flights = {Lawnmower("nadir_ns", 0, 110, 910, 910, 0.72, 0.67),
+                       Lawnmower("nadir_ew", 90, 120, 910, 910, 0.72, 0.67),
+                       Oblique("oblique_40", 40, 4, 110, 910, 910, 0.6),
+                       Oblique("oblique_30", 30, 4, 140, 815, 815, 0.6),
+                       Lawnmower("revisit_high", 45, 180, 815, 815, 0.72, 0.62),
+                       Orbit("orbit", 570, 150, 45, 680)};
   } else {
-    G3AR_THROW_ARG("unknown survey preset '{}' (tiny | small | city | large)", name);
+    G3AR_THROW_ARG("unknown survey preset '{}' (tiny | small | city | large | xlarge)", name);
   }
   SeededRandom rng(seed);
   double start = 1.7e9 + std::floor(rng.Uniform(0, 3e7));

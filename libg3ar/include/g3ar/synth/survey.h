@@ -34,7 +34,7 @@ struct SurveyOptions {
   RenderOptions render;  // how the views are rendered
   uint64_t seed = 0;  // frame shuffles, hashed file names and GPS noise (scene.seed: the scene)
 
-  // tiny | small | city | large, with every random choice derived from `seed`.
+  // tiny | small | city | large | xlarge, with every random choice derived from `seed`.
   static SurveyOptions Preset(const std::string& name, uint64_t seed = 0);
   static std::vector<std::string> PresetNames();
   void Check() const;
