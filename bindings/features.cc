@@ -117,11 +117,19 @@ void BindFeatures(py::module_& m) {
       .def_readwrite("keep", &RetrievalCandidateOptions::keep)
       .def_readwrite("ratio", &RetrievalCandidateOptions::ratio);
   MakeDataclass(retrieval);
+  py::class_<PredictedPropagationOptions> predicted(m, "PredictedPropagationOptions");
+  predicted.def(py::init<>())
+      .def_readwrite("enabled", &PredictedPropagationOptions::enabled)
+      .def_readwrite("min_overlap", &PredictedPropagationOptions::min_overlap)
+      .def_readwrite("max_per_image", &PredictedPropagationOptions::max_per_image)
+      .def_readwrite("max_rounds", &PredictedPropagationOptions::max_rounds);
+  MakeDataclass(predicted);
   py::class_<GraphBuilderOptions> builder(m, "GraphBuilderOptions");
   builder.def(py::init<>())
       .def_readwrite("temporal_window", &GraphBuilderOptions::temporal_window)
       .def_readwrite("retrieval", &GraphBuilderOptions::retrieval)
       .def_readwrite("propagation", &GraphBuilderOptions::propagation)
+      .def_readwrite("predicted", &GraphBuilderOptions::predicted)
       .def_readwrite("reconnect", &GraphBuilderOptions::reconnect)
       .def_readwrite("min_weak_pair_inliers", &GraphBuilderOptions::min_weak_pair_inliers)
       .def_readwrite("verification", &GraphBuilderOptions::verification)

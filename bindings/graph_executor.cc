@@ -74,6 +74,7 @@ void BindGraphExecutor(py::module_& m) {
       .def_readonly("weight", &VerificationResult::weight)
       .def_readonly("verified", &VerificationResult::verified)
       .def_readonly("guided", &VerificationResult::guided)
+      .def_readonly("H", &VerificationResult::H, "normalised-coordinate homography, first to second (zero: none)")
       .def_readonly("F", &VerificationResult::F)
       .def_readonly("inliers", &VerificationResult::inliers);
   py::class_<GraphTasks>(m, "GraphTasks", "What a graph task needs: the images, the feature store, the matcher.")

@@ -5,7 +5,8 @@
 //                    [--pipeline-preset fast|paper|wide-retrieval] (its graph and feature options)
 //                    [--no-standardize] [--tau T] [--guided] [--window W] [--quantile Q]
 //                    [--ratio R] [--guided-ratio R] [--contrast C] [--features N] [--size PX]
-//                    [--work DIR]
+//                    [--predicted | --no-predicted] [--min-overlap O] [--per-image N] [--rounds R]
+//                    [--propagation | --no-propagation] [--keep K] [--temporal W] [--work DIR]
 // DATASET is a folder with images/ (+ metadata.csv). With --synthetic the ground truth of that
 // preset and seed (as written by `g3ar synth`) gives recall (pairs with >= 30% footprint overlap
 // both ways that are edges) and precision (edges whose views overlap at all).
@@ -30,7 +31,9 @@ int main(int argc, char** argv) {
                  "usage: g3ar_bench_graph DATASET [--synthetic PRESET SEED] [--retrieval vlad|gps] "
                  "[--preset paper|wide] [--pipeline-preset NAME] [--no-standardize] [--tau T] [--guided] [--window W] [--quantile Q] "
                  "[--ratio R] [--guided-ratio R] "
-                 "[--contrast C] [--features N] [--size PX] [--work DIR]\n");
+                 "[--contrast C] [--features N] [--size PX] [--predicted | --no-predicted] [--min-overlap O] "
+                 "[--per-image N] [--rounds R] [--propagation | --no-propagation] [--keep K] [--temporal W] "
+                 "[--work DIR]\n");
     return 2;
   }
   const fs::path dataset = argv[1];
@@ -72,6 +75,24 @@ int main(int argc, char** argv) {
       sift.max_features = std::stoi(argv[++i]);
     } else if (std::strcmp(argv[i], "--size") == 0 && i + 1 < argc) {
       sift.max_image_size = std::stoi(argv[++i]);
+    } else if (std::strcmp(argv[i], "--predicted") == 0) {
+      options.predicted.enabled = true;
+    } else if (std::strcmp(argv[i], "--no-predicted") == 0) {
+      options.predicted.enabled = false;
+    } else if (std::strcmp(argv[i], "--min-overlap") == 0 && i + 1 < argc) {
+      options.predicted.min_overlap = std::stod(argv[++i]);
+    } else if (std::strcmp(argv[i], "--per-image") == 0 && i + 1 < argc) {
+      options.predicted.max_per_image = std::stoi(argv[++i]);
+    } else if (std::strcmp(argv[i], "--rounds") == 0 && i + 1 < argc) {
+      options.predicted.max_rounds = std::stoi(argv[++i]);
+    } else if (std::strcmp(argv[i], "--propagation") == 0) {
+      options.propagation = true;
+    } else if (std::strcmp(argv[i], "--no-propagation") == 0) {
+      options.propagation = false;
+    } else if (std::strcmp(argv[i], "--keep") == 0 && i + 1 < argc) {
+      options.retrieval.keep = std::stoi(argv[++i]);
+    } else if (std::strcmp(argv[i], "--temporal") == 0 && i + 1 < argc) {
+      options.temporal_window = std::stoi(argv[++i]);
     } else if (std::strcmp(argv[i], "--work") == 0 && i + 1 < argc) {
       work = argv[++i];
     }
@@ -123,6 +144,10 @@ int main(int argc, char** argv) {
             }
           } else {
             missed_weights.push_back(it->second->weight);
+            if (std::getenv("G3AR_BENCH_VERBOSE") != nullptr) {
+              std::printf("    below tau: %s - %s (overlap %.2f / %.2f, w %.1f)\n", images.Image(i).name.c_str(),
+                          images.Image(j).name.c_str(), a, b, it->second->weight);
+            }
           }
         }
       }

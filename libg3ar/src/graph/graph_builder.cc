@@ -5,6 +5,8 @@
 #include <map>
 #include <set>
 
+#include <Eigen/LU>
+
 #include "g3ar/core/binary_io.h"
 #include "g3ar/core/error.h"
 #include "g3ar/core/logging.h"
@@ -30,7 +32,14 @@ GraphBuilderOptions GraphBuilderOptions::Preset(const std::string& name) {
   G3AR_THROW_ARG("unknown graph preset '{}' (paper | wide)", name);
 }
 
+void PredictedPropagationOptions::Check() const {
+  G3AR_CHECK_ARG(min_overlap > 0 && min_overlap <= 1 && max_per_image >= 1 && max_rounds >= 1,
+                 "predicted propagation needs min_overlap in (0, 1], max_per_image >= 1 and max_rounds >= 1, got "
+                 "{}, {}, {}", min_overlap, max_per_image, max_rounds);
+}
+
 void GraphBuilderOptions::Check() const {
+  predicted.Check();
   G3AR_CHECK_ARG(temporal_window >= 0, "temporal_window must be >= 0, got {}", temporal_window);
   G3AR_CHECK_ARG(min_weak_pair_inliers >= 0, "min_weak_pair_inliers must be >= 0, got {}", min_weak_pair_inliers);
   G3AR_CHECK_ARG(feature_memory_mb >= 1, "feature_memory_mb must be >= 1, got {}", feature_memory_mb);
@@ -81,6 +90,68 @@ std::vector<CandidatePair> PropagationCandidates(const ProximityGraph& g0,
   return pairs;
 }
 
+std::vector<CandidatePair> PredictedPropagationCandidates(const ProximityGraph& graph,
+                                                          const std::unordered_map<uint64_t, Eigen::Matrix3d>& homographies,
+                                                          const std::set<uint64_t>& tried,
+                                                          const PredictedPropagationOptions& options) {
+  options.Check();
+  const size_t n = graph.NumImages();
+  // The homography from a's normalised coordinates to b's, if the edge has one.
+  const auto oriented = [&](image_t a, image_t b, Eigen::Matrix3d* H) {
+    const auto it = homographies.find(PairKey(a, b));
+    if (it == homographies.end() || it->second.isZero()) return false;
+    *H = a < b ? it->second : Eigen::Matrix3d(it->second.inverse());
+    return H->allFinite();
+  };
+  // Best predicted overlap of each pair two edges apart, i < k, over every middle image j.
+  std::vector<std::unordered_map<image_t, double>> best(n);
+  for (image_t j = 0; j < n; ++j) {
+    std::vector<std::pair<image_t, Eigen::Matrix3d>> to_j;  // (i, H_i->j) for the neighbours i of j
+    for (uint32_t e : graph.IncidentEdges(j)) {
+      const ProximityEdge& edge = graph.edges()[e];
+      const image_t i = edge.image_id1 == j ? edge.image_id2 : edge.image_id1;
+      Eigen::Matrix3d H;
+      if (oriented(i, j, &H)) to_j.emplace_back(i, H);
+    }
+    for (size_t a = 0; a < to_j.size(); ++a) {
+      for (size_t b = 0; b < to_j.size(); ++b) {
+        const image_t i = to_j[a].first, k = to_j[b].first;
+        if (i >= k || tried.count(PairKey(i, k)) || graph.FindEdge(i, k)) continue;
+        // i -> j -> k: H_j->k H_i->j, with H_j->k the inverse of k's H_k->j.
+        const Eigen::Matrix3d H = to_j[b].second.inverse() * to_j[a].second;
+        const double overlap = PredictedOverlap(H);
+        if (overlap < options.min_overlap) continue;
+        double& kept = best[i][k];
+        kept = std::max(kept, overlap);
+      }
+    }
+  }
+  // Each image's best max_per_image (a pair counts for both of its images).
+  std::vector<std::vector<std::pair<double, image_t>>> ranked(n);
+  for (image_t i = 0; i < n; ++i) {
+    for (const auto& [k, overlap] : best[i]) {
+      ranked[i].emplace_back(overlap, k);
+      ranked[k].emplace_back(overlap, i);
+    }
+  }
+  std::set<uint64_t> chosen;
+  for (image_t i = 0; i < n; ++i) {
+    std::vector<std::pair<double, image_t>>& list = ranked[i];
+    std::sort(list.begin(), list.end(), [](const auto& x, const auto& y) {
+      return x.first != y.first ? x.first > y.first : x.second < y.second;
+    });
+    for (size_t r = 0; r < list.size() && r < static_cast<size_t>(options.max_per_image); ++r) {
+      chosen.insert(PairKey(i, list[r].second));
+    }
+  }
+  std::vector<CandidatePair> pairs;
+  pairs.reserve(chosen.size());
+  for (uint64_t key : chosen) {  // PairKey order: (smaller id, larger id)
+    pairs.push_back({static_cast<image_t>(key >> 32), static_cast<image_t>(key & 0xFFFFFFFF), EdgeKind::kPropagation});
+  }
+  return pairs;
+}
+
 GraphBuildResult BuildProximityGraph(const ImageCollection& images, const FeatureStore& store,
                                      const Matcher& matcher, const Retriever* retriever,
                                      const GraphBuilderOptions& options, GraphExecutor* executor) {
@@ -106,6 +177,7 @@ GraphBuildResult BuildProximityGraph(const ImageCollection& images, const Featur
   start = std::chrono::steady_clock::now();
 
   std::set<uint64_t> tried;
+  std::unordered_map<uint64_t, Eigen::Matrix3d> homographies;  // of the edges, smaller id's to larger's
   std::map<uint64_t, VerificationResult> failed;  // sub-threshold results, for reconnection
   size_t round = 0;
   const auto verify = [&](std::vector<CandidatePair> pairs, const char* label) {
@@ -135,6 +207,9 @@ GraphBuildResult BuildProximityGraph(const ImageCollection& images, const Featur
       }
       ProximityEdge edge{p.image_id1, p.image_id2, p.kind, r.num_inliers, std::max(r.coverage1, r.coverage2), r.weight};
       result.graph.AddEdge(edge);
+      if (!r.H.isZero()) {
+        homographies[PairKey(p.image_id1, p.image_id2)] = p.image_id1 < p.image_id2 ? r.H : Eigen::Matrix3d(r.H.inverse());
+      }
       ++stats.verified[static_cast<int>(p.kind)];
       result.inlier_matches[PairKey(p.image_id1, p.image_id2)] = std::move(r.inliers);
       verified.emplace_back(p.image_id1, p.image_id2);
@@ -177,6 +252,14 @@ GraphBuildResult BuildProximityGraph(const ImageCollection& images, const Featur
     for (uint64_t key : tried) tried_pairs.emplace_back(static_cast<image_t>(key >> 32), static_cast<image_t>(key & 0xFFFFFFFF));
     const ProximityGraph g0 = result.graph;
     verify(PropagationCandidates(g0, retrieval_edges, tried_pairs), "verify (propagation)");
+  }
+  if (options.predicted.enabled) {
+    for (int r = 0; r < options.predicted.max_rounds; ++r) {
+      std::vector<CandidatePair> pairs =
+          PredictedPropagationCandidates(result.graph, homographies, tried, options.predicted);
+      if (pairs.empty()) break;
+      verify(std::move(pairs), "verify (predicted propagation)");
+    }
   }
   if (options.reconnect) {
     // Join components through their best sub-threshold pair, strongest first.

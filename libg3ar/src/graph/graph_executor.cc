@@ -171,6 +171,7 @@ std::string EncodeVerifications(const std::vector<CandidatePair>& pairs, const s
     writer.Write<uint8_t>(r.verified ? 1 : 0);
     writer.Write<uint8_t>(r.guided ? 1 : 0);
     writer.WriteArray(r.F.data(), 9);
+    writer.WriteArray(r.H.data(), 9);
     std::vector<uint32_t> flat;
     flat.reserve(2 * r.inliers.size());
     for (const auto& [a, b] : r.inliers) {
@@ -185,7 +186,7 @@ std::string EncodeVerifications(const std::vector<CandidatePair>& pairs, const s
 std::vector<VerificationResult> DecodeVerifications(const std::string& bytes, const std::vector<CandidatePair>& pairs,
                                                     const std::string& source) {
   BinaryReader reader(bytes, source);
-  const uint64_t count = reader.ReadCount("pairs", 8 + 8 + 24 + 2 + 8 + 72 + 8);
+  const uint64_t count = reader.ReadCount("pairs", 8 + 8 + 24 + 2 + 8 + 72 + 72 + 8);
   G3AR_CHECK_ARG(count == pairs.size(), "{}: {} verification results for {} pairs", source, count, pairs.size());
   std::vector<VerificationResult> results(count);
   for (size_t k = 0; k < count; ++k) {
@@ -202,6 +203,7 @@ std::vector<VerificationResult> DecodeVerifications(const std::string& bytes, co
     r.verified = reader.Read<uint8_t>("verified") != 0;
     r.guided = reader.Read<uint8_t>("guided") != 0;
     reader.ReadArrayInto(r.F.data(), 9, "F");
+    reader.ReadArrayInto(r.H.data(), 9, "H");
     const std::vector<uint32_t> flat = reader.ReadVector<uint32_t>("inliers");
     G3AR_CHECK_ARG(flat.size() % 2 == 0 && flat.size() / 2 == r.num_inliers, "{}: pair ({}, {}): {} inlier values for {} "
                    "inliers", source, first, second, flat.size(), r.num_inliers);

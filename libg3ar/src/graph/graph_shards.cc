@@ -19,7 +19,8 @@ namespace {
 
 constexpr char kShardMagic[] = "G3ARSHRD";
 constexpr char kRetrievalMagic[] = "G3ARRETR";
-constexpr uint32_t kShardVersion = 1;
+constexpr uint32_t kShardVersion = 2;  // 2: verification results carry H
+constexpr uint32_t kRetrievalVersion = 1;
 
 // [begin, end) of shard `index` of `count` over `size` items.
 std::pair<size_t, size_t> Slice(size_t size, int index, int count) {
@@ -200,7 +201,7 @@ std::vector<std::vector<ScoredImage>> ShardedGraphExecutor::Retrieve(const Graph
   const std::string key = fmt::format("{} k={} window={}", fingerprint_, top_k, exclude_temporal_window);
   if (fs::exists(path)) {
     uint32_t version = 0;
-    const std::string payload = ReadBinaryFile(path, kRetrievalMagic, kShardVersion, &version);
+    const std::string payload = ReadBinaryFile(path, kRetrievalMagic, kRetrievalVersion, &version);
     BinaryReader reader(payload, path.string());
     G3AR_CHECK_ARG(reader.ReadString("fingerprint") == key, "{} was written for other options or images: remove {} "
                    "to start the sharded graph again", path.string(), folder_.string());
@@ -235,7 +236,7 @@ std::vector<std::vector<ScoredImage>> ShardedGraphExecutor::Retrieve(const Graph
     writer.WriteVector(scores);
   }
   fs::create_directories(folder_);
-  WriteBinaryFile(path, kRetrievalMagic, kShardVersion, writer.buffer());
+  WriteBinaryFile(path, kRetrievalMagic, kRetrievalVersion, writer.buffer());
   return lists;
 }
 

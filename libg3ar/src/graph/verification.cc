@@ -1,8 +1,10 @@
 #include "g3ar/graph/verification.h"
 
 #include <algorithm>
+#include <cmath>
 #include <limits>
 
+#include <Eigen/LU>
 #include <opencv2/calib3d.hpp>
 
 #include "g3ar/core/error.h"
@@ -97,6 +99,7 @@ VerificationResult VerifyPair(const ImageFeatures& first, const ImageFeatures& s
       for (int c = 0; c < 3; ++c) result.F(r, c) = F.at<double>(r, c);
     }
   }
+  if (result.verified) result.H = FitOverlapHomography(first, second, result.inliers);
   return result;
 }
 
@@ -136,6 +139,62 @@ Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor> PredictFromInliers(
     predicted.row(k) << x.x() + dx[dx.size() / 2], x.y() + dy[dy.size() / 2];
   }
   return predicted;
+}
+
+Eigen::Matrix3d FitOverlapHomography(const ImageFeatures& first, const ImageFeatures& second,
+                                     const std::vector<std::pair<uint32_t, uint32_t>>& inliers) {
+  if (inliers.size() < 8 || first.width <= 0 || first.height <= 0 || second.width <= 0 || second.height <= 0) {
+    return Eigen::Matrix3d::Zero();
+  }
+  std::vector<cv::Point2f> p1, p2;
+  p1.reserve(inliers.size());
+  p2.reserve(inliers.size());
+  for (const auto& [i, j] : inliers) {
+    p1.emplace_back(first.keypoints(i, 0) / first.width, first.keypoints(i, 1) / first.height);
+    p2.emplace_back(second.keypoints(j, 0) / second.width, second.keypoints(j, 1) / second.height);
+  }
+  cv::Mat H;
+  try {
+    H = cv::findHomography(p1, p2, cv::RANSAC, 0.02, cv::noArray(), 500, 0.995);
+  } catch (const cv::Exception&) {
+    return Eigen::Matrix3d::Zero();
+  }
+  if (H.empty() || H.rows != 3 || H.cols != 3) return Eigen::Matrix3d::Zero();
+  Eigen::Matrix3d result;
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) result(r, c) = H.at<double>(r, c);
+  }
+  return result.allFinite() ? result : Eigen::Matrix3d::Zero();
+}
+
+namespace {
+// Fraction of a grid x grid sample of the unit square that H maps inside the unit square.
+double MappedInside(const Eigen::Matrix3d& H, int grid) {
+  int inside = 0;
+  for (int y = 0; y < grid; ++y) {
+    for (int x = 0; x < grid; ++x) {
+      const Eigen::Vector3d q = H * Eigen::Vector3d((x + 0.5) / grid, (y + 0.5) / grid, 1.0);
+      if (!(q.z() > 1e-12)) continue;  // behind the second camera (or not finite)
+      const double u = q.x() / q.z(), v = q.y() / q.z();
+      if (u >= 0 && u <= 1 && v >= 0 && v <= 1) ++inside;
+    }
+  }
+  return static_cast<double>(inside) / (grid * grid);
+}
+}  // namespace
+
+double PredictedOverlap(const Eigen::Matrix3d& H, int grid) {
+  G3AR_CHECK_ARG(grid >= 1, "PredictedOverlap: grid must be >= 1, got {}", grid);
+  if (!H.allFinite() || H.isZero()) return 0;
+  const double det = H.determinant();
+  if (!std::isfinite(det) || std::abs(det) < 1e-12 * std::pow(H.norm(), 3)) return 0;
+  // Both orientations must agree on which side is "in front": sign-normalise so that the first
+  // image's centre maps with a positive third coordinate.
+  Eigen::Matrix3d forward = H;
+  if ((forward * Eigen::Vector3d(0.5, 0.5, 1.0)).z() < 0) forward = -forward;
+  Eigen::Matrix3d backward = forward.inverse();
+  if ((backward * Eigen::Vector3d(0.5, 0.5, 1.0)).z() < 0) backward = -backward;
+  return std::min(MappedInside(forward, grid), MappedInside(backward, grid));
 }
 
 VerificationResult VerifyPair(const ImageFeatures& first, const ImageFeatures& second, const Matcher& matcher,
@@ -181,6 +240,7 @@ VerificationResult VerifyPair(const ImageFeatures& first, const ImageFeatures& s
   if (inliers.size() == result.inliers.size()) return result;
   VerificationResult densified = WeighInliers(first, second, std::move(inliers), result.num_matches, options);
   densified.F = result.F;
+  densified.H = result.H;
   densified.guided = true;
   return densified;
 }

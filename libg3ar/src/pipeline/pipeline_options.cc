@@ -59,8 +59,10 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(VerificationOptions, max_epipola
                                                 guided_min_inliers, guided_min_inlier_ratio, guided_window,
                                                 guided_distance_quantile, guided_neighbours,
                                                 guided_neighbour_radius)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(PredictedPropagationOptions, enabled, min_overlap, max_per_image,
+                                                max_rounds)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GraphBuilderOptions, temporal_window, retrieval, propagation,
-                                                reconnect, min_weak_pair_inliers, verification, num_threads,
+                                                predicted, reconnect, min_weak_pair_inliers, verification, num_threads,
                                                 feature_memory_mb)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ChunkingStageOptions, partition_budget, chunk_budget, metis_seed,
                                                 method, overlap, similarity_neighbours)
@@ -221,6 +223,7 @@ PipelineOptions PipelineOptions::Preset(const std::string& name) {
     options.graph.retrieval = {30, 5, 3};
     options.graph.temporal_window = 2;
     options.graph.propagation = false;
+    options.graph.predicted.enabled = true;
     MapperOptions& mapper = options.backbone.classical.mapper;
     mapper.local_ba_iterations = 3;
     mapper.global_ba_iterations = 5;

@@ -154,6 +154,7 @@ TEST_CASE("verification results cross processes as bytes: every field back, dama
   results[0].verified = true;
   results[0].guided = true;
   results[0].F << 1, 2, 3, 4, 5, 6, 7, 8, 9;
+  results[0].H << 1.5, 0.25, -0.5, 0.125, 0.75, 0.0625, 1e-3, -2e-3, 1;
   results[0].inliers = {{1, 2}, {3, 4}, {5, 6}};
   results[1].num_matches = 9;  // too few to fit: no model, no inliers
   results[2].num_matches = 40;
@@ -172,6 +173,7 @@ TEST_CASE("verification results cross processes as bytes: every field back, dama
     REQUIRE(back[k].verified == results[k].verified);
     REQUIRE(back[k].guided == results[k].guided);
     REQUIRE(back[k].F == results[k].F);
+    REQUIRE(back[k].H == results[k].H);
     REQUIRE(back[k].inliers == results[k].inliers);
   }
   // Other pairs, or the same in another order: refused.

@@ -7,15 +7,20 @@
 //   verified; an image none of whose `keep` verified gets a second round with the candidates
 //   ranked keep+1 .. keep*ratio (within the top k). Paper: (50, 5, 3); "wide": (300, 40, 10);
 // - propagation: for each verified retrieval edge i -> j, i is proposed with every neighbour of j
-//   in G0 not yet linked to (or tried with) i.
+//   in G0 not yet linked to (or tried with) i;
+// - predicted propagation (optional, the fast preset's): pairs two edges apart whose composed
+//   homographies predict an overlap, in rounds (PredictedPropagationOptions).
 // Optional reconnection joins components through their best sub-threshold verified pair.
 #pragma once
 
 #include <filesystem>
+#include <set>
 #include <string>
 #include <unordered_map>
 #include <utility>
 #include <vector>
+
+#include <Eigen/Core>
 
 #include "g3ar/features/feature_store.h"
 #include "g3ar/graph/graph_executor.h"
@@ -34,6 +39,20 @@ struct RetrievalCandidateOptions {
   void Check() const;
 };
 
+// Predicted propagation (docs/graph.md): every verified edge carries a homography between the two
+// images' normalised coordinates (VerificationResult::H); composing the homographies of two edges
+// i - j - k predicts how much i and k overlap (PredictedOverlap, the best over every such j). The
+// pairs predicted to overlap by at least min_overlap, not yet tried, are verified, each image's
+// best max_per_image; the new edges' homographies feed the next round, until a round proposes
+// nothing or after max_rounds. Pairs predicted not to overlap are never tried.
+struct PredictedPropagationOptions {
+  bool enabled = false;
+  double min_overlap = 0.3;
+  int max_per_image = 20;
+  int max_rounds = 4;
+  void Check() const;
+};
+
 struct GraphBuilderOptions {
   // Temporal pairs: images at most this many frames apart in one flight (0: none); retrieval
   // skips these pairs.
@@ -41,6 +60,7 @@ struct GraphBuilderOptions {
   RetrievalCandidateOptions retrieval;  // retrieval pairs (k, keep, ratio); paper: 50, 5, 3
   // Propagation pairs: for each verified retrieval edge i -> j, i with j's neighbours in G0.
   bool propagation = true;
+  PredictedPropagationOptions predicted;  // after the paper's propagation (off by default)
   // The paper's optional reconnection: join components through their best sub-threshold
   // verified pair, strongest first.
   bool reconnect = false;
@@ -86,6 +106,16 @@ struct GraphBuildResult {
   std::vector<PairAttempt> attempts;  // every pair verified, in verification order
   GraphStats stats;
 };
+
+// The candidates of one round of predicted propagation: each edge's homography in `homographies`
+// (keyed by PairKey, mapping the smaller id's normalised coordinates to the larger's), pairs of
+// images two edges apart, not linked in `graph` and not in `tried` (PairKey), predicted to
+// overlap by >= options.min_overlap; each image's best options.max_per_image (overlap, then the
+// other image's id); sorted by (image_id1, image_id2), image_id1 < image_id2.
+std::vector<CandidatePair> PredictedPropagationCandidates(const ProximityGraph& graph,
+                                                          const std::unordered_map<uint64_t, Eigen::Matrix3d>& homographies,
+                                                          const std::set<uint64_t>& tried,
+                                                          const PredictedPropagationOptions& options);
 
 std::vector<CandidatePair> TemporalCandidates(const ImageCollection& images, int window);
 

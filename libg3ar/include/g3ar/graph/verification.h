@@ -57,6 +57,11 @@ struct VerificationResult {
   bool verified = false;      // weight >= tau
   bool guided = false;        // the inliers come from guided matching
   Eigen::Matrix3d F = Eigen::Matrix3d::Zero();  // x2^T F x1 = 0; zero when no model was found
+  // For verified pairs: the homography from the first image's normalised coordinates (x / width,
+  // y / height, both in [0, 1]) to the second's, fitted to the inliers (FitOverlapHomography);
+  // zero when none was fitted. It predicts how much the images overlap (PredictedOverlap), which
+  // the graph's predicted propagation composes along paths of edges.
+  Eigen::Matrix3d H = Eigen::Matrix3d::Zero();
   std::vector<std::pair<uint32_t, uint32_t>> inliers;  // keypoint indices (first, second)
 };
 
@@ -73,6 +78,18 @@ VerificationResult WeighInliers(const ImageFeatures& first, const ImageFeatures&
 VerificationResult VerifyPair(const ImageFeatures& first, const ImageFeatures& second,
                               const std::vector<FeatureMatch>& matches,
                               const VerificationOptions& options);
+
+// The homography between normalised coordinates (VerificationResult::H) fitted to the inlier
+// matches with RANSAC (2% of the image's side); zero with fewer than 8 inliers or no fit. Exact for
+// a planar scene; with relief it is the dominant plane's, enough to predict footprint overlap.
+Eigen::Matrix3d FitOverlapHomography(const ImageFeatures& first, const ImageFeatures& second,
+                                     const std::vector<std::pair<uint32_t, uint32_t>>& inliers);
+
+// How much two images overlap if `H` maps the first's normalised coordinates to the second's: the
+// fraction of a grid x grid sample of the first image that H maps inside the second (in front of
+// it), and the same for the second image under H^-1, the smaller of the two. 0 for a zero, singular
+// or non-finite H.
+double PredictedOverlap(const Eigen::Matrix3d& H, int grid = 8);
 
 // Where the inliers predict each first-image keypoint in the second image: plus the median
 // shift of its `neighbours` nearest inliers within max_distance pixels (NaN when there are fewer).
