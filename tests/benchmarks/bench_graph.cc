@@ -7,6 +7,7 @@
 //                    [--ratio R] [--guided-ratio R] [--contrast C] [--features N] [--size PX]
 //                    [--predicted | --no-predicted] [--min-overlap O] [--per-image N] [--rounds R]
 //                    [--propagation | --no-propagation] [--keep K] [--temporal W] [--work DIR]
+//                    [--graph FOLDER] (judge a built graph, e.g. a workspace's graph/: no inlier precision)
 // DATASET is a folder with images/ (+ metadata.csv). With --synthetic the ground truth of that
 // preset and seed (as written by `g3ar synth`) gives recall (pairs with >= 30% footprint overlap
 // both ways that are edges) and precision (edges whose views overlap at all).
@@ -33,7 +34,7 @@ int main(int argc, char** argv) {
                  "[--ratio R] [--guided-ratio R] "
                  "[--contrast C] [--features N] [--size PX] [--predicted | --no-predicted] [--min-overlap O] "
                  "[--per-image N] [--rounds R] [--propagation | --no-propagation] [--keep K] [--temporal W] "
-                 "[--work DIR]\n");
+                 "[--work DIR] [--graph FOLDER]\n");
     return 2;
   }
   const fs::path dataset = argv[1];
@@ -43,6 +44,7 @@ int main(int argc, char** argv) {
   SiftMatcherOptions sift;
   VladOptions vlad_options;
   fs::path work = fs::temp_directory_path() / "g3ar_bench_graph";
+  fs::path graph_folder;  // --graph: judge this built graph (a workspace's graph/ folder) instead
   for (int i = 2; i < argc; ++i) {
     if (std::strcmp(argv[i], "--synthetic") == 0 && i + 2 < argc) {
       preset = argv[++i];
@@ -93,11 +95,13 @@ int main(int argc, char** argv) {
       options.retrieval.keep = std::stoi(argv[++i]);
     } else if (std::strcmp(argv[i], "--temporal") == 0 && i + 1 < argc) {
       options.temporal_window = std::stoi(argv[++i]);
+    } else if (std::strcmp(argv[i], "--graph") == 0 && i + 1 < argc) {
+      graph_folder = argv[++i];
     } else if (std::strcmp(argv[i], "--work") == 0 && i + 1 < argc) {
       work = argv[++i];
     }
   }
-  fs::remove_all(work);
+  if (graph_folder.empty()) fs::remove_all(work);
   const auto start = std::chrono::steady_clock::now();
   const ImageCollection images = ImageCollection::FromDataset(dataset);
   const SiftMatcher matcher(sift);
@@ -105,7 +109,14 @@ int main(int argc, char** argv) {
   const VladRetriever vlad(store, vlad_options);
   const GpsRetriever gps;
   const Retriever* retriever = retrieval == "gps" ? static_cast<const Retriever*>(&gps) : &vlad;
-  const GraphBuildResult result = BuildProximityGraph(images, store, matcher, retriever, options);
+  const GraphBuildResult result = graph_folder.empty()
+                                      ? BuildProximityGraph(images, store, matcher, retriever, options)
+                                      : LoadGraphBuildResult(graph_folder);
+  if (result.graph.NumImages() != images.NumImages()) {
+    std::fprintf(stderr, "%s holds a graph of %zu images, the dataset %zu\n", graph_folder.c_str(),
+                 result.graph.NumImages(), images.NumImages());
+    return 1;
+  }
   const double total = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   const GraphStats& s = result.stats;
   std::printf("%s: %zu images, %zu edges, %zu components, end to end %.1f s\n", dataset.c_str(),
@@ -168,7 +179,7 @@ int main(int argc, char** argv) {
   RenderOptions depth_only;
   depth_only.render_color = false;
   const Camera& camera = survey.camera();
-  for (size_t e = 0; e < result.graph.NumEdges(); e += every) {
+  for (size_t e = 0; graph_folder.empty() && e < result.graph.NumEdges(); e += every) {
     const ProximityEdge& edge = result.graph.edges()[e];
     const image_t a = std::min(edge.image_id1, edge.image_id2), b = std::max(edge.image_id1, edge.image_id2);
     const Rigid3d& a_from_world = survey.images()[*survey.FindImage(images.Image(a).name)].cam_from_world;

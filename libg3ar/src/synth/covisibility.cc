@@ -17,7 +17,27 @@ CoVisibility::CoVisibility(const Scene& scene, const Camera& camera, std::vector
   RenderOptions depth_only;
   depth_only.render_color = false;
   depth_.resize(poses_.size());
-  ParallelFor(poses_.size(), -1, [&](size_t i) { depth_[i] = RenderView(scene, camera_, poses_[i], depth_only); });
+  bounds_.resize(poses_.size());
+  ParallelFor(poses_.size(), -1, [&](size_t i) {
+    depth_[i] = RenderView(scene, camera_, poses_[i], depth_only);
+    // The world box of every surface point the view sees, grown by what a match in Overlap may
+    // differ from it by (3% of the depth, plus half a pixel of rounding): a view whose box misses
+    // it sees none of another's points.
+    Eigen::AlignedBox3d& box = bounds_[i];
+    const Rigid3d world_from_i = poses_[i].Inverse();
+    float far = 0;
+    for (int v = 0; v < camera_.height; ++v) {
+      for (int u = 0; u < camera_.width; ++u) {
+        const float z = depth_[i].depth(v, u);
+        if (z <= 0) continue;
+        far = std::max(far, z);
+        box.extend(world_from_i *
+                   Eigen::Vector3d(z * (u - camera_.cx) / camera_.fx, z * (v - camera_.cy) / camera_.fy, z));
+      }
+    }
+    const double grow = far * (0.03 + 1.0 / std::min(camera_.fx, camera_.fy));
+    if (!box.isEmpty()) box = Eigen::AlignedBox3d(box.min().array() - grow, box.max().array() + grow);
+  });
 }
 
 CoVisibility CoVisibility::ForImages(const SyntheticSurvey& survey, const std::vector<std::string>& names,
@@ -34,6 +54,7 @@ CoVisibility CoVisibility::ForImages(const SyntheticSurvey& survey, const std::v
 
 double CoVisibility::Overlap(size_t i, size_t j) const {
   G3AR_CHECK_ARG(i < poses_.size() && j < poses_.size(), "CoVisibility: view index out of range");
+  if (!bounds_[i].intersects(bounds_[j])) return 0.0;  // j sees nothing where i's points are
   int seen = 0, total = 0;
   const Rigid3d world_from_i = poses_[i].Inverse();
   for (int v = 0; v < camera_.height; v += stride_) {

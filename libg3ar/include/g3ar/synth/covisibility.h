@@ -5,6 +5,8 @@
 
 #include <vector>
 
+#include <Eigen/Geometry>
+
 #include "g3ar/synth/survey.h"
 
 namespace g3ar {
@@ -27,6 +29,7 @@ class CoVisibility {
   Camera camera_;
   std::vector<Rigid3d> poses_;
   std::vector<RenderedView> depth_;
+  std::vector<Eigen::AlignedBox3d> bounds_;  // per view: its surface points' world box, grown (see .cc)
   int stride_ = 2;
 };
 
