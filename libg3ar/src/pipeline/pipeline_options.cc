@@ -215,10 +215,11 @@ PipelineOptions PipelineOptions::Preset(const std::string& name) {
   }
   if (name == "fast") {
     // Graph cost per image, measured on `large` (docs/benchmarks.md): SIFT from the image's own
-    // resolution with 1,024 features (tau scales to 3.75) and no propagation candidates (the
-    // candidate-edge ablation: temporal + retrieval edges chunk as well).
+    // resolution with 1,536 features (tau scales to 5.625) and, instead of the paper's propagation
+    // candidates, predicted propagation (docs/graph.md: on `small` recall 0.440 -> 0.954 of the
+    // pairs with >= 30% overlap for 1.48x the graph's time, 1,024 -> 1,536 features included).
     options.features.max_image_size = 1200;
-    options.features.max_features = 1024;
+    options.features.max_features = 1536;
     options.features.first_octave = 0;
     options.graph.retrieval = {30, 5, 3};
     options.graph.temporal_window = 2;
