@@ -10,6 +10,16 @@
 #include "g3ar/core/error.h"
 
 namespace g3ar {
+namespace {
+// A 3 x 3 CV_64F cv::Mat (what findFundamentalMat and findHomography return) as Eigen.
+Eigen::Matrix3d ToEigen3x3(const cv::Mat& m) {
+  Eigen::Matrix3d out;
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) out(r, c) = m.at<double>(r, c);
+  }
+  return out;
+}
+}  // namespace
 
 void VerificationOptions::Check() const {
   G3AR_CHECK_ARG(max_epipolar_error > 0, "VerificationOptions.max_epipolar_error must be > 0");
@@ -94,11 +104,7 @@ VerificationResult VerifyPair(const ImageFeatures& first, const ImageFeatures& s
   }
   VerificationResult result =
       WeighInliers(first, second, std::move(inliers), static_cast<uint32_t>(matches.size()), options);
-  if (found) {
-    for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 3; ++c) result.F(r, c) = F.at<double>(r, c);
-    }
-  }
+  if (found) result.F = ToEigen3x3(F);
   if (result.verified) result.H = FitOverlapHomography(first, second, result.inliers);
   return result;
 }
@@ -160,10 +166,7 @@ Eigen::Matrix3d FitOverlapHomography(const ImageFeatures& first, const ImageFeat
     return Eigen::Matrix3d::Zero();
   }
   if (H.empty() || H.rows != 3 || H.cols != 3) return Eigen::Matrix3d::Zero();
-  Eigen::Matrix3d result;
-  for (int r = 0; r < 3; ++r) {
-    for (int c = 0; c < 3; ++c) result(r, c) = H.at<double>(r, c);
-  }
+  const Eigen::Matrix3d result = ToEigen3x3(H);
   return result.allFinite() ? result : Eigen::Matrix3d::Zero();
 }
 

@@ -6,6 +6,12 @@
 #include "g3ar/core/threading.h"
 
 namespace g3ar {
+namespace {
+// The camera-frame point at depth z behind pixel (u, v).
+Eigen::Vector3d Backproject(const Camera& camera, int u, int v, float z) {
+  return {z * (u - camera.cx) / camera.fx, z * (v - camera.cy) / camera.fy, z};
+}
+}  // namespace
 
 CoVisibility::CoVisibility(const Scene& scene, const Camera& camera, std::vector<Rigid3d> cam_from_world,
                            int downscale, int stride)
@@ -31,8 +37,7 @@ CoVisibility::CoVisibility(const Scene& scene, const Camera& camera, std::vector
         const float z = depth_[i].depth(v, u);
         if (z <= 0) continue;
         far = std::max(far, z);
-        box.extend(world_from_i *
-                   Eigen::Vector3d(z * (u - camera_.cx) / camera_.fx, z * (v - camera_.cy) / camera_.fy, z));
+        box.extend(world_from_i * Backproject(camera_, u, v, z));
       }
     }
     const double grow = far * (0.03 + 1.0 / std::min(camera_.fx, camera_.fy));
@@ -62,8 +67,7 @@ double CoVisibility::Overlap(size_t i, size_t j) const {
       const float z = depth_[i].depth(v, u);
       if (z <= 0) continue;
       ++total;
-      const Eigen::Vector3d in_j =
-          poses_[j] * (world_from_i * Eigen::Vector3d(z * (u - camera_.cx) / camera_.fx, z * (v - camera_.cy) / camera_.fy, z));
+      const Eigen::Vector3d in_j = poses_[j] * (world_from_i * Backproject(camera_, u, v, z));
       if (in_j.z() <= 0) continue;
       const Eigen::Vector2d p = camera_.ImgFromCam(in_j);
       const int pu = static_cast<int>(std::lround(p.x())), pv = static_cast<int>(std::lround(p.y()));
