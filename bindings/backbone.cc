@@ -6,6 +6,7 @@
 #include "g3ar/backbone/chunk_prediction.h"
 #include "g3ar/backbone/chunk_scheduler.h"
 #include "g3ar/backbone/classical_backbone.h"
+#include "g3ar/backbone/inference_executor.h"
 #include "g3ar/backbone/model_input.h"
 #include "helpers.h"
 
@@ -22,6 +23,16 @@ class PyBackbone : public Backbone {
   std::string Name() const override { PYBIND11_OVERRIDE_PURE_NAME(std::string, Backbone, "name", Name); }
   ChunkPrediction Predict(const ImageCollection& images, const Chunk& chunk) override {
     PYBIND11_OVERRIDE_PURE_NAME(ChunkPrediction, Backbone, "predict", Predict, images, chunk);
+  }
+};
+
+// Lets a Python class decide where chunk inference runs (g3ar.distributed.RayInferenceExecutor).
+class PyInferenceExecutor : public InferenceExecutor {
+ public:
+  std::vector<InferenceOutcome> Predict(const std::string& workspace, const std::vector<InferenceTask>& tasks,
+                                        const std::function<bool()>& cancelled) override {
+    PYBIND11_OVERRIDE_PURE_NAME(std::vector<InferenceOutcome>, InferenceExecutor, "predict", Predict, workspace, tasks,
+                                cancelled);
   }
 };
 
@@ -211,6 +222,36 @@ void BindBackbone(py::module_& m) {
       .def_readonly("succeeded", &ChunkRunRecord::succeeded)
       .def_readonly("error", &ChunkRunRecord::error)
       .def_readonly("peak_rss_bytes", &ChunkRunRecord::peak_rss_bytes);
+  py::class_<InferenceTask>(m, "InferenceTask", "A chunk to predict and the path its prediction is saved to.")
+      .def_readonly("chunk", &InferenceTask::chunk)
+      .def_property_readonly("path", [](const InferenceTask& t) { return t.path.string(); });
+  py::class_<InferenceOutcome>(m, "InferenceOutcome", "What became of one InferenceTask (attempts 0: not started).")
+      .def(py::init([](chunk_t chunk_id, size_t num_images, size_t device, int attempts, double seconds, bool succeeded,
+                       std::string error, size_t peak_rss_bytes, std::string backbone, std::string host,
+                       std::vector<image_t> registered) {
+             InferenceOutcome outcome;
+             outcome.record = {chunk_id, num_images, device, attempts, seconds, succeeded, std::move(error),
+                               peak_rss_bytes};
+             outcome.backbone = std::move(backbone);
+             outcome.host = std::move(host);
+             outcome.registered = std::move(registered);
+             return outcome;
+           }),
+           py::kw_only(), py::arg("chunk_id"), py::arg("num_images") = 0, py::arg("device") = 0,
+           py::arg("attempts") = 0, py::arg("seconds") = 0.0, py::arg("succeeded") = false,
+           py::arg("error") = "", py::arg("peak_rss_bytes") = 0, py::arg("backbone") = "", py::arg("host") = "",
+           py::arg("registered") = std::vector<image_t>())
+      .def_readonly("record", &InferenceOutcome::record)
+      .def_readonly("backbone", &InferenceOutcome::backbone)
+      .def_readonly("host", &InferenceOutcome::host)
+      .def_readonly("registered", &InferenceOutcome::registered);
+  py::class_<InferenceExecutor, PyInferenceExecutor>(
+      m, "InferenceExecutor",
+      "Where chunk inference runs. Subclass it and implement predict(workspace, tasks, cancelled) -> "
+      "list[InferenceOutcome], one per task in order, each prediction saved to its task's path (workers: "
+      "Pipeline.predict_chunk_to); give it to Pipeline.use_inference_executor.")
+      .def(py::init<>())
+      .def("predict", &InferenceExecutor::Predict, py::arg("workspace"), py::arg("tasks"), py::arg("cancelled"));
   py::class_<ChunkRunResult>(m, "ChunkRunResult")
       .def_readonly("predictions", &ChunkRunResult::predictions)
       .def_readonly("records", &ChunkRunResult::records)

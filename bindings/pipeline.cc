@@ -218,6 +218,32 @@ void BindPipeline(py::module_& m) {
           "Predicts the given chunks (all missing ones by default); each prediction is saved as it finishes.")
       .def("use_backbones", &Pipeline::UseBackbones, py::arg("backbones"), py::keep_alive<1, 2>(),
            "Predict with these Backbone objects (one per worker) instead of options.backbone.spec.")
+      .def("use_inference_executor", &Pipeline::UseInferenceExecutor, py::arg("executor"), py::keep_alive<1, 2>(),
+           "Predict chunks with this InferenceExecutor (e.g. g3ar.distributed.RayInferenceExecutor); None: here.")
+      .def(
+          "predict_chunk_to",
+          [](Pipeline& pipeline, const Chunk& chunk, const std::filesystem::path& path) {
+            InferenceOutcome outcome;
+            {
+              py::gil_scoped_release release;
+              outcome = pipeline.PredictChunkTo(chunk, path);
+            }
+            // A plain dict: it crosses from a worker to the driver (InferenceOutcome(**it)).
+            py::dict out;
+            out["chunk_id"] = outcome.record.chunk_id;
+            out["num_images"] = outcome.record.num_images;
+            out["attempts"] = outcome.record.attempts;
+            out["seconds"] = outcome.record.seconds;
+            out["succeeded"] = outcome.record.succeeded;
+            out["peak_rss_bytes"] = outcome.record.peak_rss_bytes;
+            out["backbone"] = outcome.backbone;
+            out["host"] = outcome.host;
+            out["registered"] = outcome.registered;
+            return out;
+          },
+          py::arg("chunk"), py::arg("path"),
+          "A worker's task: predicts the chunk (the first use_backbones backbone, else options.backbone's) and "
+          "saves it to path; no workspace lock. Returns InferenceOutcome's fields as a dict.")
       .def("predicted_chunks", &Pipeline::PredictedChunks, py::call_guard<py::gil_scoped_release>(),
            "Chunks whose saved prediction belongs to the current plan and backbone.")
       .def(
@@ -261,17 +287,21 @@ void BindPipeline(py::module_& m) {
       [](const std::vector<std::string>& args,
          std::function<std::vector<Backbone*>(const std::string&, size_t)> make_backbones,
          std::function<int(const std::vector<std::string>&)> report, const std::string& program,
-         std::function<GraphExecutor*(const std::string&, const std::string&, const std::string&)> make_graph_executor) {
+         std::function<GraphExecutor*(const std::string&, const std::string&, const std::string&)> make_graph_executor,
+         std::function<InferenceExecutor*(const std::string&, const std::string&, const std::string&,
+                                          const BackboneStageOptions&)>
+             make_inference_executor) {
         CommandLineHooks hooks;
         hooks.make_backbones = std::move(make_backbones);
         hooks.make_graph_executor = std::move(make_graph_executor);
+        hooks.make_inference_executor = std::move(make_inference_executor);
         hooks.report = std::move(report);
         hooks.program = program;
         py::gil_scoped_release release;
         return RunCommandLine(args, hooks);
       },
       py::arg("args"), py::arg("make_backbones") = nullptr, py::arg("report") = nullptr,
-      py::arg("program") = "g3ar", py::arg("make_graph_executor") = nullptr,
+      py::arg("program") = "g3ar", py::arg("make_graph_executor") = nullptr, py::arg("make_inference_executor") = nullptr,
       "The g3ar command line (what `python -m g3ar` runs); returns the exit code.");
   m.def("parse_chunk_list", &ParseChunkList, py::arg("text"));
   m.def(

@@ -3,8 +3,8 @@ executable (both run the library's command line), plus backbones written in Pyth
 
     python -m g3ar run data/tiny --workspace ws --backbone python:g3ar.backbones.VGGT
 
-``--executor ray [--ray-address ADDR]`` runs the graph stage's tasks on a Ray cluster
-(g3ar.distributed.RayGraphExecutor; docs/distributed.md).
+``--executor ray [--ray-address ADDR]`` runs the graph stage's tasks and chunk inference on a Ray
+cluster (g3ar.distributed.RayGraphExecutor, RayInferenceExecutor; docs/distributed.md).
 
 ``python:MODULE.NAME`` names a Backbone subclass or any callable returning a Backbone (the
 factories ``g3ar.backbones.VGGT``, ``Pi3``, ``DA3``). With several workers and as many CUDA
@@ -30,16 +30,21 @@ def _device_count() -> int:
     return torch.cuda.device_count() if torch.cuda.is_available() else 0
 
 
-def make_backbones(spec: str, workers: int):
-    """The backbones of ``python:MODULE.NAME``, one per worker."""
+def backbone_factory(spec: str):
+    """The class or callable ``python:MODULE.NAME`` names (ValueError naming what is wrong)."""
     target = spec.split(":", 1)[1] if ":" in spec else ""
     module_name, _, name = target.rpartition(".")
     if not module_name or not name:
         raise ValueError(f"backbone '{spec}': expected python:MODULE.NAME, e.g. python:g3ar.backbones.VGGT")
     try:
-        factory = getattr(importlib.import_module(module_name), name)
+        return getattr(importlib.import_module(module_name), name)
     except (ImportError, AttributeError) as error:
         raise ValueError(f"backbone '{spec}': {error}") from error
+
+
+def make_backbones(spec: str, workers: int):
+    """The backbones of ``python:MODULE.NAME``, one per worker."""
+    factory = backbone_factory(spec)
     takes_device = "device" in inspect.signature(factory).parameters
     spread = takes_device and workers > 1 and _device_count() >= workers
     backbones = []
@@ -64,6 +69,12 @@ def _graph_executor(name: str, workspace: str, address: str):
     return make_graph_executor(name, workspace, address)
 
 
+def _inference_executor(name: str, workspace: str, address: str, backbone):
+    from .distributed import make_inference_executor
+
+    return make_inference_executor(name, workspace, address, backbone)
+
+
 def main(argv=None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     # The library's messages arrive through logging (logger "g3ar"): shown as the native command shows them.
@@ -75,7 +86,7 @@ def main(argv=None) -> int:
         logging.addLevelName(level, logging.getLevelName(level).lower())
     # `g3ar` when run as the package's console script, else `python -m g3ar`.
     program = "g3ar" if os.path.basename(sys.argv[0]) == "g3ar" else "python -m g3ar"
-    return _core.run_command_line(args, make_backbones, _report, program, _graph_executor)
+    return _core.run_command_line(args, make_backbones, _report, program, _graph_executor, _inference_executor)
 
 
 if __name__ == "__main__":

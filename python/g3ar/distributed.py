@@ -18,6 +18,18 @@ or ``python -m g3ar run DATASET --workspace WS --executor ray --ray-address ADDR
 A task whose worker dies (a node lost) or that raises is run again, on any node; one that fails
 ``max_attempts`` times fails the graph stage with an error naming its images or pairs (nothing
 goes missing from the graph).
+
+``RayInferenceExecutor`` is a ``g3ar.InferenceExecutor``: the pipeline's inference hands it the
+chunks without a valid prediction; Ray actors (one backbone each, on its own
+``Pipeline.open(workspace)``) predict them largest first, each saving its prediction into the
+workspace (``Pipeline.predict_chunk_to``), and the driver records them as a local run does::
+
+    pipeline.use_inference_executor(g3ar.distributed.RayInferenceExecutor("ws", num_workers=4,
+                                                                          worker_options={"num_gpus": 1}))
+
+A chunk that raises, or whose actor dies, is tried again (the actor is restarted, on any node);
+one that fails ``max_attempts`` times is reported as failed and the run goes on, as with local
+workers.
 """
 import os
 import pathlib
@@ -27,7 +39,8 @@ from typing import Callable, Dict, List, Optional, Sequence
 
 from . import _core
 
-__all__ = ["RayGraphExecutor", "GraphStepRecord", "make_graph_executor"]
+__all__ = ["RayGraphExecutor", "GraphStepRecord", "RayInferenceExecutor", "make_graph_executor",
+           "make_inference_executor"]
 
 # One Pipeline per workspace in each worker process (opening one reads the images' metadata).
 _PIPELINES: Dict[str, "_core.Pipeline"] = {}
@@ -158,6 +171,124 @@ class RayGraphExecutor(_core.GraphExecutor):
         return results
 
 
+class _InferenceWorker:
+    """A Ray actor: one ``Pipeline.open(workspace)`` and its backbone (a ``python:`` spec built
+    here, the library's own by the pipeline on first use)."""
+
+    def __init__(self, workspace: str, threads: int, task_hook):
+        if threads > 0:
+            _core.set_thread_limit(threads)
+        self.pipeline = _core.Pipeline.open(workspace)
+        spec = self.pipeline.options.backbone.spec
+        if spec.startswith("python:"):
+            from .__main__ import make_backbones
+            self.pipeline.use_backbones(make_backbones(spec, 1))
+        self.task_hook = task_hook
+
+    def predict(self, chunk_id: int, core: List[int], members: List[int], path: str) -> dict:
+        if self.task_hook is not None:
+            self.task_hook("infer", chunk_id)
+        chunk = _core.Chunk()
+        chunk.chunk_id, chunk.core_images, chunk.members = chunk_id, list(core), list(members)
+        return self.pipeline.predict_chunk_to(chunk, path)
+
+
+@dataclass
+class InferenceRunRecord:
+    """One ``predict`` call of a RayInferenceExecutor."""
+    chunks: int = 0
+    workers: int = 0
+    wall_seconds: float = 0.0     # actors started to last result
+    task_seconds: float = 0.0     # the chunks' own prediction time, summed
+    failed: List[int] = field(default_factory=list)
+
+
+class RayInferenceExecutor(_core.InferenceExecutor):
+    """Predicts chunks on ``num_workers`` Ray actors (default: one per GPU of the cluster with
+    ``num_gpus=1`` each, else one per node), each made with ``worker_options`` (e.g.
+    ``{"num_gpus": 1}``) and running ``threads_per_worker`` g3ar threads (0: the node's cores).
+    Connects to ``address`` (or starts a local instance) when Ray is not initialised.
+    ``task_hook("infer", chunk_id)``, run in the actor before each chunk, is for fault-injection
+    tests."""
+
+    def __init__(self, workspace, address: Optional[str] = None, num_workers: Optional[int] = None,
+                 worker_options: Optional[dict] = None, max_attempts: int = 2, threads_per_worker: int = 0,
+                 task_hook: Optional[Callable] = None):
+        super().__init__()
+        from .backbones import require
+        self._ray = require("ray", "ray")
+        if max_attempts < 1 or (num_workers is not None and num_workers < 1):
+            raise ValueError("RayInferenceExecutor needs num_workers >= 1 and max_attempts >= 1")
+        self.workspace = str(pathlib.Path(workspace).resolve())
+        self.address = address
+        self.num_workers = num_workers
+        self.worker_options = worker_options
+        self.max_attempts = max_attempts
+        self.threads_per_worker = threads_per_worker
+        self.task_hook = task_hook
+        self.runs: List[InferenceRunRecord] = []
+
+    def _workers_and_options(self, ray):
+        options = dict(self.worker_options or {})
+        if self.num_workers is not None:
+            options.setdefault("num_cpus", 1)
+            return self.num_workers, options
+        gpus = int(ray.cluster_resources().get("GPU", 0))
+        if gpus > 0 and "num_gpus" not in options:
+            options.setdefault("num_cpus", 1)
+            options["num_gpus"] = 1
+            return gpus, options
+        options.setdefault("num_cpus", 1)
+        return max(1, len([n for n in ray.nodes() if n.get("Alive")])), options
+
+    def predict(self, workspace, tasks, cancelled):
+        from .backbones.ray_scheduler import run_largest_first
+        ray = self._ray
+        if not ray.is_initialized():
+            ray.init(address=self.address or os.environ.get("RAY_ADDRESS") or None, include_dashboard=False,
+                     log_to_driver=False)
+        tasks = list(tasks)
+        record = InferenceRunRecord(chunks=len(tasks))
+        if not tasks:
+            self.runs.append(record)
+            return []
+        count, options = self._workers_and_options(ray)
+        count = min(count, len(tasks))
+        record.workers = count
+        start = time.perf_counter()
+        actor = ray.remote(_InferenceWorker).options(max_restarts=self.max_attempts, max_task_retries=0, **options)
+        workers = [actor.remote(self.workspace, self.threads_per_worker, self.task_hook) for _ in range(count)]
+        chunks = [t.chunk for t in tasks]
+        paths = [t.path for t in tasks]
+
+        def submit(worker: int, index: int):
+            chunk = chunks[index]
+            return workers[worker].predict.remote(chunk.chunk_id, list(chunk.core_images), list(chunk.members),
+                                                  paths[index])
+
+        try:
+            results = run_largest_first(ray, count, [len(c.members) for c in chunks], submit, self.max_attempts,
+                                        cancelled)
+        finally:
+            for w in workers:
+                ray.kill(w)
+        outcomes = []
+        for chunk, (worker, attempts, value, error) in zip(chunks, results):
+            if error is None:
+                value = dict(value, device=worker, attempts=attempts)
+                record.task_seconds += value["seconds"]
+                outcomes.append(_core.InferenceOutcome(**value))
+            else:
+                if attempts > 0:
+                    record.failed.append(chunk.chunk_id)
+                outcomes.append(_core.InferenceOutcome(chunk_id=chunk.chunk_id, num_images=len(chunk.members),
+                                                       device=max(worker, 0), attempts=attempts,
+                                                       error=error if attempts > 0 else ""))
+        record.wall_seconds = time.perf_counter() - start
+        self.runs.append(record)
+        return outcomes
+
+
 # Executors made for the command line must outlive the C++ run that uses them.
 _alive = []
 
@@ -167,5 +298,19 @@ def make_graph_executor(name: str, workspace: str, address: str):
     if name != "ray":
         raise ValueError(f"--executor {name}: unknown (local | ray)")
     executor = RayGraphExecutor(workspace, address=address or None)
+    _alive.append(executor)
+    return executor
+
+
+def make_inference_executor(name: str, workspace: str, address: str, backbone):
+    """The command line's ``--executor NAME`` for inference (``python -m g3ar``); ``backbone`` is
+    the run's BackboneStageOptions (a ``python:`` factory is checked here, built on the workers)."""
+    if name != "ray":
+        raise ValueError(f"--executor {name}: unknown (local | ray)")
+    if backbone.spec.startswith("python:"):
+        from .__main__ import backbone_factory
+        backbone_factory(backbone.spec)
+    executor = RayInferenceExecutor(workspace, address=address or None,
+                                    num_workers=backbone.num_workers if backbone.num_workers > 0 else None)
     _alive.append(executor)
     return executor

@@ -1,9 +1,12 @@
 """The graph stage on a local two-node Ray cluster (``ray start --head`` / ``ray start --address`` on
 127.0.0.1, one CPU each) against the same stage run locally on as many threads, in one run: wall
 seconds, the tasks' own seconds, and the scheduling overhead per step, (wall x CPUs - task
-seconds) / task seconds. The graphs must be identical (checked).
+seconds) / task seconds. The graphs must be identical (checked). With ``--backbone SPEC`` chunk
+inference too: two local workers against two Ray actors (RayInferenceExecutor, one thread each),
+the same overhead, and the predictions' records compared.
 
     .venv/bin/python tests/benchmarks/bench_ray_graph.py --preset small --options fast
+    .venv/bin/python tests/benchmarks/bench_ray_graph.py --data DATASET --options fast --backbone simulated:pi3
 """
 import argparse
 import os
@@ -16,7 +19,9 @@ import tempfile
 import time
 
 import g3ar
-from g3ar.distributed import RayGraphExecutor
+import json
+
+from g3ar.distributed import RayGraphExecutor, RayInferenceExecutor
 
 
 def _free_port():
@@ -32,6 +37,7 @@ def main(argv=None):
     parser.add_argument("--options", default="fast", help="pipeline preset")
     parser.add_argument("--pairs-per-task", type=int, default=256)
     parser.add_argument("--images-per-task", type=int, default=8)
+    parser.add_argument("--backbone", default="", help="also chunk inference with this backbone spec")
     args = parser.parse_args(argv)
     import ray
 
@@ -44,12 +50,20 @@ def main(argv=None):
     cpus = 2
 
     options.num_threads = cpus
+    if args.backbone:
+        options.backbone.spec = args.backbone
+        options.backbone.num_workers = cpus
     local = g3ar.Pipeline(root / "local", dataset, options)
     local.images()
     start = time.perf_counter()
     graph = local.graph()
     local_seconds = time.perf_counter() - start
     stats = graph.stats
+    if args.backbone:
+        local.plan()
+        start = time.perf_counter()
+        local_summary = local.infer()
+        local_infer = time.perf_counter() - start
 
     ray_bin = shutil.which("ray", path=str(pathlib.Path(sys.executable).parent)) or "ray"
     port = _free_port()
@@ -69,6 +83,13 @@ def main(argv=None):
         start = time.perf_counter()
         distributed.graph()
         ray_seconds = time.perf_counter() - start
+        if args.backbone:
+            distributed.plan()
+            inference = RayInferenceExecutor(root / "ray", num_workers=cpus, threads_per_worker=1)
+            distributed.use_inference_executor(inference)
+            start = time.perf_counter()
+            ray_summary = distributed.infer()
+            ray_infer = time.perf_counter() - start
     finally:
         ray.shutdown()
         subprocess.run([ray_bin, "stop", "--force"], env=env, capture_output=True)
@@ -92,9 +113,24 @@ def main(argv=None):
     print(f"{'all steps':<34} {'':6} {'':7} {total_wall:8.2f} {total_tasks:8.2f} "
           f"{100 * (total_wall * cpus - total_tasks) / max(total_tasks, 1e-9):8.1f}%")
     print(f"driver (retrieval, candidates, building): {ray_seconds - total_wall:.2f} s")
+    if args.backbone:
+        def records(ws):
+            return {p.name: {k: v for k, v in json.loads(p.read_text()).items()
+                             if k in ("fingerprint", "registered", "backbone")}
+                    for p in sorted((ws / "predictions").glob("chunk_*.json"))}
+        same_predictions = records(root / "ray") == records(root / "local")
+        run = inference.runs[-1]
+        local_task = sum(r.seconds for r in local_summary.records)
+        print(f"inference, {args.backbone}: {len(local_summary.records)} chunks; local {cpus} workers "
+              f"{local_infer:.1f} s (chunks {local_task:.1f} s), ray {run.workers} actors {ray_infer:.1f} s "
+              f"({ray_infer / local_infer:.2f}x; chunks {run.task_seconds:.1f} s, overhead "
+              f"{100 * (run.wall_seconds * cpus - run.task_seconds) / max(run.task_seconds, 1e-9):.1f}%, "
+              f"{1000 * (run.wall_seconds * cpus - run.task_seconds) / max(run.chunks, 1):.0f} ms a chunk); "
+              f"failed {len(ray_summary.failed)}; records identical: {same_predictions}")
+        same = same and same_predictions
     shutil.rmtree(root, ignore_errors=True)
     if not same:
-        sys.exit("the Ray graph differs from the local one")
+        sys.exit("the Ray run differs from the local one")
 
 
 if __name__ == "__main__":

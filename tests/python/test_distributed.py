@@ -1,6 +1,8 @@
-"""The graph stage distributed: on a local two-node Ray cluster (``ray start --head`` and ``ray start
---address`` on 127.0.0.1, one CPU each) and by shards through files, against a local run: the same
-edges, weights, matches and exports; a lost worker's task retried, a task failing twice named."""
+"""The graph stage and chunk inference distributed: on a local two-node Ray cluster (``ray start
+--head`` and ``ray start --address`` on 127.0.0.1, one CPU each) and the graph by shards through
+files, against a local run: the same edges, weights, matches, predictions and exports; a lost
+worker's task retried, a task failing twice named (graph) or reported (inference)."""
+import json
 import os
 import pathlib
 import shutil
@@ -159,6 +161,100 @@ def test_cli_executor_ray_builds_the_local_graph(tiny, two_node_cluster, tmp_pat
     native = subprocess.run([sys.executable, "-m", "g3ar", "run", str(root / "ds"), "--workspace",
                              str(tmp_path / "ws2"), "--ray-address", address, "-q"], capture_output=True, text=True)
     assert native.returncode == 1 and "--ray-address needs --executor ray" in native.stderr
+
+
+def _chunked(options):
+    """Several chunks of tiny's 67 images, so that both nodes predict some."""
+    options = g3ar.PipelineOptions.from_json(options.to_json())
+    options.chunking.partition_budget = 18
+    options.chunking.chunk_budget = 26
+    return options
+
+
+def fail_chunk_once(marker_dir, chunk_id, lose_worker):
+    """A task hook: the first attempt at `chunk_id` raises, or its actor's process exits (a node lost)."""
+    def hook(kind, item):
+        marker = pathlib.Path(marker_dir) / f"chunk_{chunk_id}_failed.txt"
+        if kind == "infer" and item == chunk_id and not marker.exists():
+            marker.write_text("failed")
+            if lose_worker:
+                os._exit(1)
+            raise RuntimeError(f"injected failure at chunk {chunk_id}")
+    return hook
+
+
+def fail_chunk_always(chunk_id):
+    def hook(kind, item):
+        if kind == "infer" and item == chunk_id:
+            raise RuntimeError(f"injected failure at chunk {chunk_id}")
+    return hook
+
+
+def test_inference_on_a_two_node_ray_cluster_equals_the_local_run(tiny, two_node_cluster, tmp_path):
+    root, options = tiny
+    from g3ar.distributed import RayInferenceExecutor
+
+    options = _chunked(options)
+    options.backbone.spec = "simulated:pi3"
+    local = g3ar.Pipeline(tmp_path / "local", root / "ds", options)
+    local.run()
+    # Both executors: the graph and every chunk on the cluster; a lost actor's chunk is retried.
+    pipeline = g3ar.Pipeline(tmp_path / "ray", root / "ds", options)
+    pipeline.use_graph_executor(g3ar.distributed.RayGraphExecutor(tmp_path / "ray"))
+    executor = RayInferenceExecutor(tmp_path / "ray", task_hook=fail_chunk_once(tmp_path, 1, lose_worker=True))
+    pipeline.use_inference_executor(executor)
+    pipeline.run()
+    assert (tmp_path / "chunk_1_failed.txt").exists()
+    chunks = len(pipeline.plan().chunks)
+    assert chunks >= 4 and pipeline.predicted_chunks() == list(range(chunks))
+    assert len(executor.runs) == 1 and executor.runs[0].workers == 2 and not executor.runs[0].failed
+    records = {k: json.loads((tmp_path / "ray" / "predictions" / f"chunk_{k:05d}.json").read_text())
+               for k in range(chunks)}
+    expected = {k: json.loads((tmp_path / "local" / "predictions" / f"chunk_{k:05d}.json").read_text())
+                for k in range(chunks)}
+    assert {r["device"] for r in records.values()} == {0, 1}  # both nodes' actors predicted
+    assert records[1]["attempts"] == 2 and all(records[k]["attempts"] == 1 for k in records if k != 1)
+    for k in range(chunks):
+        assert records[k]["fingerprint"] == expected[k]["fingerprint"]
+        assert records[k]["registered"] == expected[k]["registered"]
+        assert records[k]["backbone"] == expected[k]["backbone"]
+    mine, theirs = pipeline.merge().reconstruction, local.merge().reconstruction
+    assert [i.image_id for i in mine.images] == [i.image_id for i in theirs.images]
+    for a, b in zip(mine.images, theirs.images):
+        np.testing.assert_allclose(a.cam_from_world.translation, b.cam_from_world.translation, atol=1e-9)
+
+    # A chunk that fails every attempt is reported and the run goes on (rescue takes its images).
+    failing = g3ar.Pipeline(tmp_path / "failing", root / "ds", options)
+    failing.use_inference_executor(RayInferenceExecutor(tmp_path / "failing", num_workers=2,
+                                                        task_hook=fail_chunk_always(2)))
+    summary = failing.infer()
+    assert summary.failed == [2]
+    record = next(r for r in summary.records if r.chunk_id == 2)
+    assert record.attempts == 2 and "injected failure at chunk 2" in record.error
+    assert summary.rescue_chunks and len(failing.merge().reconstruction.images) == len(failing.images())
+
+
+def test_cli_executor_ray_runs_inference_with_a_python_backbone(tiny, two_node_cluster, tmp_path):
+    root, options = tiny
+    address, env = two_node_cluster
+    options = _chunked(options)
+    options.backbone.spec = "python:tiny_backbone.TinySimulated"
+    (tmp_path / "options.json").write_text(options.to_json())
+    done = subprocess.run([sys.executable, "-m", "g3ar", "run", str(root / "ds"), "--workspace", str(tmp_path / "ws"),
+                           "--options", str(tmp_path / "options.json"), "--executor", "ray", "--ray-address", address,
+                           "--no-export", "-q"], capture_output=True, text=True, env=env)
+    assert done.returncode == 0, done.stderr
+    records = [json.loads(p.read_text()) for p in sorted((tmp_path / "ws" / "predictions").glob("chunk_*.json"))]
+    # Only Python builds a python: spec, so the workers' TinySimulated made these (named as the
+    # simulator's predictions name themselves, as in a local run).
+    assert len(records) >= 4 and {r["backbone"] for r in records} == {"simulated-pi3"}
+    assert {r["device"] for r in records} == {0, 1}
+    assert "67 of 67 images" in done.stdout or "67/67" in done.stdout, done.stdout
+    # A python: backbone that does not import is refused before any work.
+    bad = subprocess.run([sys.executable, "-m", "g3ar", "run", str(root / "ds"), "--workspace", str(tmp_path / "bad"),
+                          "--backbone", "python:no_such_module.X", "--executor", "ray", "--ray-address", address, "-q"],
+                         capture_output=True, text=True, env=env)
+    assert bad.returncode == 1 and "no_such_module" in bad.stderr
 
 
 def test_graph_shards_through_files_equal_the_local_run(tiny, tmp_path):

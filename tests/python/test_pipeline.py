@@ -24,6 +24,9 @@ def native():
     return str(NATIVE)
 
 
+HERE = Path(__file__).parent
+
+
 def run(command, **kwargs):
     env = dict(os.environ, G3AR_REPORT_PYTHON=sys.executable, PYTHONPATH=kwargs.pop("pythonpath", ""))
     return subprocess.run([str(part) for part in command], capture_output=True, text=True, env=env, **kwargs)
@@ -154,35 +157,16 @@ def test_python_pipeline_exposes_every_stage(classical_run, tiny, tmp_path):
     assert json.loads((tmp_path / "elsewhere.json").read_text())["ate"] == written["ate"]
 
 
-BACKBONE_MODULE = '''
-import g3ar
-
-class TinySimulated(g3ar.Backbone):
-    """A Python backbone (the simulator underneath): exercises python:MODULE.CLASS."""
-    def __init__(self):
-        super().__init__()
-        survey = g3ar.synth.make_scene("tiny", seed=1)
-        self.inner = g3ar.synth.simulated_backbone(survey, "pi3")
-        self.calls = 0
-    def name(self):
-        return "python-simulated"
-    def predict(self, images, chunk):
-        self.calls += 1
-        return self.inner.predict(images, chunk)
-'''
-
-
 def test_python_m_g3ar_with_a_python_backbone_and_partial_inference(classical_run, tiny, tmp_path):
     workspace = tmp_path / "ws"
     shutil.copytree(classical_run[0], workspace)  # features and graph are reused
-    (tmp_path / "tiny_backbone.py").write_text(BACKBONE_MODULE)
     options = tmp_path / "options.json"
     options.write_text(json.dumps({"chunking": {"partition_budget": 20, "chunk_budget": 28},
                                    "backbone": {"spec": "python:tiny_backbone.TinySimulated"}}))
     python_m = [sys.executable, "-m", "g3ar"]
     # Prepare the plan, predict chunks 0-1 only, then the rest with `run`.
     result = run(python_m + ["run", tiny, "--workspace", workspace, "--options", options, "--preset", "fast",
-                             "--no-export", "--from", "chunk"], pythonpath=str(tmp_path), timeout=600)
+                             "--no-export", "--from", "chunk"], pythonpath=str(HERE), timeout=600)
     assert result.returncode == 0, result.stderr
     assert "(0 missing, 0 rescue)" in result.stdout
     chunks = sorted(workspace.glob("predictions/chunk_*.g3p"))
@@ -190,29 +174,29 @@ def test_python_m_g3ar_with_a_python_backbone_and_partial_inference(classical_ru
     first = {path.name: path.stat().st_mtime_ns for path in chunks[:2]}
     for path in chunks[2:]:
         path.unlink()
-    partial = run(python_m + ["infer", workspace, "--chunks", "0-1"], pythonpath=str(tmp_path))
+    partial = run(python_m + ["infer", workspace, "--chunks", "0-1"], pythonpath=str(HERE))
     assert partial.returncode == 0, partial.stderr
     assert "0 of 2 requested chunks predicted now, 2 already present" in partial.stdout
-    merged = run(python_m + ["merge", workspace], pythonpath=str(tmp_path))
+    merged = run(python_m + ["merge", workspace], pythonpath=str(HERE))
     assert merged.returncode == 0, merged.stderr
     assert f"({len(chunks) - 2} missing, 0 rescue)" in merged.stdout
-    rest = run(python_m + ["infer", workspace], pythonpath=str(tmp_path))
+    rest = run(python_m + ["infer", workspace], pythonpath=str(HERE))
     assert rest.returncode == 0, rest.stderr
     assert f"{len(chunks) - 2} of {len(chunks)} requested chunks predicted now, 2 already present" in rest.stdout
     assert {p: (workspace / "predictions" / p).stat().st_mtime_ns for p in first} == first  # not redone
     assert "with python-simulated" in rest.stderr  # the log line of the inference
     sidecar = json.loads((workspace / "predictions" / chunks[0].with_suffix(".json").name).read_text())
     assert sidecar["backbone"] == "simulated-pi3" and sidecar["host"]  # as the prediction names itself
-    final = run(python_m + ["merge", workspace], pythonpath=str(tmp_path))
+    final = run(python_m + ["merge", workspace], pythonpath=str(HERE))
     assert "registered 67 of 67" in final.stdout and "(0 missing, 0 rescue)" in final.stdout
     # --redo with a chunk list: every id is checked before anything is deleted, and only the
     # chunks named are predicted again.
     predictions = lambda: {p.name: p.stat().st_mtime_ns for p in workspace.glob("predictions/chunk_*.g3p")}
     before = predictions()
-    bad = run(python_m + ["infer", workspace, "--chunks", "1,9999", "--redo"], pythonpath=str(tmp_path))
+    bad = run(python_m + ["infer", workspace, "--chunks", "1,9999", "--redo"], pythonpath=str(HERE))
     assert bad.returncode == 1 and "chunk 9999 does not exist" in bad.stderr, bad.stderr
     assert predictions() == before
-    redo = run(python_m + ["infer", workspace, "--chunks", "1", "--redo"], pythonpath=str(tmp_path))
+    redo = run(python_m + ["infer", workspace, "--chunks", "1", "--redo"], pythonpath=str(HERE))
     assert redo.returncode == 0, redo.stderr
     assert "1 of 1 requested chunks predicted now, 0 already present" in redo.stdout
     after = predictions()

@@ -122,7 +122,7 @@ struct Arguments {
   bool no_export = false;
   std::string chunk_list;
   bool redo = false;
-  std::string executor = "local", ray_address;  // run, graph: --executor, --ray-address
+  std::string executor = "local", ray_address;  // run, graph, infer: --executor, --ray-address
   std::string graph_shard;    // graph --shard I/N
   bool graph_gather = false;  // graph --gather
   std::string format, crs;
@@ -151,20 +151,26 @@ void AddSynthCommand(CLI::App* app, Arguments* a) {
 }
 
 void AddExecutorOptions(CLI::App* command, Arguments* a) {
-  command->add_option("--executor", a->executor, "where the graph stage's tasks run: local | ray (from `python -m "
-                                                 "g3ar`; docs/distributed.md)")
+  command->add_option("--executor", a->executor, "where the graph stage's tasks and chunk inference run: local | ray "
+                                                 "(from `python -m g3ar`; docs/distributed.md)")
       ->check(CLI::IsMember({"local", "ray"}));
   command->add_option("--ray-address", a->ray_address, "--executor ray: the cluster (ray://HOST:PORT or HOST:PORT; "
                                                        "default: $RAY_ADDRESS, else a local instance)");
 }
 
-// The executor of --executor for `pipeline` (null: local), kept alive by the hooks' owner.
-void AttachGraphExecutor(const Arguments& a, const CommandLineHooks& hooks, Pipeline* pipeline) {
+// The executors of --executor for `pipeline` (none: local), kept alive by the hooks' owner:
+// the graph stage's (`graph`) and inference's (`infer`).
+void AttachExecutors(const Arguments& a, const CommandLineHooks& hooks, Pipeline* pipeline, bool graph, bool infer) {
   G3AR_CHECK_ARG(a.ray_address.empty() || a.executor == "ray", "--ray-address needs --executor ray");
   if (a.executor == "local") return;
-  G3AR_CHECK_ARG(static_cast<bool>(hooks.make_graph_executor), "--executor {} runs from `python -m g3ar` (this is the "
-                 "native g3ar)", a.executor);
-  pipeline->UseGraphExecutor(hooks.make_graph_executor(a.executor, pipeline->workspace().root().string(), a.ray_address));
+  G3AR_CHECK_ARG(static_cast<bool>(hooks.make_graph_executor) && static_cast<bool>(hooks.make_inference_executor),
+                 "--executor {} runs from `python -m g3ar` (this is the native g3ar)", a.executor);
+  const std::string workspace = pipeline->workspace().root().string();
+  if (graph) pipeline->UseGraphExecutor(hooks.make_graph_executor(a.executor, workspace, a.ray_address));
+  if (infer) {
+    pipeline->UseInferenceExecutor(
+        hooks.make_inference_executor(a.executor, workspace, a.ray_address, pipeline->options().backbone));
+  }
 }
 
 void AddRunCommand(CLI::App* app, Arguments* a) {
@@ -207,6 +213,7 @@ void AddStageCommands(CLI::App* app, Arguments* a) {
     a->stages[name] = command;
   }
   AddExecutorOptions(a->stages["graph"], a);
+  AddExecutorOptions(a->stages["infer"], a);
   CLI::Option* shard = a->stages["graph"]->add_option(
       "--shard", a->graph_shard, "I/N: do shard I's part of the first graph step not complete (batch arrays; "
                                  "docs/distributed.md), then stop");
@@ -282,11 +289,13 @@ int Run(const Arguments& a, const CommandLineHooks& hooks, std::chrono::steady_c
   const PipelineOptions options = RunOptions(a);
   // Every option, the backbone included, is checked before any work and before workspace.json
   // keeps it (the constructor checks the rest).
-  std::vector<Backbone*> python_backbones = PythonBackbones(options.backbone, hooks);
+  // (On an executor's workers, not here: the executor's workers build them.)
+  std::vector<Backbone*> python_backbones =
+      a.executor == "local" ? PythonBackbones(options.backbone, hooks) : std::vector<Backbone*>();
   const auto lock = WorkspaceLock::Acquire(a.workspace);  // for the whole command: no other run interleaves
   Pipeline pipeline(a.workspace, a.dataset, options);
   if (!python_backbones.empty()) pipeline.UseBackbones(std::move(python_backbones));
-  AttachGraphExecutor(a, hooks, &pipeline);
+  AttachExecutors(a, hooks, &pipeline, true, true);
   if (!a.from.empty()) pipeline.Forget(StageFromName(a.from));  // what Run(from) does first
   if (!a.no_export) {  // the default COLMAP text export cannot hold such names: say so before any work
     for (const ImageInfo& image : pipeline.Images().images()) {
@@ -366,7 +375,7 @@ int RunStage(Stage stage, const Arguments& a, const CommandLineHooks& hooks, Pip
       break;
     }
     case Stage::kInfer: {
-      AttachBackbones(&pipeline, hooks);
+      if (a.executor == "local") AttachBackbones(&pipeline, hooks);
       InterruptScope interrupt;
       pipeline.SetCancelFlag(interrupt.flag());
       const InferenceSummary summary =
@@ -421,7 +430,7 @@ int Dispatch(const Arguments& a, const CommandLineHooks& hooks) {
     ApplyFlags(a, &options);
     pipeline = Pipeline(a.workspace, pipeline.dataset(), options);
   }
-  if (a.stages.at("graph")->parsed()) AttachGraphExecutor(a, hooks, &pipeline);
+  AttachExecutors(a, hooks, &pipeline, a.stages.at("graph")->parsed(), a.stages.at("infer")->parsed());
   for (const auto& [name, command] : a.stages) {
     if (command->parsed()) return RunStage(StageFromName(name), a, hooks, pipeline, start);
   }

@@ -1,5 +1,6 @@
 // Pipeline::Infer: the planned chunks, then the rescue chunks, predicted by the backbones of
-// options.backbone (or the ones UseBackbones gave), each prediction saved as it finishes.
+// options.backbone (or the ones UseBackbones gave), or by UseInferenceExecutor's executor on other
+// machines (PredictChunkTo is its workers' task), each prediction saved as it finishes.
 #include <algorithm>
 #include <chrono>
 #include <mutex>
@@ -41,13 +42,14 @@ void Pipeline::PredictChunks(const std::vector<Chunk>& chunks, const std::string
     }
   }
   if (todo.empty()) return;
+  if (inference_executor_ != nullptr) {
+    PredictChunksElsewhere(todo, fingerprint, summary);
+    return;
+  }
   if (devices->empty()) {
     const int workers = options_.backbone.num_workers == -1 ? ResolveNumThreads(options_.num_threads)
                                                             : options_.backbone.num_workers;
-    const GraphBuildResult& graph = Graph();  // the classical backbone and the simulated one's survey check read it
-    const FeatureStore& features = Features();
-    const BackboneContext context{options_.backbone, dataset_, Images(), features, features.matcher(), graph};
-    *owned = MakeBackbones(context, std::min<size_t>(static_cast<size_t>(workers), todo.size()));
+    *owned = BuildBackbones(std::min<size_t>(static_cast<size_t>(workers), todo.size()));
     for (const auto& backbone : *owned) devices->push_back(backbone.get());
   }
   LogInfo("infer: {} chunks with {} on {} worker(s); {} already predicted", todo.size(), devices->front()->Name(),
@@ -81,6 +83,95 @@ void Pipeline::PredictChunks(const std::vector<Chunk>& chunks, const std::string
   summary->failed.insert(summary->failed.end(), run.failed.begin(), run.failed.end());
   summary->cancelled.insert(summary->cancelled.end(), run.cancelled.begin(), run.cancelled.end());
   summary->records.insert(summary->records.end(), run.records.begin(), run.records.end());
+}
+
+std::vector<std::unique_ptr<Backbone>> Pipeline::BuildBackbones(size_t count) {
+  const GraphBuildResult& graph = Graph();  // the classical backbone and the simulated one's survey check read it
+  const FeatureStore& features = Features();
+  const BackboneContext context{options_.backbone, dataset_, Images(), features, features.matcher(), graph};
+  return MakeBackbones(context, count);
+}
+
+void Pipeline::UseInferenceExecutor(InferenceExecutor* executor) { inference_executor_ = executor; }
+
+InferenceOutcome Pipeline::PredictChunkTo(const Chunk& chunk, const std::filesystem::path& path) {
+  chunk.Check();
+  const size_t num_images = Images().NumImages();
+  for (image_t image : chunk.members) {
+    G3AR_CHECK_ARG(image < num_images, "chunk {}: image {} is not in the workspace ({} images)", chunk.chunk_id,
+                   image, num_images);
+  }
+  Backbone* backbone = external_backbones_.empty() ? nullptr : external_backbones_.front();
+  if (backbone == nullptr) {
+    if (worker_backbone_.empty()) worker_backbone_ = BuildBackbones(1);
+    backbone = worker_backbone_.front().get();
+  }
+  const auto start = std::chrono::steady_clock::now();
+  const ChunkPrediction prediction = backbone->Predict(Images(), chunk);
+  CheckPredictionForChunk(prediction, chunk);
+  prediction.Save(path);
+  InferenceOutcome outcome;
+  outcome.record.chunk_id = chunk.chunk_id;
+  outcome.record.num_images = chunk.members.size();
+  outcome.record.attempts = 1;
+  outcome.record.seconds = SecondsSince(start);
+  outcome.record.succeeded = true;
+  outcome.record.peak_rss_bytes = PeakResidentBytes();
+  outcome.backbone = prediction.backbone.empty() ? backbone->Name() : prediction.backbone;
+  outcome.host = HostName();
+  for (const ImagePrediction& image : prediction.images) {
+    if (image.registered) outcome.registered.push_back(image.image_id);
+  }
+  return outcome;
+}
+
+void Pipeline::PredictChunksElsewhere(const std::vector<Chunk>& todo, const std::string& fingerprint,
+                                      InferenceSummary* summary) {
+  LogInfo("infer: {} chunks on the inference executor; {} already predicted", todo.size(), summary->reused);
+  std::vector<InferenceTask> tasks;
+  for (const Chunk& chunk : todo) {
+    // Forget what an earlier inference left under this chunk's name first: its sidecar would
+    // otherwise vouch for the file a worker is about to replace.
+    workspace_.ForgetPrediction(chunk.chunk_id);
+    tasks.push_back({chunk, workspace_.PredictionPath(chunk.chunk_id)});
+  }
+  const std::function<bool()> cancelled = [this] { return Cancelled(); };
+  const std::vector<InferenceOutcome> outcomes =
+      inference_executor_->Predict(workspace_.root().string(), tasks, cancelled);
+  if (outcomes.size() != tasks.size()) {
+    G3AR_THROW_RUNTIME("the inference executor reported {} outcomes for {} chunks", outcomes.size(), tasks.size());
+  }
+  for (size_t k = 0; k < tasks.size(); ++k) {
+    InferenceOutcome outcome = outcomes[k];
+    ChunkRunRecord& run = outcome.record;
+    const chunk_t id = tasks[k].chunk.chunk_id;
+    if (run.chunk_id != id) {
+      G3AR_THROW_RUNTIME("the inference executor reported chunk {} where chunk {} was asked for", run.chunk_id, id);
+    }
+    if (run.succeeded && !std::filesystem::is_regular_file(tasks[k].path)) {
+      run.succeeded = false;  // nothing arrived where the worker said it saved the prediction
+      run.error = fmt::format("no prediction at {} (is the workspace on storage every worker sees?)",
+                              tasks[k].path.string());
+    }
+    if (run.succeeded) {
+      PredictionRecord record;
+      record.fingerprint = fingerprint;
+      record.seconds = run.seconds;
+      record.attempts = run.attempts;
+      record.device = run.device;
+      record.backbone = outcome.backbone;
+      record.host = outcome.host;
+      record.registered = outcome.registered;
+      workspace_.WritePredictionRecord(id, record);
+      ++summary->inferred;
+    } else if (run.attempts == 0) {
+      summary->cancelled.push_back(id);
+    } else {
+      LogWarning("chunk {} on worker {}, attempt {}: {}", id, run.device, run.attempts, run.error);
+      summary->failed.push_back(id);
+    }
+    summary->records.push_back(run);
+  }
 }
 
 std::vector<uint8_t> Pipeline::RegisteredByPlan(const std::string& fingerprint) {

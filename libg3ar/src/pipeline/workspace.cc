@@ -105,13 +105,13 @@ T Field(const nlohmann::json& json, const char* key, T fallback) {
 // Written next to the target and renamed over it: a crash never leaves half a file.
 void WriteJsonFile(const fs::path& path, const nlohmann::json& json) { WriteTextFile(path, json.dump(2) + "\n"); }
 
+}  // namespace
+
 std::string HostName() {
   std::array<char, 256> name{};
   if (gethostname(name.data(), name.size() - 1) != 0) return "unknown";
   return name.data();
 }
-
-}  // namespace
 
 const char* StageName(Stage stage) {
   switch (stage) {

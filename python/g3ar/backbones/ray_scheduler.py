@@ -72,33 +72,20 @@ def run_chunks_on_ray(dataset, chunks: Sequence[_core.Chunk], make_backbone: Cal
     actor = ray.remote(_Worker)
     workers = [actor.options(**(worker_options or {})).remote(str(dataset), make_backbone) for _ in range(num_workers)]
     records = [RayChunkRecord(c.chunk_id, len(c.members), -1) for c in chunks]
-    # As ChunkScheduler: chunks by decreasing image count, each to the first worker that is free
-    # (one chunk in flight per worker; a retry stays on its worker).
-    queue = collections.deque(sorted(range(len(chunks)), key=lambda k: -len(chunks[k].members)))
-    pending = {}
 
-    def submit_to(worker: int, index: int) -> None:
-        records[index].worker = worker
-        pending[_submit(workers[worker], chunks[index], out)] = index
+    def submit(worker: int, index: int):
+        return _submit(workers[worker], chunks[index], out)
 
-    for w in range(min(num_workers, len(queue))):
-        submit_to(w, queue.popleft())
-    while pending:
-        done, _ = ray.wait(list(pending), num_returns=1)
-        index = pending.pop(done[0])
+    for index, (worker, attempts, value, error) in enumerate(
+            run_largest_first(ray, num_workers, [len(c.members) for c in chunks], submit, max_attempts)):
         record = records[index]
-        record.attempts += 1
-        try:
-            record.seconds = ray.get(done[0])
+        record.worker, record.attempts = worker, attempts
+        if error is None:
+            record.seconds = value
             record.succeeded = True
             record.path = str(_path(out, chunks[index]))
-        except Exception as error:  # noqa: BLE001 - a chunk's failure is reported, not raised
-            record.error = str(error).strip().splitlines()[-1] if str(error).strip() else repr(error)
-            if record.attempts < max_attempts:
-                submit_to(record.worker, index)
-                continue
-        if queue:
-            submit_to(record.worker, queue.popleft())
+        else:
+            record.error = error
     result = RayRunResult(records=records)
     for chunk, record in zip(chunks, records):
         if record.succeeded:
@@ -109,6 +96,45 @@ def run_chunks_on_ray(dataset, chunks: Sequence[_core.Chunk], make_backbone: Cal
     for w in workers:
         ray.kill(w)
     return result
+
+
+def run_largest_first(ray, num_workers: int, sizes: Sequence[int], submit: Callable[[int, int], object],
+                      max_attempts: int, cancelled: Optional[Callable[[], bool]] = None) -> List[tuple]:
+    """The ChunkScheduler policy on Ray actors: items by decreasing ``sizes``, each to the first of
+    ``num_workers`` workers that is free (one item in flight per worker; ``submit(worker, item)``
+    returns the call's object ref). An item that raises, or whose actor died, is tried again on
+    its worker (an actor made with ``max_restarts`` comes back) up to ``max_attempts`` times in all.
+    Once ``cancelled()`` is true no further item starts. Returns per item ``(worker, attempts,
+    value, error)``: error None on success, the last line of the last failure otherwise;
+    attempts 0 (worker -1) for an item never started."""
+    queue = collections.deque(sorted(range(len(sizes)), key=lambda k: -sizes[k]))
+    outcome = [(-1, 0, None, "not started")] * len(sizes)
+    attempts = [0] * len(sizes)
+    pending = {}
+
+    def start(worker: int, index: int) -> None:
+        attempts[index] += 1
+        pending[submit(worker, index)] = (worker, index)
+
+    def next_for(worker: int) -> None:
+        if queue and not (cancelled is not None and cancelled()):
+            start(worker, queue.popleft())
+
+    for w in range(min(num_workers, len(queue))):
+        next_for(w)
+    while pending:
+        done, _ = ray.wait(list(pending), num_returns=1)
+        worker, index = pending.pop(done[0])
+        try:
+            outcome[index] = (worker, attempts[index], ray.get(done[0]), None)
+        except Exception as error:  # noqa: BLE001 - an item's failure is reported, not raised
+            text = str(error).strip()
+            outcome[index] = (worker, attempts[index], None, text.splitlines()[-1] if text else repr(error))
+            if attempts[index] < max_attempts:
+                start(worker, index)
+                continue
+        next_for(worker)
+    return outcome
 
 
 def _path(out: pathlib.Path, chunk) -> pathlib.Path:

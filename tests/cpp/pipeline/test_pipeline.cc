@@ -18,6 +18,7 @@
 #include "g3ar/io/colmap_text.h"
 #include "g3ar/pipeline/command_line.h"
 #include "g3ar/pipeline/pipeline.h"
+#include "g3ar/pipeline/workspace.h"
 #include "g3ar/synth/simulated_backbone.h"
 #include "g3ar/synth/survey.h"
 #include "test_utils.h"
@@ -532,6 +533,147 @@ TEST_CASE("the images a failed chunk leaves behind are rescued and merged") {
   others.erase(others.begin() + inner);
   const AlignmentForest around = BuildAlignmentForest(ChunkGraph(others, plain.Graph().graph), AlignmentTopology::kMaximumSpanningTree);
   REQUIRE(without.reconstruction.components.size() == around.NumTrees());
+}
+
+namespace {
+
+// Stands in for a cluster: each task runs on a worker's own Pipeline::Open of the workspace (as a
+// Ray actor does) through PredictChunkTo, up to two attempts. `lie_about` reports success
+// without writing; `cancel_after` reports the tasks from that one on as not started.
+class WorkerExecutor : public InferenceExecutor {
+ public:
+  std::vector<InferenceOutcome> Predict(const std::string& workspace, const std::vector<InferenceTask>& tasks,
+                                        const std::function<bool()>& cancelled) override {
+    REQUIRE(static_cast<bool>(cancelled));
+    if (worker == nullptr) {
+      worker = std::make_unique<Pipeline>(Pipeline::Open(workspace));
+      if (backbone != nullptr) worker->UseBackbones({backbone});
+    }
+    std::vector<InferenceOutcome> outcomes;
+    for (const InferenceTask& task : tasks) {
+      InferenceOutcome outcome;
+      outcome.record.chunk_id = task.chunk.chunk_id;
+      outcome.record.num_images = task.chunk.members.size();
+      if (outcomes.size() >= cancel_after) {
+        outcomes.push_back(outcome);
+        continue;
+      }
+      ++calls[task.chunk.chunk_id];
+      for (int attempt = 1; attempt <= 2 && !outcome.record.succeeded; ++attempt) {
+        try {
+          outcome = worker->PredictChunkTo(task.chunk, lie_about.count(task.chunk.chunk_id) ? fs::path(workspace) / "x" : task.path);
+          outcome.record.device = 3;
+        } catch (const std::exception& e) {
+          outcome.record.error = e.what();
+        }
+        outcome.record.attempts = attempt;
+      }
+      if (lie_about.count(task.chunk.chunk_id)) fs::remove(fs::path(workspace) / "x");
+      outcomes.push_back(outcome);
+    }
+    return outcomes;
+  }
+  Backbone* backbone = nullptr;  // the worker's, else the options'
+  std::set<chunk_t> lie_about;
+  size_t cancel_after = size_t(-1);
+  std::map<chunk_t, int> calls;
+  std::unique_ptr<Pipeline> worker;
+};
+
+// Reports one outcome too few.
+class ShortExecutor : public InferenceExecutor {
+ public:
+  std::vector<InferenceOutcome> Predict(const std::string&, const std::vector<InferenceTask>& tasks,
+                                        const std::function<bool()>&) override {
+    return std::vector<InferenceOutcome>(tasks.size() - 1);
+  }
+};
+
+}  // namespace
+
+TEST_CASE("an inference executor predicts on workers: the local run's predictions, records and merge") {
+  const PipelineOptions options = SimulatedOptions();
+  Pipeline local(PreparedWorkspace("pipeline_exec_local"), TinyDataset(), options);
+  local.Run();
+  const size_t num_chunks = local.Plan().chunks.size();
+
+  // Every chunk on the workers, the backbone the worker builds from the options.
+  WorkerExecutor executor;
+  Pipeline driver(PreparedWorkspace("pipeline_exec_remote"), TinyDataset(), options);
+  driver.UseInferenceExecutor(&executor);
+  const InferenceSummary summary = driver.Infer();
+  REQUIRE(summary.inferred == num_chunks);
+  REQUIRE(summary.failed.empty());
+  REQUIRE(summary.records.size() == num_chunks);
+  REQUIRE(executor.calls.size() == num_chunks);
+  REQUIRE(driver.PredictedChunks().size() == num_chunks);
+  for (chunk_t id = 0; id < num_chunks; ++id) {
+    const auto mine = driver.workspace().ReadPredictionRecord(id);
+    const auto theirs = local.workspace().ReadPredictionRecord(id);
+    REQUIRE(mine.has_value());
+    REQUIRE(mine->fingerprint == theirs->fingerprint);
+    REQUIRE(mine->registered == theirs->registered);
+    REQUIRE(mine->backbone == theirs->backbone);
+    REQUIRE(mine->host == HostName());
+    REQUIRE(mine->device == 3);
+    REQUIRE(mine->attempts == 1);
+    REQUIRE(fs::file_size(driver.workspace().PredictionPath(id)) == fs::file_size(local.workspace().PredictionPath(id)));
+  }
+  RequireSameReconstruction(driver.Merge().reconstruction, local.Merge().reconstruction);
+  // A reopened workspace sees a finished inference.
+  for (const StageRun& run : Pipeline::Open(driver.workspace().root()).Run()) REQUIRE(run.reused);
+
+  // A chunk whose worker fails twice and one whose prediction never arrives are failed, named,
+  // and left to the rescue; cancelled chunks are reported and the stage stays open.
+  FailingBackbone failing(Simulated(), {1});
+  WorkerExecutor faulty;
+  faulty.backbone = &failing;
+  faulty.lie_about = {2};
+  PipelineOptions no_rescue = options;
+  no_rescue.backbone.rescue = false;
+  Pipeline broken(PreparedWorkspace("pipeline_exec_faulty"), TinyDataset(), no_rescue);
+  broken.UseInferenceExecutor(&faulty);
+  const InferenceSummary failed = broken.Infer();
+  REQUIRE(failed.failed == std::vector<chunk_t>{1, 2});
+  REQUIRE(failed.inferred == num_chunks - 2);
+  REQUIRE(failed.missing == std::vector<chunk_t>{1, 2});
+  const auto record_of = [&](chunk_t id) {
+    return *std::find_if(failed.records.begin(), failed.records.end(), [&](const ChunkRunRecord& r) { return r.chunk_id == id; });
+  };
+  REQUIRE(record_of(1).attempts == 2);
+  REQUIRE_THAT(record_of(1).error, Catch::Contains("out of memory (test)"));
+  REQUIRE_THAT(record_of(2).error, Catch::Contains("no prediction at") && Catch::Contains("chunk_00002"));
+  REQUIRE_FALSE(broken.workspace().ReadPredictionRecord(2).has_value());
+
+  WorkerExecutor stopping;
+  stopping.cancel_after = 1;
+  Pipeline paused(PreparedWorkspace("pipeline_exec_cancel"), TinyDataset(), options);
+  paused.UseInferenceExecutor(&stopping);
+  const InferenceSummary cancelled = paused.Infer();
+  REQUIRE(cancelled.inferred == 1);
+  REQUIRE(cancelled.cancelled.size() == num_chunks - 1);
+  REQUIRE(cancelled.failed.empty());
+  REQUIRE_FALSE(paused.workspace().ReadRecord(Stage::kInfer).has_value());
+  // The next inference predicts only the rest.
+  WorkerExecutor rest;
+  paused.UseInferenceExecutor(&rest);
+  const InferenceSummary resumed = paused.Infer();
+  REQUIRE(resumed.reused == 1);
+  REQUIRE(rest.calls.size() == num_chunks - 1);
+  REQUIRE(stopping.calls.count(rest.calls.begin()->first) == 0);
+  RequireSameReconstruction(paused.Merge().reconstruction, local.Merge().reconstruction);
+
+  // An executor that loses track of a chunk fails the call; a chunk naming images the workspace
+  // lacks is refused by the worker's task.
+  ShortExecutor short_executor;
+  Pipeline confused(PreparedWorkspace("pipeline_exec_short"), TinyDataset(), options);
+  confused.UseInferenceExecutor(&short_executor);
+  REQUIRE_THROWS_WITH(confused.Infer(), Catch::Contains("outcomes for"));
+  Chunk foreign = local.Plan().chunks[0];
+  foreign.members.push_back(999);
+  REQUIRE_THROWS_WITH(Pipeline::Open(local.workspace().root()).PredictChunkTo(foreign, local.workspace().root() / "y.g3p"),
+                      Catch::Contains("image 999 is not in the workspace"));
+  REQUIRE_FALSE(fs::exists(local.workspace().root() / "y.g3p"));
 }
 
 TEST_CASE("an image alone in its graph component is rescued into the main component") {

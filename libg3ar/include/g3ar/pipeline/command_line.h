@@ -17,6 +17,8 @@
 #include <vector>
 
 #include "g3ar/backbone/backbone.h"
+#include "g3ar/backbone/backbone_registry.h"
+#include "g3ar/backbone/inference_executor.h"
 #include "g3ar/graph/graph_executor.h"
 
 namespace g3ar {
@@ -34,6 +36,12 @@ struct CommandLineHooks {
   // executors are an error.
   std::function<GraphExecutor*(const std::string& name, const std::string& workspace, const std::string& address)>
       make_graph_executor;
+  // The inference executor of `--executor NAME` (ray: Python's RayInferenceExecutor) for a
+  // workspace whose chunks `backbone` predicts (its workers build it; a python: spec there, not
+  // in this process); kept alive by the caller. Empty: such executors are an error.
+  std::function<InferenceExecutor*(const std::string& name, const std::string& workspace, const std::string& address,
+                                   const BackboneStageOptions& backbone)>
+      make_inference_executor;
   std::string report_python;
   std::string program = "g3ar";  // the name usage lines show
 };

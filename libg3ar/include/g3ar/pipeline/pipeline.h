@@ -25,6 +25,7 @@
 #include "g3ar/backbone/backbone.h"
 #include "g3ar/backbone/backbone_registry.h"
 #include "g3ar/backbone/chunk_scheduler.h"
+#include "g3ar/backbone/inference_executor.h"
 #include "g3ar/chunking/chunker.h"
 #include "g3ar/core/image_collection.h"
 #include "g3ar/eval/ground_truth.h"
@@ -123,6 +124,17 @@ class Pipeline {
   // Backbones to predict with instead of building them from options.backbone.spec (Python
   // classes); one per worker, not owned, used by later Infer calls.
   void UseBackbones(std::vector<Backbone*> backbones);
+  // Runs later inference (Infer, Run) on `executor` (backbone/inference_executor.h: Python's
+  // RayInferenceExecutor) instead of this process's backbones; null: here. Not owned. The
+  // predictions and their records are those a local run writes.
+  void UseInferenceExecutor(InferenceExecutor* executor);
+  // A worker's task (an InferenceExecutor's, on a Pipeline::Open of the workspace): predicts
+  // `chunk` with the first of UseBackbones' backbones, else one built from options.backbone (kept
+  // for the next call), checks the prediction against the chunk and saves it to `path`. Takes no
+  // workspace lock and writes nothing else, so workers on many machines predict at once while the
+  // driver's Infer holds the lock. Throws std::invalid_argument on a chunk that names images the
+  // workspace does not have; whatever the backbone throws passes through (the executor retries).
+  InferenceOutcome PredictChunkTo(const Chunk& chunk, const std::filesystem::path& path);
   // Set from another thread (a Ctrl-C handler): inference starts no further chunk.
   void SetCancelFlag(const std::atomic<bool>* cancel) { cancel_ = cancel; }
   bool Cancelled() const { return cancel_ != nullptr && cancel_->load(); }
@@ -168,6 +180,11 @@ class Pipeline {
   void PredictChunks(const std::vector<Chunk>& chunks, const std::string& fingerprint,
                      std::vector<std::unique_ptr<Backbone>>* owned, std::vector<Backbone*>* devices,
                      InferenceSummary* summary);
+  // PredictChunks' route through UseInferenceExecutor's executor, for the chunks in `todo`.
+  void PredictChunksElsewhere(const std::vector<Chunk>& todo, const std::string& fingerprint,
+                              InferenceSummary* summary);
+  // The backbones of options.backbone, `count` of them (the classical one reads the graph).
+  std::vector<std::unique_ptr<Backbone>> BuildBackbones(size_t count);
   // The rescue chunks of the inference `fingerprint`: those recorded, else planned now for the
   // images no planned chunk's prediction registered.
   std::vector<Chunk> RescueChunks(const std::string& fingerprint);
@@ -185,6 +202,8 @@ class Pipeline {
   PipelineOptions options_;
   const std::atomic<bool>* cancel_ = nullptr;
   std::vector<Backbone*> external_backbones_;
+  InferenceExecutor* inference_executor_ = nullptr;         // UseInferenceExecutor's (not owned)
+  std::vector<std::unique_ptr<Backbone>> worker_backbone_;  // PredictChunkTo's, built on first use
   std::vector<StageRun> stage_runs_;
   std::unique_ptr<State> state_;
 };

@@ -39,6 +39,9 @@ struct StageRecord {
   std::string finished_at;   // ISO 8601, UTC
 };
 
+// This machine's name (gethostname; "unknown" when it fails): a prediction's and a lock's host.
+std::string HostName();
+
 // The sidecar of one chunk's prediction file.
 struct PredictionRecord {
   std::string fingerprint;  // the inference fingerprint the prediction belongs to
