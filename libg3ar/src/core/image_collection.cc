@@ -35,7 +35,8 @@ std::vector<std::string> ImageFilesUnder(const fs::path& root, const std::vector
     if (!entry.is_regular_file()) continue;
     const std::string extension = ToLower(entry.path().extension().string());
     if (std::find(extensions.begin(), extensions.end(), extension) == extensions.end()) continue;
-    names.push_back(fs::relative(entry.path(), root).generic_string());
+    // Lexically: the name under root a link has, not its target's (fs::relative resolves links).
+    names.push_back(entry.path().lexically_relative(root).generic_string());
   }
   std::sort(names.begin(), names.end());
   return names;

@@ -40,6 +40,13 @@ TEST_CASE("ImageCollection from folders: one flight per subfolder, frames in nam
   // How logs and reports name an image: id and file name; an unknown id alone.
   CHECK(collection.Label(3) == "3 (flight_b/002.jpg)");
   CHECK(collection.Label(4) == "4");
+  // Images that are links to files elsewhere (a subset of a survey) are named as the links are.
+  const fs::path subset = testing::FreshTempDir("folders_linked");
+  fs::create_directories(subset / "images" / "flight_b");
+  fs::create_symlink(root / "images" / "flight_b" / "002.jpg", subset / "images" / "flight_b" / "two.jpg");
+  const ImageCollection linked = ImageCollection::FromDataset(subset);
+  REQUIRE(linked.NumImages() == 1);
+  REQUIRE(linked.Image(0).name == "flight_b/two.jpg");
 }
 
 TEST_CASE("ImageCollection from a manifest: every known column, round trip") {
