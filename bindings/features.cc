@@ -1,11 +1,81 @@
 #include "g3ar/features/feature_store.h"
 #include "g3ar/features/matcher.h"
+#include "g3ar/features/matcher_registry.h"
 #include "g3ar/features/sift_matcher.h"
 #include "g3ar/graph/graph_builder.h"
 #include "g3ar/retrieval/retriever.h"
 #include "helpers.h"
 
 namespace g3ar::bindings {
+namespace {
+
+using IndexPairs = Eigen::Matrix<int64_t, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+// (M, 2) keypoint index pairs from Python, checked against the two images' keypoint counts.
+std::vector<FeatureMatch> MatchesFromPairs(const IndexPairs& pairs, const ImageFeatures& first,
+                                           const ImageFeatures& second, const std::string& key) {
+  G3AR_CHECK_ARG(pairs.rows() == 0 || pairs.cols() == 2, "matcher '{}': match() must return (M, 2) index pairs, got "
+                 "{} columns", key, pairs.cols());
+  std::vector<FeatureMatch> matches(static_cast<size_t>(pairs.rows()));
+  for (Eigen::Index k = 0; k < pairs.rows(); ++k) {
+    const int64_t a = pairs(k, 0), b = pairs(k, 1);
+    G3AR_CHECK_ARG(a >= 0 && a < static_cast<int64_t>(first.size()) && b >= 0 && b < static_cast<int64_t>(second.size()),
+                   "matcher '{}': match ({}, {}) is outside the images' {} and {} keypoints", key, a, b, first.size(),
+                   second.size());
+    matches[static_cast<size_t>(k)] = {static_cast<uint32_t>(a), static_cast<uint32_t>(b), 0.0f};
+  }
+  return matches;
+}
+
+// Lets a Python class implement Matcher: key(), extract(path) -> ImageFeatures, match(first,
+// second) -> (M, 2) index pairs, and optionally calibrated_min_weight(). Calls from the graph
+// stage's threads take the GIL (torch releases it inside its kernels).
+class PyMatcher : public Matcher {
+ public:
+  using Matcher::Matcher;
+  double CalibratedMinWeight() const override {
+    PYBIND11_OVERRIDE_NAME(double, Matcher, "calibrated_min_weight", CalibratedMinWeight);
+  }
+  std::string Key() const override { PYBIND11_OVERRIDE_PURE_NAME(std::string, Matcher, "key", Key); }
+  ImageFeatures Extract(const std::filesystem::path& image_path) const override {
+    PYBIND11_OVERRIDE_PURE_NAME(ImageFeatures, Matcher, "extract", Extract, image_path.string());
+  }
+  std::vector<FeatureMatch> Match(const ImageFeatures& first, const ImageFeatures& second) const override {
+    py::gil_scoped_acquire gil;
+    const py::function override = py::get_override(static_cast<const Matcher*>(this), "match");
+    G3AR_CHECK_ARG(static_cast<bool>(override), "a Python Matcher must implement match(first, second)");
+    const py::object pairs = override(&first, &second);
+    return MatchesFromPairs(pairs.cast<IndexPairs>(), first, second, Key());
+  }
+};
+
+// A matcher a Python factory made: holds the Python object (so the Python half lives as long as
+// the C++ side uses it) and forwards to it; released with the GIL.
+class HeldPythonMatcher : public Matcher {
+ public:
+  explicit HeldPythonMatcher(py::object object) : object_(std::move(object)), matcher_(object_.cast<const Matcher*>()) {}
+  ~HeldPythonMatcher() override {
+    py::gil_scoped_acquire gil;
+    object_ = py::object();
+  }
+  double CalibratedMinWeight() const override { return matcher_->CalibratedMinWeight(); }
+  std::string Key() const override { return matcher_->Key(); }
+  ImageFeatures Extract(const std::filesystem::path& image_path) const override { return matcher_->Extract(image_path); }
+  std::vector<FeatureMatch> Match(const ImageFeatures& first, const ImageFeatures& second) const override {
+    return matcher_->Match(first, second);
+  }
+  std::vector<FeatureMatch> MatchGuided(const ImageFeatures& first, const ImageFeatures& second,
+                                        const GuidedMatchingPrior& prior) const override {
+    return matcher_->MatchGuided(first, second, prior);
+  }
+  const py::object& object() const { return object_; }
+
+ private:
+  py::object object_;
+  const Matcher* matcher_;
+};
+
+}  // namespace
 
 void BindFeatures(py::module_& m) {
   py::class_<ImageFeatures>(m, "ImageFeatures")
@@ -39,12 +109,62 @@ void BindFeatures(py::module_& m) {
   m.attr("PAPER_MIN_WEIGHT") = kPaperMinWeight;
   m.attr("SIFT_MIN_WEIGHT") = kSiftMinWeight;
   m.attr("SIFT_CALIBRATION_FEATURES") = kSiftCalibrationFeatures;
-  py::class_<Matcher>(m, "Matcher")
-      .def_property_readonly("calibrated_min_weight", &Matcher::CalibratedMinWeight,
-                             "tau at which this matcher's w_ij separates overlapping from non-overlapping views");
+  py::class_<Matcher, PyMatcher>(
+      m, "Matcher",
+      "Local features and their matching. Subclass it in Python with key() -> str, extract(path) -> "
+      "ImageFeatures (keypoints in original pixels, unit-norm descriptors) and match(first, second) -> (M, 2) "
+      "index pairs, and optionally calibrated_min_weight() -> tau; register a factory with register_matcher.")
+      .def(py::init<>())
+      .def("calibrated_min_weight", &Matcher::CalibratedMinWeight,
+           "tau at which this matcher's w_ij separates overlapping from non-overlapping views")
+      .def("key", &Matcher::Key)
+      .def("extract", [](const Matcher& matcher, const std::filesystem::path& path) { return matcher.Extract(path); },
+           py::arg("image_path"))
+      .def("match",
+           [](const Matcher& matcher, const ImageFeatures& a, const ImageFeatures& b) {
+             const std::vector<FeatureMatch> matches = matcher.Match(a, b);
+             IndexPairs pairs(static_cast<Eigen::Index>(matches.size()), 2);
+             for (size_t k = 0; k < matches.size(); ++k) pairs.row(static_cast<Eigen::Index>(k)) << matches[k].index1, matches[k].index2;
+             return pairs;
+           },
+           py::arg("first"), py::arg("second"), "(M, 2) keypoint index pairs");
+  py::class_<MatcherStageOptions> matcher_options(m, "MatcherStageOptions");
+  matcher_options.def(py::init<>())
+      .def_readwrite("name", &MatcherStageOptions::name, "sift | aliked-lightglue | disk-lightglue | xfeat-lighterglue")
+      .def_readwrite("max_keypoints", &MatcherStageOptions::max_keypoints)
+      .def_readwrite("max_image_size", &MatcherStageOptions::max_image_size)
+      .def_readwrite("device", &MatcherStageOptions::device)
+      .def_readwrite("half", &MatcherStageOptions::half)
+      .def("check", &MatcherStageOptions::Check);
+  MakeDataclass(matcher_options);
+  m.def(
+      "register_matcher",
+      [](const std::string& name, py::function factory) {
+        // Kept for the life of the process (the registry outlives the interpreter's objects).
+        auto* held = new py::function(std::move(factory));
+        RegisterMatcher(name, [held, name](const MatcherStageOptions& options) -> std::shared_ptr<const Matcher> {
+          py::gil_scoped_acquire gil;
+          py::object made = (*held)(options);
+          G3AR_CHECK_ARG(py::isinstance<Matcher>(made), "matcher '{}': the factory made a {}, not a g3ar.Matcher",
+                         name, py::str(py::type::of(made).attr("__name__")).cast<std::string>());
+          return std::make_shared<HeldPythonMatcher>(std::move(made));
+        });
+      },
+      py::arg("name"), py::arg("factory"),
+      "Makes options.matcher.name = name build factory(MatcherStageOptions) -> Matcher in this process.");
+  m.def("registered_matchers", &RegisteredMatchers);
+  m.def("known_matcher_names", &KnownMatcherNames);
+  m.def(
+      "make_matcher",
+      [](const MatcherStageOptions& options, const SiftMatcherOptions& sift) -> py::object {
+        const std::shared_ptr<const Matcher> made = MakeMatcher(options, sift);
+        if (const auto* held = dynamic_cast<const HeldPythonMatcher*>(made.get())) return held->object();
+        return py::cast(SiftMatcher(sift));  // the only one built in
+      },
+      py::arg("options"), py::arg_v("sift", SiftMatcherOptions(), "SiftMatcherOptions()"),
+      "The matcher options.name names (a SiftMatcher with `sift`, or the registered learned one's object).");
   py::class_<SiftMatcher, Matcher>(m, "SiftMatcher", "OpenCV SIFT with RootSIFT, ratio and mutual tests.")
       .def(py::init<const SiftMatcherOptions&>(), py::arg_v("options", SiftMatcherOptions(), "SiftMatcherOptions()"))
-      .def_property_readonly("key", &SiftMatcher::Key)
       .def("extract", &SiftMatcher::Extract, py::arg("image_path"), py::call_guard<py::gil_scoped_release>())
       .def("match",
            [](const SiftMatcher& matcher, const ImageFeatures& a, const ImageFeatures& b) {

@@ -105,6 +105,7 @@ void BindPipeline(py::module_& m) {
   options.def(py::init<>())
       .def_readwrite("preset", &PipelineOptions::preset)
       .def_readwrite("images", &PipelineOptions::images)
+      .def_readwrite("matcher", &PipelineOptions::matcher)
       .def_readwrite("features", &PipelineOptions::features)
       .def_readwrite("retrieval", &PipelineOptions::retrieval)
       .def_readwrite("graph", &PipelineOptions::graph)

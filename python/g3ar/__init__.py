@@ -28,6 +28,10 @@ from .interop import from_pycolmap, to_pycolmap  # noqa: E402
 
 interop._install()
 
+from . import matchers  # noqa: E402  (learned matchers: registered by name, built on first use)
+
+matchers.register()
+
 __version__ = _core.__version__  # CMakeLists.txt's project() version, as the package metadata's
 
 __all__ = [name for name in dir(_core) if not name.startswith("_")] + ["from_pycolmap", "to_pycolmap"]

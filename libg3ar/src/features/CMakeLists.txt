@@ -1,6 +1,6 @@
 # Local features and matching: the Matcher interface, SIFT, descriptor nearest neighbours, tracks.
 g3ar_add_library(features
-  SOURCES feature_store.cc nearest_neighbours.cc sift_matcher.cc tracks.cc
+  SOURCES feature_store.cc matcher_registry.cc nearest_neighbours.cc sift_matcher.cc tracks.cc
   DEPS core
   PRIVATE_LIBRARIES opencv_core opencv_imgcodecs opencv_imgproc opencv_features2d)
 # Kernels for wider SIMD, each in its own file built with its own flags and chosen at run time

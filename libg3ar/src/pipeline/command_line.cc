@@ -117,7 +117,7 @@ struct Arguments {
   DatasetWriteOptions write;
   // run, the single stages, export, eval, report, info
   fs::path dataset, workspace;
-  std::string backbone, preset = "paper", from, until, options_file, gt, refine;
+  std::string backbone, preset = "paper", from, until, options_file, gt, refine, matcher, matcher_device;
   int workers = 0;
   bool no_export = false;
   std::string chunk_list;
@@ -182,6 +182,11 @@ void AddRunCommand(CLI::App* app, Arguments* a) {
   run->add_option("--backbone", a->backbone,
                   "classical | simulated[:vggt|pi3|da3|exact] | torchscript:FILE | python:MODULE.CLASS "
                   "(default: the options', classical)");
+  run->add_option("--matcher", a->matcher,
+                  "sift | aliked-lightglue | disk-lightglue | xfeat-lighterglue: the graph's local features (learned "
+                  "ones from `python -m g3ar`; default: the options', sift)")
+      ->check(CLI::IsMember(KnownMatcherNames()));
+  run->add_option("--matcher-device", a->matcher_device, "a learned matcher's device: cpu | cuda | cuda:N");
   run->add_option("--preset", a->preset, "fast | paper | wide-retrieval (default: the workspace's options, else paper)");
   run->add_option("--options", a->options_file, "a JSON file of pipeline options (fields it omits come from --preset, else the defaults)")
       ->check(CLI::ExistingFile);
@@ -277,6 +282,8 @@ PipelineOptions RunOptions(const Arguments& a) {
     options = PipelineOptions::Preset(a.preset);
   }
   if (!a.backbone.empty()) options.backbone.spec = a.backbone;
+  if (!a.matcher.empty()) options.matcher.name = a.matcher;
+  if (!a.matcher_device.empty()) options.matcher.device = a.matcher_device;
   if (!a.refine.empty()) options.merge.refine.mode = RefineModeFromName(a.refine);
   ApplyFlags(a, &options);
   options.Check();

@@ -30,7 +30,7 @@ constexpr const char* kFormatVersion = "g3ar-workspace 1";
 struct Pipeline::State {
   std::optional<ImageCollection> images;
   std::string images_fingerprint;
-  std::unique_ptr<SiftMatcher> matcher;
+  std::shared_ptr<const Matcher> matcher;  // options.matcher's (MakeMatcher)
   std::unique_ptr<FeatureStore> store;
   std::optional<GraphBuildResult> graph;
   std::string graph_fingerprint;
@@ -51,7 +51,10 @@ Pipeline::Pipeline(fs::path workspace, fs::path dataset, PipelineOptions options
   RegisterBuiltinBackbones();
   options_.Check();
   ApplyThreadLimit(options_.num_threads);
-  if (bind) CheckBackboneSpec(options_.backbone);  // before workspace.json keeps it, not at inference
+  if (bind) {  // before workspace.json keeps them, not at the stage
+    CheckBackboneSpec(options_.backbone);
+    CheckMatcherAvailable(options_.matcher);
+  }
   G3AR_CHECK_ARG(fs::is_directory(dataset), "dataset {} is not a folder", dataset.string());
   dataset_ = fs::absolute(dataset).lexically_normal();
   nlohmann::json settings = {{"format", kFormatVersion},
@@ -142,7 +145,7 @@ const ImageCollection& Pipeline::Images() {
 
 FeatureStore& Pipeline::Features() {
   if (!state_->matcher) {
-    state_->matcher = std::make_unique<SiftMatcher>(options_.features);
+    state_->matcher = MakeMatcher(options_.matcher, options_.features);
     state_->store = std::make_unique<FeatureStore>(workspace_.FeaturesFolder(), *state_->matcher);
   }
   return *state_->store;

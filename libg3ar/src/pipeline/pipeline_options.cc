@@ -49,6 +49,7 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ImageCollectionOptions, require_
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(SiftMatcherOptions, max_image_size, max_features, contrast_threshold,
                                                 ratio, guided_ratio, mutual, root_sift, first_octave, coarsest_levels,
                                                 reduced_decode)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(MatcherStageOptions, name, max_keypoints, max_image_size, device, half)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(VladOptions, vocabulary_size, descriptors_per_image,
                                                 kmeans_iterations, seed, standardize_per_flight)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GpsRetrieverOptions, max_distance)
@@ -116,8 +117,8 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(RefineOptions, mode, rounds, max
                                                 min_image_observations, num_threads)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(MergeStageOptions, topology, assembler, max_points, georeference,
                                                 georeference_options, refine)
-NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(PipelineOptions, preset, images, features, retrieval, graph, chunking,
-                                                backbone, merge, num_threads)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(PipelineOptions, preset, images, matcher, features, retrieval, graph,
+                                                chunking, backbone, merge, num_threads)
 
 namespace {
 
@@ -249,6 +250,7 @@ PipelineOptions PipelineOptions::Preset(const std::string& name) {
 
 void PipelineOptions::Check() const {
   images.Check();
+  matcher.Check();
   features.Check();
   retrieval.Check();
   graph.Check();

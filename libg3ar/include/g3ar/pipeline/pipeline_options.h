@@ -11,6 +11,7 @@
 #include "g3ar/backbone/backbone_registry.h"
 #include "g3ar/chunking/chunker.h"
 #include "g3ar/core/image_collection.h"
+#include "g3ar/features/matcher_registry.h"
 #include "g3ar/features/sift_matcher.h"
 #include "g3ar/graph/graph_builder.h"
 #include "g3ar/merge/streaming_merge.h"
@@ -49,7 +50,8 @@ struct ChunkingStageOptions : ChunkerOptions {
 struct PipelineOptions {
   std::string preset = "paper";  // the preset these options started from (informative)
   ImageCollectionOptions images;    // reading the images: files, manifest, EXIF/XMP
-  SiftMatcherOptions features;      // SIFT extraction and matching
+  MatcherStageOptions matcher;      // which local features match the pairs (sift, or a learned one)
+  SiftMatcherOptions features;      // SIFT extraction and matching (matcher sift)
   RetrievalStageOptions retrieval;  // the global descriptor that proposes retrieval pairs
   GraphBuilderOptions graph;        // candidate pairs and their verification
   ChunkingStageOptions chunking;    // the graph chunker's budgets, or a baseline
