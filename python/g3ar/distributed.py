@@ -46,6 +46,14 @@ __all__ = ["RayGraphExecutor", "GraphStepRecord", "RayInferenceExecutor", "make_
 _PIPELINES: Dict[str, "_core.Pipeline"] = {}
 
 
+def _connect(ray, address: Optional[str]):
+    """Ray, connected to ``address`` (else $RAY_ADDRESS, else a local instance) unless it already is."""
+    if not ray.is_initialized():
+        ray.init(address=address or os.environ.get("RAY_ADDRESS") or None, include_dashboard=False,
+                 log_to_driver=False)
+    return ray
+
+
 def _worker_pipeline(workspace: str, threads: int):
     pipeline = _PIPELINES.get(workspace)
     if pipeline is None:
@@ -107,11 +115,7 @@ class RayGraphExecutor(_core.GraphExecutor):
         self.steps: List[GraphStepRecord] = []
 
     def _connect(self):
-        ray = self._ray
-        if not ray.is_initialized():
-            ray.init(address=self.address or os.environ.get("RAY_ADDRESS") or None, include_dashboard=False,
-                     log_to_driver=False)
-        return ray
+        return _connect(self._ray, self.address)
 
     def _run(self, step: str, function, batches: Sequence[list], describe: Callable[[list], str]) -> List[bytes]:
         ray = self._connect()
@@ -243,10 +247,7 @@ class RayInferenceExecutor(_core.InferenceExecutor):
 
     def predict(self, workspace, tasks, cancelled):
         from .backbones.ray_scheduler import run_largest_first
-        ray = self._ray
-        if not ray.is_initialized():
-            ray.init(address=self.address or os.environ.get("RAY_ADDRESS") or None, include_dashboard=False,
-                     log_to_driver=False)
+        ray = _connect(self._ray, self.address)
         tasks = list(tasks)
         record = InferenceRunRecord(chunks=len(tasks))
         if not tasks:

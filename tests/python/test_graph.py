@@ -17,9 +17,9 @@ def test_graph_of_a_small_synthetic_dataset(tmp_path):
     assert graph.num_edges >= len(images) - 1
     # tau is calibrated at 4,096 features and scales with a smaller budget (2,048: half).
     assert g3ar.SIFT_MIN_WEIGHT == 15.0 and g3ar.SIFT_CALIBRATION_FEATURES == 4096
-    tau = matcher.calibrated_min_weight
+    tau = matcher.calibrated_min_weight()
     assert tau == 7.5
-    assert g3ar.SiftMatcher(g3ar.SiftMatcherOptions(max_features=8192)).calibrated_min_weight == 15.0
+    assert g3ar.SiftMatcher(g3ar.SiftMatcherOptions(max_features=8192)).calibrated_min_weight() == 15.0
     assert (graph.weights >= tau).all()  # only verified edges, w_ij >= tau
     # Every attempt is recorded; the kept ones are exactly the edges.
     kept = [a for a in result.attempts if a.weight >= tau]
