@@ -233,16 +233,12 @@ class RayInferenceExecutor(_core.InferenceExecutor):
         self.runs: List[InferenceRunRecord] = []
 
     def _workers_and_options(self, ray):
-        options = dict(self.worker_options or {})
+        options = {"num_cpus": 1, **(self.worker_options or {})}
         if self.num_workers is not None:
-            options.setdefault("num_cpus", 1)
             return self.num_workers, options
         gpus = int(ray.cluster_resources().get("GPU", 0))
         if gpus > 0 and "num_gpus" not in options:
-            options.setdefault("num_cpus", 1)
-            options["num_gpus"] = 1
-            return gpus, options
-        options.setdefault("num_cpus", 1)
+            return gpus, {**options, "num_gpus": 1}
         return max(1, len([n for n in ray.nodes() if n.get("Alive")])), options
 
     def predict(self, workspace, tasks, cancelled):
