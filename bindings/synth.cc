@@ -130,6 +130,7 @@ void BindSurvey(py::module_& m) {
       .def_readwrite("frame_order", &FlightSpec::frame_order)
       .def_readwrite("gps_noise_horizontal", &FlightSpec::gps_noise_horizontal)
       .def_readwrite("gps_noise_vertical", &FlightSpec::gps_noise_vertical)
+      .def_readwrite("heading_noise_deg", &FlightSpec::heading_noise_deg)
       .def("check", &FlightSpec::Check);
   MakeDataclass(flight);
   py::class_<PlannedView>(m, "PlannedView")
@@ -163,7 +164,9 @@ void BindSurvey(py::module_& m) {
       .def_readonly("frame", &SurveyImage::frame)
       .def_readonly("timestamp", &SurveyImage::timestamp)
       .def_readonly("cam_from_world", &SurveyImage::cam_from_world)
-      .def_readonly("gps", &SurveyImage::gps);
+      .def_readonly("gps", &SurveyImage::gps)
+      .def_readonly("attitude_deg", &SurveyImage::attitude_deg,
+                    "roll 0, pitch of the optical axis (-90: nadir), yaw: the heading the image top faces");
   py::class_<DatasetWriteOptions> write(m, "DatasetWriteOptions");
   write.def(py::init<>())
       .def_readwrite("depth_maps", &DatasetWriteOptions::depth_maps)

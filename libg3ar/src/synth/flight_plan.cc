@@ -90,6 +90,8 @@ void FlightSpec::Check() const {
   G3AR_CHECK_ARG(orbit_radius > 0 && orbit_images >= 3, "flight '{}': bad orbit", name);
   G3AR_CHECK_ARG(speed > 0, "flight '{}': speed must be positive", name);
   G3AR_CHECK_ARG(gps_noise_horizontal >= 0 && gps_noise_vertical >= 0, "flight '{}': negative GPS noise", name);
+  G3AR_CHECK_ARG(heading_noise_deg >= 0 && heading_noise_deg <= 90, "flight '{}': heading noise must be in [0, 90] deg",
+                 name);
 }
 
 Rigid3d LookAlong(const Eigen::Vector3d& center, const Eigen::Vector3d& forward,

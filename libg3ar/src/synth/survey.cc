@@ -223,6 +223,23 @@ void DatasetWriteOptions::Check() const {
   G3AR_CHECK_ARG(point_spacing > 0.05, "point_spacing must exceed 0.05 m, got {}", point_spacing);
 }
 
+namespace {
+
+// Roll, pitch and yaw (degrees) of a camera as a gimbal records them (SurveyImage::attitude_deg),
+// ENU world (x east, y north, z up); yaw off by yaw_error.
+Eigen::Vector3d RecordedAttitude(const Rigid3d& cam_from_world, double yaw_error) {
+  const Eigen::Matrix3d world_from_cam = cam_from_world.rotation.conjugate().toRotationMatrix();
+  const Eigen::Vector3d axis = world_from_cam.col(2), top = -world_from_cam.col(1);
+  // The way the camera faces: the image's top edge for a nadir view, the optical axis for a
+  // level one; their sum is horizontal-nonzero for every tilt.
+  const Eigen::Vector3d facing = axis + top;
+  const double yaw = std::atan2(facing.x(), facing.y()) * 180.0 / M_PI + yaw_error;
+  const double pitch = std::asin(std::clamp(axis.z(), -1.0, 1.0)) * 180.0 / M_PI;
+  return {0.0, pitch, std::fmod(std::fmod(yaw, 360.0) + 360.0, 360.0)};
+}
+
+}  // namespace
+
 SyntheticSurvey SyntheticSurvey::Make(const SurveyOptions& options) {
   options.Check();
   SyntheticSurvey survey;
@@ -233,6 +250,7 @@ SyntheticSurvey SyntheticSurvey::Make(const SurveyOptions& options) {
   survey.camera_.camera_id = 0;
   survey.enu_ = EnuFrame(options.enu_origin);
   SeededRandom rng(options.seed * 1000003 + 17);
+  SeededRandom heading_rng(options.seed * 1000003 + 29);  // its own stream: the GPS draws stay as they were
   for (uint32_t f = 0; f < options.flights.size(); ++f) {
     const FlightSpec& spec = options.flights[f];
     const std::vector<PlannedView> views = PlanFlight(spec, survey.camera_);
@@ -267,6 +285,7 @@ SyntheticSurvey SyntheticSurvey::Make(const SurveyOptions& options) {
                                    spec.gps_noise_vertical * rng.Normal());
       const Eigen::Vector3d geodetic = survey.enu_.GeodeticFromEnu(noisy);
       image.gps = {geodetic[0], geodetic[1], geodetic[2]};
+      image.attitude_deg = RecordedAttitude(image.cam_from_world, spec.heading_noise_deg * heading_rng.Normal());
       survey.images_.push_back(std::move(image));
     }
   }
@@ -296,6 +315,7 @@ ImageCollection SyntheticSurvey::Collection(const fs::path& images_root) const {
     info.frame = image.frame.value_or(image.plan_index);
     info.timestamp = image.timestamp;
     info.gps = image.gps;
+    info.attitude_deg = image.attitude_deg;
     info.intrinsics.fx = colmap.fx;
     info.intrinsics.fy = colmap.fy;
     info.intrinsics.cx = colmap.cx;
@@ -383,6 +403,7 @@ size_t SyntheticSurvey::WriteDataset(const fs::path& root, const DatasetWriteOpt
       if (spec.pattern != FlightPattern::kLawnmower) entry["pitch_deg"] = spec.pitch_deg;
       entry["frame_order"] = FrameOrderName(spec.frame_order);
       entry["gps_noise_horizontal"] = spec.gps_noise_horizontal;
+      entry["heading_noise_deg"] = spec.heading_noise_deg;
       entry["gps_noise_vertical"] = spec.gps_noise_vertical;
       entry["images"] = count;
       flights.push_back(entry);

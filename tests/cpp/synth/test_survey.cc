@@ -176,3 +176,50 @@ TEST_CASE("the ground-truth points cover what the cameras see, beyond the survey
   CHECK(beyond > 10);
   CHECK(worst < 6.0);
 }
+
+TEST_CASE("recorded attitude: yaw is the heading the image top faces, pitch that of the optical axis") {
+  for (const double noise : {0.0, 3.0}) {
+    SurveyOptions options = SurveyOptions::Preset("tiny", 7);
+    for (FlightSpec& flight : options.flights) flight.heading_noise_deg = noise;
+    const SyntheticSurvey survey = SyntheticSurvey::Make(options);
+    std::vector<double> yaw_errors;
+    for (const SurveyImage& image : survey.images()) {
+      const Eigen::Vector3d& attitude = image.attitude_deg;
+      REQUIRE(attitude[0] == 0.0);
+      REQUIRE(attitude[2] >= 0.0);
+      REQUIRE(attitude[2] < 360.0);
+      const FlightSpec& flight = options.flights[image.flight];
+      const double expected_pitch = flight.pattern == FlightPattern::kLawnmower ? -90.0 : -(90.0 - flight.pitch_deg);
+      REQUIRE(attitude[1] == Approx(expected_pitch).margin(1e-6));
+      // A ground point ahead along the recorded heading, 20 m out from below the camera's footprint
+      // centre, images straight above the principal point's column (on the image's top half).
+      const Eigen::Vector3d center = image.cam_from_world.Inverse().translation;
+      const Eigen::Vector3d axis = image.cam_from_world.rotation.conjugate() * Eigen::Vector3d::UnitZ();
+      const Eigen::Vector3d footprint = center - center.z() / axis.z() * axis;
+      const double yaw = attitude[2] * M_PI / 180.0;
+      const Eigen::Vector3d ahead = footprint + 20.0 * Eigen::Vector3d(std::sin(yaw), std::cos(yaw), 0.0);
+      const Eigen::Vector2d pixel = survey.camera().ImgFromCam(image.cam_from_world * ahead);
+      const Eigen::Vector2d principal = survey.camera().ImgFromCam(image.cam_from_world * footprint);
+      const Eigen::Vector2d up = pixel - principal;
+      REQUIRE(up.y() < 0);
+      yaw_errors.push_back(std::atan2(up.x(), -up.y()) * 180.0 / M_PI);
+    }
+    double rms = 0;
+    for (const double e : yaw_errors) rms += e * e;
+    rms = std::sqrt(rms / yaw_errors.size());
+    if (noise == 0.0) {
+      // Exact for nadir views; an oblique view's perspective bends the image of a line off-axis a little.
+      REQUIRE(rms < 0.5);
+    } else {
+      REQUIRE(rms == Approx(3.0).epsilon(0.4));
+    }
+  }
+  // The attitude reaches the collection (and so the manifest and the feature store).
+  const SyntheticSurvey survey = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 7));
+  const ImageCollection collection = survey.Collection();
+  REQUIRE(collection.Image(3).attitude_deg.has_value());
+  REQUIRE(*collection.Image(3).attitude_deg == survey.images()[3].attitude_deg);
+  FlightSpec bad = SurveyOptions::Preset("tiny", 7).flights[0];
+  bad.heading_noise_deg = -1;
+  REQUIRE_THROWS_WITH(bad.Check(), Contains("heading noise"));
+}

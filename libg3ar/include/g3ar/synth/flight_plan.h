@@ -44,6 +44,9 @@ struct FlightSpec {
   double start_time = 1.7e9;      // seconds since 1970 (UTC)
   FrameOrder frame_order = FrameOrder::kKept;  // what the dataset keeps of the flight order
   double gps_noise_horizontal = 1.5, gps_noise_vertical = 3.0;  // metres (1 sigma)
+  // Error of the recorded heading (yaw), degrees (1 sigma): a drone's compass and IMU are within
+  // a few degrees.
+  double heading_noise_deg = 3.0;
   void Check() const;
 };
 

@@ -48,6 +48,10 @@ struct SurveyImage {
   std::optional<double> timestamp;
   Rigid3d cam_from_world;     // ground truth
   GpsPosition gps;            // with the flight's GPS noise
+  // As a DJI gimbal records it: roll 0, pitch of the optical axis (-90 looking straight down),
+  // yaw the compass heading (clockwise from north) the image's top edge faces, with the flight's
+  // heading noise.
+  Eigen::Vector3d attitude_deg = Eigen::Vector3d::Zero();
 };
 
 // What gt/ of a dataset holds, recorded in gt/survey.json as "ground_truth_version": 2 since
