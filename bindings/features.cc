@@ -28,7 +28,8 @@ std::vector<FeatureMatch> MatchesFromPairs(const IndexPairs& pairs, const ImageF
 }
 
 // Lets a Python class implement Matcher: key(), extract(path) -> ImageFeatures, match(first,
-// second) -> (M, 2) index pairs, and optionally calibrated_min_weight(). Calls from the graph
+// second) -> (M, 2) index pairs, and optionally calibrated_min_weight(), turns_images() and
+// extract_turned(path, turn_deg). Calls from the graph
 // stage's threads take the GIL (torch releases it inside its kernels).
 class PyMatcher : public Matcher {
  public:
@@ -39,6 +40,10 @@ class PyMatcher : public Matcher {
   std::string Key() const override { PYBIND11_OVERRIDE_PURE_NAME(std::string, Matcher, "key", Key); }
   ImageFeatures Extract(const std::filesystem::path& image_path) const override {
     PYBIND11_OVERRIDE_PURE_NAME(ImageFeatures, Matcher, "extract", Extract, image_path.string());
+  }
+  bool TurnsImages() const override { PYBIND11_OVERRIDE_NAME(bool, Matcher, "turns_images", TurnsImages); }
+  ImageFeatures ExtractTurned(const std::filesystem::path& image_path, double turn_deg) const override {
+    PYBIND11_OVERRIDE_NAME(ImageFeatures, Matcher, "extract_turned", ExtractTurned, image_path.string(), turn_deg);
   }
   std::vector<FeatureMatch> Match(const ImageFeatures& first, const ImageFeatures& second) const override {
     py::gil_scoped_acquire gil;
@@ -61,6 +66,10 @@ class HeldPythonMatcher : public Matcher {
   double CalibratedMinWeight() const override { return matcher_->CalibratedMinWeight(); }
   std::string Key() const override { return matcher_->Key(); }
   ImageFeatures Extract(const std::filesystem::path& image_path) const override { return matcher_->Extract(image_path); }
+  bool TurnsImages() const override { return matcher_->TurnsImages(); }
+  ImageFeatures ExtractTurned(const std::filesystem::path& image_path, double turn_deg) const override {
+    return matcher_->ExtractTurned(image_path, turn_deg);
+  }
   std::vector<FeatureMatch> Match(const ImageFeatures& first, const ImageFeatures& second) const override {
     return matcher_->Match(first, second);
   }
@@ -85,6 +94,8 @@ void BindFeatures(py::module_& m) {
       .def_readwrite("keypoints", &ImageFeatures::keypoints, "(N, 2) float32, original pixels")
       .def_readwrite("scales", &ImageFeatures::scales)
       .def_readwrite("descriptors", &ImageFeatures::descriptors, "(N, D) float32, unit rows")
+      .def_readwrite("turn_deg", &ImageFeatures::turn_deg,
+                     "degrees the image was turned (clockwise) before detection; keypoints stay in original pixels")
       .def("__len__", &ImageFeatures::size);
   py::class_<FeatureMatch>(m, "FeatureMatch")
       .def_readonly("index1", &FeatureMatch::index1)
@@ -120,6 +131,14 @@ void BindFeatures(py::module_& m) {
       .def("key", &Matcher::Key)
       .def("extract", [](const Matcher& matcher, const std::filesystem::path& path) { return matcher.Extract(path); },
            py::arg("image_path"))
+      .def("turns_images", &Matcher::TurnsImages,
+           "whether the feature store should turn each image by its heading first (extract_turned)")
+      .def("extract_turned",
+           [](const Matcher& matcher, const std::filesystem::path& path, double turn_deg) {
+             return matcher.ExtractTurned(path, turn_deg);
+           },
+           py::arg("image_path"), py::arg("turn_deg"),
+           "features of the image turned clockwise by turn_deg first (keypoints in original pixels, turn_deg set)")
       .def("match",
            [](const Matcher& matcher, const ImageFeatures& a, const ImageFeatures& b) {
              const std::vector<FeatureMatch> matches = matcher.Match(a, b);
@@ -135,6 +154,8 @@ void BindFeatures(py::module_& m) {
       .def_readwrite("max_image_size", &MatcherStageOptions::max_image_size)
       .def_readwrite("device", &MatcherStageOptions::device)
       .def_readwrite("half", &MatcherStageOptions::half)
+      .def_readwrite("turn_images", &MatcherStageOptions::turn_images,
+                     "learned matchers: turn each image by its heading (metadata yaw) before detection")
       .def("check", &MatcherStageOptions::Check);
   MakeDataclass(matcher_options);
   m.def(

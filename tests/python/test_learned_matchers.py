@@ -76,7 +76,8 @@ def test_the_pipeline_builds_its_graph_with_xfeat_lighterglue(xfeat, tmp_path):
     pipeline = g3ar.Pipeline(tmp_path / "ws", tmp_path / "ds", options)
     result = pipeline.graph()
     # Consecutive frames of a flight overlap by ~80%: XFeat + LighterGlue links many of them.
-    tau = xfeat.calibrated_min_weight()
+    tau = g3ar.make_matcher(options.matcher).calibrated_min_weight()
+    assert tau == pytest.approx(xfeat.calibrated_min_weight() * 384 / 1024)  # the budget's tau
     assert result.stats.pairs_tried > 100 and result.graph.num_edges > 30
     assert all(e.weight >= tau for e in result.graph.edges)
     assert sum(a.weight < tau for a in result.attempts) > 0  # and rejects others
@@ -88,3 +89,70 @@ def test_the_pipeline_builds_its_graph_with_xfeat_lighterglue(xfeat, tmp_path):
     again = g3ar.Pipeline.open(tmp_path / "ws")
     assert again.graph().graph.num_edges == result.graph.num_edges
     assert [r.reused for r in again.stage_runs if r.stage == g3ar.Stage.graph] == [True]
+
+
+def test_a_turned_extraction_is_the_extraction_of_the_turned_photo(xfeat, tmp_path):
+    """Turned by 90 degrees the photo's pixels are exactly those of cv2.rotate's clockwise turn, so
+    extract_turned must find that photo's keypoints (less those at its edge), mapped to original pixels."""
+    cv2 = pytest.importorskip("cv2")
+    if not SENECA.is_dir():
+        pytest.skip(f"{SENECA} is not there (../shared/data)")
+    photo = cv2.imread(str(SENECA / "IMG_0461.jpg"))
+    height = photo.shape[0]
+    cv2.imwrite(str(tmp_path / "turned.png"), cv2.rotate(photo, cv2.ROTATE_90_CLOCKWISE))
+    turned = xfeat.extract_turned(str(SENECA / "IMG_0461.jpg"), 90.0)
+    seen = xfeat.extract(str(tmp_path / "turned.png"))
+    assert turned.turn_deg == 90.0 and seen.turn_deg == 0.0
+    assert (turned.width, turned.height) == (1800, 1350) and (seen.width, seen.height) == (1350, 1800)
+    # A pixel (x, y) of the photo is (height - 1 - y, x) of the turned one.
+    back = np.stack([seen.keypoints[:, 1], height - 1 - seen.keypoints[:, 0]], axis=1)
+    distance = np.linalg.norm(turned.keypoints[:, None, :] - back[None, :, :], axis=2)
+    nearest = distance.argmin(axis=1)
+    assert np.median(distance.min(axis=1)) < 0.05
+    assert (distance.min(axis=1) < 0.5).mean() > 0.97
+    close = distance.min(axis=1) < 0.5
+    cosine = np.sum(turned.descriptors[close] * seen.descriptors[nearest[close]], axis=1)
+    assert np.median(cosine) > 0.999
+    assert len(seen) - 60 <= len(turned) <= len(seen)  # only keypoints at the edge dropped
+    # The glue places them as the network saw them: the canvas of a quarter turn is the turned photo.
+    placed, canvas = g3ar.matchers.learned.turned_keypoints(turned)
+    assert canvas == pytest.approx((1350, 1800))
+    np.testing.assert_allclose(placed[close], seen.keypoints[nearest[close]], atol=0.5)
+    with pytest.raises(ValueError, match="not finite"):
+        xfeat.extract_turned(str(SENECA / "IMG_0461.jpg"), float("nan"))
+
+
+def test_turning_to_the_heading_matches_photos_taken_flying_opposite_ways(tmp_path):
+    """IMG_0508 and IMG_0586 overlap but were taken 187 degrees apart in heading (two strips flown in
+    opposite directions). ALIKED + LightGlue finds next to nothing between them as photographed;
+    through the feature store, which turns each by the yaw of metadata.csv, hundreds."""
+    if not SENECA.is_dir():
+        pytest.skip(f"{SENECA} is not there (../shared/data)")
+    options = dict(max_keypoints=1024, max_image_size=640)
+    turning = _learned("aliked-lightglue", **options)
+    plain = _learned("aliked-lightglue", turn_images=False, **options)
+    assert turning.turns_images() and not plain.turns_images()
+    assert turning.key() != plain.key()  # stored apart
+    images = g3ar.ImageCollection.from_dataset(SENECA.parent)
+    ids = [images.find_image(name) for name in ("IMG_0508.jpg", "IMG_0586.jpg")]
+    yaws = [images.image(i).attitude_deg[2] for i in ids]
+    assert abs(abs(yaws[0] - yaws[1]) - 187) < 1
+    counts = {}
+    for label, matcher in (("turned", turning), ("plain", plain)):
+        store = g3ar.FeatureStore(tmp_path / label, matcher)
+        first, second = (store.get(images, i) for i in ids)
+        expected = yaws if label == "turned" else [0.0, 0.0]
+        assert [first.turn_deg, second.turn_deg] == pytest.approx(expected)
+        counts[label] = _fundamental_inliers(first, second, matcher.match(first, second))
+    # Measured 2026-12-25 (3 px): 0 as photographed, 485 turned.
+    assert counts["plain"] < 30, counts
+    assert counts["turned"] >= 250, counts
+
+
+@pytest.mark.parametrize("name, budget, tau", [("aliked-lightglue", 2048, 200.0), ("aliked-lightglue", 4096, 200.0),
+                                               ("aliked-lightglue", 1024, 100.0), ("xfeat-lighterglue", 1024, 30.0),
+                                               ("xfeat-lighterglue", 512, 15.0), ("xfeat-lighterglue", 2048, 30.0)])
+def test_tau_follows_the_keypoint_budget_below_the_calibrated_one(name, budget, tau):
+    # w_ij counts inliers, so fewer keypoints give proportionally smaller w (on tiny, turned, ALIKED +
+    # LightGlue's median w of pairs overlapping by 30-50% was 167 at 1,024 keypoints and 328 at 2,048).
+    assert _learned(name, max_keypoints=budget).calibrated_min_weight() == pytest.approx(tau)

@@ -14,13 +14,20 @@ namespace fs = std::filesystem;
 namespace {
 
 constexpr char kFeatureMagic[] = "G3ARFEAT";
-constexpr uint32_t kFeatureVersion = 1;
+// 2: the turn before detection (ImageFeatures::turn_deg); version 1 files read as unturned.
+constexpr uint32_t kFeatureVersion = 2;
 
 void ImageStamp(const fs::path& path, uint64_t* size, int64_t* mtime) {
   std::error_code error;
   *size = fs::file_size(path, error);
   if (error) G3AR_THROW_RUNTIME("cannot read image {}: {}", path.string(), error.message());
   *mtime = static_cast<int64_t>(fs::last_write_time(path).time_since_epoch().count());
+}
+
+// The turn a matcher that turns images wants for this one: its heading (metadata yaw), 0 without one.
+double TurnFor(const Matcher& matcher, const ImageInfo& image) {
+  if (!matcher.TurnsImages() || !image.attitude_deg || !std::isfinite((*image.attitude_deg)[2])) return 0;
+  return (*image.attitude_deg)[2];
 }
 
 }  // namespace
@@ -43,6 +50,7 @@ void FeatureStore::Save(const fs::path& path, const ImageFeatures& features, uin
   writer.WriteArray(features.keypoints.data(), static_cast<size_t>(features.keypoints.size()));
   writer.WriteArray(features.scales.data(), static_cast<size_t>(features.scales.size()));
   writer.WriteArray(features.descriptors.data(), static_cast<size_t>(features.descriptors.size()));
+  writer.Write<double>(features.turn_deg);
   WriteBinaryFile(path, kFeatureMagic, kFeatureVersion, writer.buffer());
 }
 
@@ -66,6 +74,8 @@ ImageFeatures FeatureStore::Load(const fs::path& path, uint64_t* image_size, int
   reader.ReadArrayInto(features.scales.data(), static_cast<size_t>(n), "scales");
   features.descriptors.resize(n, static_cast<Eigen::Index>(dim));
   reader.ReadArrayInto(features.descriptors.data(), static_cast<size_t>(n * dim), "descriptors");
+  if (version >= 2) features.turn_deg = reader.Read<double>("turn_deg");
+  G3AR_CHECK_ARG(std::isfinite(features.turn_deg), "{}: turn is not finite", path.string());
   reader.ExpectEnd();
   return features;
 }
@@ -76,17 +86,24 @@ ImageFeatures FeatureStore::Get(const ImageCollection& images, image_t image_id)
   int64_t mtime = 0;
   ImageStamp(image_path, &size, &mtime);
   const fs::path path = PathFor(images.Image(image_id).name);
+  const double turn = TurnFor(matcher_, images.Image(image_id));
   if (fs::exists(path)) {
     try {
       uint64_t stored_size = 0;
       int64_t stored_mtime = 0;
       ImageFeatures features = Load(path, &stored_size, &stored_mtime);
-      if (stored_size == size && stored_mtime == mtime) return features;
+      // A changed heading (metadata edited) re-extracts as a changed image does.
+      if (stored_size == size && stored_mtime == mtime && features.turn_deg == turn) return features;
     } catch (const std::invalid_argument& error) {
       LogWarning("re-extracting {}: stored features unusable ({})", images.Image(image_id).name, error.what());
     }
   }
-  ImageFeatures features = matcher_.Extract(image_path);
+  ImageFeatures features =
+      matcher_.TurnsImages() ? matcher_.ExtractTurned(image_path, turn) : matcher_.Extract(image_path);
+  if (features.turn_deg != turn) {
+    G3AR_THROW_RUNTIME("matcher '{}' returned features of {} turned by {} degrees, asked for {}", matcher_.Key(),
+                       images.Image(image_id).name, features.turn_deg, turn);
+  }
   ++extractions_;
   Save(path, features, size, mtime);
   return features;
@@ -100,6 +117,11 @@ void FeatureStore::Put(const ImageCollection& images, image_t image_id, const Im
   G3AR_CHECK_ARG(features.scales.size() == n && features.descriptors.rows() == n,
                  "features of {}: {} keypoints, {} scales and {} descriptors (one of each per keypoint)", name, n,
                  features.scales.size(), features.descriptors.rows());
+  const double turn = TurnFor(matcher_, images.Image(image_id));
+  G3AR_CHECK_ARG(features.turn_deg == turn, "features of {}: turned by {} degrees, but matcher '{}' {}", name,
+                 features.turn_deg, matcher_.Key(),
+                 matcher_.TurnsImages() ? fmt::format("turns this image by {} (its heading)", turn)
+                                        : std::string("does not turn images (turn 0)"));
   G3AR_CHECK_ARG(n == 0 || features.descriptors.cols() > 0, "features of {}: descriptors have no columns", name);
   for (Eigen::Index k = 0; k < n; ++k) {
     G3AR_CHECK_ARG(features.keypoints.row(k).allFinite() && std::isfinite(features.scales[k]),

@@ -253,6 +253,10 @@ bool Admits(const GuidedMatchingPrior& prior, uint32_t i, const Eigen::Vector2d&
   return (prior.predicted.row(i).transpose().cast<double>() - x2).norm() <= prior.max_prediction_error;  // NaN: no
 }
 
+ImageFeatures Matcher::ExtractTurned(const std::filesystem::path& image_path, double /*turn_deg*/) const {
+  return Extract(image_path);
+}
+
 std::vector<FeatureMatch> Matcher::MatchGuided(const ImageFeatures& first, const ImageFeatures& second,
                                                const GuidedMatchingPrior& prior) const {
   std::vector<FeatureMatch> matches = Match(first, second);

@@ -49,7 +49,8 @@ NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(ImageCollectionOptions, require_
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(SiftMatcherOptions, max_image_size, max_features, contrast_threshold,
                                                 ratio, guided_ratio, mutual, root_sift, first_octave, coarsest_levels,
                                                 reduced_decode)
-NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(MatcherStageOptions, name, max_keypoints, max_image_size, device, half)
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(MatcherStageOptions, name, max_keypoints, max_image_size, device, half,
+                                                turn_images)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(VladOptions, vocabulary_size, descriptors_per_image,
                                                 kmeans_iterations, seed, standardize_per_flight)
 NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE_WITH_DEFAULT(GpsRetrieverOptions, max_distance)

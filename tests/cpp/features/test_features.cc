@@ -1,13 +1,16 @@
+#include <algorithm>
 #include <chrono>
 #include <fstream>
 #include <limits>
 #include <numeric>
+#include <optional>
 #include <random>
 
 #include <catch2/catch.hpp>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
+#include "g3ar/core/binary_io.h"
 #include "g3ar/features/feature_store.h"
 #include "g3ar/features/matcher.h"
 #include "g3ar/features/sift_matcher.h"
@@ -34,6 +37,31 @@ class CountingMatcher : public Matcher {
     return sift_.Match(a, b);
   }
   mutable int calls = 0;
+
+ private:
+  SiftMatcher sift_;
+};
+
+// Turns images as a learned matcher does (records each turn it is asked for), SIFT inside.
+class TurningMatcher : public Matcher {
+ public:
+  std::string Key() const override { return "turning-" + sift_.Key(); }
+  ImageFeatures Extract(const fs::path& path) const override {
+    turns.push_back(std::nullopt);
+    return sift_.Extract(path);
+  }
+  bool TurnsImages() const override { return true; }
+  ImageFeatures ExtractTurned(const fs::path& path, double turn_deg) const override {
+    turns.push_back(turn_deg);
+    ImageFeatures features = sift_.Extract(path);
+    features.turn_deg = turn_deg + misreport;
+    return features;
+  }
+  std::vector<FeatureMatch> Match(const ImageFeatures& a, const ImageFeatures& b) const override {
+    return sift_.Match(a, b);
+  }
+  mutable std::vector<std::optional<double>> turns;
+  double misreport = 0;  // added to the turn it reports
 
  private:
   SiftMatcher sift_;
@@ -328,6 +356,91 @@ TEST_CASE("the feature store extracts each image once and re-extracts changed or
   fs::last_write_time(dir / "images" / "f" / "a.jpg", fs::last_write_time(dir / "images" / "f" / "a.jpg") + std::chrono::seconds(5));
   store.Get(images, 0);
   REQUIRE(matcher.calls == 4);
+}
+
+// The two images of TwoRenderedImages with headings: a's yaw given, b without attitude.
+ImageCollection WithHeading(const ImageCollection& images, double yaw_a) {
+  std::vector<ImageInfo> infos = images.images();
+  infos[0].attitude_deg = Eigen::Vector3d(0.5, -89.0, yaw_a);
+  infos[1].attitude_deg.reset();
+  return ImageCollection::FromImages(std::move(infos), {"f"}, images.images_root());
+}
+
+TEST_CASE("a matcher that turns images gets each image's heading, and a changed heading re-extracts it") {
+  const fs::path dir = testing::FreshTempDir("store_turned");
+  const SyntheticSurvey survey = SyntheticSurvey::Make(SurveyOptions::Preset("tiny", 1));
+  const ImageCollection images = WithHeading(TwoRenderedImages(survey, dir), 250.0);
+  TurningMatcher matcher;
+  const FeatureStore store(dir / "features", matcher);
+  store.ExtractAll(images, 1);
+  REQUIRE(matcher.turns.size() == 2);
+  std::vector<std::optional<double>> sorted = matcher.turns;
+  std::sort(sorted.begin(), sorted.end());
+  REQUIRE(sorted == std::vector<std::optional<double>>{0.0, 250.0});  // b has no heading: not turned
+  // Stored with its turn, and reused while the heading is unchanged.
+  const ImageFeatures a = FeatureStore(dir / "features", matcher).Get(images, 0);
+  REQUIRE(a.turn_deg == 250.0);
+  REQUIRE(matcher.turns.size() == 2);
+  // A heading edited in the metadata re-extracts the image, turned the new way.
+  const ImageCollection edited = WithHeading(images, 70.0);
+  REQUIRE(store.Get(edited, 0).turn_deg == 70.0);
+  REQUIRE(matcher.turns.size() == 3);
+  REQUIRE(matcher.turns.back() == 70.0);
+  // A matcher that does not turn images is never asked to, whatever the metadata says.
+  CountingMatcher plain;
+  REQUIRE(FeatureStore(dir / "plain", plain).Get(images, 0).turn_deg == 0.0);
+  REQUIRE(plain.calls == 1);
+  // Features turned other than asked are refused, and nothing is stored for them.
+  TurningMatcher liar;
+  liar.misreport = 90;
+  const FeatureStore lying(dir / "lying", liar);
+  REQUIRE_THROWS_WITH(lying.Get(images, 0), Contains("turned by 340 degrees, asked for 250"));
+  REQUIRE_FALSE(fs::exists(lying.PathFor(images.Image(0).name)));
+  // Put checks the turn against the one the store's matcher would use.
+  ImageFeatures put = a;
+  put.turn_deg = 0;
+  REQUIRE_THROWS_WITH(store.Put(images, 0, put), Contains("turns this image by 250 (its heading)"));
+  put.turn_deg = 250;
+  REQUIRE_THROWS_WITH(FeatureStore(dir / "plain", plain).Put(images, 0, put), Contains("does not turn images"));
+  put.turn_deg = std::numeric_limits<double>::infinity();
+  REQUIRE_THROWS(store.Put(images, 0, put));
+}
+
+TEST_CASE("a feature file of version 1 (before turns) still reads, as unturned") {
+  const fs::path dir = testing::FreshTempDir("store_v1");
+  // Version 1's payload: the image stamp, size, descriptor size and the three arrays, no turn.
+  BinaryWriter writer;
+  writer.Write<uint64_t>(1234);
+  writer.Write<int64_t>(-5);
+  writer.Write<int32_t>(640);
+  writer.Write<int32_t>(480);
+  writer.Write<uint64_t>(2);
+  const std::vector<float> keypoints = {1.5f, 2.5f, 600.f, 470.f}, scales = {3.f, 4.f};
+  const std::vector<float> descriptors = {0.6f, 0.8f, 1.f, 0.f};
+  writer.WriteArray(keypoints.data(), keypoints.size());
+  writer.WriteArray(scales.data(), scales.size());
+  writer.WriteArray(descriptors.data(), descriptors.size());
+  WriteBinaryFile(dir / "old.g3f", "G3ARFEAT", 1, writer.buffer());
+  uint64_t size = 0;
+  int64_t mtime = 0;
+  const ImageFeatures old = FeatureStore::Load(dir / "old.g3f", &size, &mtime);
+  REQUIRE(size == 1234);
+  REQUIRE(mtime == -5);
+  REQUIRE(old.size() == 2);
+  REQUIRE(old.keypoints(1, 0) == 600.f);
+  REQUIRE(old.descriptors(0, 1) == 0.8f);
+  REQUIRE(old.turn_deg == 0.0);
+  // Saved now, the turn round-trips with everything else.
+  ImageFeatures turned = old;
+  turned.turn_deg = -33.25;
+  FeatureStore::Save(dir / "new.g3f", turned, size, mtime);
+  const ImageFeatures back = FeatureStore::Load(dir / "new.g3f", &size, &mtime);
+  REQUIRE(back.turn_deg == -33.25);
+  REQUIRE(back.keypoints == turned.keypoints);
+  REQUIRE(back.scales == turned.scales);
+  REQUIRE(back.descriptors == turned.descriptors);
+  REQUIRE(back.width == 640);
+  REQUIRE(back.height == 480);
 }
 
 TEST_CASE("features made elsewhere and put into the store are what it returns and malformed ones are refused") {

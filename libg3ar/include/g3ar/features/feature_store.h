@@ -1,6 +1,8 @@
 // Features on disk, keyed by image and matcher settings: ROOT/<matcher key>/<image name>.g3f.
 // A stored file is reused while the image's size and modification time are unchanged, so no
-// image is extracted twice and a rerun reuses everything; a damaged file is re-extracted.
+// image is extracted twice and a rerun reuses everything; a damaged file is re-extracted. A
+// matcher that turns images (Matcher::TurnsImages) gets each turned by its heading (the yaw in
+// its metadata; images without one unturned), and a changed heading re-extracts the image.
 #pragma once
 
 #include <atomic>

@@ -20,6 +20,11 @@ struct ImageFeatures {
   Eigen::VectorXf scales;  // keypoint size in original pixels
   // One unit-norm descriptor per row.
   Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> descriptors;
+  // Degrees the image was turned (clockwise as displayed, about its centre) before detection:
+  // matchers that are not rotation invariant see every image at a common heading
+  // (Matcher::TurnsImages). The keypoints above are in the unturned image's pixels all the same;
+  // the turn lets the matcher place them as its network saw them.
+  double turn_deg = 0;
 
   size_t size() const { return static_cast<size_t>(keypoints.rows()); }
 };
@@ -58,6 +63,14 @@ class Matcher {
   virtual std::string Key() const = 0;
   // Throws std::runtime_error when the image is missing or cannot be decoded.
   virtual ImageFeatures Extract(const std::filesystem::path& image_path) const = 0;
+  // Whether this matcher wants each image turned to a common heading before detection (its
+  // network is not rotation invariant, so two photos of one place taken flying opposite ways
+  // would not match): FeatureStore then calls ExtractTurned with the image's heading (the yaw of
+  // its metadata), for the images that have one.
+  virtual bool TurnsImages() const { return false; }
+  // Features of the image turned clockwise by turn_deg before detection, keypoints in the
+  // unturned image's pixels and ImageFeatures::turn_deg set. This default ignores the turn.
+  virtual ImageFeatures ExtractTurned(const std::filesystem::path& image_path, double turn_deg) const;
   virtual std::vector<FeatureMatch> Match(const ImageFeatures& first,
                                           const ImageFeatures& second) const = 0;
   // Guided matching: matches among the pairs the prior admits. This default keeps the matches

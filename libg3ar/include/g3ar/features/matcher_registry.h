@@ -26,6 +26,10 @@ struct MatcherStageOptions {
   int max_image_size = 1024;
   std::string device = "cpu";
   bool half = false;
+  // The learned matchers (not rotation invariant): turn each image by its heading (the yaw of its
+  // metadata) before detection, so photos taken flying opposite ways match (docs/graph.md,
+  // "Learned matchers"). Images without a heading are not turned. SIFT never needs it.
+  bool turn_images = true;
   void Check() const;
 };
 
