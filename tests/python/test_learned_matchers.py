@@ -129,8 +129,8 @@ def test_turning_to_the_heading_matches_photos_taken_flying_opposite_ways(tmp_pa
     if not SENECA.is_dir():
         pytest.skip(f"{SENECA} is not there (../shared/data)")
     options = dict(max_keypoints=1024, max_image_size=640)
-    turning = _learned("aliked-lightglue", **options)
-    plain = _learned("aliked-lightglue", turn_images=False, **options)
+    turning = _learned("aliked-lightglue", turn_images=True, **options)
+    plain = _learned("aliked-lightglue", **options)  # the default: as taken
     assert turning.turns_images() and not plain.turns_images()
     assert turning.key() != plain.key()  # stored apart
     images = g3ar.ImageCollection.from_dataset(SENECA.parent)

@@ -118,7 +118,7 @@ struct Arguments {
   // run, the single stages, export, eval, report, info
   fs::path dataset, workspace;
   std::string backbone, preset = "paper", from, until, options_file, gt, refine, matcher, matcher_device;
-  bool matcher_unturned = false;
+  bool matcher_turned = false;
   int workers = 0;
   bool no_export = false;
   std::string chunk_list;
@@ -188,8 +188,9 @@ void AddRunCommand(CLI::App* app, Arguments* a) {
                   "ones from `python -m g3ar`; default: the options', sift)")
       ->check(CLI::IsMember(KnownMatcherNames()));
   run->add_option("--matcher-device", a->matcher_device, "a learned matcher's device: cpu | cuda | cuda:N");
-  run->add_flag("--matcher-unturned", a->matcher_unturned,
-                "a learned matcher sees the photos as taken, not each turned by its heading (metadata yaw)");
+  run->add_flag("--matcher-turned", a->matcher_turned,
+                "a learned matcher sees each photo turned by its heading (metadata yaw) first: for surveys "
+                "whose photos turn with the recorded yaw (fixed-wing, drones that turn at each strip)");
   run->add_option("--preset", a->preset, "fast | paper | wide-retrieval (default: the workspace's options, else paper)");
   run->add_option("--options", a->options_file, "a JSON file of pipeline options (fields it omits come from --preset, else the defaults)")
       ->check(CLI::ExistingFile);
@@ -287,7 +288,7 @@ PipelineOptions RunOptions(const Arguments& a) {
   if (!a.backbone.empty()) options.backbone.spec = a.backbone;
   if (!a.matcher.empty()) options.matcher.name = a.matcher;
   if (!a.matcher_device.empty()) options.matcher.device = a.matcher_device;
-  if (a.matcher_unturned) options.matcher.turn_images = false;
+  if (a.matcher_turned) options.matcher.turn_images = true;
   if (!a.refine.empty()) options.merge.refine.mode = RefineModeFromName(a.refine);
   ApplyFlags(a, &options);
   options.Check();

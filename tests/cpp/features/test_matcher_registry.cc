@@ -74,7 +74,7 @@ TEST_CASE("the pipeline's matcher options round-trip, and an unavailable matcher
   options.matcher.max_image_size = 800;
   options.matcher.device = "cuda:0";
   options.matcher.half = true;
-  options.matcher.turn_images = false;
+  options.matcher.turn_images = true;
   const PipelineOptions back = PipelineOptions::FromJson(options.ToJson());
   REQUIRE(back.ToJson() == options.ToJson());
   REQUIRE(back.matcher.name == "xfeat-lighterglue");
@@ -82,10 +82,10 @@ TEST_CASE("the pipeline's matcher options round-trip, and an unavailable matcher
   REQUIRE(back.matcher.max_image_size == 800);
   REQUIRE(back.matcher.device == "cuda:0");
   REQUIRE(back.matcher.half);
-  REQUIRE_FALSE(back.matcher.turn_images);
+  REQUIRE(back.matcher.turn_images);
   const PipelineOptions defaults = PipelineOptions::FromJson(R"({"matcher": {"name": "sift"}})");
   REQUIRE(defaults.matcher.max_keypoints == 2048);
-  REQUIRE(defaults.matcher.turn_images);  // an older workspace's options: learned matchers turn images
+  REQUIRE_FALSE(defaults.matcher.turn_images);  // off unless asked for (an older workspace's options too)
   REQUIRE_THROWS_WITH(PipelineOptions::FromJson(R"({"matcher": {"name": "surf"}})"), Contains("unknown matcher 'surf'"));
 
   // Nothing registered xfeat-lighterglue in this process: refused when the workspace is bound.

@@ -28,8 +28,10 @@ struct MatcherStageOptions {
   bool half = false;
   // The learned matchers (not rotation invariant): turn each image by its heading (the yaw of its
   // metadata) before detection, so photos taken flying opposite ways match (docs/graph.md,
-  // "Learned matchers"). Images without a heading are not turned. SIFT never needs it.
-  bool turn_images = true;
+  // "Turning each photo to its heading"). Off by default: a recorded yaw can flip while the
+  // photo does not turn (a multirotor flying strips backwards: brighton_beach), and turning then
+  // separates photos that matched. Images without a heading are not turned. SIFT never needs it.
+  bool turn_images = false;
   void Check() const;
 };
 
