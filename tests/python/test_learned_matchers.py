@@ -156,3 +156,19 @@ def test_tau_follows_the_keypoint_budget_below_the_calibrated_one(name, budget, 
     # w_ij counts inliers, so fewer keypoints give proportionally smaller w (on tiny, turned, ALIKED +
     # LightGlue's median w of pairs overlapping by 30-50% was 167 at 1,024 keypoints and 328 at 2,048).
     assert _learned(name, max_keypoints=budget).calibrated_min_weight() == pytest.approx(tau)
+
+
+def test_keypoints_beyond_the_image_are_matched_not_refused(xfeat):
+    """The refinement's guided matching passes undistorted keypoints, which can leave the image;
+    the networks refuse positions outside it, so the matcher clamps them for the glue."""
+    if not SENECA.is_dir():
+        pytest.skip(f"{SENECA} is not there (../shared/data)")
+    first = xfeat.extract(str(SENECA / "IMG_0461.jpg"))
+    second = xfeat.extract_turned(str(SENECA / "IMG_0462.jpg"), 30.0)
+    before = len(xfeat.match(first, second))
+    keypoints = np.array(first.keypoints)
+    keypoints[0] = (-7.0, -4.0)
+    keypoints[1] = (first.width + 5.0, first.height + 2.0)
+    first.keypoints = keypoints
+    matches = xfeat.match(first, second)
+    assert abs(len(matches) - before) <= 5 and len(matches) > 50

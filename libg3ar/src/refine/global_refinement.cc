@@ -1215,7 +1215,13 @@ class Refiner {
         ++unreadable;
         continue;
       }
-      const std::vector<FeatureMatch> list = features.matcher->Match(mine, theirs);
+      std::vector<FeatureMatch> list;
+      try {
+        list = features.matcher->Match(mine, theirs);
+      } catch (const std::exception&) {
+        ++unreadable;  // the matcher refused the pair: as a partner whose features cannot be used
+        continue;
+      }
       ++*spatial_pairs;
       matched += list.size();
       for (const FeatureMatch& match : list) add(partner, match.index1, match.index2);
@@ -1303,6 +1309,10 @@ PairInlierMatches MatchGuidedPairs(const Model& model, const std::vector<std::pa
   const std::vector<std::pair<uint32_t, std::vector<uint32_t>>> groups(by_first.begin(), by_first.end());
   std::vector<std::vector<std::pair<uint64_t, std::vector<std::pair<uint32_t, uint32_t>>>>> found(groups.size());
   std::vector<std::set<uint32_t>> unreadable(groups.size());
+  // Pairs the matcher threw on (a learned matcher refusing keypoints, say): left out, the first
+  // error kept for the log; one pair's failure never ends the refinement.
+  std::vector<size_t> matcher_errors(groups.size(), 0);
+  std::vector<std::string> first_error(groups.size());
   using Pixels = Eigen::Matrix<float, Eigen::Dynamic, 2, Eigen::RowMajor>;
   // The features with undistorted keypoints, and the keypoints as they were.
   // false (the image noted in `failed`) when the features cannot be read.
@@ -1336,7 +1346,15 @@ PairInlierMatches MatchGuidedPairs(const Model& model, const std::vector<std::pa
       GuidedMatchingPrior prior;
       prior.F = camera_b.K().inverse().transpose() * E * camera_a.K().inverse();
       prior.max_epipolar_error = options.guided_max_epipolar_px;
-      const std::vector<FeatureMatch> matches = access.matcher->MatchGuided(first, second, prior);
+      std::vector<FeatureMatch> matches;
+      try {
+        matches = access.matcher->MatchGuided(first, second, prior);
+      } catch (const std::exception& error) {
+        if (matcher_errors[g]++ == 0) {
+          first_error[g] = fmt::format("{} - {}: {}", model.image_ids[a], model.image_ids[b], error.what());
+        }
+        continue;
+      }
       // The matches the points vouch for, and how alike their descriptors are.
       std::vector<std::pair<uint32_t, uint32_t>> list;
       std::vector<float> distances;
@@ -1374,8 +1392,12 @@ PairInlierMatches MatchGuidedPairs(const Model& model, const std::vector<std::pa
   });
   PairInlierMatches result;
   std::set<uint32_t> failed;
+  std::string error;
+  size_t failed_pairs = 0;
   for (size_t g = 0; g < groups.size(); ++g) {
     failed.insert(unreadable[g].begin(), unreadable[g].end());
+    failed_pairs += matcher_errors[g];
+    if (error.empty()) error = first_error[g];
     for (auto& [key, list] : found[g]) {
       result.emplace(key, std::move(list));
     }
@@ -1383,6 +1405,10 @@ PairInlierMatches MatchGuidedPairs(const Model& model, const std::vector<std::pa
   summary->candidate_pairs += pairs.size();
   summary->matched_pairs += result.size();
   summary->failed_images += failed.size();
+  summary->failed_pairs += failed_pairs;
+  if (failed_pairs > 0) {
+    LogWarning("refine: guided matching failed on {} pair(s), left out (first: images {})", failed_pairs, error);
+  }
   return result;
 }
 

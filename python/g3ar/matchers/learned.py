@@ -159,6 +159,10 @@ class LearnedMatcher(_core.Matcher):
         # The glue sees each image's keypoints as its extractor did (turned), or their layouts
         # would differ by the turn between the two images.
         (k0, s0), (k1, s1) = turned_keypoints(first), turned_keypoints(second)
+        # Within the canvas for the glue's positional input (the networks refuse others): the
+        # refinement's guided matching passes undistorted keypoints, which may leave the image.
+        k0 = np.clip(k0, 0.0, np.array(s0) - 1.0)
+        k1 = np.clip(k1, 0.0, np.array(s1) - 1.0)
 
         def size(canvas):
             return torch.tensor([canvas], device=self.device, dtype=self.dtype)

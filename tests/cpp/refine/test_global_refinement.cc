@@ -1,4 +1,5 @@
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <map>
 #include <random>
@@ -1191,6 +1192,25 @@ TEST_CASE("global refinement: pose-guided matching joins the pairs the graph lef
   CHECK_THAT(damaged.message, Catch::Contains("features of 1 images could not be read"));
   CHECK(damaged.guided.matched_pairs < with.guided.matched_pairs);
   CHECK(damaged.guided.matched_pairs > with.guided.matched_pairs / 2);
+  // A matcher that throws on some pairs (a learned one refusing keypoints) loses those pairs only.
+  struct Refusing : SiftMatcher {
+    std::vector<FeatureMatch> MatchGuided(const ImageFeatures& a, const ImageFeatures& b,
+                                          const GuidedMatchingPrior& prior) const override {
+      if (calls++ % 3 == 0) throw std::runtime_error("keypoints must lie inside the image");
+      return SiftMatcher::MatchGuided(a, b, prior);
+    }
+    mutable std::atomic<int> calls{0};
+  } refusing;
+  const FeatureAccess refused{features.features, &refusing};
+  Reconstruction survived = scene.Perturbed(0.1, 0.1, scene.camera.k1);
+  const RefineSummary refusals =
+      RefineReconstruction(&survived, scene.images, sparse, scene.Source(), options, {}, refused);
+  CHECK(refusals.applied);
+  CHECK(refusals.guided.failed_pairs == static_cast<size_t>(refusing.calls.load() + 2) / 3);
+  CHECK(refusals.guided.failed_pairs > 10);
+  CHECK(refusals.guided.matched_pairs < with.guided.matched_pairs);
+  CHECK(refusals.guided.matched_pairs + refusals.guided.failed_pairs >= with.guided.matched_pairs * 9 / 10);
+  CHECK(scene.Ate(survived) < 0.03);
   // Fewer neighbours: each image is tried with at most two.
   RefineOptions few = options;
   few.guided_neighbors = 2;

@@ -221,6 +221,7 @@ struct GuidedMatchingSummary {
   size_t matched_pairs = 0;    // with guided_min_matches or more matches, added to the tracks
   size_t matches = 0;          // in those pairs
   size_t failed_images = 0;    // whose features could not be read (their pairs left out)
+  size_t failed_pairs = 0;     // the matcher threw on (left out, the first logged)
   double seconds = 0;
 };
 
