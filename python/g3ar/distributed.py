@@ -96,7 +96,7 @@ class RayGraphExecutor(_core.GraphExecutor):
     task's ``num_cpus``). ``task_hook(kind, items)``, run in the worker before each task, is for
     fault-injection tests."""
 
-    def __init__(self, workspace, address: Optional[str] = None, images_per_task: int = 8,
+    def __init__(self, workspace, address: Optional[str] = None, images_per_task: int = 16,
                  pairs_per_task: int = 256, max_attempts: int = 2, num_cpus: float = 1,
                  threads_per_task: int = 1, task_hook: Optional[Callable] = None):
         super().__init__()

@@ -36,7 +36,7 @@ def main(argv=None):
     parser.add_argument("--data", type=pathlib.Path, default=None, help="a dataset instead of rendering one")
     parser.add_argument("--options", default="fast", help="pipeline preset")
     parser.add_argument("--pairs-per-task", type=int, default=256)
-    parser.add_argument("--images-per-task", type=int, default=8)
+    parser.add_argument("--images-per-task", type=int, default=16)
     parser.add_argument("--backbone", default="", help="also chunk inference with this backbone spec")
     args = parser.parse_args(argv)
     import ray
