@@ -29,8 +29,8 @@ std::vector<FeatureMatch> MatchesFromPairs(const IndexPairs& pairs, const ImageF
 
 // Lets a Python class implement Matcher: key(), extract(path) -> ImageFeatures, match(first,
 // second) -> (M, 2) index pairs, and optionally calibrated_min_weight(), turns_images() and
-// extract_turned(path, turn_deg). Calls from the graph
-// stage's threads take the GIL (torch releases it inside its kernels).
+// extract_turned(path, turn_deg). Calls from the graph stage's threads take the GIL (torch
+// releases it inside its kernels).
 class PyMatcher : public Matcher {
  public:
   using Matcher::Matcher;

@@ -76,7 +76,8 @@ def turned_keypoints(features: "_core.ImageFeatures"):
 
 
 class LearnedMatcher(_core.Matcher):
-    """A network pair behind g3ar.Matcher: subclasses set ``name`` and ``min_weight`` and implement
+    """A network pair behind g3ar.Matcher: subclasses set ``name``, ``min_weight`` and the
+    ``calibration_keypoints`` it was set at, and implement
     ``_detect(image [1, 3, H, W] in [0, 1]) -> (keypoints [N, 2] in its pixels, descriptors [N, D])``
     and ``_glue(keypoints0, descriptors0, size0, keypoints1, descriptors1, size1) -> [M, 2]``
     (tensors on the device; sizes (width, height))."""

@@ -65,11 +65,12 @@ class Matcher {
   virtual ImageFeatures Extract(const std::filesystem::path& image_path) const = 0;
   // Whether this matcher wants each image turned to a common heading before detection (its
   // network is not rotation invariant, so two photos of one place taken flying opposite ways
-  // would not match): FeatureStore then calls ExtractTurned with the image's heading (the yaw of
-  // its metadata), for the images that have one.
+  // would not match): FeatureStore then calls ExtractTurned for every image, with its heading (the
+  // yaw of its metadata; 0 for an image without one), and refuses features turned otherwise.
   virtual bool TurnsImages() const { return false; }
   // Features of the image turned clockwise by turn_deg before detection, keypoints in the
-  // unturned image's pixels and ImageFeatures::turn_deg set. This default ignores the turn.
+  // unturned image's pixels and ImageFeatures::turn_deg set. This default ignores the turn (a
+  // matcher that turns images overrides it).
   virtual ImageFeatures ExtractTurned(const std::filesystem::path& image_path, double turn_deg) const;
   virtual std::vector<FeatureMatch> Match(const ImageFeatures& first,
                                           const ImageFeatures& second) const = 0;
